@@ -1,0 +1,1 @@
+"""nutmon.schemas: the message contract (JSON Schema per message) and its codec."""

@@ -1,0 +1,1 @@
+"""nutmon.service: the command line (and, later, the monitor, recorder, replay and viewer)."""

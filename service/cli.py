@@ -1,0 +1,40 @@
+"""The `nutmon` command: one verb, one module. `nutmon --help` lists the verbs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from nutmon.service import cmd_design, cmd_predict, cmd_presets
+from nutmon.sim.spacecraft_file import SpacecraftFileError
+
+VERBS = (cmd_predict, cmd_design, cmd_presets)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="nutmon",
+        description="Passive nutation damping with a large hinged appendage: design analysis "
+        "(after Bernard's Galileo damper paper), simulation and monitoring.",
+    )
+    sub = parser.add_subparsers(dest="verb", metavar="COMMAND", required=True)
+    for verb in VERBS:
+        verb.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args))
+    except SpacecraftFileError as exc:
+        print(f"nutmon {args.verb}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # `nutmon predict ... | head`
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""The `nutmon` command line: predict, design, presets; bad input gives a clear error, no traceback."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from nutmon.service.cli import main
+from nutmon.sim.predict import predict_phase
+from nutmon.sim.spacecraft_file import load_spacecraft, parse_spacecraft_toml, preset_text
+
+
+def strict_json(text: str):
+    def refuse(name: str):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_predict_table(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["predict", "galileo-like"]) == 0
+    out = capsys.readouterr().out
+    assert 'Phase "science"' in out and 'Phase "orbit-insertion"' in out
+    assert "time constant tau (lambda0)" in out and "Eq. 30 | eig Eqs. 7-9" in out
+    assert out.count("PASS") == 8
+
+
+def test_predict_json_matches_library(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["predict", "galileo-like", "--phase", "science", "--json"]) == 0
+    doc = strict_json(capsys.readouterr().out)
+    craft = load_spacecraft("galileo-like")
+    pred = predict_phase(craft, craft.phase("science"))
+    (phase,) = doc["phases"]
+    assert phase["name"] == "science" and phase["requirements_met"] is True
+    assert phase["prediction"]["tau_exact"] == pred.tau_exact
+    assert phase["prediction"]["regime"] == "NOMINAL"
+    assert doc["mass_properties"]["J"] == craft.mass_properties.J
+
+
+def test_predict_what_if_undamped_gives_null_not_nan(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["predict", "galileo-like", "--phase", "science", "-b", "0", "--json", "--strict"]) == 1
+    phase = strict_json(capsys.readouterr().out)["phases"][0]
+    assert phase["prediction"]["tau_exact"] is None  # inf: undamped
+    assert phase["prediction"]["regime"] == "UNDAMPED"
+    assert phase["requirements_met"] is False
+
+
+def test_predict_strict_fails_on_soft_spring(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["predict", "galileo-like", "--phase", "science", "-K", "10", "--strict"]) == 1
+    assert "FAIL" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["predict", "galileo-like", "--phase", "cruise"], "no phase named 'cruise'"),
+        (["predict", "missing.toml"], "does not exist"),
+        (["predict", "galileo-like", "-K", "-5"], "--spring: must be a non-negative number"),
+        (["design", "galileo-like", "--points", "3"], "--points: need at least 10"),
+    ],
+)
+def test_bad_arguments_exit_2_with_message(argv, needle, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+def test_bad_file_lists_problems(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(preset_text("galileo-like").replace("mass = 30.0", "mass = -30.0"))
+    assert main(["predict", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "body2.mass: must be positive, got -30" in err
+
+
+def test_design_writes_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["design", "galileo-like", "-o", str(tmp_path / "d"), "--points", "400"]) == 0
+    out = capsys.readouterr().out
+    assert "a two-position spring is needed" in out
+    pngs = sorted((tmp_path / "d").glob("*.png"))
+    assert [p.name for p in pngs] == [
+        "damping.png",
+        "tradeoff_all_phases.png",
+        "tradeoff_orbit-insertion.png",
+        "tradeoff_science.png",
+    ]
+    for p in pngs:
+        data = p.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+
+
+def test_design_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["design", "--json", "--no-plots", "--points", "400"]) == 0
+    doc = strict_json(capsys.readouterr().out)
+    assert doc["spacecraft"] == "galileo-like" and doc["single_k_possible"] is False
+    assert doc["low_spring"]["ok"] and doc["high_spring"]["ok"] and doc["stiction"]["ok"]
+    assert doc["plots"] == []
+    assert math.isclose(
+        doc["phases"][0]["k_admissible"][0]["low"], doc["phases"][0]["k_min_wobble"], rel_tol=1e-9
+    )
+
+
+def test_presets_list_and_round_trip(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["presets"]) == 0
+    assert capsys.readouterr().out.startswith("galileo-like: ")
+    assert main(["presets", "galileo-like"]) == 0
+    assert parse_spacecraft_toml(capsys.readouterr().out) == load_spacecraft("galileo-like")
+
+
+def test_console_entry_point_help_and_clean_error() -> None:
+    ok = subprocess.run(
+        [sys.executable, "-m", "nutmon.service.cli", "--help"], capture_output=True, text=True
+    )
+    assert ok.returncode == 0
+    for verb in ("predict", "design", "presets"):
+        assert verb in ok.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "nutmon.service.cli", "predict", "nope.toml"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and "does not exist" in bad.stderr
