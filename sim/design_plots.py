@@ -37,10 +37,12 @@ def _tradeoff_axes(ax: plt.Axes, pd: PhaseDesign) -> None:
     ax.axhline(req.max_time_constant, color="k", lw=1, ls="-.")
     ax.annotate(
         f"A_w11 max {req.max_wobble_amplification:g}",
-        (req.max_wobble_amplification, ax.get_ylim()[0]),
+        (req.max_wobble_amplification, ax.get_ylim()[1]),
         rotation=90,
-        va="bottom",
+        va="top",
         ha="right",
+        xytext=(-2, -2),
+        textcoords="offset points",
         fontsize=8,
     )
     ax.annotate(
@@ -50,9 +52,14 @@ def _tradeoff_axes(ax: plt.Axes, pd: PhaseDesign) -> None:
         fontsize=8,
     )
     # K labels along the curve, one per decade.
+    last: tuple[float, float] | None = None
     for k_dec in 10.0 ** np.arange(np.floor(np.log10(c.K[0])), np.ceil(np.log10(c.K[-1])) + 1):
         i = int(np.argmin(np.abs(np.log(c.K / k_dec))))
         if stable[i] and np.isfinite(c.tau_exact_b0[i]):
+            here = (float(c.wobble_amplification[i]), float(np.log10(c.tau_exact_b0[i])))
+            if last is not None and abs(here[0] - last[0]) < 0.03 and abs(here[1] - last[1]) < 0.3:
+                continue  # too close to the previous label to read
+            last = here
             ax.plot(c.wobble_amplification[i], c.tau_exact_b0[i], "o", color="C0", ms=3)
             ax.annotate(
                 f"K={k_dec:g}",
@@ -113,13 +120,12 @@ def plot_damping(craft: Spacecraft, result: DesignResult, path: Path, points: in
     )
     tau0 = float(theory.tau0(mp, d.K, phase.spin_rate, lam1))
     ax.loglog(b, tau0 * theory.tau_ratio(b, d.b0), color="C4", ls=":", label="Eq. 35 x tau0")
-    for value, label, color in (
-        (d.b0, "b0 (Eq. 32)", "C1"),
-        (d.b_opt_exact, "exact optimum", "C0"),
-        (d.b_configured, "configured b", "C3"),
+    for value, label, color, style in (
+        (d.b0, "b0 (Eq. 32)", "C1", "--"),
+        (d.b_opt_exact, "exact optimum", "C0", "-"),
+        (d.b_configured, "configured b", "C3", ":"),
     ):
-        ax.axvline(value, color=color, lw=1, alpha=0.6)
-        ax.annotate(label, (value, ax.get_ylim()[1]), rotation=90, va="top", ha="right", fontsize=7)
+        ax.axvline(value, color=color, lw=1, ls=style, alpha=0.8, label=f"{label} = {value:.4g}")
     ax.set_xlabel("dashpot b, N m s/rad")
     ax.set_ylabel("nutation time constant tau, s")
     ax.set_title(f"Damping for phase {d.phase} (K = {d.K:g} N m/rad)")
