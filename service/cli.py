@@ -6,10 +6,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from nutmon.service import cmd_design, cmd_predict, cmd_presets
-from nutmon.sim.spacecraft_file import SpacecraftFileError
+from nutmon.service import cmd_design, cmd_predict, cmd_presets, cmd_sim
+from nutmon.sim.tomlcheck import InputFileError
 
-VERBS = (cmd_predict, cmd_design, cmd_presets)
+VERBS = (cmd_predict, cmd_design, cmd_presets, cmd_sim)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +29,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.run(args))
-    except SpacecraftFileError as exc:
+    except InputFileError as exc:
         print(f"nutmon {args.verb}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `nutmon predict ... | head`

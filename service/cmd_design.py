@@ -9,7 +9,8 @@ from pathlib import Path
 
 from nutmon.sim.design import DEFAULT_POINTS, design
 from nutmon.sim.report import design_document, design_text
-from nutmon.sim.spacecraft_file import PRESETS, SpacecraftFileError, load_spacecraft
+from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft
+from nutmon.sim.tomlcheck import InputFileError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -36,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     craft = load_spacecraft(args.spacecraft)
     if args.points < 10:
-        raise SpacecraftFileError([f"--points: need at least 10, got {args.points}"], args.spacecraft)
+        raise InputFileError([f"--points: need at least 10, got {args.points}"], args.spacecraft)
     result = design(craft, args.points)
     paths: list[Path] = []
     if not args.no_plots:

@@ -8,7 +8,8 @@ import sys
 
 from nutmon.sim.predict import predict_phase, requirement_checks
 from nutmon.sim.report import prediction_document, prediction_text, spacecraft_header
-from nutmon.sim.spacecraft_file import PRESETS, SpacecraftFileError, load_spacecraft
+from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft
+from nutmon.sim.tomlcheck import InputFileError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -45,14 +46,12 @@ def run(args: argparse.Namespace) -> int:
         try:
             phases = [craft.phase(args.phase)]
         except KeyError as exc:
-            raise SpacecraftFileError([f"--phase: {exc.args[0]}"], args.spacecraft) from None
+            raise InputFileError([f"--phase: {exc.args[0]}"], args.spacecraft) from None
     else:
         phases = list(craft.phases)
     for name, value in (("--spring", args.spring), ("--damping", args.damping)):
         if value is not None and not value >= 0:
-            raise SpacecraftFileError(
-                [f"{name}: must be a non-negative number, got {value}"], args.spacecraft
-            )
+            raise InputFileError([f"{name}: must be a non-negative number, got {value}"], args.spacecraft)
     items = []
     for phase in phases:
         pred = predict_phase(craft, phase, K=args.spring, b=args.damping)

@@ -40,6 +40,7 @@ from nutmon.sim.spacecraft import (
     composite_inertia,
     mass_properties,
 )
+from nutmon.sim.tomlcheck import Checker, InputFileError
 
 PRESETS = {"galileo-like": "galileo_like.toml"}
 _TOP_KEYS = {"spacecraft", "body1", "body2", "hinge", "j0", "requirements", "phases"}
@@ -48,129 +49,12 @@ _MAX_SPIN_AXIS_TILT_DEG = 1.0  # D3: composite max-inertia axis must lie within 
 _R7_RATIO = 0.05  # R7: |I_xy| << C - A, C - B; warn above this ratio
 
 
-class SpacecraftFileError(ValueError):
-    """A spacecraft description that cannot be used; `problems` lists `field: message [rule]`."""
-
-    def __init__(self, problems: list[str], source: str = "spacecraft description") -> None:
-        self.problems = problems
-        self.source = source
-        super().__init__(f"{source}: {len(problems)} problem(s):\n  " + "\n  ".join(problems))
-
-
-class _Checker:
-    """Collects problems while reading fields, so that one run reports all of them."""
-
-    def __init__(self) -> None:
-        self.problems: list[str] = []
-
-    def fail(self, path: str, message: str, rule: str | None = None) -> None:
-        self.problems.append(f"{path}: {message}" + (f" [{rule}]" if rule else ""))
-
-    def table(self, data: Any, path: str, required: bool = True) -> dict[str, Any] | None:
-        if data is None:
-            if required:
-                self.fail(path, "required table missing")
-            return None
-        if not isinstance(data, dict):
-            self.fail(path, f"must be a table, got {type(data).__name__}")
-            return None
-        return data
-
-    def unknown(self, data: dict[str, Any], allowed: set[str], path: str) -> None:
-        for key in sorted(set(data) - allowed):
-            hint = " (top-level keys must come before the first [table])" if path and key in _TOP_KEYS else ""
-            self.fail(
-                f"{path}.{key}" if path else key,
-                f"unknown field (allowed: {', '.join(sorted(allowed))}){hint}",
-            )
-
-    def number(
-        self,
-        data: dict[str, Any],
-        key: str,
-        path: str,
-        *,
-        minimum: float | None = None,
-        exclusive: bool = False,
-        default: float | None = None,
-        rule: str | None = None,
-    ) -> float | None:
-        where = f"{path}.{key}" if path else key
-        if key not in data:
-            if default is None:
-                self.fail(where, "required field missing")
-            return default
-        value = data[key]
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            self.fail(where, f"must be a number, got {value!r}")
-            return None
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(where, f"must be finite, got {value}")
-            return None
-        if minimum is not None and (value <= minimum if exclusive else value < minimum):
-            relation = "greater than" if exclusive else "at least"
-            what = "positive" if (exclusive and minimum == 0) else f"{relation} {minimum:g}"
-            self.fail(where, f"must be {what}, got {value:g}", rule)
-            return None
-        return value
-
-    def vector(self, data: dict[str, Any], key: str, path: str, length: int) -> np.ndarray | None:
-        where = f"{path}.{key}"
-        if key not in data:
-            self.fail(where, "required field missing")
-            return None
-        value = data[key]
-        if (
-            not isinstance(value, list)
-            or len(value) != length
-            or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)
-        ):
-            self.fail(where, f"must be a list of {length} numbers, got {value!r}")
-            return None
-        arr = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(arr)):
-            self.fail(where, f"must be finite, got {value!r}")
-            return None
-        return arr
-
-    def inertia(self, data: dict[str, Any], path: str) -> np.ndarray | None:
-        """An inertia matrix: 3 principal moments or a symmetric 3x3, positive definite, physical."""
-        where = f"{path}.inertia"
-        if "inertia" not in data:
-            self.fail(where, "required field missing")
-            return None
-        value = data["inertia"]
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            self.fail(where, f"must be 3 numbers or a 3x3 table of numbers, got {value!r}")
-            return None
-        if arr.shape == (3,):
-            arr = np.diag(arr)
-        if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
-            self.fail(where, f"must be 3 numbers or a 3x3 table of finite numbers, got {value!r}")
-            return None
-        scale = max(float(np.trace(np.abs(arr))), 1e-300)
-        if np.max(np.abs(arr - arr.T)) > _INERTIA_REL_TOL * scale:
-            self.fail(where, "must be symmetric")
-            return None
-        principal = np.linalg.eigvalsh(arr)
-        if principal[0] <= 0:
-            self.fail(where, f"must be positive definite (principal moments {principal.round(6).tolist()})")
-            return None
-        if principal[2] > principal[0] + principal[1] * (1 + 1e-9):
-            self.fail(
-                where,
-                f"principal moments {principal.round(6).tolist()} break the triangle inequality "
-                "(no rigid body has them)",
-            )
-            return None
-        return arr
+class SpacecraftFileError(InputFileError):
+    """A spacecraft description that cannot be used."""
 
 
 def _requirements(
-    chk: _Checker, data: dict[str, Any] | None, path: str, base: Requirements | None, override: bool
+    chk: Checker, data: dict[str, Any] | None, path: str, base: Requirements | None, override: bool
 ) -> Requirements | None:
     """The [requirements] table, or a phase's override of it (missing fields inherit from base)."""
     if data is None:
@@ -198,7 +82,7 @@ def _requirements(
     )
 
 
-def _loads(chk: _Checker, data: dict[str, Any] | None, path: str) -> Loads:
+def _loads(chk: Checker, data: dict[str, Any] | None, path: str) -> Loads:
     if data is None:
         return Loads()
     chk.unknown(data, {"transverse_torque", "axial_acceleration"}, path)
@@ -210,7 +94,7 @@ def _loads(chk: _Checker, data: dict[str, Any] | None, path: str) -> Loads:
 
 
 def _rigid_body(
-    chk: _Checker, doc: dict[str, Any], name: str, position_key: str
+    chk: Checker, doc: dict[str, Any], name: str, position_key: str
 ) -> tuple[float | None, np.ndarray | None, np.ndarray | None]:
     """A [body1] or [body2] table: mass (kg), inertia (kg m^2, 3x3), position vector (m)."""
     table = chk.table(doc.get(name), name)
@@ -230,7 +114,7 @@ def _as_matrix(arr: np.ndarray) -> tuple[tuple[float, float, float], ...]:
 
 def spacecraft_from_dict(doc: dict[str, Any], source: str = "spacecraft description") -> Spacecraft:
     """Validate a parsed spacecraft document and build the `Spacecraft`; raises `SpacecraftFileError`."""
-    chk = _Checker()
+    chk = Checker(_TOP_KEYS)
     if not isinstance(doc, dict):
         raise SpacecraftFileError(["(document): must be a TOML table"], source)
     chk.unknown(doc, _TOP_KEYS, "")
@@ -441,3 +325,50 @@ def load_spacecraft(spec: str | Path) -> Spacecraft:
     except (OSError, UnicodeDecodeError) as exc:
         raise SpacecraftFileError([f"(file): cannot read {path}: {exc}"], str(path)) from None
     return parse_spacecraft_toml(text, str(path))
+
+
+def spacecraft_to_dict(craft: Spacecraft) -> dict[str, Any]:
+    """The spacecraft as a document of the TOML format (round-trips through `spacecraft_from_dict`)."""
+
+    def req(r: Requirements) -> dict[str, float]:
+        return {
+            "max_wobble_amplification": r.max_wobble_amplification,
+            "max_time_constant": r.max_time_constant,
+            "max_residual_nutation_deg": math.degrees(r.max_residual_nutation),
+        }
+
+    phases = []
+    for p in craft.phases:
+        entry: dict[str, Any] = {"name": p.name, "spin_rate_rpm": p.spin_rate_rpm, "spring": p.spring}
+        if p.optimize_damping:
+            entry["optimize_damping"] = True
+        if p.requirements != craft.requirements:
+            entry["requirements"] = req(p.requirements)
+        if p.loads != Loads():
+            entry["loads"] = {
+                "transverse_torque": list(p.loads.transverse_torque),
+                "axial_acceleration": p.loads.axial_acceleration,
+            }
+        phases.append(entry)
+    return {
+        "j0": craft.j0,
+        "spacecraft": {"id": craft.id, "name": craft.name, "description": craft.description},
+        "body1": {
+            "mass": craft.body1.mass,
+            "inertia": [list(row) for row in craft.body1.inertia],
+            "hinge_position": list(craft.body1.hinge_position),
+        },
+        "body2": {
+            "mass": craft.body2.mass,
+            "inertia": [list(row) for row in craft.body2.inertia],
+            "cm_from_hinge": list(craft.body2.cm_from_hinge),
+        },
+        "hinge": {
+            "k_low": craft.hinge.k_low,
+            "k_high": craft.hinge.k_high,
+            "damping": craft.hinge.damping,
+            "stiction_torque": craft.hinge.stiction_torque,
+        },
+        "requirements": req(craft.requirements),
+        "phases": phases,
+    }

@@ -40,3 +40,28 @@ def boom_spacecraft(
         Body1(2000.0, diag(body1_inertia), (0.0, hinge_y, 0.0)),
         Body2(m2, diag((rod, m2 * 1e-4, rod)), (0.0, length / 2.0, 0.0)),
     )
+
+
+def fit_damped_sinusoid(
+    t: np.ndarray, y: np.ndarray, tau_guess: float, lam_guess: float
+) -> tuple[float, float]:
+    """Least-squares fit of y = a exp(-t/tau) cos(lam t + phi) + c; returns (tau s, lam rad/s).
+
+    Independent of nutmon's estimators: scipy's curve_fit with a few starting phases."""
+    from scipy.optimize import curve_fit
+
+    def model(t, a, tau, lam, phi, c):
+        return a * np.exp(-(t - t[0]) / tau) * np.cos(lam * (t - t[0]) + phi) + c
+
+    amp = float(np.max(np.abs(y - np.mean(y))))
+    best = None
+    for phi in np.linspace(0.0, 2 * np.pi, 8, endpoint=False):
+        try:
+            popt, _ = curve_fit(model, t, y, p0=[amp, tau_guess, lam_guess, phi, 0.0], maxfev=20000)
+        except RuntimeError:
+            continue
+        residual = float(np.sum((model(t, *popt) - y) ** 2))
+        if best is None or residual < best[0]:
+            best = (residual, popt)
+    assert best is not None, "no fit converged"
+    return float(best[1][1]), float(abs(best[1][2]))

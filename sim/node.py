@@ -1,0 +1,185 @@
+"""The simulator node: runs a scenario and publishes it on Zenoh like a flight computer's sensor bus.
+
+Keys (craft = the spacecraft id):
+  nutmon/<craft>/telemetry          per sample: measured rates, hinge angle, spring and lockout state
+  nutmon/<craft>/truth              at the truth rate: attitude, H, energy, true nutation angle
+  nutmon/<craft>/config             on start and every change; also a queryable for late joiners
+  nutmon/<craft>/cmd/spring         {"id", "setting": "low" | "high"}  -> .../cmd/spring/ack
+  nutmon/<craft>/cmd/lockout        {"id", "locked": true | false}     -> .../cmd/lockout/ack
+  nutmon/<craft>/alive/sim          liveliness token; a second node with the same craft id is refused
+
+Time is message time: the scenario clock; --speed only paces publication against the wall clock.
+All zenoh calls happen in the main loop (handlers are FIFO channels), never in callbacks.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from nutmon.schemas import codec
+from nutmon.sim.messages import ack_message, config_message, telemetry_messages, truth_messages
+from nutmon.sim.runner import Simulation
+from nutmon.sim.scenario import Scenario
+
+COMMANDS = ("spring", "lockout")
+_MAX_BLOCK_SAMPLES = 2000  # samples computed and published per loop turn when running flat out
+_POLL_S = 0.02  # longest sleep between looks at commands and queries, wall seconds
+
+
+class NodeError(RuntimeError):
+    """The node cannot run (e.g. another simulator already serves this spacecraft id)."""
+
+
+@dataclass
+class NodeStats:
+    telemetry: int = 0
+    truth: int = 0
+    configs: int = 0
+    acks: int = 0
+    commands_rejected: int = 0
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+    log: list[str] = field(default_factory=list)
+
+
+def _put(publisher: zenoh.Publisher, doc: dict[str, Any]) -> None:
+    publisher.put(codec.encode(doc))
+
+
+class SimNode:
+    """One simulator on one session. `run()` blocks until the scenario ends or `stop()` is called."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        scenario: Scenario,
+        speed: float | None = 1.0,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self.session = session
+        self.sim = Simulation(scenario)
+        self.craft = scenario.craft_id
+        self.speed = speed  # None: as fast as possible
+        self.stats = NodeStats()
+        self._stop = threading.Event()
+        self._log = log or (lambda msg: None)
+        self._truth_seq = 0
+        self._config_seq = 0
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _refuse_duplicate(self) -> None:
+        alive = codec.alive_key(self.craft, "sim")
+        for reply in self.session.liveliness().get(alive, timeout=1.0):
+            if reply.ok is not None:
+                raise NodeError(f"a simulator for spacecraft {self.craft!r} is already on the bus ({alive})")
+
+    def run(self) -> NodeStats:
+        self._refuse_duplicate()
+        s = self.session
+        block_pub = zenoh.CongestionControl.BLOCK  # never drop a sample: wait for slow subscribers
+        telemetry = s.declare_publisher(codec.telemetry_key(self.craft), congestion_control=block_pub)
+        truth = s.declare_publisher(codec.truth_key(self.craft), congestion_control=block_pub)
+        config = s.declare_publisher(codec.config_key(self.craft), congestion_control=block_pub)
+        acks = {
+            name: s.declare_publisher(codec.ack_key(self.craft, name), congestion_control=block_pub)
+            for name in COMMANDS
+        }
+        queries = s.declare_queryable(codec.config_key(self.craft), zenoh.handlers.FifoChannel(64))
+        commands = s.declare_subscriber(codec.key(self.craft, "cmd", "*"), zenoh.handlers.FifoChannel(1024))
+        token = s.liveliness().declare_token(codec.alive_key(self.craft, "sim"))
+        try:
+            self._publish_config(config, "start")
+            wall0 = time.monotonic()
+            while not self.sim.done and not self._stop.is_set():
+                self._serve_queries(queries)
+                self._handle_commands(commands, acks, config)
+                if self.speed is None:
+                    block = self.sim.advance(_MAX_BLOCK_SAMPLES)
+                else:
+                    due = (time.monotonic() - wall0) * self.speed
+                    block = self.sim.advance_to(min(due, self.sim.scenario.duration))
+                    if len(block) == 0:
+                        next_t = self.sim.time + self.sim.sample_period
+                        wait = wall0 + next_t / self.speed - time.monotonic()
+                        self._stop.wait(min(max(wait, 0.0), _POLL_S))
+                        continue
+                for msg in telemetry_messages(self.craft, block):
+                    _put(telemetry, msg)
+                    self.stats.telemetry += 1
+                for msg in truth_messages(self.craft, block, self.sim.scenario.model, self._truth_seq):
+                    _put(truth, msg)
+                    self._truth_seq += 1
+                    self.stats.truth += 1
+            self.stats.sim_time = self.sim.time
+            self.stats.wall_time = time.monotonic() - wall0
+            self._serve_queries(queries)
+        finally:
+            token.undeclare()
+            commands.undeclare()
+            queries.undeclare()
+        return self.stats
+
+    def _publish_config(self, publisher: zenoh.Publisher, reason: str) -> None:
+        _put(publisher, config_message(self.sim, self._config_seq, reason))
+        self._config_seq += 1
+        self.stats.configs += 1
+
+    def _serve_queries(self, queries: zenoh.Queryable) -> None:
+        while (query := queries.try_recv()) is not None:
+            doc = config_message(self.sim, max(self._config_seq - 1, 0), "query")
+            query.reply(codec.config_key(self.craft), codec.encode(doc))
+
+    def _handle_commands(self, commands: zenoh.Subscriber, acks: dict, config: zenoh.Publisher) -> None:
+        while (sample := commands.try_recv()) is not None:
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            if name not in COMMANDS:
+                continue  # acks and other traffic under cmd/ are not commands
+            command_id, accepted, reason = None, False, ""
+            try:
+                doc = codec.decode(sample.payload.to_bytes())
+                command_id = doc.get("id") if isinstance(doc.get("id"), str) else None
+                if command_id is None:
+                    reason = 'a command needs a string "id"'
+                elif name == "spring":
+                    accepted, reason = self.sim.command_spring(doc.get("setting"))
+                else:
+                    accepted, reason = self.sim.command_lockout(doc.get("locked"))
+            except codec.MessageError as exc:
+                reason = f"unreadable command: {exc}"
+            if not accepted:
+                self.stats.commands_rejected += 1
+            _put(
+                acks[name],
+                ack_message(self.craft, self.sim.time, self.stats.acks, name, command_id, accepted, reason),
+            )
+            self.stats.acks += 1
+            verdict = "accepted" if accepted else "rejected"
+            self._log(f"t={self.sim.time:.2f} s cmd/{name} {command_id}: {verdict}: {reason}")
+            if accepted and "already" not in reason:
+                self._publish_config(config, name)
+
+
+def run_node(
+    session_config: zenoh.Config, scenario: Scenario, speed: float | None, log: Callable[[str], None] = print
+) -> NodeStats:
+    """Open a session, run the node until the end or SIGINT/SIGTERM, close everything."""
+    with zenoh.open(session_config) as session:
+        node = SimNode(session, scenario, speed, log)
+        previous = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, lambda *_: node.stop())
+        try:
+            return node.run()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)

@@ -1,0 +1,1 @@
+"""Shipped scenarios (TOML) and the spacecraft files they use."""
