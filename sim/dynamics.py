@@ -49,7 +49,13 @@ _BISECT_STEPS = 24  # 2^-24 of a step: ~3 ns at dt = 0.05 s
 
 
 def body_parameters(body1: Body1, body2: Body2) -> np.ndarray:
-    """Pack the two bodies into the kernel's parameter vector."""
+    """Pack the two bodies into the kernel's parameter vector.
+
+    The kernel relies on the paper's restrictions: body 2's inertia diagonal (D1, R1, R4) and
+    R2 = [0, R2y, 0] (R2, R3); a validated `Spacecraft` always has them."""
+    I2 = np.asarray(body2.inertia, dtype=float)
+    if np.any(np.diag(np.diag(I2)) != I2) or body2.cm_from_hinge[0] != 0 or body2.cm_from_hinge[2] != 0:
+        raise ValueError("body 2 must have a diagonal inertia and R2 = [0, R2y, 0] (paper R1-R4)")
     p = np.zeros(N_PARAMS)
     p[_M1] = body1.mass
     p[_M2] = body2.mass
@@ -88,124 +94,215 @@ def system_cm_point(body1: Body1, body2: Body2) -> np.ndarray:
     return mu2 * (np.asarray(body1.hinge_position, dtype=float) + body2.R2)
 
 
-@njit(cache=True)
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _geometry(p: np.ndarray, beta: float):
-    """M_ww, m_wb, J*, their beta-derivatives, d and d_beta at hinge angle beta."""
+    """The mass-matrix blocks and their beta-derivatives, as scalars (no allocation).
+
+    Body 2's inertia is diagonal and R2 = [0, R2y, 0] (R1-R4, enforced by `body_parameters`), so
+    C I2 C^T has the closed form below. Returns (M_ww 6 entries xx yy zz xy xz yz, m_wb 3, J*,
+    dM_ww 6, dm_wb 3, d 3, d_beta 3, mu2)."""
     m1, m2 = p[_M1], p[_M2]
     m = m1 * m2 / (m1 + m2)
     c, s = np.cos(beta), np.sin(beta)
-    C = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-    I1 = p[_I1 : _I1 + 9].reshape(3, 3)
-    I2 = p[_I2 : _I2 + 9].reshape(3, 3)
-    I2B = C @ I2 @ C.T
-    X = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # skew(e_x)
-    dI2B = X @ I2B - I2B @ X
-    CR2 = C @ p[_R2 : _R2 + 3]
-    d = p[_HP : _HP + 3] + CR2
-    d_b = np.array([0.0, -CR2[2], CR2[1]])  # e_x x C R2
-    d_bb = np.array([0.0, -CR2[1], -CR2[2]])  # e_x x (e_x x C R2)
-    E = np.eye(3)
-    Mww = I1 + I2B + m * (np.dot(d, d) * E - np.outer(d, d))
-    dMww = dI2B + m * (2.0 * np.dot(d, d_b) * E - np.outer(d_b, d) - np.outer(d, d_b))
-    mwb = I2B[:, 0] + m * _cross(d, d_b)
-    dmwb = dI2B[:, 0] + m * _cross(d, d_bb)
-    Js = I2B[0, 0] + m * np.dot(d_b, d_b)
-    dJs = dI2B[0, 0] + 2.0 * m * np.dot(d_b, d_bb)
-    return Mww, mwb, Js, dMww, dmwb, dJs, d, d_b
-
-
-@njit(cache=True)
-def _solve3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """3x3 linear solve by Cramer's rule (A symmetric positive definite here)."""
-    det = (
-        A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
-        - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
-        + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0])
+    a, bb, cc = p[_I2], p[_I2 + 4], p[_I2 + 8]
+    R = p[_R2 + 1]
+    dx = p[_HP]
+    dy = p[_HP + 1] + c * R
+    dz = p[_HP + 2] + s * R
+    dd = dx * dx + dy * dy + dz * dz
+    # d_beta = (0, -s R, c R), d_beta_beta = (0, -c R, -s R)
+    dby, dbz = -s * R, c * R
+    ddb = dy * dby + dz * dbz
+    i2yy = bb * c * c + cc * s * s
+    i2zz = bb * s * s + cc * c * c
+    i2yz = (bb - cc) * c * s
+    Mxx = p[_I1] + a + m * (dd - dx * dx)
+    Myy = p[_I1 + 4] + i2yy + m * (dd - dy * dy)
+    Mzz = p[_I1 + 8] + i2zz + m * (dd - dz * dz)
+    Mxy = p[_I1 + 1] - m * dx * dy
+    Mxz = p[_I1 + 2] - m * dx * dz
+    Myz = p[_I1 + 5] + i2yz - m * dy * dz
+    mbx = a + m * (dy * dbz - dz * dby)
+    mby = -m * dx * dbz
+    mbz = m * dx * dby
+    Js = a + m * R * R
+    dMxx = m * 2.0 * ddb
+    dMyy = 2.0 * (cc - bb) * c * s + m * (2.0 * ddb - 2.0 * dy * dby)
+    dMzz = 2.0 * (bb - cc) * c * s + m * (2.0 * ddb - 2.0 * dz * dbz)
+    dMxy = -m * dx * dby
+    dMxz = -m * dx * dbz
+    dMyz = (bb - cc) * (c * c - s * s) - m * (dby * dz + dy * dbz)
+    # d x d_beta_beta, d_beta_beta = (0, -c R, -s R)
+    dmbx = m * (dy * (-s * R) - dz * (-c * R))
+    dmby = m * dx * s * R
+    dmbz = -m * dx * c * R
+    return (
+        Mxx,
+        Myy,
+        Mzz,
+        Mxy,
+        Mxz,
+        Myz,
+        mbx,
+        mby,
+        mbz,
+        Js,
+        dMxx,
+        dMyy,
+        dMzz,
+        dMxy,
+        dMxz,
+        dMyz,
+        dmbx,
+        dmby,
+        dmbz,
+        dx,
+        dy,
+        dz,
+        dby,
+        dbz,
+        m2 / (m1 + m2),
     )
-    x = np.empty(3)
-    for k in range(3):
-        Ak = A.copy()
-        Ak[:, k] = b
-        x[k] = (
-            Ak[0, 0] * (Ak[1, 1] * Ak[2, 2] - Ak[1, 2] * Ak[2, 1])
-            - Ak[0, 1] * (Ak[1, 0] * Ak[2, 2] - Ak[1, 2] * Ak[2, 0])
-            + Ak[0, 2] * (Ak[1, 0] * Ak[2, 1] - Ak[1, 1] * Ak[2, 0])
-        ) / det
-    return x
 
 
-@njit(cache=True)
-def _forces(p: np.ndarray, x: np.ndarray, inp: np.ndarray):
-    """Right-hand sides f_w (3) and f_b (without friction), and the mass-matrix blocks."""
-    w = x[4:7]
-    beta, bdot = x[7], x[8]
-    Mww, mwb, Js, dMww, dmwb, dJs, d, d_b = _geometry(p, beta)
-    mu2 = p[_M2] / (p[_M1] + p[_M2])
-    F = inp[IN_F : IN_F + 3]
-    H = Mww @ w + mwb * bdot
-    # the force acts at force_point on body 1, which sits at force_point - mu2 d from the system c.m.
-    tau = inp[IN_TAU : IN_TAU + 3] + _cross(inp[IN_FP : IN_FP + 3] - mu2 * d, F)
-    f_w = tau - _cross(w, H) - (dMww @ w + dmwb * bdot) * bdot
-    dT_dbeta = 0.5 * np.dot(w, dMww @ w) + bdot * np.dot(dmwb, w) + 0.5 * dJs * bdot * bdot
-    q_beta = -inp[IN_K] * beta - inp[IN_B] * bdot + inp[IN_TH] - mu2 * np.dot(F, d_b)
-    f_b = q_beta - (np.dot(dmwb, w) + dJs * bdot) * bdot + dT_dbeta
-    return f_w, f_b, Mww, mwb, Js
+@njit(cache=True, inline="always")
+def _sym_apply(xx, yy, zz, xy, xz, yz, v0, v1, v2):
+    return (xx * v0 + xy * v1 + xz * v2, xy * v0 + yy * v1 + yz * v2, xz * v0 + yz * v1 + zz * v2)
+
+
+@njit(cache=True, inline="always")
+def _sym_solve(xx, yy, zz, xy, xz, yz, b0, b1, b2):
+    """Solve a symmetric 3x3 system by its adjugate."""
+    c00 = yy * zz - yz * yz
+    c01 = xz * yz - xy * zz
+    c02 = xy * yz - xz * yy
+    c11 = xx * zz - xz * xz
+    c12 = xy * xz - xx * yz
+    c22 = xx * yy - xy * xy
+    det = xx * c00 + xy * c01 + xz * c02
+    return (
+        (c00 * b0 + c01 * b1 + c02 * b2) / det,
+        (c01 * b0 + c11 * b1 + c12 * b2) / det,
+        (c02 * b0 + c12 * b1 + c22 * b2) / det,
+    )
 
 
 @njit(cache=True)
 def _accelerations(p: np.ndarray, x: np.ndarray, inp: np.ndarray, friction: float, held: bool):
-    """(w_dot, beta_ddot, hinge torque needed to hold beta_ddot = 0). held: beta_dot = beta_ddot = 0."""
-    f_w, f_b, Mww, mwb, Js = _forces(p, x, inp)
+    """(w_dot x, y, z, beta_ddot, hinge torque needed to hold beta_ddot = 0).
+
+    held: beta_dot = beta_ddot = 0 (stuck or locked hinge)."""
+    (
+        Mxx,
+        Myy,
+        Mzz,
+        Mxy,
+        Mxz,
+        Myz,
+        mbx,
+        mby,
+        mbz,
+        Js,
+        dMxx,
+        dMyy,
+        dMzz,
+        dMxy,
+        dMxz,
+        dMyz,
+        dmbx,
+        dmby,
+        dmbz,
+        dx,
+        dy,
+        dz,
+        dby,
+        dbz,
+        mu2,
+    ) = _geometry(p, x[7])
+    w0, w1, w2 = x[4], x[5], x[6]
+    bdot = x[8]
+    Hx, Hy, Hz = _sym_apply(Mxx, Myy, Mzz, Mxy, Mxz, Myz, w0, w1, w2)
+    Hx += mbx * bdot
+    Hy += mby * bdot
+    Hz += mbz * bdot
+    Fx, Fy, Fz = inp[IN_F], inp[IN_F + 1], inp[IN_F + 2]
+    # the force acts at force_point on body 1, which sits at force_point - mu2 d from the system c.m.
+    rx = inp[IN_FP] - mu2 * dx
+    ry = inp[IN_FP + 1] - mu2 * dy
+    rz = inp[IN_FP + 2] - mu2 * dz
+    tx = inp[IN_TAU] + ry * Fz - rz * Fy
+    ty = inp[IN_TAU + 1] + rz * Fx - rx * Fz
+    tz = inp[IN_TAU + 2] + rx * Fy - ry * Fx
+    gx, gy, gz = _sym_apply(dMxx, dMyy, dMzz, dMxy, dMxz, dMyz, w0, w1, w2)  # dM_ww w
+    dmw = dmbx * w0 + dmby * w1 + dmbz * w2
+    fwx = tx - (w1 * Hz - w2 * Hy) - (gx + dmbx * bdot) * bdot
+    fwy = ty - (w2 * Hx - w0 * Hz) - (gy + dmby * bdot) * bdot
+    fwz = tz - (w0 * Hy - w1 * Hx) - (gz + dmbz * bdot) * bdot
+    dT_dbeta = 0.5 * (w0 * gx + w1 * gy + w2 * gz) + bdot * dmw
+    q_beta = -inp[IN_K] * x[7] - inp[IN_B] * bdot + inp[IN_TH] - mu2 * (Fy * dby + Fz * dbz)
+    f_b = q_beta - dmw * bdot + dT_dbeta
+    ax, ay, az = _sym_solve(Mxx, Myy, Mzz, Mxy, Mxz, Myz, fwx, fwy, fwz)
+    hold = mbx * ax + mby * ay + mbz * az - f_b
     if held:
-        w_dot = _solve3(Mww, f_w)
-        return w_dot, 0.0, np.dot(mwb, w_dot) - f_b
-    # Schur complement on beta: (J* - m^T Mww^-1 m) beta_ddot = f_b + friction - m^T Mww^-1 f_w
-    a = _solve3(Mww, f_w)
-    c = _solve3(Mww, mwb)
-    beta_dd = (f_b + friction - np.dot(mwb, a)) / (Js - np.dot(mwb, c))
-    w_dot = a - c * beta_dd
-    return w_dot, beta_dd, np.dot(mwb, a) - f_b
+        return ax, ay, az, 0.0, hold
+    # Schur complement on beta: (J* - m^T M^-1 m) beta_ddot = f_b + friction - m^T M^-1 f_w
+    cx, cy, cz = _sym_solve(Mxx, Myy, Mzz, Mxy, Mxz, Myz, mbx, mby, mbz)
+    beta_dd = (f_b + friction - (mbx * ax + mby * ay + mbz * az)) / (Js - (mbx * cx + mby * cy + mbz * cz))
+    return ax - cx * beta_dd, ay - cy * beta_dd, az - cz * beta_dd, beta_dd, hold
 
 
 @njit(cache=True)
-def _deriv(p: np.ndarray, x: np.ndarray, inp: np.ndarray, friction: float, held: bool) -> np.ndarray:
-    w = x[4:7]
-    w_dot, beta_dd, _ = _accelerations(p, x, inp, friction, held)
+def _deriv(
+    p: np.ndarray, x: np.ndarray, inp: np.ndarray, friction: float, held: bool, out: np.ndarray
+) -> None:
+    """x' into out (no allocation)."""
+    wdx, wdy, wdz, beta_dd, _ = _accelerations(p, x, inp, friction, held)
     q0, q1, q2, q3 = x[0], x[1], x[2], x[3]
-    dx = np.empty(N_STATE)
+    w0, w1, w2 = x[4], x[5], x[6]
     # q_dot = 1/2 q (x) [0, w]
-    dx[0] = 0.5 * (-q1 * w[0] - q2 * w[1] - q3 * w[2])
-    dx[1] = 0.5 * (q0 * w[0] + q2 * w[2] - q3 * w[1])
-    dx[2] = 0.5 * (q0 * w[1] + q3 * w[0] - q1 * w[2])
-    dx[3] = 0.5 * (q0 * w[2] + q1 * w[1] - q2 * w[0])
-    dx[4:7] = w_dot
+    out[0] = 0.5 * (-q1 * w0 - q2 * w1 - q3 * w2)
+    out[1] = 0.5 * (q0 * w0 + q2 * w2 - q3 * w1)
+    out[2] = 0.5 * (q0 * w1 + q3 * w0 - q1 * w2)
+    out[3] = 0.5 * (q0 * w2 + q1 * w1 - q2 * w0)
+    out[4] = wdx
+    out[5] = wdy
+    out[6] = wdz
     if held:
-        dx[7] = 0.0
-        dx[8] = 0.0
-        dx[9] = 0.0
-        dx[10] = 0.0
+        out[7] = 0.0
+        out[8] = 0.0
+        out[9] = 0.0
+        out[10] = 0.0
     else:
         bdot = x[8]
-        dx[7] = bdot
-        dx[8] = beta_dd
-        dx[9] = inp[IN_B] * bdot * bdot
-        dx[10] = -friction * bdot
-    return dx
+        out[7] = bdot
+        out[8] = beta_dd
+        out[9] = inp[IN_B] * bdot * bdot
+        out[10] = -friction * bdot
 
 
 @njit(cache=True)
 def _rk4(p: np.ndarray, x: np.ndarray, inp: np.ndarray, friction: float, held: bool, h: float) -> np.ndarray:
-    k1 = _deriv(p, x, inp, friction, held)
-    k2 = _deriv(p, x + 0.5 * h * k1, inp, friction, held)
-    k3 = _deriv(p, x + 0.5 * h * k2, inp, friction, held)
-    k4 = _deriv(p, x + h * k3, inp, friction, held)
-    y = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    y[0:4] = y[0:4] / np.sqrt(np.dot(y[0:4], y[0:4]))
+    k1 = np.empty(N_STATE)
+    k2 = np.empty(N_STATE)
+    k3 = np.empty(N_STATE)
+    k4 = np.empty(N_STATE)
+    tmp = np.empty(N_STATE)
+    _deriv(p, x, inp, friction, held, k1)
+    for i in range(N_STATE):
+        tmp[i] = x[i] + 0.5 * h * k1[i]
+    _deriv(p, tmp, inp, friction, held, k2)
+    for i in range(N_STATE):
+        tmp[i] = x[i] + 0.5 * h * k2[i]
+    _deriv(p, tmp, inp, friction, held, k3)
+    for i in range(N_STATE):
+        tmp[i] = x[i] + h * k3[i]
+    _deriv(p, tmp, inp, friction, held, k4)
+    y = np.empty(N_STATE)
+    for i in range(N_STATE):
+        y[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    norm = np.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3])
+    for i in range(4):
+        y[i] /= norm
     return y
 
 
@@ -221,7 +318,7 @@ def _step(p: np.ndarray, x: np.ndarray, mode: int, inp: np.ndarray, h: float):
     direction = _sign(x[8])
     if mode == SLIP and direction == 0.0:
         # at rest while slipping: stick if stiction can hold, else move the way the torque pushes
-        _, _, hold = _accelerations(p, x, inp, 0.0, True)
+        hold = _accelerations(p, x, inp, 0.0, True)[4]
         if abs(hold) <= t_st:
             mode = STUCK
         else:
@@ -230,7 +327,7 @@ def _step(p: np.ndarray, x: np.ndarray, mode: int, inp: np.ndarray, h: float):
         y = _rk4(p, x, inp, 0.0, True, h)
         y[8] = 0.0
         if mode == STUCK:
-            _, _, hold = _accelerations(p, y, inp, 0.0, True)
+            hold = _accelerations(p, y, inp, 0.0, True)[4]
             if abs(hold) > t_st:
                 return y, SLIP  # breaks free; the next step starts the motion
         return y, mode
@@ -248,7 +345,7 @@ def _step(p: np.ndarray, x: np.ndarray, mode: int, inp: np.ndarray, h: float):
         z = _rk4(p, x, inp, friction, False, hi)
         z[8] = 0.0
         rest = h - hi
-        _, _, hold = _accelerations(p, z, inp, 0.0, True)
+        hold = _accelerations(p, z, inp, 0.0, True)[4]
         if abs(hold) <= t_st:
             if rest > 0.0:
                 z = _rk4(p, z, inp, 0.0, True, rest)
@@ -285,17 +382,29 @@ def propagate(
 @njit(cache=True)
 def angular_momentum_body(p: np.ndarray, x: np.ndarray) -> np.ndarray:
     """H about the system c.m., body 1 axes, kg m^2/s."""
-    Mww, mwb, _, _, _, _, _, _ = _geometry(p, x[7])
-    return Mww @ x[4:7] + mwb * x[8]
+    g = _geometry(p, x[7])
+    h = _sym_apply(g[0], g[1], g[2], g[3], g[4], g[5], x[4], x[5], x[6])
+    return np.array([h[0] + g[6] * x[8], h[1] + g[7] * x[8], h[2] + g[8] * x[8]])
 
 
 @njit(cache=True)
 def mechanical_energy(p: np.ndarray, x: np.ndarray, K: float) -> float:
     """T + U about the system c.m. (rotation + relative translation + spring), J."""
-    Mww, mwb, Js, _, _, _, _, _ = _geometry(p, x[7])
-    w = x[4:7]
-    bdot = x[8]
-    return 0.5 * np.dot(w, Mww @ w) + bdot * np.dot(mwb, w) + 0.5 * Js * bdot * bdot + 0.5 * K * x[7] ** 2
+    g = _geometry(p, x[7])
+    w0, w1, w2, bdot = x[4], x[5], x[6], x[8]
+    mw = _sym_apply(g[0], g[1], g[2], g[3], g[4], g[5], w0, w1, w2)
+    return (
+        0.5 * (w0 * mw[0] + w1 * mw[1] + w2 * mw[2])
+        + bdot * (g[6] * w0 + g[7] * w1 + g[8] * w2)
+        + 0.5 * g[9] * bdot * bdot
+        + 0.5 * K * x[7] ** 2
+    )
+
+
+def mass_matrix_ww(p: np.ndarray, beta: float) -> np.ndarray:
+    """M_ww(beta), the 3x3 inertia of the whole craft about the system c.m. with the hinge held, kg m^2."""
+    g = _geometry(p, beta)
+    return np.array([[g[0], g[3], g[4]], [g[3], g[1], g[5]], [g[4], g[5], g[2]]])
 
 
 @njit(cache=True)

@@ -137,7 +137,7 @@ class Simulation:
             # Locking a moving hinge is an impact: keep H, stop beta_dot (w+ = M_ww^-1 H).
             h = dyn.angular_momentum_body(self.params, self.x)
             self.x[8] = 0.0
-            mww = dyn._geometry(self.params, self.x[7])[0]
+            mww = dyn.mass_matrix_ww(self.params, self.x[7])
             self.x[4:7] = np.linalg.solve(mww, h)
             self.mode = dyn.LOCKED
             self.xl[0] += self.mp.Jp * self.xl[3] / self.mp.A  # Eq. 19: H_x = A w_x + J' beta_dot kept

@@ -65,3 +65,12 @@ def fit_damped_sinusoid(
             best = (residual, popt)
     assert best is not None, "no fit converged"
     return float(best[1][1]), float(abs(best[1][2]))
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])

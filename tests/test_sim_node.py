@@ -1,0 +1,182 @@
+"""The simulator node on a loopback Zenoh bus: messages valid against schemas/, late joiners, commands
+and acks, duplicate ids refused, clean shutdown on SIGTERM."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+
+import jsonschema
+import pytest
+import zenoh
+
+from nutmon.schemas import codec
+from nutmon.sim.bus import session_config
+from nutmon.sim.node import NodeError, SimNode
+from nutmon.sim.scenario import load_scenario
+from nutmon.sim.spacecraft_file import spacecraft_from_dict
+from support import free_port
+
+CRAFT = "galileo-like"
+
+
+@pytest.fixture
+def port() -> int:
+    return free_port()
+
+
+def _listen(port: int) -> zenoh.Config:
+    return session_config(listen=[f"tcp/127.0.0.1:{port}"])
+
+
+def _connect(port: int) -> zenoh.Config:
+    return session_config(connect=[f"tcp/127.0.0.1:{port}"])
+
+
+def _scenario(duration: float, name: str = "galileo_low_spin"):
+    return dataclasses.replace(load_scenario(name), duration=duration)
+
+
+def _drain(sub) -> list[tuple[str, dict]]:
+    """Everything received, decoded; the test's own commands (seen by its own subscriber) left out."""
+    out = []
+    while (s := sub.try_recv()) is not None:
+        key = str(s.key_expr)
+        if codec.schema_for_key(key) != "command":
+            out.append((key, codec.decode(s.payload.to_bytes())))
+    return out
+
+
+def _validate(key: str, doc: dict) -> None:
+    name = codec.schema_for_key(key)
+    assert name is not None, key
+    jsonschema.validate(doc, codec.schema(name))
+
+
+def _start(node: SimNode) -> threading.Thread:
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_node_publishes_schema_valid_messages(port: int) -> None:
+    with zenoh.open(_listen(port)) as a, zenoh.open(_connect(port)) as b:
+        sub = b.declare_subscriber(f"nutmon/{CRAFT}/**", zenoh.handlers.FifoChannel(100_000))
+        time.sleep(0.5)
+        node = SimNode(a, _scenario(20.0), speed=None)
+        _start(node).join(timeout=60)
+        time.sleep(0.5)
+        messages = _drain(sub)
+    by_key = defaultdict(list)
+    for key, doc in messages:
+        _validate(key, doc)
+        by_key[key].append(doc)
+    telemetry = by_key[codec.telemetry_key(CRAFT)]
+    assert [m["seq"] for m in telemetry] == list(range(1, 201))
+    assert telemetry[-1]["t"] == pytest.approx(20.0)
+    assert len(by_key[codec.truth_key(CRAFT)]) == 20
+    (config,) = by_key[codec.config_key(CRAFT)]
+    assert config["reason"] == "start" and config["spring"] == "low"
+    assert spacecraft_from_dict(config["spacecraft"]) == _scenario(20.0).spacecraft
+    assert node.stats.telemetry == 200
+
+
+def test_late_joiner_gets_the_configuration_from_the_queryable(port: int) -> None:
+    with zenoh.open(_listen(port)) as a:
+        node = SimNode(a, _scenario(60.0), speed=2.0)
+        thread = _start(node)
+        time.sleep(1.0)
+        with zenoh.open(_connect(port)) as late:
+            time.sleep(0.5)
+            replies = [r.ok for r in late.get(codec.config_key(CRAFT), timeout=3.0) if r.ok is not None]
+        node.stop()
+        thread.join(timeout=10)
+    assert len(replies) == 1
+    doc = codec.decode(replies[0].payload.to_bytes())
+    _validate(codec.config_key(CRAFT), doc)
+    assert doc["reason"] == "query" and doc["t"] > 0
+
+
+def test_commands_are_applied_and_acknowledged(port: int) -> None:
+    with zenoh.open(_listen(port)) as a, zenoh.open(_connect(port)) as b:
+        sub = b.declare_subscriber(f"nutmon/{CRAFT}/**", zenoh.handlers.FifoChannel(100_000))
+        time.sleep(0.5)
+        node = SimNode(a, _scenario(600.0), speed=20.0)
+        thread = _start(node)
+        time.sleep(0.5)
+        b.put(codec.command_key(CRAFT, "spring"), codec.encode({"id": "c1", "setting": "high"}))
+        b.put(codec.command_key(CRAFT, "spring"), codec.encode({"id": "c2", "setting": "medium"}))
+        b.put(codec.command_key(CRAFT, "lockout"), b"{not json")
+        b.put(codec.command_key(CRAFT, "lockout"), codec.encode({"id": "c3", "locked": True}))
+        time.sleep(1.5)
+        node.stop()
+        thread.join(timeout=10)
+        time.sleep(0.3)
+        messages = _drain(sub)
+    for key, doc in messages:
+        _validate(key, doc)
+    acks = [d for k, d in messages if k.endswith("/ack")]
+    assert [(a["id"], a["command"], a["accepted"]) for a in acks] == [
+        ("c1", "spring", True),
+        ("c2", "spring", False),
+        (None, "lockout", False),
+        ("c3", "lockout", True),
+    ]
+    assert "medium" in acks[1]["reason"] and "unreadable" in acks[2]["reason"]
+    configs = [d["reason"] for k, d in messages if k == codec.config_key(CRAFT)]
+    assert configs == ["start", "spring", "lockout"]
+    telemetry = [d for k, d in messages if k == codec.telemetry_key(CRAFT)]
+    assert telemetry[0]["spring"] == "low" and not telemetry[0]["locked"]
+    assert telemetry[-1]["spring"] == "high" and telemetry[-1]["locked"]
+    switch = next(d for d in telemetry if d["spring"] == "high")
+    assert switch["t"] > acks[0]["t"]  # applied from the next sample: message time, not wall time
+
+
+def test_a_second_simulator_for_the_same_craft_is_refused(port: int) -> None:
+    with zenoh.open(_listen(port)) as a, zenoh.open(_connect(port)) as b:
+        first = SimNode(a, _scenario(60.0), speed=1.0)
+        thread = _start(first)
+        time.sleep(1.0)
+        with pytest.raises(NodeError, match="already on the bus"):
+            SimNode(b, _scenario(60.0), speed=1.0).run()
+        first.stop()
+        thread.join(timeout=10)
+        assert not thread.is_alive()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_stops_the_node_cleanly(port: int, sig: signal.Signals) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "nutmon.service.cli",
+            "sim",
+            "galileo_low_spin",
+            "--speed",
+            "1",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline()
+        assert "nutmon sim: galileo-low-spin" in first
+        time.sleep(2.0)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "done at t = " in err and "Traceback" not in err
