@@ -67,20 +67,36 @@ class LinearStepper:
 
     def run(self, x0: np.ndarray, T: np.ndarray, n: int) -> np.ndarray:
         """States after 1..n steps with constant input T, shape (n, 4)."""
+        return self.run_strided(x0, T, 1, 1, n)
+
+    def run_strided(self, x0: np.ndarray, T: np.ndarray, first: int, stride: int, count: int) -> np.ndarray:
+        """States after first, first + stride, ... (count of them) steps with constant input T, (count, 4).
+
+        From the eigen-decomposition of Phi: x_k = V diag(w^k) V^-1 (x0 - x_ss) + x_ss, the powers
+        built by a running product (no Python loop); plain stepping where Phi is defective or has
+        an eigenvalue 1 (lockout, undamped hinge)."""
         x0 = np.asarray(x0, dtype=float)
         forced = self.Gamma @ np.asarray(T, dtype=float)
+        if count <= 0:
+            return np.empty((0, 4))
         w, V = np.linalg.eig(self.Phi)
         if np.linalg.cond(V) < _MAX_CONDITION and np.all(np.abs(w - 1.0) > 1e-12):
-            # x_k = Phi^k (x0 - x_ss) + x_ss with x_ss = (I - Phi)^-1 Gamma T
             x_ss = np.linalg.solve(np.eye(4) - self.Phi, forced)
             c = np.linalg.solve(V, (x0 - x_ss).astype(complex))
-            k = np.arange(1, n + 1)[:, None]
-            return (((w[None, :] ** k) * c[None, :]) @ V.T).real + x_ss
-        out = np.empty((n, 4))  # defective or with a zero mode (lockout, undamped): plain steps
+            factors = np.empty((count, 4), dtype=complex)
+            factors[0] = w**first
+            factors[1:] = w**stride
+            powers = np.cumprod(factors, axis=0)
+            return ((powers * c) @ V.T).real + x_ss
+        out = np.empty((count, 4))
         x = x0
-        for i in range(n):
+        steps = first + stride * (count - 1)
+        k = 0
+        for i in range(1, steps + 1):
             x = self.Phi @ x + forced
-            out[i] = x
+            if i >= first and (i - first) % stride == 0:
+                out[k] = x
+                k += 1
         return out
 
 

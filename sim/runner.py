@@ -253,25 +253,28 @@ class Simulation:
         t_beta = -self.mp.m2 * self.mp.R2y * accel  # Eq. 47 (the linear model needs it injected)
         T = np.array([torque[0], torque[1], t_beta])
         damping = self.scenario.spacecraft.hinge.damping
-        spins = np.empty(n)
+        offsets = (boundaries - step).astype(int)  # steps from the segment start to each sample
         if torque[2] == 0.0:
             stepper = LinearStepper.build(self.mp, self.K, damping, self.spin_rate, self.dt, self.locked)
-            xs = stepper.run(self.xl, T, n)
-            spins[:] = self.spin_rate
+            if len(offsets):
+                lin = stepper.run_strided(self.xl, T, int(offsets[0]), self.substeps, len(offsets))
+            else:
+                lin = np.empty((0, 4))
+            self.xl = stepper.run_strided(self.xl, T, n, 1, 1)[0]
+            spins = np.full(len(offsets), self.spin_rate)
         else:  # spin torque (R6 relaxed): Omega' = T_z/C; rebuild the propagator every step
-            xs = np.empty((n, 4))
-            x = self.xl
-            for i in range(n):
+            lin, spins = np.empty((len(offsets), 4)), np.empty(len(offsets))
+            x, k = self.xl, 0
+            for i in range(1, n + 1):
                 stepper = LinearStepper.build(self.mp, self.K, damping, self.spin_rate, self.dt, self.locked)
                 x = stepper.run(x, T, 1)[0]
                 self.spin_rate += torque[2] / self.mp.C * self.dt
-                xs[i], spins[i] = x, self.spin_rate
-        if n:
-            self.xl = xs[-1]
-        pick = (boundaries - step - 1).astype(int)
-        lin = xs[pick]
+                if k < len(offsets) and i == offsets[k]:
+                    lin[k], spins[k] = x, self.spin_rate
+                    k += 1
+            self.xl = x
         mode = dyn.LOCKED if self.locked else dyn.SLIP
-        return np.column_stack([lin, spins[pick]]), np.full(len(pick), mode, dtype=np.int64)
+        return np.column_stack([lin, spins]), np.full(len(offsets), mode, dtype=np.int64)
 
     def _block(self, pieces: list[dict], n: int) -> Block:
         def cat(key: str, width: int | None = None, dtype=float) -> np.ndarray:
