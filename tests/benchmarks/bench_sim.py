@@ -117,9 +117,8 @@ def main() -> None:
             f"{THREE_HOURS / wall:,.0f} simulated s per wall s"
         )
     print()
-    print(
-        f"{'case':22s} {'Basilisk ms/s':>13s} {'tau err':>8s} | {'nutmon dt':>9s} {'ms/s':>7s} {'tau err':>8s} {'speed-up':>8s}"
-    )
+    head = ("case", "Basilisk ms/s", "tau err", "| nutmon dt", "ms/s", "tau err", "speed-up")
+    print("{:22s} {:>13s} {:>8s} {:>11s} {:>7s} {:>8s} {:>8s}".format(*head))
     for case in REFERENCE_CASES:
         bsk = basilisk_case(case)
         rows = [(dt, *nutmon_case(case, dt)) for dt in (0.05, 0.1, 0.2, 0.4)]
