@@ -8,16 +8,30 @@ folder (`schema(name)`); the same schema is the MCAP channel schema. Keys are na
 from __future__ import annotations
 
 import json
+import math
 from functools import cache
 from importlib import resources
 from typing import Any
 
-SCHEMA_NAMES = ("telemetry", "truth", "config", "command", "ack")
+SCHEMA_NAMES = ("telemetry", "truth", "config", "command", "ack", "estimate", "event", "housekeeping")
 ROOT = "nutmon"
 
 
 class MessageError(ValueError):
     """A payload that is not a valid message (not UTF-8 JSON, not an object, NaN/Infinity)."""
+
+
+def json_safe(obj: Any) -> Any:
+    """Replace non-finite floats by None (JSON has no inf/nan) and tuples by lists, recursively."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, str):  # numpy scalars
+        return json_safe(obj.item())
+    return obj
 
 
 def _refuse_constant(name: str) -> None:
@@ -81,6 +95,11 @@ def ack_key(craft: str, name: str) -> str:
     return key(craft, "cmd", name, "ack")
 
 
+def monitor_key(craft: str, topic: str) -> str:
+    """nutmon/<craft>/monitor/<estimate|event|housekeeping>."""
+    return key(craft, "monitor", topic)
+
+
 def alive_key(craft: str, node: str) -> str:
     return key(craft, "alive", node)
 
@@ -95,6 +114,8 @@ def schema_for_key(key_expr: str) -> str | None:
         return topic[0]
     if len(topic) == 2 and topic[0] == "cmd":
         return "command"
+    if len(topic) == 2 and topic[0] == "monitor" and topic[1] in ("estimate", "event", "housekeeping"):
+        return topic[1]
     if len(topic) == 3 and topic[0] == "cmd" and topic[2] == "ack":
         return "ack"
     return None

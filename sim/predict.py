@@ -107,6 +107,11 @@ def _x(a: np.ndarray | float) -> float:
     return float(np.asarray(a))
 
 
+def _exact_tau_or_nan(mp: MassProperties, K: float, b: float, Omega: float) -> float:
+    """Exact nutation tau at a dashpot that may not exist (b0 needs u > 0): nan then."""
+    return _x(exact_modes(mp, K, b, Omega).tau) if math.isfinite(b) else math.nan
+
+
 def predict(
     mp: MassProperties,
     K: float,
@@ -158,8 +163,8 @@ def predict(
         lambda_exact=_x(modes.frequency),
         lambda_exact_undamped=_x(undamped.frequency),
         b_opt_exact=_x(b_opt_exact),
-        tau_exact_at_b_opt=_x(exact_modes(mp, K, b_opt_exact, Omega).tau),
-        tau_exact_at_b0=_x(exact_modes(mp, K, b0, Omega).tau),
+        tau_exact_at_b_opt=_exact_tau_or_nan(mp, K, _x(b_opt_exact), Omega),
+        tau_exact_at_b0=_exact_tau_or_nan(mp, K, _x(b0), Omega),
         slow_real_tau=_x(modes.slow_real_tau),
         divergence_time=_x(modes.divergence_time),
         regime=int(modes.regime),

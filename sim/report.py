@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from nutmon.schemas.codec import json_safe
 from nutmon.sim.design import DesignResult, KInterval
 from nutmon.sim.predict import Prediction, RequirementCheck
 from nutmon.sim.spacecraft import Phase, Spacecraft
@@ -25,17 +26,6 @@ def pct(value: float | None, truth: float | None) -> str:
     if value is None or truth is None or not (math.isfinite(value) and math.isfinite(truth)) or truth == 0:
         return ""
     return f"{100.0 * (value / truth - 1.0):+.2f} %"
-
-
-def json_safe(obj: Any) -> Any:
-    """Replace non-finite floats by None (JSON has no inf/nan) and tuples by lists, recursively."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    return obj
 
 
 def _table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> str:

@@ -131,15 +131,18 @@ def tau_closed_form(
     """Nutation decay time constant tau = (2 b Gamma/g^2) [(u/v)^2 + 1], s (Eq. 30).
 
     lam is the nutation frequency the terms are evaluated at (lambda0 or an improved lambda);
-    inf for b = 0 (no dissipation). eq26_as_printed: see `gamma`.
+    inf for b = 0 (no dissipation); nan where Gamma <= 0 (past the stability boundary, where the
+    energy-sink argument has no meaning). eq26_as_printed: see `gamma`.
     """
     b = _f(b)
     g = coupling_g(mp, Omega)
     u = stiffness_u(mp, K, Omega, lam)
     v = damping_v(b, lam)
     with np.errstate(divide="ignore", invalid="ignore"):
-        tau = 2.0 * b * gamma(mp, K, b, Omega, lam, eq26_as_printed) / g**2 * ((u / v) ** 2 + 1.0)
-    return np.where(b > 0, tau, np.inf)
+        gam = gamma(mp, K, b, Omega, lam, eq26_as_printed)
+        tau = 2.0 * b * gam / g**2 * ((u / v) ** 2 + 1.0)
+    # Gamma <= 0 (no energy available to dissipate: past the stability boundary) makes Eq. 30 meaningless
+    return np.where(b > 0, np.where(gam > 0, tau, np.nan), np.inf)
 
 
 def damping_b0(mp: MassProperties, K: ArrayLike, Omega: ArrayLike, lam: ArrayLike) -> Array:

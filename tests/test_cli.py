@@ -50,6 +50,17 @@ def test_predict_what_if_undamped_gives_null_not_nan(capsys: pytest.CaptureFixtu
     assert phase["requirements_met"] is False
 
 
+def test_predict_past_the_boundary_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib import resources
+
+    path = resources.files("nutmon.sim.scenarios").joinpath("big_boom.toml")
+    assert main(["predict", str(path), "--json"]) == 0
+    pred = strict_json(capsys.readouterr().out)["phases"][0]["prediction"]
+    assert pred["regime"] == "STATIC_DIVERGENCE" and pred["stable_eq39"] is False
+    assert pred["tau_eq30_lambda0"] is None and pred["b0"] is None  # meaningless there: null, not a number
+    assert pred["divergence_time"] > 0
+
+
 def test_predict_strict_fails_on_soft_spring(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["predict", "galileo-like", "--phase", "science", "-K", "10", "--strict"]) == 1
     assert "FAIL" in capsys.readouterr().out

@@ -1,0 +1,188 @@
+"""Nutation estimation from body rates and hinge angle: pure, incremental, causal, on message time.
+
+Model (the linear Eqs. 3-9 after the fast appendage mode has died out): every channel c of
+y = [w_x, w_y, beta] is a constant (the wobble of Eq. 6) plus the nutation mode,
+
+    y_c(t) = d_c + Re(a_c exp(s (t - t0))),   s = -alpha + i lambda,   alpha = 1/tau,
+
+with one s for all channels. The fit is the maximum-likelihood estimate for white Gaussian noise:
+weighted Gauss-Newton on (alpha, lambda, d_c, Re a_c, Im a_c) over the gyro axes (equal noise, equal
+weights); the hinge angle is used for the wobble and the stall check, not for tau.
+Samples are first averaged in blocks of at most 1/16 of a nutation period: a block average scales
+every sample of the mode by the same complex factor, so tau is unbiased and the information lost is
+about 1 % (sinc^2(pi/16)). The covariance is sigma^2 (J^T W J)^-1, i.e. the Cramer-Rao bound evaluated
+at the estimate, widened when the residuals are correlated (model error, not noise); tau's
+interval comes from alpha's (tau = 1/alpha), so a decay too slow to resolve
+reads as an interval open to infinity, and growth as alpha < 0, never as a negative tau.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+Z95 = 1.959963984540054
+BLOCKS_PER_PERIOD = 16
+MIN_CYCLES = 1.5  # data span, in nutation periods, before a fit is attempted
+CONVERGED_REL_SIGMA = 0.03  # tau's 1-sigma below this fraction: "converged"
+MAX_BLOCKS = 4096  # window cap; the oldest blocks drop out beyond it
+_GN_ITERATIONS = 30
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """One fit. alpha (1/s) = 1/tau; lam rad/s; dc (3,) the wobble means; amp (3,) complex amplitudes at
+    t_ref; cov (2, 2) covariance of (alpha, lam); sigma (3,) residual rms per channel; n blocks used."""
+
+    alpha: float
+    lam: float
+    dc: np.ndarray
+    amp: np.ndarray
+    cov: np.ndarray
+    cov_dc: np.ndarray
+    sigma: np.ndarray
+    t_ref: float
+    t_span: float
+    n: int
+    converged: bool
+
+
+def _correlation_inflation(R: np.ndarray) -> float:
+    """Variance factor (1 + rho)/(1 - rho) for residuals with lag-1 autocorrelation rho (AR(1)).
+
+    White noise gives ~1 (the covariance stays the Cramer-Rao bound); smooth residuals (model error
+    rather than noise, e.g. a noise-free simulation or stiction) widen the interval accordingly."""
+    num = float(np.sum(R[1:] * R[:-1]))
+    den = float(np.sum(R * R))
+    rho = min(max(num / den, 0.0), 0.999) if den > 0 else 0.0
+    return (1.0 + rho) / (1.0 - rho)
+
+
+def _basis(t: np.ndarray, alpha: float, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    env = np.exp(-alpha * t)
+    return env, env * np.cos(lam * t), env * np.sin(lam * t)
+
+
+def fit_damped_mode(
+    t: np.ndarray,
+    Y: np.ndarray,
+    weights: np.ndarray,
+    alpha0: float,
+    lam0: float,
+    t_ref: float | None = None,
+) -> FitResult | None:
+    """Weighted ML fit of y_c = d_c + Re(a_c e^{(-alpha + i lam)(t - t_ref)}) to Y (n, m).
+
+    weights (m,): 1/sigma_c^2 up to a common factor. Gauss-Newton from (alpha0, lam0) with the
+    linear parameters solved exactly at each step (so only the two nonlinear ones need a start).
+    Returns None if the data cannot support a fit."""
+    n, m = Y.shape
+    if n < 8:
+        return None
+    t_ref = float(t[-1]) if t_ref is None else t_ref
+    tt = t - t_ref  # reference at the newest sample: amplitudes are "now"
+    sw = np.sqrt(weights)
+    alpha, lam = float(alpha0), float(lam0)
+    converged = False
+    lin = None
+    for _ in range(_GN_ITERATIONS):
+        _, ec, es = _basis(tt, alpha, lam)
+        B = np.column_stack([np.ones(n), ec, -es])  # d + ar e cos - ai e sin
+        lin, *_ = np.linalg.lstsq(B, Y, rcond=None)  # (3, m): d, ar, ai per channel
+        d, ar, ai = lin
+        R = Y - B @ lin
+        # derivatives of the model with respect to alpha and lam, per channel (n, m)
+        dalpha = -tt[:, None] * (ec[:, None] * ar - es[:, None] * ai)
+        dlam = -tt[:, None] * (es[:, None] * ar + ec[:, None] * ai)
+        # full Jacobian over (alpha, lam, then 3 linear params per channel), weighted
+        J = np.zeros((n * m, 2 + 3 * m))
+        r = np.empty(n * m)
+        for c in range(m):
+            rows = slice(c * n, (c + 1) * n)
+            J[rows, 0] = dalpha[:, c] * sw[c]
+            J[rows, 1] = dlam[:, c] * sw[c]
+            J[rows, 2 + 3 * c : 5 + 3 * c] = B * sw[c]
+            r[rows] = R[:, c] * sw[c]
+        step, *_ = np.linalg.lstsq(J, r, rcond=None)
+        d_alpha, d_lam = step[0], step[1]
+        # keep the frequency step within a fraction of lam (no jumping to another mode)
+        limit = 0.2 * max(abs(lam), 1e-6)
+        if abs(d_lam) > limit:
+            scale = limit / abs(d_lam)
+            d_alpha, d_lam = d_alpha * scale, d_lam * scale
+        alpha += d_alpha
+        lam += d_lam
+        if abs(d_alpha) < 1e-10 * max(abs(alpha), 1e-9) + 1e-14 and abs(d_lam) < 1e-12 * abs(lam):
+            converged = True
+            break
+    if lin is None or not (math.isfinite(alpha) and math.isfinite(lam)):
+        return None
+    _, ec, es = _basis(tt, alpha, lam)
+    B = np.column_stack([np.ones(n), ec, -es])
+    lin, *_ = np.linalg.lstsq(B, Y, rcond=None)
+    d, ar, ai = lin
+    R = Y - B @ lin
+    dof = max(n * m - (2 + 3 * m), 1)
+    # common noise scale from the weighted residuals; per-channel rms for reporting
+    s2 = float(np.sum((R**2) * weights)) / dof
+    dalpha = -tt[:, None] * (ec[:, None] * ar - es[:, None] * ai)
+    dlam = -tt[:, None] * (es[:, None] * ar + ec[:, None] * ai)
+    J = np.zeros((n * m, 2 + 3 * m))
+    for c in range(m):
+        rows = slice(c * n, (c + 1) * n)
+        J[rows, 0] = dalpha[:, c] * sw[c]
+        J[rows, 1] = dlam[:, c] * sw[c]
+        J[rows, 2 + 3 * c : 5 + 3 * c] = B * sw[c]
+    try:
+        cov_all = s2 * np.linalg.inv(J.T @ J) * _correlation_inflation(R)
+    except np.linalg.LinAlgError:
+        return None
+    cov_dc = np.array([cov_all[2 + 3 * c, 2 + 3 * c] for c in range(m)])
+    return FitResult(
+        alpha=alpha,
+        lam=abs(lam),
+        dc=d.copy(),
+        amp=ar + 1j * ai,
+        cov=cov_all[:2, :2],
+        cov_dc=cov_dc,
+        sigma=np.sqrt(np.mean(R**2, axis=0)),
+        t_ref=t_ref,
+        t_span=float(t[-1] - t[0]),
+        n=n,
+        converged=converged,
+    )
+
+
+@dataclass
+class BlockAverager:
+    """Averages consecutive samples into blocks of `length` samples (the last partial block waits)."""
+
+    length: int
+    t: list[float] = field(default_factory=list)
+    y: list[np.ndarray] = field(default_factory=list)
+    _acc_t: float = 0.0
+    _acc_y: np.ndarray | None = None
+    _count: int = 0
+
+    def add(self, t: float, y: np.ndarray) -> None:
+        if self._acc_y is None:
+            self._acc_y = np.zeros_like(y, dtype=float)
+        self._acc_t += t
+        self._acc_y = self._acc_y + y
+        self._count += 1
+        if self._count >= self.length:
+            self.t.append(self._acc_t / self._count)
+            self.y.append(self._acc_y / self._count)
+            self._acc_t, self._acc_y, self._count = 0.0, None, 0
+            if len(self.t) > MAX_BLOCKS:
+                del self.t[0], self.y[0]
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self.t:
+            return np.empty(0), np.empty((0, 3))
+        return np.asarray(self.t), np.vstack(self.y)
+
+    def __len__(self) -> int:
+        return len(self.t)
