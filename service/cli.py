@@ -6,10 +6,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from nutmon.service import cmd_design, cmd_predict, cmd_presets, cmd_sim
+from nutmon.service import cmd_design, cmd_monitor, cmd_predict, cmd_presets, cmd_sim
 from nutmon.sim.tomlcheck import InputFileError
 
-VERBS = (cmd_predict, cmd_design, cmd_presets, cmd_sim)
+VERBS = (cmd_predict, cmd_design, cmd_presets, cmd_sim, cmd_monitor)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -172,14 +172,26 @@ def run_node(
     session_config: zenoh.Config, scenario: Scenario, speed: float | None, log: Callable[[str], None] = print
 ) -> NodeStats:
     """Open a session, run the node until the end or SIGINT/SIGTERM, close everything."""
-    with zenoh.open(session_config) as session:
-        node = SimNode(session, scenario, speed, log)
-        previous = {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                previous[sig] = signal.signal(sig, lambda *_: node.stop())
-        try:
+    # Handlers stay installed until the session is closed: a second signal during shutdown is ignored.
+    stop = threading.Event()
+    node_box: list = []
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        if node_box:
+            node_box[0].stop()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        with zenoh.open(session_config) as session:
+            node = SimNode(session, scenario, speed, log)
+            node_box.append(node)
+            if stop.is_set():
+                node.stop()
             return node.run()
-        finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

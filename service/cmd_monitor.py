@@ -1,0 +1,79 @@
+"""`nutmon monitor`: the real-time nutation monitor on Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from nutmon.sim.bus import add_bus_arguments, config_from_args
+from nutmon.sim.spacecraft_file import load_spacecraft, spacecraft_to_dict
+from nutmon.sim.tomlcheck import InputFileError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "monitor",
+        help="real-time monitor: nutation, tau, wobble estimates vs predictions, events",
+        description="Subscribes to nutmon/<craft>/telemetry and .../config, estimates nutation angle, "
+        "frequency, decay time constant and wobble, compares them with the paper's and the exact "
+        "predictions, and publishes nutmon/<craft>/monitor/{estimate,event,housekeeping}.",
+    )
+    p.add_argument(
+        "--spacecraft", default="all", metavar="ID|all", help="serve one spacecraft id or all (default)"
+    )
+    p.add_argument(
+        "--spacecraft-file",
+        metavar="TOML",
+        help="take the description from this file (or preset) instead of the bus; needs --spacecraft ID",
+    )
+    p.add_argument(
+        "--estimate-period", type=float, default=1.0, metavar="S", help="s of message time (default 1)"
+    )
+    p.add_argument(
+        "--stale-after", type=float, default=5.0, metavar="S", help="wall s without telemetry (default 5)"
+    )
+    p.add_argument(
+        "--margin-warning", type=float, default=0.1, help="Eq. 39 margin warning threshold (default 0.1)"
+    )
+    p.add_argument("--quiet", action="store_true", help="do not print events")
+    add_bus_arguments(p)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.monitor_node import run_monitor
+
+    only = None if args.spacecraft == "all" else args.spacecraft
+    static = []
+    if args.spacecraft_file:
+        if only is None:
+            raise InputFileError(["--spacecraft-file: also give --spacecraft ID"], "nutmon monitor")
+        craft = load_spacecraft(args.spacecraft_file)
+        static.append(
+            {
+                "craft": only,
+                "t": 0.0,
+                "spacecraft": spacecraft_to_dict(craft),
+                "spring": "low",
+                "locked": False,
+            }
+        )
+    if not args.estimate_period > 0:
+        raise InputFileError(
+            [f"--estimate-period: must be positive, got {args.estimate_period}"], "nutmon monitor"
+        )
+    settings = MonitorSettings(
+        estimate_period=args.estimate_period, stale_after=args.stale_after, margin_warning=args.margin_warning
+    )
+    log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    print(f"nutmon monitor: serving {args.spacecraft}", file=sys.stderr, flush=True)
+    counters = run_monitor(
+        config_from_args(args), {"settings": settings, "only": only, "static_configs": static}, log
+    )
+    print(
+        f"nutmon monitor: stopped: {counters.received} messages in, {counters.published} out, "
+        f"{counters.decode_errors} undecodable",
+        file=sys.stderr,
+    )
+    return 0

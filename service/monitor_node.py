@@ -1,0 +1,228 @@
+"""The monitor node: subscribes to telemetry and configuration on Zenoh, publishes estimates, events and
+housekeeping. A thin shell over `nutmon.service.monitor.Monitor` (decode -> core -> encode).
+
+Keys: in  nutmon/*/telemetry, nutmon/*/config (and a query of nutmon/<craft>/config for a craft seen
+          without one);
+      out nutmon/<craft>/monitor/estimate, .../event, .../housekeeping;
+          liveliness nutmon/<craft>/alive/monitor for every craft served.
+The only wall-clock logic is TELEMETRY_STALE (no telemetry for `stale_after` wall seconds).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import zenoh
+
+from nutmon.schemas import codec
+from nutmon.service.events import Condition
+from nutmon.service.monitor import Monitor, MonitorSettings, Outputs
+
+_BATCH = 4096  # messages taken from the channel per loop turn
+_CHANNEL = 1 << 18  # FIFO depth: subscribers never drop while the loop catches up (publishers BLOCK)
+_CONFIG_QUERY_EVERY = 5.0  # wall s between config queries for a craft with no configuration
+
+
+@dataclass
+class NodeCounters:
+    received: int = 0
+    decode_errors: int = 0
+    published: int = 0
+
+
+class MonitorNode:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        settings: MonitorSettings | None = None,
+        only: str | None = None,
+        static_configs: list[dict] | None = None,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self.session = session
+        self.monitor = Monitor(settings, only)
+        self.only = only
+        self.counters = NodeCounters()
+        self._stop = threading.Event()
+        self._log = log or (lambda m: None)
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._tokens: dict[str, zenoh.LivelinessToken] = {}
+        self._last_wall: dict[str, float] = {}
+        self._last_t: dict[str, float] = {}
+        self._stale: dict[str, Condition] = {}
+        self._queried: dict[str, float] = {}
+        self._static = static_configs or []
+        self._start = time.monotonic()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._pubs[key] = pub
+        return pub
+
+    def _publish(self, out: Outputs) -> None:
+        for topic, items in (
+            ("estimate", out.estimates),
+            ("event", out.events),
+            ("housekeeping", out.housekeeping),
+        ):
+            for craft, doc in items:
+                if topic == "housekeeping":
+                    doc = {
+                        **doc,
+                        "process": {
+                            "uptime_s": time.monotonic() - self._start,
+                            "decode_errors": self.counters.decode_errors,
+                            "crafts": len(self.monitor.crafts),
+                        },
+                    }
+                self._publisher(codec.monitor_key(craft, topic)).put(codec.encode(doc))
+                self.counters.published += 1
+                if topic == "event":
+                    what = f"{doc['severity']} {doc['name']} {doc['state']}"
+                    self._log(f"{craft} t={doc['t']:.1f} {what}: {doc['text']}")
+
+    def _serve(self, craft: str) -> None:
+        if craft not in self._tokens and craft in self.monitor.crafts:
+            self._tokens[craft] = self.session.liveliness().declare_token(codec.alive_key(craft, "monitor"))
+
+    def _query_config(self, craft: str) -> None:
+        now = time.monotonic()
+        if now - self._queried.get(craft, -1e9) < _CONFIG_QUERY_EVERY:
+            return
+        self._queried[craft] = now
+        for reply in self.session.get(codec.config_key(craft), timeout=1.0):
+            if reply.ok is not None:
+                self._handle_config(reply.ok.payload.to_bytes(), craft)
+
+    def _handle_config(self, payload: bytes, craft_hint: str) -> None:
+        try:
+            doc = codec.decode(payload)
+        except codec.MessageError as exc:
+            self.counters.decode_errors += 1
+            self._publish(self.monitor.bad_message(craft_hint, 0.0, f"config not decodable: {exc}"))
+            return
+        self._publish(self.monitor.configure(doc))
+        self._serve(craft_hint)
+
+    def process(self, key: str, payload: bytes) -> None:
+        """One message from the bus (or a test)."""
+        self.counters.received += 1
+        parts = key.split("/")
+        craft = parts[1] if len(parts) > 2 else "unknown"
+        if self.only and craft != self.only:
+            return
+        if parts[-1] == "config":
+            self._handle_config(payload, craft)
+            return
+        try:
+            doc = codec.decode(payload)
+        except codec.MessageError as exc:
+            self.counters.decode_errors += 1
+            self._publish(
+                self.monitor.bad_message(
+                    craft, self._last_t.get(craft, 0.0), f"telemetry not decodable: {exc}"
+                )
+            )
+            return
+        if doc.get("craft") != craft:
+            self._publish(
+                self.monitor.bad_message(
+                    craft,
+                    self._last_t.get(craft, 0.0),
+                    f"telemetry on {key} names craft {doc.get('craft')!r}",
+                )
+            )
+            return
+        out = self.monitor.telemetry(doc)
+        self._publish(out)
+        if craft not in self.monitor.crafts:
+            self._query_config(craft)
+        else:
+            self._serve(craft)
+            self._last_wall[craft] = time.monotonic()
+            if isinstance(doc.get("t"), int | float):
+                self._last_t[craft] = float(doc["t"])
+
+    def _check_stale(self) -> None:
+        now = time.monotonic()
+        limit = self.monitor.settings.stale_after
+        for craft, last in self._last_wall.items():
+            cond = self._stale.setdefault(craft, Condition("TELEMETRY_STALE", 1, 1))
+            e = cond.update(
+                self._last_t.get(craft, 0.0),
+                now - last > limit,
+                f"no telemetry for {now - last:.1f} s (wall)",
+                {"silent_s": now - last, "limit_s": limit},
+            )
+            if e:
+                out = Outputs()
+                self.monitor._emit_events(out, craft, [e])
+                self._publish(out)
+
+    def run(self) -> NodeCounters:
+        s = self.session
+        sub = s.declare_subscriber(
+            codec.key(self.only or "*", "telemetry"), zenoh.handlers.FifoChannel(_CHANNEL)
+        )
+        cfg = s.declare_subscriber(codec.key(self.only or "*", "config"), zenoh.handlers.FifoChannel(1024))
+        for doc in self._static:
+            self._publish(self.monitor.configure(doc))
+            self._serve(doc["craft"])
+        try:
+            while not self._stop.is_set():
+                busy = False
+                while (c := cfg.try_recv()) is not None:
+                    self._handle_config(c.payload.to_bytes(), str(c.key_expr).split("/")[1])
+                for _ in range(_BATCH):
+                    sample = sub.try_recv()
+                    if sample is None:
+                        break
+                    busy = True
+                    self.process(str(sample.key_expr), sample.payload.to_bytes())
+                self._check_stale()
+                if not busy:
+                    self._stop.wait(0.005)
+        finally:
+            for token in self._tokens.values():
+                token.undeclare()
+            sub.undeclare()
+            cfg.undeclare()
+        return self.counters
+
+
+def run_monitor(
+    session_config: zenoh.Config, node_kwargs: dict, log: Callable[[str], None] = print
+) -> NodeCounters:
+    """Open a session and run the monitor until SIGINT/SIGTERM."""
+    # Handlers stay installed until the session is closed: a second signal during shutdown is ignored.
+    stop = threading.Event()
+    node_box: list = []
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        if node_box:
+            node_box[0].stop()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        with zenoh.open(session_config) as session:
+            node = MonitorNode(session, log=log, **node_kwargs)
+            node_box.append(node)
+            if stop.is_set():
+                node.stop()
+            return node.run()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
