@@ -113,10 +113,14 @@ class _Window:
         return np.asarray(self.t), np.vstack(self.y) if self.y else np.empty((0, 4))
 
 
-def _harmonic(t: np.ndarray, Y: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Least squares of Y onto [1, cos, sin](lam t): (dc, complex amplitude at t[-1], residual rms)."""
+def _harmonic(
+    t: np.ndarray, Y: np.ndarray, lam: float, alpha: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least squares of Y onto [1, e^(-alpha t) cos, e^(-alpha t) sin](lam t): (dc, complex amplitude at
+    t[-1], residual rms). alpha (1/s): the decay rate, so the amplitude refers to the newest sample."""
     tt = t - t[-1]
-    B = np.column_stack([np.ones(len(t)), np.cos(lam * tt), -np.sin(lam * tt)])
+    env = np.exp(-alpha * tt)
+    B = np.column_stack([np.ones(len(t)), env * np.cos(lam * tt), -env * np.sin(lam * tt)])
     coef, *_ = np.linalg.lstsq(B, Y, rcond=None)
     resid = Y - B @ coef
     return coef[0], coef[1] + 1j * coef[2], np.sqrt(np.mean(resid**2, axis=0))
@@ -242,6 +246,7 @@ class CraftMonitor:
             if self.last_t is not None and t <= self.last_t:
                 self.counters["backwards"] += 1
                 self.counters["rejected"] += 1
+                self.last_seq = seq  # the sequence moved on; only its time stamp is bad
                 return [], [
                     report(
                         t,
@@ -342,7 +347,12 @@ class CraftMonitor:
         a_y = 0.0
         if len(tw) >= 8 and tw[-1] - tw[0] >= 0.9 * self.window.span:
             lam_h = self._fit.lam if self._fit is not None else self.lam_pred
-            dc4, amp4, resid4 = _harmonic(tw, Yw, lam_h)
+            alpha_h = (
+                self._fit.alpha
+                if self._fit is not None
+                else (1.0 / pred.tau_exact if math.isfinite(pred.tau_exact) and pred.tau_exact > 0 else 0.0)
+            )
+            dc4, amp4, resid4 = _harmonic(tw, Yw, lam_h, alpha_h)
             dc = dc4[:3]
             dc_sigma = resid4[:3] * math.sqrt(2.0 / len(tw))  # ~ rms / sqrt(N/2) for a mean beside a sinusoid
             a_x, a_y_c, a_b = amp4[0], amp4[1], amp4[2]

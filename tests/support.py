@@ -74,3 +74,29 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def monitor_offline(scenario, settings=None):
+    """Run a scenario's telemetry through the monitor core, as the node would; (estimates, events)."""
+    from nutmon.service.monitor import Monitor
+    from nutmon.sim.messages import config_message, telemetry_messages
+    from nutmon.sim.runner import Simulation
+
+    sim = Simulation(scenario)
+    monitor = Monitor(settings)
+    events = [doc for _, doc in monitor.configure(config_message(sim, 0, "start")).events]
+    estimates = []
+    while not sim.done:
+        for msg in telemetry_messages(scenario.craft_id, sim.advance(500)):
+            out = monitor.telemetry(msg)
+            estimates += [doc for _, doc in out.estimates]
+            events += [doc for _, doc in out.events]
+    return estimates, events
+
+
+def without_stiction(scenario):
+    import dataclasses
+
+    craft = scenario.spacecraft
+    hinge = dataclasses.replace(craft.hinge, stiction_torque=0.0)
+    return dataclasses.replace(scenario, spacecraft=dataclasses.replace(craft, hinge=hinge))

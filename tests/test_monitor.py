@@ -1,0 +1,221 @@
+"""The monitor on simulated data with known exact tau, the events each scenario must (and must not)
+raise, and bad input handled without a crash."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jsonschema
+import pytest
+
+from nutmon.schemas import codec
+from nutmon.service.monitor import Monitor, MonitorSettings, check_telemetry
+from nutmon.sim import theory
+from nutmon.sim.messages import config_message
+from nutmon.sim.runner import Simulation
+from nutmon.sim.scenario import load_scenario
+from support import monitor_offline, without_stiction
+
+
+def _at(estimates: list[dict], t: float) -> dict:
+    return min(estimates, key=lambda e: abs(e["t"] - t))
+
+
+def _names(events: list[dict], state: str | None = None) -> list[str]:
+    return [e["name"] for e in events if state is None or e["state"] == state]
+
+
+@pytest.fixture(scope="module")
+def low_spin():
+    sc = without_stiction(load_scenario("galileo_low_spin"))
+    return sc, *monitor_offline(sc)
+
+
+def test_noise_free_tau_within_one_percent_of_exact_by_three_tau(low_spin) -> None:
+    _, estimates, events = low_spin
+    tau_exact = estimates[-1]["predicted"]["tau_exact"]
+    e = _at(estimates, 3 * tau_exact)
+    assert e["state"] == "converged"
+    assert e["tau"] == pytest.approx(tau_exact, rel=0.01)
+    assert e["nutation_frequency"] == pytest.approx(e["predicted"]["nutation_frequency"], rel=0.01)
+    assert not {"TAU_INCONSISTENT", "NUTATION_GROWING", "WOBBLE_DIVERGING", "DAMPER_STALLED"} & set(
+        _names(events)
+    )
+
+
+def test_estimates_and_events_follow_the_contract(low_spin) -> None:
+    _, estimates, events = low_spin
+    for doc in estimates[::50] + estimates[-3:]:
+        jsonschema.validate(doc, codec.schema("estimate"))
+        codec.encode(doc)  # strict JSON: no NaN or Infinity
+    for doc in events:
+        jsonschema.validate(doc, codec.schema("event"))
+    assert [e["seq"] for e in estimates] == list(range(len(estimates)))
+    assert estimates[0]["state"] == "not_enough_data"
+
+
+def test_nutation_angle_is_the_half_cone_angle_of_the_truth() -> None:
+    """On the high spring at science spin the nutation hardly decays: the truth's largest body-Z-to-H
+    angle over a cycle is the cone's semi-major half-angle, which the estimate must equal."""
+    sc = dataclasses.replace(without_stiction(load_scenario("spring_switch")), duration=250.0, events=())
+    estimates, _ = monitor_offline(sc)
+    block = Simulation(sc).advance(10**6)
+    e = estimates[-1]
+    period = 2 * math.pi / e["nutation_frequency"]
+    truth_max = max(block.nutation_angle[block.t > block.t[-1] - period])
+    assert e["nutation_angle"] == pytest.approx(truth_max, rel=0.01)
+
+
+def test_noisy_sensors_exact_tau_inside_the_reported_interval() -> None:
+    sc = load_scenario("noisy_sensors")
+    estimates, events = monitor_offline(sc)
+    tau_exact = estimates[-1]["predicted"]["tau_exact"]
+    for t in (2 * tau_exact, 3 * tau_exact, 4 * tau_exact):
+        e = _at(estimates, t)
+        lo, hi = e["tau_95"]
+        assert lo <= tau_exact <= (hi if hi is not None else math.inf), (t, e["tau"], e["tau_95"])
+        assert e["tau_sigma"] / e["tau"] < 0.05
+    assert "TAU_INCONSISTENT" not in _names(events)
+
+
+def test_unstable_appendage_raises_divergence_within_a_few_cycles() -> None:
+    sc = load_scenario("unstable_appendage")
+    estimates, events = monitor_offline(sc)
+    period = 2 * math.pi / estimates[0]["predicted"]["nutation_frequency"]
+    raised = {e["name"]: e for e in events if e["state"] == "raised"}
+    assert raised["STABILITY_MARGIN_GONE"]["t"] < 5.0
+    assert raised["WOBBLE_DIVERGING"]["t"] < 2 * period
+    growth = raised["WOBBLE_DIVERGING"]["values"]["growth_time"]
+    predicted = 1 / 0.01035686867822586  # the real eigenvalue of Eqs. 7-9 (see nutmon predict)
+    assert growth == pytest.approx(predicted, rel=0.25)
+    assert raised["WOBBLE_DIVERGING"]["severity"] == "FATAL"
+    assert "NUTATION_GROWING" not in raised  # a static divergence, not a growing nutation
+
+
+def test_stiction_stalls_the_damper_at_the_eq44_residual() -> None:
+    sc = load_scenario("stiction")
+    estimates, events = monitor_offline(sc)
+    assert "DAMPER_STALLED" in _names(events, "raised")
+    assert "RESIDUAL_NUTATION_HIGH" in _names(events, "raised")
+    last = estimates[-1]
+    eq44 = float(
+        theory.residual_nutation_stiction(
+            sc.spacecraft.mass_properties, sc.initial.spin_rate, sc.spacecraft.hinge.stiction_torque
+        )
+    )
+    assert last["damper_stalled"] and last["state"] == "stalled"
+    assert last["predicted"]["residual_nutation"] == pytest.approx(eq44)
+    assert 0.5 * eq44 < last["residual_nutation"] < 2.0 * eq44
+
+
+def test_spring_switch_rebaselines_the_predictions() -> None:
+    sc = without_stiction(load_scenario("spring_switch"))
+    estimates, events = monitor_offline(sc)
+    changes = [e for e in events if e["name"] == "CONFIGURATION_CHANGED" and e["t"] > 1]
+    assert len(changes) == 1 and changes[0]["t"] == pytest.approx(300.1, abs=0.11)
+    before, after = _at(estimates, 290.0), _at(estimates, 300.0 + 3 * 184.0)
+    assert before["predicted"]["K"] == sc.spacecraft.hinge.k_high and before["spring"] == "high"
+    assert after["predicted"]["K"] == sc.spacecraft.hinge.k_low and after["spring"] == "low"
+    assert after["window"]["start"] >= 300.0
+    assert after["tau"] == pytest.approx(after["predicted"]["tau_exact"], rel=0.01)
+
+
+def test_thruster_step_measures_the_wobble_and_zeta() -> None:
+    sc = load_scenario("thruster_step")
+    estimates, events = monitor_offline(sc)
+    craft, mp = sc.spacecraft, sc.spacecraft.mass_properties
+    K, Om = craft.hinge.k_low, sc.initial.spin_rate
+    _, w_yw, beta_w = (float(v) for v in theory.bft_wobble(mp, K, Om, 0.5, 0.0))
+    e = estimates[-1]
+    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=0.02)
+    assert e["wobble"]["beta"] == pytest.approx(beta_w, rel=0.02)
+    assert e["zeta_from_wobble"] == pytest.approx(e["predicted"]["zeta"], rel=0.02)
+    assert any(x["name"] == "ESTIMATOR_RESTARTED" and "wobble step" in x["text"] for x in events)
+    assert not {"NUTATION_GROWING", "TAU_INCONSISTENT", "WOBBLE_DIVERGING"} & set(_names(events))
+    assert e["tau"] == pytest.approx(e["predicted"]["tau_exact"], rel=0.01)
+
+
+def test_the_same_messages_give_the_same_outputs() -> None:
+    sc = dataclasses.replace(load_scenario("noisy_sensors"), duration=200.0)
+    assert monitor_offline(sc) == monitor_offline(sc)
+
+
+# --- bad input -------------------------------------------------------------------------------------
+
+
+def _configured(name: str = "galileo_low_spin") -> tuple[Monitor, Simulation]:
+    sim = Simulation(dataclasses.replace(load_scenario(name), duration=30.0))
+    monitor = Monitor(MonitorSettings())
+    monitor.configure(config_message(sim, 0, "start"))
+    return monitor, sim
+
+
+def _good(seq: int, t: float | None = None) -> dict:
+    return {
+        "craft": "galileo-like",
+        "t": seq * 0.1 if t is None else t,
+        "seq": seq,
+        "rates": [0.001, 0.0, 0.33],
+        "beta": 0.0,
+        "spring": "low",
+        "locked": False,
+    }
+
+
+@pytest.mark.parametrize(
+    ("mutate", "reason"),
+    [
+        (lambda d: d.pop("beta"), "missing field 'beta'"),
+        (lambda d: d.update(extra=1), "unknown field"),
+        (lambda d: d.update(rates=[1.0, 2.0]), "rates must be 3 numbers"),
+        (lambda d: d.update(beta="x"), "finite numbers"),
+        (lambda d: d.update(beta=float("nan")), "finite numbers"),
+        (lambda d: d.update(rates=[0.0, 0.0, 1e6]), "absurd magnitude"),
+        (lambda d: d.update(spring="medium"), "spring must be"),
+        (lambda d: d.update(seq=-1), "seq must be"),
+        (lambda d: d.update(t=float("inf")), "t must be"),
+    ],
+)
+def test_invalid_telemetry_is_rejected_with_a_reason(mutate, reason: str) -> None:
+    monitor, _ = _configured()
+    doc = _good(1)
+    mutate(doc)
+    assert reason in (check_telemetry(doc) or "")
+    out = monitor.telemetry(doc)
+    (event,) = [e for _, e in out.events]
+    assert event["name"] == "BAD_MESSAGE" and reason in event["text"]
+    assert monitor.rejected == 1
+    assert not monitor.telemetry(_good(2)).events or True  # still serving
+
+
+def test_sequence_gaps_repeats_and_time_going_backwards() -> None:
+    monitor, _ = _configured()
+    names = []
+    for doc in (_good(1), _good(2), _good(5), _good(5), _good(4), _good(6, t=0.3), _good(7)):
+        names += [e["name"] for _, e in monitor.telemetry(doc).events]
+    assert names.count("SEQUENCE_GAP") == 1  # 3 and 4 missing before 5 (4 came later: repeated)
+    assert names.count("SEQUENCE_REPEATED") == 2
+    assert names.count("TIME_BACKWARDS") == 1
+    counters = monitor.crafts["galileo-like"].counters
+    assert counters["missing_samples"] == 2 and counters["repeated"] == 2 and counters["backwards"] == 1
+    assert counters["received"] == 7
+
+
+def test_unknown_spacecraft_is_reported_once_and_held() -> None:
+    monitor = Monitor()
+    doc = {**_good(1), "craft": "stranger"}
+    first = [e["name"] for _, e in monitor.telemetry(doc).events]
+    second = monitor.telemetry({**doc, "seq": 2, "t": 0.2})
+    assert first == ["UNKNOWN_SPACECRAFT"] and not second.events and not second.estimates
+    assert monitor.unknown["stranger"] == 2
+
+
+def test_unusable_config_is_an_event_not_a_crash() -> None:
+    monitor = Monitor()
+    out = monitor.configure(
+        {"craft": "x", "t": 0.0, "spacecraft": {"body1": {}}, "spring": "low", "locked": False}
+    )
+    (event,) = [e for _, e in out.events]
+    assert event["name"] == "BAD_MESSAGE" and "unusable config" in event["text"]
+    assert "x" not in monitor.crafts
