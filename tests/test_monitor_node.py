@@ -1,0 +1,59 @@
+"""The monitor node on a loopback bus with the simulator: estimates flow, a late config is queried,
+bad payloads become events and the node keeps running."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+
+import jsonschema
+import zenoh
+
+from nutmon.schemas import codec
+from nutmon.service.monitor_node import MonitorNode
+from nutmon.sim.bus import session_config
+from nutmon.sim.node import SimNode
+from nutmon.sim.scenario import load_scenario
+from support import free_port
+
+CRAFT = "galileo-like"
+
+
+def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
+    port = free_port()
+    scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=240.0)
+    with (
+        zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub,
+        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as mon_session,
+        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as client,
+    ):
+        out = client.declare_subscriber(f"nutmon/{CRAFT}/monitor/**", zenoh.handlers.FifoChannel(100_000))
+        sim = SimNode(hub, scenario, speed=60.0)
+        sim_thread = threading.Thread(target=sim.run, daemon=True)
+        sim_thread.start()
+        time.sleep(1.0)  # the monitor joins late: it must query the configuration
+        monitor = MonitorNode(mon_session)
+        mon_thread = threading.Thread(target=monitor.run, daemon=True)
+        mon_thread.start()
+        time.sleep(0.5)
+        client.put(codec.telemetry_key(CRAFT), b"{broken")
+        client.put(codec.telemetry_key(CRAFT), codec.encode({"craft": CRAFT, "t": 1.0}))
+        sim_thread.join(timeout=30)
+        time.sleep(1.0)
+        monitor.stop()
+        mon_thread.join(timeout=10)
+        docs = []
+        while (s := out.try_recv()) is not None:
+            docs.append((str(s.key_expr), codec.decode(s.payload.to_bytes())))
+    estimates = [d for k, d in docs if k.endswith("/estimate")]
+    events = [d for k, d in docs if k.endswith("/event")]
+    for key, doc in docs:
+        jsonschema.validate(doc, codec.schema(codec.schema_for_key(key)))
+    assert len(estimates) > 150  # about one per second of message time after the monitor joined
+    assert estimates[-1]["state"] == "converged"
+    assert abs(estimates[-1]["tau"] / estimates[-1]["predicted"]["tau_exact"] - 1) < 0.02
+    bad = [e for e in events if e["name"] == "BAD_MESSAGE"]
+    assert len(bad) == 2 and "not decodable" in bad[0]["text"] and "missing field" in bad[1]["text"]
+    assert monitor.counters.decode_errors == 1
+    assert not mon_thread.is_alive()
