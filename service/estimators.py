@@ -19,7 +19,8 @@ reads as an interval open to infinity, and growth as alpha < 0, never as a negat
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -87,10 +88,17 @@ def fit_damped_mode(
     alpha, lam = float(alpha0), float(lam0)
     converged = False
     lin = None
+    span = max(float(t[-1] - t[0]), 1e-9)
+    alpha_limit = 30.0 / span  # e^30 over the window: beyond it the basis is numerically meaningless
     for _ in range(_GN_ITERATIONS):
+        if not (math.isfinite(alpha) and math.isfinite(lam)) or abs(alpha) > alpha_limit:
+            return None
         _, ec, es = _basis(tt, alpha, lam)
         B = np.column_stack([np.ones(n), ec, -es])  # d + ar e cos - ai e sin
-        lin, *_ = np.linalg.lstsq(B, Y, rcond=None)  # (3, m): d, ar, ai per channel
+        try:
+            lin, *_ = np.linalg.lstsq(B, Y, rcond=None)  # (3, m): d, ar, ai per channel
+        except np.linalg.LinAlgError:
+            return None
         d, ar, ai = lin
         R = Y - B @ lin
         # derivatives of the model with respect to alpha and lam, per channel (n, m)
@@ -105,7 +113,13 @@ def fit_damped_mode(
             J[rows, 1] = dlam[:, c] * sw[c]
             J[rows, 2 + 3 * c : 5 + 3 * c] = B * sw[c]
             r[rows] = R[:, c] * sw[c]
-        step, *_ = np.linalg.lstsq(J, r, rcond=None)
+        JTJ = J.T @ J
+        try:
+            step = np.linalg.solve(JTJ, J.T @ r)
+            scale2 = np.diag(np.linalg.inv(JTJ))[:2] * float(r @ r) / max(len(r) - J.shape[1], 1)
+        except np.linalg.LinAlgError:
+            step, *_ = np.linalg.lstsq(J, r, rcond=None)
+            scale2 = np.full(2, np.inf)
         d_alpha, d_lam = step[0], step[1]
         # keep the frequency step within a fraction of lam (no jumping to another mode)
         limit = 0.2 * max(abs(lam), 1e-6)
@@ -114,14 +128,19 @@ def fit_damped_mode(
             d_alpha, d_lam = d_alpha * scale, d_lam * scale
         alpha += d_alpha
         lam += d_lam
-        if abs(d_alpha) < 1e-10 * max(abs(alpha), 1e-9) + 1e-14 and abs(d_lam) < 1e-12 * abs(lam):
+        # converged when the step is far inside the parameters' own uncertainty (or at machine precision)
+        tiny = abs(d_alpha) < 1e-12 * max(abs(alpha), 1e-9) + 1e-15 and abs(d_lam) < 1e-13 * abs(lam)
+        if tiny or (d_alpha**2 < 1e-6 * scale2[0] and d_lam**2 < 1e-6 * scale2[1]):
             converged = True
             break
-    if lin is None or not (math.isfinite(alpha) and math.isfinite(lam)):
+    if lin is None or not (math.isfinite(alpha) and math.isfinite(lam)) or abs(alpha) > alpha_limit:
         return None
     _, ec, es = _basis(tt, alpha, lam)
     B = np.column_stack([np.ones(n), ec, -es])
-    lin, *_ = np.linalg.lstsq(B, Y, rcond=None)
+    try:
+        lin, *_ = np.linalg.lstsq(B, Y, rcond=None)
+    except np.linalg.LinAlgError:
+        return None
     d, ar, ai = lin
     R = Y - B @ lin
     dof = max(n * m - (2 + 3 * m), 1)
@@ -155,34 +174,36 @@ def fit_damped_mode(
     )
 
 
-@dataclass
 class BlockAverager:
-    """Averages consecutive samples into blocks of `length` samples (the last partial block waits)."""
+    """Averages consecutive samples into blocks of `length` samples (the last partial block waits).
 
-    length: int
-    t: list[float] = field(default_factory=list)
-    y: list[np.ndarray] = field(default_factory=list)
-    _acc_t: float = 0.0
-    _acc_y: np.ndarray | None = None
-    _count: int = 0
+    Keeps at most MAX_BLOCKS blocks (the oldest drop out). Per-sample work is a few float additions."""
 
-    def add(self, t: float, y: np.ndarray) -> None:
-        if self._acc_y is None:
-            self._acc_y = np.zeros_like(y, dtype=float)
-        self._acc_t += t
-        self._acc_y = self._acc_y + y
+    def __init__(self, length: int, channels: int = 3) -> None:
+        self.length = length
+        self.channels = channels
+        self.t: deque[float] = deque(maxlen=MAX_BLOCKS)
+        self.y: deque[tuple[float, ...]] = deque(maxlen=MAX_BLOCKS)
+        self._sum = [0.0] * (channels + 1)
+        self._count = 0
+
+    def add(self, t: float, y: tuple[float, ...]) -> None:
+        acc = self._sum
+        acc[0] += t
+        for c in range(self.channels):
+            acc[c + 1] += y[c]
         self._count += 1
         if self._count >= self.length:
-            self.t.append(self._acc_t / self._count)
-            self.y.append(self._acc_y / self._count)
-            self._acc_t, self._acc_y, self._count = 0.0, None, 0
-            if len(self.t) > MAX_BLOCKS:
-                del self.t[0], self.y[0]
+            n = self._count
+            self.t.append(acc[0] / n)
+            self.y.append(tuple(v / n for v in acc[1:]))
+            self._sum = [0.0] * (self.channels + 1)
+            self._count = 0
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         if not self.t:
-            return np.empty(0), np.empty((0, 3))
-        return np.asarray(self.t), np.vstack(self.y)
+            return np.empty(0), np.empty((0, self.channels))
+        return np.fromiter(self.t, float, len(self.t)), np.array(self.y, dtype=float)
 
     def __len__(self) -> int:
         return len(self.t)

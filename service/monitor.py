@@ -16,8 +16,9 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
+import msgspec
 import numpy as np
 
 from nutmon.schemas.codec import json_safe
@@ -63,54 +64,81 @@ class HingeState:
     locked: bool
 
 
-def check_telemetry(doc: dict[str, Any]) -> str | None:
-    """Why a decoded telemetry message is unusable (schema and sanity), or None if it is fine."""
-    for key in ("craft", "t", "seq", "rates", "beta", "spring", "locked"):
-        if key not in doc:
-            return f"missing field {key!r}"
-    extra = set(doc) - {"craft", "t", "seq", "rates", "beta", "spring", "locked"}
-    if extra:
-        return f"unknown field(s) {sorted(extra)}"
-    if not isinstance(doc["craft"], str) or not doc["craft"]:
+class Telemetry(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """A telemetry message (schemas/telemetry.schema.json), typed: decoding validates it."""
+
+    craft: str
+    t: float
+    seq: int
+    rates: tuple[float, float, float]
+    beta: float
+    spring: Literal["low", "high"]
+    locked: bool
+
+
+_TELEMETRY_DECODER = msgspec.json.Decoder(Telemetry)
+
+
+def _sane(m: Telemetry) -> str | None:
+    """The checks a schema cannot express well: finiteness, ranges, absurd magnitudes."""
+    if not m.craft:
         return "craft must be a non-empty string"
-    t, seq, rates, beta = doc["t"], doc["seq"], doc["rates"], doc["beta"]
-    if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or t < 0:
-        return f"t must be a finite number >= 0, got {t!r}"
-    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
-        return f"seq must be an integer >= 0, got {seq!r}"
-    if not (isinstance(rates, list) and len(rates) == 3):
-        return f"rates must be 3 numbers, got {rates!r}"
-    for v in (*rates, beta):
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            return f"rates and beta must be finite numbers, got {v!r}"
-    if doc["spring"] not in ("low", "high") or not isinstance(doc["locked"], bool):
-        return "spring must be low|high and locked a boolean"
-    if max(abs(v) for v in rates) > ABSURD_RATE or abs(beta) > ABSURD_BETA:
-        return f"absurd magnitude: rates {rates}, beta {beta}"
+    if not (math.isfinite(m.t) and m.t >= 0):
+        return f"t must be a finite number >= 0, got {m.t!r}"
+    if m.seq < 0:
+        return f"seq must be an integer >= 0, got {m.seq!r}"
+    w0, w1, w2 = m.rates
+    if not (math.isfinite(w0) and math.isfinite(w1) and math.isfinite(w2) and math.isfinite(m.beta)):
+        return f"rates and beta must be finite numbers, got {m.rates!r}, {m.beta!r}"
+    if max(abs(w0), abs(w1), abs(w2)) > ABSURD_RATE or abs(m.beta) > ABSURD_BETA:
+        return f"absurd magnitude: rates {list(m.rates)}, beta {m.beta}"
     return None
+
+
+def decode_telemetry(payload: bytes) -> tuple[Telemetry | None, str | None]:
+    """Decode and validate a telemetry payload: (message, None) or (None, why it is unusable)."""
+    try:
+        m = _TELEMETRY_DECODER.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        return None, f"not a telemetry message: {exc}"
+    problem = _sane(m)
+    return (None, problem) if problem else (m, None)
+
+
+def parse_telemetry(doc: Any) -> tuple[Telemetry | None, str | None]:
+    """The same for an already decoded document (a recording, a test)."""
+    try:
+        m = msgspec.convert(doc, Telemetry, strict=True)
+    except msgspec.ValidationError as exc:
+        return None, f"not a telemetry message: {exc}"
+    problem = _sane(m)
+    return (None, problem) if problem else (m, None)
+
+
+def check_telemetry(doc: Any) -> str | None:
+    """Why a decoded telemetry document is unusable (schema and sanity), or None if it is fine."""
+    return parse_telemetry(doc)[1]
 
 
 def _json_float(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-@dataclass
 class _Window:
-    """Raw samples of the last few nutation periods (for amplitudes, stall and wobble checks)."""
+    """Block means (length samples each, 4 channels) of the last `span` seconds: the recent cycles."""
 
-    span: float
-    t: deque = field(default_factory=deque)
-    y: deque = field(default_factory=deque)
+    def __init__(self, span: float, length: int) -> None:
+        self.span = span
+        self.blocks = BlockAverager(length, channels=4)
 
-    def add(self, t: float, y: np.ndarray) -> None:
-        self.t.append(t)
-        self.y.append(y)
-        while self.t and self.t[0] < t - self.span:
-            self.t.popleft()
-            self.y.popleft()
+    def add(self, t: float, y: tuple[float, ...]) -> None:
+        self.blocks.add(t, y)
+        while len(self.blocks.t) > 2 and self.blocks.t[0] < self.blocks.t[-1] - self.span:
+            self.blocks.t.popleft()
+            self.blocks.y.popleft()
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.asarray(self.t), np.vstack(self.y) if self.y else np.empty((0, 4))
+        return self.blocks.arrays()
 
 
 def _harmonic(
@@ -165,9 +193,9 @@ class CraftMonitor:
         self._next_housekeeping: float | None = None
         self._fit: FitResult | None = None
         self._drift_blocks: deque = deque(maxlen=16)
-        self._drift_acc: list[tuple[float, float, float]] = []
+        self._drift_acc: list[float] = [0.0, 0, 0.0, 0.0, 0.0]
         self._drift_len = 10.0
-        self._spin_acc: list[float] = []
+        self._spin_sum, self._spin_count = 0.0, 0
         self._stalled = False
         self.seq_out = {"estimate": 0, "event": 0, "housekeeping": 0}
 
@@ -203,14 +231,18 @@ class CraftMonitor:
         self.counters["restarts"] += 1
         period = 2 * math.pi / self.lam_pred
         rate = self._rate_estimate()
-        self.blocks = BlockAverager(max(1, int(period / BLOCKS_PER_PERIOD * rate)))
-        self.window = _Window(span=2.0 * period)
+        length = max(1, int(period / BLOCKS_PER_PERIOD * rate))
+        self.blocks = BlockAverager(length)
+        self.window = _Window(2.0 * period, length)
         self._fit = None
+        self._snr = 0.0
+        self._next_rescan = t
         self._fit_lam = self.lam_pred
         self._fit_alpha: float | None = None
         self._start = t
         self._stalled = False
         self._drift_len = min(max(period / 8.0, 2.0), 30.0)
+        self._dc_hist: deque = deque(maxlen=4 * int(2 * period / self.settings.estimate_period) + 8)
         # growth must persist for a nutation period: a nutation that a torque step starts from rest
         # looks like growth until the wobble-step check catches the step
         self.conditions["NUTATION_GROWING"].raise_after = max(
@@ -226,10 +258,10 @@ class CraftMonitor:
 
     # --- input -----------------------------------------------------------------------------------
 
-    def ingest(self, doc: dict[str, Any]) -> tuple[list[dict[str, Any]], list[Event]]:
-        """One validated-by-the-caller telemetry message; returns (estimates, events)."""
+    def ingest(self, msg: Telemetry) -> tuple[list[dict[str, Any]], list[Event]]:
+        """One validated telemetry message; returns (estimates, events)."""
         events: list[Event] = []
-        t, seq = float(doc["t"]), int(doc["seq"])
+        t, seq = msg.t, msg.seq
         self.counters["received"] += 1
         if self.last_seq is not None:
             if seq <= self.last_seq:
@@ -270,8 +302,8 @@ class CraftMonitor:
         if self.last_t is not None and seq == (self.last_seq or 0) + 1 and t > self.last_t:
             self._sample_rate = 1.0 / (t - self.last_t)
         self.last_seq, self.last_t = seq, t
-        rates = doc["rates"]
-        hinge = HingeState(doc["spring"], doc["locked"])
+        rates = msg.rates
+        hinge = HingeState(msg.spring, msg.locked)
         if self.prediction is None:
             self._repredict(abs(rates[2]))
             events += self._restart(t, "first telemetry")
@@ -290,12 +322,13 @@ class CraftMonitor:
                 )
             )
             events += self._restart(t, "spring or lockout change")
-        self._spin_acc.append(rates[2])
-        self._drift_add(t, doc["beta"], rates[1])
-        y = np.array([rates[0], rates[1], doc["beta"], rates[2]], dtype=float)
-        self.window.add(t, y)
+        self._spin_sum += rates[2]
+        self._spin_count += 1
+        beta = msg.beta
+        self._drift_add(t, beta, rates[1])
+        self.window.add(t, (rates[0], rates[1], beta, rates[2]))
         if t - self._start >= self.settle:
-            self.blocks.add(t, y[:3])
+            self.blocks.add(t, (rates[0], rates[1], beta))
         estimates = []
         if t >= self._next_estimate:
             est, more = self._estimate(t)
@@ -322,8 +355,8 @@ class CraftMonitor:
 
     def _estimate(self, t: float) -> tuple[dict[str, Any], list[Event]]:
         events: list[Event] = []
-        spin_now = float(np.mean(self._spin_acc)) if self._spin_acc else (self.spin or 0.0)
-        self._spin_acc.clear()
+        spin_now = self._spin_sum / self._spin_count if self._spin_count else (self.spin or 0.0)
+        self._spin_sum, self._spin_count = 0.0, 0
         if self.spin and abs(spin_now / self.spin - 1) > self.settings.spin_restart:
             self._repredict(spin_now)
             events.append(
@@ -345,7 +378,7 @@ class CraftMonitor:
         dc_sigma = np.full(3, np.inf)
         beta_ratio = None
         a_y = 0.0
-        if len(tw) >= 8 and tw[-1] - tw[0] >= 0.9 * self.window.span:
+        if len(tw) >= 8 and tw[-1] - tw[0] >= 0.85 * self.window.span:
             lam_h = self._fit.lam if self._fit is not None else self.lam_pred
             alpha_h = (
                 self._fit.alpha
@@ -369,15 +402,22 @@ class CraftMonitor:
                 abs(pred.g) / math.hypot(pred.u_improved, pred.v_improved) if not self.hinge.locked else 0
             )
             noise_y = resid4[1] / math.sqrt(len(tw))
+            self._snr = a_y / max(noise_y, 1e-15)
             if a_y > 5 * noise_y and expected > 0:
                 beta_ratio = (abs(a_b) / a_y) / expected
             events += self._stall_checks(t, beta_ratio, residual_eq42, a_y, noise_y)
-        if self._fit is not None and not self._stalled and np.all(np.isfinite(dc)):
-            # a new constant torque (thruster, burn) shifts the wobble: the fitted model no longer holds
-            shift = np.abs(dc[:2] - self._fit.dc)
-            scale = np.sqrt(dc_sigma[:2] ** 2 + self._fit.cov_dc**2) + 1e-12
-            if np.max(shift / scale) > 10 and np.max(shift) > 0.05 * max(a_y, 1e-9):
-                events += self._restart(t, "wobble step (a new constant torque)")
+        if not self._stalled and np.all(np.isfinite(dc)):
+            # a new constant torque (thruster, burn) shifts the wobble: compare the recent cycles' mean with
+            # that of the window before them; a shift far beyond both uncertainties restarts the fit
+            self._dc_hist.append((t, dc[:2].copy(), dc_sigma[:2].copy()))
+            earlier = [h for h in self._dc_hist if h[0] <= t - self.window.span]
+            if earlier:
+                _, dc0, sig0 = earlier[-1]
+                shift = np.abs(dc[:2] - dc0)
+                scale = np.sqrt(dc_sigma[:2] ** 2 + sig0**2) + 1e-15
+                size = 0.05 * (np.abs(dc[:2]) + a_y) + 1e-12
+                if np.any((shift / scale > 10) & (shift > size)):
+                    events += self._restart(t, "wobble step (a new constant torque)")
         fit_state, fit = self._fit_step(t, period)
         tau = tau_lo = tau_hi = sigma_tau = growth = None
         alpha = sigma_alpha = None
@@ -458,6 +498,8 @@ class CraftMonitor:
     def _fit_step(self, t: float, period: float) -> tuple[str, FitResult | None]:
         if self._stalled:
             return "stalled", self._fit
+        if self._fit is None and self._snr < 5.0:
+            return "not_enough_data", None  # no nutation above the noise: nothing to fit yet
         tb, Yb = self.blocks.arrays()
         if len(tb) < 8 or tb[-1] - tb[0] < MIN_CYCLES * period:
             return "not_enough_data", None
@@ -474,7 +516,8 @@ class CraftMonitor:
             )
         )
         fit = fit_damped_mode(tb, gyro, np.ones(2), alpha0, self._fit_lam)
-        if fit is None or abs(fit.lam / self._fit_lam - 1) > 0.2:
+        if (fit is None or abs(fit.lam / self._fit_lam - 1) > 0.2) and t >= self._next_rescan:
+            self._next_rescan = t + period  # a profile scan costs: at most once a period
             fit = self._rescan(tb, gyro, alpha0)
         if fit is None:
             return "not_enough_data", None
@@ -581,14 +624,17 @@ class CraftMonitor:
 
     def _drift_add(self, t: float, beta: float, w_y: float) -> None:
         """Block means of beta and w_y over `_drift_len` s, kept across restarts (divergence is slow)."""
-        acc = self._drift_acc
-        acc.append((t, beta, w_y))
-        if acc[-1][0] - acc[0][0] >= self._drift_len:
-            arr = np.array(acc)
-            self._drift_blocks.append(
-                (float(arr[:, 0].mean()), float(arr[:, 1].mean()), float(arr[:, 2].mean()))
-            )
-            acc.clear()
+        acc = self._drift_acc  # [t0, n, sum t, sum beta, sum w_y]
+        if acc[1] == 0:
+            acc[0] = t
+        acc[1] += 1
+        acc[2] += t
+        acc[3] += beta
+        acc[4] += w_y
+        if t - acc[0] >= self._drift_len:
+            n = acc[1]
+            self._drift_blocks.append((acc[2] / n, acc[3] / n, acc[4] / n))
+            acc[1:] = [0, 0.0, 0.0, 0.0]
 
     def _divergence_check(self, t: float) -> list[Event]:
         """Static divergence: the means of beta and w_y drift away one way, each step larger than the last
@@ -735,15 +781,30 @@ class Monitor:
             )
         return out
 
-    def telemetry(self, doc: dict[str, Any]) -> Outputs:
-        """A decoded telemetry message."""
+    def telemetry(self, doc: dict[str, Any] | Telemetry) -> Outputs:
+        """A telemetry message, decoded (a dict, e.g. from a recording) or typed."""
+        if isinstance(doc, Telemetry):
+            return self._telemetry(doc, None, doc.craft, doc.t)
+        craft_id = (
+            doc.get("craft") if isinstance(doc, dict) and isinstance(doc.get("craft"), str) else "unknown"
+        )
+        t = doc.get("t") if isinstance(doc, dict) else None
+        t = float(t) if isinstance(t, int | float) and not isinstance(t, bool) and math.isfinite(t) else 0.0
+        msg, problem = parse_telemetry(doc)
+        return self._telemetry(msg, problem, craft_id, t)
+
+    def telemetry_bytes(self, payload: bytes, craft: str, t_hint: float = 0.0) -> Outputs:
+        """A telemetry payload from the key nutmon/<craft>/telemetry (decoded and validated in one pass)."""
+        msg, problem = decode_telemetry(payload)
+        if msg is not None and msg.craft != craft:
+            msg, problem = None, f"message names craft {msg.craft!r} but came on {craft!r}'s key"
+        return self._telemetry(msg, problem, craft, msg.t if msg else t_hint)
+
+    def _telemetry(self, msg: Telemetry | None, problem: str | None, craft_id: str, t: float) -> Outputs:
         out = Outputs()
-        craft_id = doc.get("craft") if isinstance(doc.get("craft"), str) else "unknown"
         if self.only and craft_id != self.only:
             return out
-        problem = check_telemetry(doc)
-        t = float(doc["t"]) if isinstance(doc.get("t"), int | float) and math.isfinite(doc["t"]) else 0.0
-        if problem:
+        if msg is None:
             if craft_id in self.crafts:
                 self.crafts[craft_id].counters["rejected"] += 1
             return self.bad_message(craft_id, t, f"telemetry rejected: {problem}")
@@ -765,7 +826,7 @@ class Monitor:
                     ],
                 )
             return out
-        estimates, events = monitor.ingest(doc)
+        estimates, events = monitor.ingest(msg)
         self._emit_events(out, craft_id, events)
         for est in estimates:
             seq = self._estimate_seq.get(craft_id, 0)

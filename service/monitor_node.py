@@ -123,34 +123,16 @@ class MonitorNode:
         if parts[-1] == "config":
             self._handle_config(payload, craft)
             return
-        try:
-            doc = codec.decode(payload)
-        except codec.MessageError as exc:
+        out = self.monitor.telemetry_bytes(payload, craft, self._last_t.get(craft, 0.0))
+        if out.events and out.events[-1][1]["name"] == "BAD_MESSAGE":
             self.counters.decode_errors += 1
-            self._publish(
-                self.monitor.bad_message(
-                    craft, self._last_t.get(craft, 0.0), f"telemetry not decodable: {exc}"
-                )
-            )
-            return
-        if doc.get("craft") != craft:
-            self._publish(
-                self.monitor.bad_message(
-                    craft,
-                    self._last_t.get(craft, 0.0),
-                    f"telemetry on {key} names craft {doc.get('craft')!r}",
-                )
-            )
-            return
-        out = self.monitor.telemetry(doc)
         self._publish(out)
         if craft not in self.monitor.crafts:
             self._query_config(craft)
         else:
             self._serve(craft)
             self._last_wall[craft] = time.monotonic()
-            if isinstance(doc.get("t"), int | float):
-                self._last_t[craft] = float(doc["t"])
+            self._last_t[craft] = self.monitor.crafts[craft].last_t or 0.0
 
     def _check_stale(self) -> None:
         now = time.monotonic()

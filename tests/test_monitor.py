@@ -166,13 +166,14 @@ def _good(seq: int, t: float | None = None) -> dict:
 @pytest.mark.parametrize(
     ("mutate", "reason"),
     [
-        (lambda d: d.pop("beta"), "missing field 'beta'"),
-        (lambda d: d.update(extra=1), "unknown field"),
-        (lambda d: d.update(rates=[1.0, 2.0]), "rates must be 3 numbers"),
-        (lambda d: d.update(beta="x"), "finite numbers"),
+        (lambda d: d.pop("beta"), "missing required field `beta`"),
+        (lambda d: d.update(extra=1), "unknown field `extra`"),
+        (lambda d: d.update(rates=[1.0, 2.0]), "at `$.rates`"),
+        (lambda d: d.update(beta="x"), "Expected `float`, got `str` - at `$.beta`"),
         (lambda d: d.update(beta=float("nan")), "finite numbers"),
+        (lambda d: d.update(seq=True), "Expected `int`, got `bool` - at `$.seq`"),
         (lambda d: d.update(rates=[0.0, 0.0, 1e6]), "absurd magnitude"),
-        (lambda d: d.update(spring="medium"), "spring must be"),
+        (lambda d: d.update(spring="medium"), "at `$.spring`"),
         (lambda d: d.update(seq=-1), "seq must be"),
         (lambda d: d.update(t=float("inf")), "t must be"),
     ],
@@ -186,7 +187,25 @@ def test_invalid_telemetry_is_rejected_with_a_reason(mutate, reason: str) -> Non
     (event,) = [e for _, e in out.events]
     assert event["name"] == "BAD_MESSAGE" and reason in event["text"]
     assert monitor.rejected == 1
-    assert not monitor.telemetry(_good(2)).events or True  # still serving
+    good = monitor.telemetry(_good(2))  # still serving: the next good sample is taken
+    assert [e for _, e in good.events if e["name"] == "BAD_MESSAGE"] == []
+    assert monitor.crafts["galileo-like"].counters["received"] == 1
+
+
+def test_payloads_from_the_bus_are_decoded_and_checked_in_one_pass() -> None:
+    monitor, _ = _configured()
+    for payload, reason in (
+        (b"{broken", "malformed"),
+        (b"[1, 2]", "Expected `object`"),
+        (b'{"craft":"galileo-like","t":NaN}', "malformed"),
+    ):
+        (event,) = [e for _, e in monitor.telemetry_bytes(payload, "galileo-like").events]
+        assert event["name"] == "BAD_MESSAGE" and reason in event["text"]
+    other = codec.encode({**_good(1), "craft": "intruder"})
+    (event,) = [e for _, e in monitor.telemetry_bytes(other, "galileo-like").events]
+    assert "came on 'galileo-like'" in event["text"]
+    first = monitor.telemetry_bytes(codec.encode(_good(1)), "galileo-like")
+    assert first.events[0][1]["name"] == "ESTIMATOR_RESTARTED"
 
 
 def test_sequence_gaps_repeats_and_time_going_backwards() -> None:

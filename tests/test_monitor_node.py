@@ -54,6 +54,6 @@ def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
     assert estimates[-1]["state"] == "converged"
     assert abs(estimates[-1]["tau"] / estimates[-1]["predicted"]["tau_exact"] - 1) < 0.02
     bad = [e for e in events if e["name"] == "BAD_MESSAGE"]
-    assert len(bad) == 2 and "not decodable" in bad[0]["text"] and "missing field" in bad[1]["text"]
-    assert monitor.counters.decode_errors == 1
+    assert len(bad) == 2 and "malformed" in bad[0]["text"] and "missing required field" in bad[1]["text"]
+    assert monitor.counters.decode_errors == 2
     assert not mon_thread.is_alive()
