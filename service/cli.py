@@ -6,10 +6,19 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from nutmon.service import cmd_design, cmd_monitor, cmd_predict, cmd_presets, cmd_sim
+from nutmon.service import (
+    cmd_design,
+    cmd_monitor,
+    cmd_predict,
+    cmd_presets,
+    cmd_record,
+    cmd_recording,
+    cmd_replay,
+    cmd_sim,
+)
 from nutmon.sim.tomlcheck import InputFileError
 
-VERBS = (cmd_predict, cmd_design, cmd_presets, cmd_sim, cmd_monitor)
+VERBS = (cmd_predict, cmd_design, cmd_presets, cmd_sim, cmd_monitor, cmd_record, cmd_replay, cmd_recording)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 from nutmon.sim.bus import add_bus_arguments, config_from_args
 from nutmon.sim.spacecraft_file import load_spacecraft, spacecraft_to_dict
@@ -36,6 +38,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--margin-warning", type=float, default=0.1, help="Eq. 39 margin warning threshold (default 0.1)"
     )
     p.add_argument("--quiet", action="store_true", help="do not print events")
+    p.add_argument(
+        "--input",
+        type=Path,
+        metavar="RUN.mcap",
+        help="offline: run the monitor over a recording and print its outputs as JSON lines "
+        '({"key": ..., "message": ...}) on stdout; the same estimates as live',
+    )
     add_bus_arguments(p)
     p.set_defaults(run=run)
 
@@ -67,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
         estimate_period=args.estimate_period, stale_after=args.stale_after, margin_warning=args.margin_warning
     )
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    if args.input is not None:
+        return _offline(args.input, settings, only, static, log)
     print(f"nutmon monitor: serving {args.spacecraft}", file=sys.stderr, flush=True)
     counters = run_monitor(
         config_from_args(args), {"settings": settings, "only": only, "static_configs": static}, log
@@ -76,4 +87,52 @@ def run(args: argparse.Namespace) -> int:
         f"{counters.decode_errors} undecodable",
         file=sys.stderr,
     )
+    return 0
+
+
+def monitor_recording(path: Path, settings, only: str | None = None, static: list | None = None):
+    """Run the monitor core over a recording in recorded order; yields (key, message) outputs."""
+    from nutmon.schemas import codec
+    from nutmon.service.monitor import Monitor
+    from nutmon.service.recording import read_messages
+
+    monitor = Monitor(settings, only)
+    for doc in static or []:
+        yield from _outputs(monitor.configure(doc))
+    for m in read_messages(path):
+        craft = m.key.split("/")[1] if m.key.count("/") >= 2 else "unknown"
+        if m.schema == "config" and not static:
+            try:
+                yield from _outputs(monitor.configure(codec.decode(m.data)))
+            except codec.MessageError as exc:
+                yield from _outputs(monitor.bad_message(craft, 0.0, f"config not decodable: {exc}"))
+        elif m.schema == "telemetry":
+            yield from _outputs(monitor.telemetry_bytes(m.data, craft))
+
+
+def _outputs(out):
+    from nutmon.schemas import codec
+
+    for topic, items in (
+        ("estimate", out.estimates),
+        ("event", out.events),
+        ("housekeeping", out.housekeeping),
+    ):
+        for craft, doc in items:
+            yield codec.monitor_key(craft, topic), doc
+
+
+def _offline(path: Path, settings, only, static, log) -> int:
+    from nutmon.service.recording import RecordingError
+
+    try:
+        for key, doc in monitor_recording(path, settings, only, static):
+            print(json.dumps({"key": key, "message": doc}, separators=(",", ":")))
+            if key.endswith("/event"):
+                what = f"{doc['severity']} {doc['name']} {doc['state']}"
+                log(f"{doc['craft']} t={doc['t']:.1f} {what}: {doc['text']}")
+    except RecordingError as exc:
+        raise InputFileError([str(exc)], str(path)) from None
+    except BrokenPipeError:
+        pass
     return 0

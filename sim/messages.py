@@ -91,3 +91,36 @@ def ack_message(
         "accepted": accepted,
         "reason": reason,
     }
+
+
+def scenario_traffic(sim: Simulation, block_samples: int = 1000) -> Iterator[tuple[str, dict[str, Any]]]:
+    """The whole bus traffic of a run, in message-time order, without a bus: the configuration (at the
+    start and whenever the spring or lockout changes), telemetry per sample, truth at its rate.
+    Deterministic: what `nutmon recording make-reference` writes."""
+    from nutmon.schemas.codec import config_key, telemetry_key, truth_key
+
+    craft = sim.scenario.craft_id
+    config_seq, truth_seq = 0, 0
+    yield config_key(craft), config_message(sim, config_seq, "start")
+    config_seq += 1
+    state = (sim.spring, sim.locked)
+    while not sim.done:
+        block = sim.advance(block_samples)
+        truths: dict[float, dict[str, Any]] = {}
+        for m in truth_messages(craft, block, sim.scenario.model, truth_seq):
+            truths[m["t"]] = m
+        truth_seq += len(truths)
+        for i, m in enumerate(telemetry_messages(craft, block)):
+            now = ("high" if block.spring_high[i] else "low", bool(block.locked[i]))
+            if now != state:
+                reason = "spring" if now[0] != state[0] else "lockout"
+                doc = config_message(sim, config_seq, reason)
+                doc.update(
+                    t=m["t"], spring=now[0], locked=now[1], K=sim.scenario.spacecraft.hinge.spring(now[0])
+                )
+                yield config_key(craft), doc
+                config_seq += 1
+                state = now
+            yield telemetry_key(craft), m
+            if m["t"] in truths:
+                yield truth_key(craft), truths[m["t"]]

@@ -72,6 +72,7 @@ class SimNode:
         self._log = log or (lambda msg: None)
         self._truth_seq = 0
         self._config_seq = 0
+        self._published_state = (self.sim.spring, self.sim.locked)
 
     def stop(self) -> None:
         self._stop.set()
@@ -115,6 +116,9 @@ class SimNode:
                 for msg in telemetry_messages(self.craft, block):
                     _put(telemetry, msg)
                     self.stats.telemetry += 1
+                if (self.sim.spring, self.sim.locked) != self._published_state:  # a timeline event
+                    reason = "spring" if self.sim.spring != self._published_state[0] else "lockout"
+                    self._publish_config(config, reason)
                 for msg in truth_messages(self.craft, block, self.sim.scenario.model, self._truth_seq):
                     _put(truth, msg)
                     self._truth_seq += 1
@@ -129,6 +133,7 @@ class SimNode:
         return self.stats
 
     def _publish_config(self, publisher: zenoh.Publisher, reason: str) -> None:
+        self._published_state = (self.sim.spring, self.sim.locked)
         _put(publisher, config_message(self.sim, self._config_seq, reason))
         self._config_seq += 1
         self.stats.configs += 1

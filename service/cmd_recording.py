@@ -1,0 +1,87 @@
+"""`nutmon recording info|repair|make-reference`: look into, mend and make recordings."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from nutmon.service.recording import RecordingError, RecordingWriter, recording_info, repair
+from nutmon.sim.tomlcheck import InputFileError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "recording",
+        help="recording info | repair | make-reference",
+        description="Summarise, repair or (re)make MCAP recordings.",
+    )
+    verbs = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    info = verbs.add_parser("info", help="spacecraft, scenario, duration, channels, counts, gaps")
+    info.add_argument("file", type=Path)
+    info.add_argument("--json", action="store_true")
+    rep = verbs.add_parser("repair", help="recover a recording cut short (e.g. the recorder was killed)")
+    rep.add_argument("file", type=Path)
+    rep.add_argument("-o", "--output", type=Path, help="default: FILE with .repaired.mcap")
+    ref = verbs.add_parser(
+        "make-reference", help="(re)make the reference recordings of the shipped scenarios"
+    )
+    ref.add_argument(
+        "-o", "--output", type=Path, default=Path("recordings"), help="directory (default recordings/)"
+    )
+    ref.add_argument("scenarios", nargs="*", help="only these scenarios (default: all shipped)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        if args.action == "info":
+            return _info(args)
+        if args.action == "repair":
+            out = args.output or args.file.with_suffix(".repaired.mcap")
+            report = repair(args.file, out)
+            state = f"truncated ({report.error})" if report.truncated else "complete"
+            print(f"{args.file}: {state}; {report.messages} messages recovered into {out}")
+            return 0
+        return _make_reference(args)
+    except RecordingError as exc:
+        raise InputFileError([str(exc)], str(getattr(args, "file", "recording"))) from None
+
+
+def _info(args: argparse.Namespace) -> int:
+    info = recording_info(args.file)
+    if args.json:
+        json.dump(info.as_dict(), sys.stdout, indent=2)
+        print()
+        return 0
+    d = info.as_dict()
+    print(f"{info.path}")
+    print(f"  spacecraft: {', '.join(info.spacecraft) or '-'}; scenario: {info.scenario or '-'}")
+    if info.start_t is not None:
+        print(f"  message time {info.start_t:.3f} .. {info.end_t:.3f} s ({d['duration_s']:.3f} s)")
+    print(f"  {'truncated: ' + info.report.error if info.report.truncated else 'complete'}")
+    for key, n in sorted(info.channels.items()):
+        gap = info.gaps.get(key, 0)
+        print(f"  {key:45s} {n:8d}" + (f"   {gap} missing by sequence" if gap else ""))
+    return 0
+
+
+def _make_reference(args: argparse.Namespace) -> int:
+    from nutmon.schemas import codec
+    from nutmon.sim.messages import scenario_traffic
+    from nutmon.sim.runner import Simulation
+    from nutmon.sim.scenario import load_scenario, shipped_scenarios
+
+    args.output.mkdir(parents=True, exist_ok=True)
+    for name in args.scenarios or shipped_scenarios():
+        sc = load_scenario(name)
+        path = args.output / f"{name}.mcap"
+        writer = RecordingWriter(path, flush_interval=1e9, chunk_size=512 * 1024)
+        for key, doc in scenario_traffic(Simulation(sc)):
+            writer.add(
+                key, codec.encode(doc), log_time_ns=round(doc["t"] * 1e9)
+            )  # deterministic: message time
+        writer.finish()
+        print(f"{path}: {sum(writer.counts.values())} messages, {path.stat().st_size / 1e6:.2f} MB")
+    return 0

@@ -1,0 +1,86 @@
+"""The recorder node: every nutmon message on the bus (or the given key expressions) into an MCAP file.
+
+Subscribers are FIFO channels deep enough that, with publishers using congestion control BLOCK, nothing
+is dropped while the recorder runs; the loop drains them and writes; SIGINT/SIGTERM finish the file.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import zenoh
+
+from nutmon.service.recording import RecordingWriter
+
+_CHANNEL = 1 << 18
+_BATCH = 8192
+
+
+class RecorderNode:
+    def __init__(self, session: zenoh.Session, path: Path, keys: list[str] | None = None) -> None:
+        self.session = session
+        self.writer = RecordingWriter(path)
+        self.keys = keys or ["nutmon/**"]
+        self._stop = threading.Event()
+        self.ready = threading.Event()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def run(self) -> RecordingWriter:
+        subs = [self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(_CHANNEL)) for k in self.keys]
+        self.ready.set()
+        try:
+            while True:
+                busy = False
+                for sub in subs:
+                    for _ in range(_BATCH):
+                        sample = sub.try_recv()
+                        if sample is None:
+                            break
+                        busy = True
+                        self.writer.add(str(sample.key_expr), sample.payload.to_bytes())
+                if self._stop.is_set() and not busy:
+                    break
+                if not busy:
+                    if time.monotonic() - self.writer._last_flush >= self.writer.flush_interval:
+                        self.writer.flush()
+                        self.writer._last_flush = time.monotonic()
+                    self._stop.wait(0.005)
+        finally:
+            for sub in subs:
+                sub.undeclare()
+            self.writer.finish()
+        return self.writer
+
+
+def run_recorder(
+    session_config: zenoh.Config, path: Path, keys: list[str], log: Callable[[str], None]
+) -> RecordingWriter:
+    stop = threading.Event()
+    box: list[RecorderNode] = []
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        if box:
+            box[0].stop()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        with zenoh.open(session_config) as session:
+            node = RecorderNode(session, path, keys)
+            box.append(node)
+            if stop.is_set():
+                node.stop()
+            log(f"nutmon record: writing {path}")
+            return node.run()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -1,0 +1,244 @@
+"""MCAP recordings of nutmon traffic: writing (crash-tolerant), reading (also truncated files), repair,
+and a summary. A thin adapter over the `mcap` package.
+
+Every key is its own channel (topic = the Zenoh key), with the JSON Schema of its message type from
+`schemas/` as the channel schema (encoding `jsonschema`, message encoding `json`), so the file opens in
+Foxglove or any MCAP reader without this project. log_time = receive time (ns, wall clock; for
+generated reference recordings, message time), publish_time = the message's own time stamp t (ns),
+sequence = its seq. Chunks are zstd-compressed, small, and flushed to disk at least every
+`flush_interval` seconds, so a recorder killed with SIGKILL loses at most that much.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter, defaultdict
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import msgspec
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader
+from mcap.writer import CompressionType, Writer
+
+from nutmon.schemas import codec
+
+CHUNK_SIZE = 64 * 1024
+FLUSH_INTERVAL = 0.5  # s of wall time
+LIBRARY = "nutmon"
+
+
+class RecordingError(RuntimeError):
+    """A file that cannot be read as a recording at all."""
+
+
+class _Stamp(msgspec.Struct):
+    """The fields a recorder needs from any message: its time stamp and sequence number."""
+
+    t: float = 0.0
+    seq: int = 0
+
+
+_STAMP = msgspec.json.Decoder(_Stamp)
+
+
+class RecordingWriter:
+    """Write messages to an MCAP file; `add` drops (and counts) payloads that are not JSON objects."""
+
+    def __init__(
+        self, path: str | Path, flush_interval: float = FLUSH_INTERVAL, chunk_size: int = CHUNK_SIZE
+    ) -> None:
+        self.path = Path(path)
+        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed in finish)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.flush_interval = flush_interval
+        self._last_flush = time.monotonic()
+        self.counts: Counter[str] = Counter()
+        self.invalid = 0
+        self._finished = False
+
+    def _channel(self, key: str) -> int:
+        cid = self._channels.get(key)
+        if cid is None:
+            name = codec.schema_for_key(key)
+            sid = 0
+            if name is not None:
+                sid = self._schemas.get(name, 0)
+                if not sid:
+                    sid = self._writer.register_schema(
+                        name=f"nutmon.{name}", encoding="jsonschema", data=codec.schema_text(name).encode()
+                    )
+                    self._schemas[name] = sid
+            cid = self._writer.register_channel(topic=key, message_encoding="json", schema_id=sid)
+            self._channels[key] = cid
+        return cid
+
+    def add(self, key: str, payload: bytes, log_time_ns: int | None = None) -> bool:
+        """Record one message; False (counted in `invalid`) if it is not a JSON object with t and seq."""
+        try:
+            stamp = _STAMP.decode(payload)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            self.invalid += 1
+            return False
+        log_time = time.time_ns() if log_time_ns is None else log_time_ns
+        self._writer.add_message(
+            channel_id=self._channel(key),
+            log_time=log_time,
+            data=bytes(payload),
+            publish_time=max(0, round(stamp.t * 1e9)),
+            sequence=stamp.seq & 0xFFFFFFFF,
+        )
+        self.counts[key] += 1
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_interval:
+            self.flush()
+            self._last_flush = now
+        return True
+
+    def flush(self) -> None:
+        """Close the open chunk and push it to the disk (what a SIGKILL cannot take back)."""
+        self._writer.flush()
+        self._file.flush()
+
+    def finish(self) -> None:
+        if not self._finished:
+            self._finished = True
+            self._writer.finish()
+            self._file.close()
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    key: str
+    schema: str | None  # message type from schemas/ (None for other keys)
+    log_time: int  # ns
+    publish_time: int  # ns
+    sequence: int
+    data: bytes
+
+
+@dataclass
+class ReadReport:
+    """What reading a file found: complete, or truncated (read as far as valid)."""
+
+    messages: int = 0
+    truncated: bool = False
+    error: str = ""
+    unknown_schema_channels: list[str] = field(default_factory=list)
+
+
+def read_messages(path: str | Path, report: ReadReport | None = None) -> Iterator[RecordedMessage]:
+    """Every message in file order (the recorder writes in arrival order); reads truncated files as far
+    as their last complete chunk. Raises RecordingError if it is not an MCAP file at all."""
+    report = report if report is not None else ReadReport()
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8)
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read: {exc}") from None
+    if head != b"\x89MCAP0\r\n":
+        raise RecordingError(f"{path}: not an MCAP file (bad magic)")
+    seen_channels: set[int] = set()
+    with open(path, "rb") as f:
+        reader = NonSeekingReader(f, validate_crcs=False)
+        try:
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                name = schema.name.removeprefix("nutmon.") if schema is not None else None
+                if channel.id not in seen_channels:
+                    seen_channels.add(channel.id)
+                    if schema is not None and (
+                        schema.encoding != "jsonschema" or name not in codec.SCHEMA_NAMES
+                    ):
+                        report.unknown_schema_channels.append(channel.topic)
+                report.messages += 1
+                yield RecordedMessage(
+                    channel.topic,
+                    name if name in codec.SCHEMA_NAMES else None,
+                    message.log_time,
+                    message.publish_time,
+                    message.sequence,
+                    message.data,
+                )
+        except (McapError, EOFError, ValueError, OSError, KeyError) as exc:
+            report.truncated = True
+            report.error = f"{type(exc).__name__}: {exc}"
+        except Exception as exc:  # the mcap reader raises plain errors on a cut record
+            report.truncated = True
+            report.error = f"{type(exc).__name__}: {exc}"
+
+
+def repair(src: str | Path, dst: str | Path) -> ReadReport:
+    """Copy every recoverable message of a (truncated) recording into a new, finished file."""
+    report = ReadReport()
+    writer = RecordingWriter(dst, flush_interval=3600.0, chunk_size=1024 * 1024)
+    try:
+        for m in read_messages(src, report):
+            writer.add(m.key, m.data, m.log_time)
+    finally:
+        writer.finish()
+    return report
+
+
+@dataclass
+class RecordingInfo:
+    path: str
+    spacecraft: list[str]
+    scenario: str | None
+    start_t: float | None
+    end_t: float | None
+    channels: dict[str, int]
+    gaps: dict[str, int]  # key -> samples missing by sequence
+    invalid: dict[str, int]  # key -> payloads that are not JSON
+    report: ReadReport
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "path": self.path,
+            "spacecraft": self.spacecraft,
+            "scenario": self.scenario,
+            "message_time": [self.start_t, self.end_t],
+            "duration_s": None if self.start_t is None else self.end_t - self.start_t,
+            "channels": self.channels,
+            "gaps": self.gaps,
+            "invalid": self.invalid,
+            "truncated": self.report.truncated,
+            "error": self.report.error,
+        }
+
+
+def recording_info(path: str | Path) -> RecordingInfo:
+    report = ReadReport()
+    counts: Counter[str] = Counter()
+    last_seq: dict[str, int] = {}
+    gaps: dict[str, int] = defaultdict(int)
+    invalid: dict[str, int] = defaultdict(int)
+    crafts: set[str] = set()
+    scenario = None
+    t0 = t1 = None
+    for m in read_messages(path, report):
+        counts[m.key] += 1
+        if m.schema == "telemetry":
+            crafts.add(m.key.split("/")[1])
+            prev = last_seq.get(m.key)
+            if prev is not None and m.sequence > prev + 1:
+                gaps[m.key] += m.sequence - prev - 1
+            last_seq[m.key] = m.sequence
+            t = m.publish_time * 1e-9
+            t0 = t if t0 is None else min(t0, t)
+            t1 = t if t1 is None else max(t1, t)
+        elif m.schema == "config" and scenario is None:
+            try:
+                doc = json.loads(m.data)
+                scenario = doc.get("scenario", {}).get("scenario", {}).get("name")
+            except (ValueError, AttributeError):
+                invalid[m.key] += 1
+    return RecordingInfo(
+        str(path), sorted(crafts), scenario, t0, t1, dict(counts), dict(gaps), dict(invalid), report
+    )
