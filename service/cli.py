@@ -15,10 +15,21 @@ from nutmon.service import (
     cmd_recording,
     cmd_replay,
     cmd_sim,
+    cmd_up,
 )
 from nutmon.sim.tomlcheck import InputFileError
 
-VERBS = (cmd_predict, cmd_design, cmd_presets, cmd_sim, cmd_monitor, cmd_record, cmd_replay, cmd_recording)
+VERBS = (
+    cmd_up,
+    cmd_predict,
+    cmd_design,
+    cmd_presets,
+    cmd_sim,
+    cmd_monitor,
+    cmd_record,
+    cmd_replay,
+    cmd_recording,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -100,7 +100,7 @@ def crb(runs: int = 200) -> None:
     crb_tau = math.sqrt(crb_alpha) / alpha**2
     print(
         f"(1) tau estimator vs Cramer-Rao, {runs} runs, galileo-like low spin, "
-        f"sigma = {SIGMA:g} rad/s at 10 Hz, {t[-1]:.0f} s of data (3 tau):"
+        f"sigma = {SIGMA:g} rad/s at 10 Hz, {t[-1]:.0f} s of data:"
     )
     print(f"    exact tau {tau_exact:.3f} s (linear truth: fitted {1 / alpha:.3f} s)")
     print(
@@ -116,7 +116,7 @@ def crb(runs: int = 200) -> None:
         f"    95 % interval coverage {covered * 100:.1f} %; median reported sigma "
         f"{statistics.median(e['tau_sigma'] for e in estimates):.4f} s"
     )
-    print(f"    monitor time per run (553 s of 10 Hz data): median {statistics.median(wall) * 1e3:.0f} ms")
+    print(f"    monitor time per run: median {statistics.median(wall) * 1e3:.0f} ms")
 
 
 # --- (2) and (3): one monitor process on loopback ------------------------------------------------------
