@@ -1,0 +1,354 @@
+"""Reference recordings replayed through the monitor (offline, and live over Zenoh for two of them), the
+recorder under load and killed mid-run, bad files, and `nutmon up`."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from nutmon.schemas import codec
+from nutmon.service.cli import main
+from nutmon.service.cmd_monitor import monitor_recording
+from nutmon.service.cmd_replay import replay
+from nutmon.service.monitor import MonitorSettings
+from nutmon.service.monitor_node import MonitorNode
+from nutmon.service.recorder_node import RecorderNode
+from nutmon.service.recording import RecordingError, RecordingWriter, read_messages, recording_info, repair
+from nutmon.sim import theory
+from nutmon.sim.bus import session_config
+from nutmon.sim.messages import scenario_traffic
+from nutmon.sim.runner import Simulation
+from nutmon.sim.scenario import load_scenario, shipped_scenarios
+from support import free_port
+
+RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
+_CACHE: dict[str, tuple[list[dict], list[dict]]] = {}
+
+
+def offline(name: str) -> tuple[list[dict], list[dict]]:
+    if name not in _CACHE:
+        estimates, events = [], []
+        for key, doc in monitor_recording(RECORDINGS / f"{name}.mcap", MonitorSettings()):
+            (estimates if key.endswith("/estimate") else events if key.endswith("/event") else []).append(doc)
+        _CACHE[name] = (estimates, events)
+    return _CACHE[name]
+
+
+def raised(events: list[dict]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for e in events:
+        if e["state"] == "raised":
+            out.setdefault(e["name"], e)
+    return out
+
+
+def at(estimates: list[dict], t: float) -> dict:
+    return min(estimates, key=lambda e: abs(e["t"] - t))
+
+
+NEVER = {"NUTATION_GROWING", "BAD_MESSAGE", "SEQUENCE_GAP", "SEQUENCE_REPEATED", "TIME_BACKWARDS"}
+
+
+def test_every_shipped_scenario_has_a_readable_reference_recording() -> None:
+    for name in shipped_scenarios():
+        info = recording_info(RECORDINGS / f"{name}.mcap")
+        sc = load_scenario(name)
+        assert not info.report.truncated and info.spacecraft == [sc.craft_id]
+        assert info.scenario == sc.name
+        assert info.channels[codec.telemetry_key(sc.craft_id)] == round(sc.duration * sc.sensors.rate_hz)
+        assert info.gaps == {}
+    assert sum(p.stat().st_size for p in RECORDINGS.glob("*.mcap")) < 20e6
+
+
+def test_reference_recordings_are_self_describing_mcap() -> None:
+    with open(RECORDINGS / "stiction.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()  # the standard seeking reader: a finished file
+    assert summary is not None
+    schemas = {s.name: s for s in summary.schemas.values()}
+    assert {"nutmon.telemetry", "nutmon.truth", "nutmon.config"} <= set(schemas)
+    assert all(s.encoding == "jsonschema" for s in schemas.values())
+    assert json.loads(schemas["nutmon.telemetry"].data)["$id"] == "nutmon/telemetry"
+    assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+
+
+def test_make_reference_is_deterministic(tmp_path: Path) -> None:
+    for out in ("a", "b"):
+        assert main(["recording", "make-reference", "-o", str(tmp_path / out), "unstable_appendage"]) == 0
+    assert (tmp_path / "a" / "unstable_appendage.mcap").read_bytes() == (
+        tmp_path / "b" / "unstable_appendage.mcap"
+    ).read_bytes()
+
+
+def test_galileo_low_spin() -> None:
+    estimates, events = offline("galileo_low_spin")
+    e = at(estimates, 3 * 184.3)
+    assert e["state"] == "converged" and e["tau"] == pytest.approx(e["predicted"]["tau_exact"], rel=0.02)
+    r = raised(events)
+    assert set(r) <= {"DAMPER_STALLED"} and r["DAMPER_STALLED"]["t"] > 5 * 184.3  # the stiction floor, late
+
+
+def test_galileo_high_spin() -> None:
+    estimates, events = offline("galileo_high_spin")
+    e = estimates[-1]
+    assert e["state"] == "converged" and e["predicted"]["wobble_amplification"] < 1.1
+    # the preset's stiction adds dissipation where the dashpot is far below its optimum: faster than linear
+    assert 0.75 < e["tau"] / e["predicted"]["tau_exact"] < 0.95  # measured: 0.84
+    assert set(raised(events)) <= {"TAU_INCONSISTENT"}
+
+
+def test_spring_switch_rebaselines() -> None:
+    estimates, events = offline("spring_switch")
+    change = [e for e in events if e["name"] == "CONFIGURATION_CHANGED" and e["t"] > 1]
+    assert len(change) == 1 and change[0]["t"] == pytest.approx(300.1, abs=0.11)
+    before, after = at(estimates, 290), at(estimates, 300 + 3 * 184)
+    assert before["predicted"]["tau_exact"] > 1e5 and after["predicted"]["tau_exact"] < 200
+    assert after["tau"] == pytest.approx(after["predicted"]["tau_exact"], rel=0.02)
+    assert not NEVER & set(raised(events))
+
+
+def test_stiction_stall_and_residual() -> None:
+    estimates, events = offline("stiction")
+    r = raised(events)
+    assert {"DAMPER_STALLED", "RESIDUAL_NUTATION_HIGH"} <= set(r)
+    last = estimates[-1]
+    eq44 = last["predicted"]["residual_nutation"]
+    assert 0.5 * eq44 < last["residual_nutation"] < 2 * eq44
+    assert not NEVER & set(r)
+
+
+def test_thruster_step_wobble_amplification() -> None:
+    estimates, events = offline("thruster_step")
+    sc = load_scenario("thruster_step")
+    mp, K, Om = sc.spacecraft.mass_properties, sc.spacecraft.hinge.k_low, sc.initial.spin_rate
+    _, w_yw, _ = (float(v) for v in theory.bft_wobble(mp, K, Om, 0.5, 0.0))
+    rigid = 0.5 / (Om * (mp.C - mp.B))
+    e = estimates[-1]
+    assert e["wobble"]["w_y"] / rigid == pytest.approx(e["predicted"]["wobble_amplification"], rel=0.03)
+    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=0.02)
+    assert e["zeta_from_wobble"] == pytest.approx(e["predicted"]["zeta"], rel=0.03)
+    assert not raised(events)
+
+
+def test_axial_burn_tal_and_bft_wobble() -> None:
+    estimates, events = offline("axial_burn")
+    sc = load_scenario("axial_burn")
+    mp, K, Om = sc.spacecraft.mass_properties, sc.spacecraft.hinge.k_high, sc.initial.spin_rate
+    tx = 0.001 * (mp.m1 + mp.m2) * 0.2  # the 1 mm thrust-line offset
+    _, w_yw, beta_w = (
+        float(v) for v in theory.wobble_dc(mp, K, Om, tx, 0.0, float(theory.tal_torque(mp, 0.2)))
+    )
+    e = at(estimates, 600.0)
+    assert e["wobble"]["beta"] == pytest.approx(beta_w, rel=0.05)
+    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=0.05)
+    restarts = [x["t"] for x in events if x["name"] == "ESTIMATOR_RESTARTED" and "wobble step" in x["text"]]
+    assert any(60 < t < 120 for t in restarts) and any(660 < t < 720 for t in restarts)
+    assert not NEVER & set(raised(events))
+
+
+def test_unstable_appendage_diverges() -> None:
+    estimates, events = offline("unstable_appendage")
+    r = raised(events)
+    period = 2 * math.pi / estimates[0]["predicted"]["nutation_frequency"]
+    assert r["STABILITY_MARGIN_GONE"]["t"] < 5 and r["WOBBLE_DIVERGING"]["t"] < 2 * period
+    assert "NUTATION_GROWING" not in r
+
+
+def test_noisy_sensors_interval() -> None:
+    estimates, events = offline("noisy_sensors")
+    e = estimates[-1]
+    lo, hi = e["tau_95"]
+    assert lo <= e["predicted"]["tau_exact"] <= hi
+    assert not raised(events)
+
+
+@pytest.mark.parametrize("name", ["spring_switch", "unstable_appendage"])
+def test_live_replay_through_the_monitor_gives_the_offline_estimates(name: str) -> None:
+    port = free_port()
+    with (
+        zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub,
+        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as mon_session,
+    ):
+        out = hub.declare_subscriber("nutmon/*/monitor/estimate", zenoh.handlers.FifoChannel(1 << 16))
+        monitor = MonitorNode(mon_session)
+        thread = threading.Thread(target=monitor.run, daemon=True)
+        thread.start()
+        time.sleep(0.5)
+        sent, report = replay(hub, RECORDINGS / f"{name}.mcap", None, threading.Event(), progress=False)
+        deadline = time.monotonic() + 30
+        live = []
+        expected, _ = offline(name)
+        while time.monotonic() < deadline and len(live) < len(expected):
+            while (s := out.try_recv()) is not None:
+                live.append(codec.decode(s.payload.to_bytes()))
+            time.sleep(0.05)
+        monitor.stop()
+        thread.join(timeout=10)
+    assert not report.truncated and sent == report.messages
+    assert live == expected
+
+
+def test_recorder_under_load_loses_nothing(tmp_path: Path) -> None:
+    port = free_port()
+    path = tmp_path / "load.mcap"
+    n = 100_000
+    with (
+        zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as rec_session,
+        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as pub_session,
+    ):
+        recorder = RecorderNode(rec_session, path)
+        thread = threading.Thread(target=recorder.run, daemon=True)
+        thread.start()
+        recorder.ready.wait(5)
+        time.sleep(0.5)
+        pub = pub_session.declare_publisher(
+            "nutmon/load/telemetry", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        t0 = time.monotonic()
+        for i in range(n):
+            pub.put(
+                b'{"craft":"load","t":%d.0,"seq":%d,"rates":[0,0,0.3],"beta":0,"spring":"low","locked":false}'
+                % (i, i)
+            )
+        rate = n / (time.monotonic() - t0)
+        time.sleep(1.0)
+        recorder.stop()
+        thread.join(timeout=30)
+    seqs = [m.sequence for m in read_messages(path)]
+    assert seqs == list(range(n)), f"{len(seqs)} of {n} recorded at {rate:.0f} msg/s"
+
+
+def test_recorder_killed_mid_run_is_recoverable(tmp_path: Path) -> None:
+    port = free_port()
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "nutmon.service.cli",
+            "record",
+            "-o",
+            str(path),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+        ],
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        time.sleep(2.0)
+        with zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+            time.sleep(0.5)
+            pub = s.declare_publisher("nutmon/k/telemetry", congestion_control=zenoh.CongestionControl.BLOCK)
+            sent_at = []
+            t0 = time.monotonic()
+            i = 0
+            while time.monotonic() - t0 < 4.0:  # 1 kHz for 4 s
+                pub.put(
+                    codec.encode(
+                        {
+                            "craft": "k",
+                            "t": i / 1000,
+                            "seq": i,
+                            "rates": [0, 0, 0.3],
+                            "beta": 0.0,
+                            "spring": "low",
+                            "locked": False,
+                        }
+                    )
+                )
+                sent_at.append(time.monotonic())
+                i += 1
+                time.sleep(0.001)
+            t_kill = time.monotonic()
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    with pytest.raises(Exception), open(path, "rb") as f:  # noqa: B017 (the seeking reader cannot open a cut file)
+        list(make_reader(f).iter_messages())
+    fixed = tmp_path / "fixed.mcap"
+    report = repair(path, fixed)
+    assert report.truncated
+    recovered = [m.sequence for m in read_messages(fixed)]
+    assert recovered == list(range(len(recovered)))  # a clean prefix
+    older_than_a_second = sum(1 for t in sent_at if t < t_kill - 1.0)
+    assert len(recovered) >= older_than_a_second
+    with open(fixed, "rb") as f:
+        assert sum(1 for _ in make_reader(f).iter_messages()) == len(recovered)  # finished properly
+
+
+def test_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text = tmp_path / "notes.mcap"
+    text.write_text("hello")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        list(read_messages(text))
+    assert main(["recording", "info", str(text)]) == 2
+    assert "not an MCAP file" in capsys.readouterr().err
+    assert main(["monitor", "--input", str(text)]) == 2
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes((RECORDINGS / "unstable_appendage.mcap").read_bytes()[:200_000])
+    info = recording_info(cut)
+    assert info.report.truncated and 0 < sum(info.channels.values()) < 6601
+    # a channel with invalid messages: the offline monitor reports them and goes on
+    mixed = tmp_path / "mixed.mcap"
+    writer = RecordingWriter(mixed)
+    sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=5.0))
+    for key, doc in scenario_traffic(sim):
+        writer.add(key, codec.encode(doc), round(doc["t"] * 1e9))
+        if key.endswith("telemetry") and doc["seq"] == 10:
+            writer.add(key, codec.encode({**doc, "seq": 10_000, "rates": "broken"}), round(doc["t"] * 1e9))
+    writer.finish()
+    outs = list(monitor_recording(mixed, MonitorSettings()))
+    bad = [d for k, d in outs if k.endswith("/event") and d["name"] == "BAD_MESSAGE"]
+    assert len(bad) == 1 and "rates" in bad[0]["text"]
+    assert sum(1 for k, _ in outs if k.endswith("/estimate")) == 5
+
+
+def test_recording_info_command(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["recording", "info", str(RECORDINGS / "spring_switch.mcap"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["scenario"] == "spring-switch" and doc["spacecraft"] == ["galileo-like"]
+    assert doc["duration_s"] == pytest.approx(1499.9) and not doc["truncated"]
+
+
+def test_nutmon_up_runs_the_live_system(tmp_path: Path) -> None:
+    out = tmp_path / "up.mcap"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nutmon.service.cli",
+            "up",
+            "thruster_step",
+            "--speed",
+            "100",
+            "--duration",
+            "200",
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "Summary" in proc.stdout and "last estimate" in proc.stdout
+    info = recording_info(out)
+    assert not info.report.truncated and info.gaps == {}
+    keys = set(info.channels)
+    for topic in ("telemetry", "truth", "config", "monitor/estimate", "monitor/event"):
+        assert f"nutmon/galileo-like/{topic}" in keys
+    assert info.channels["nutmon/galileo-like/telemetry"] == 2000
