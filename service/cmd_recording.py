@@ -61,6 +61,8 @@ def _info(args: argparse.Namespace) -> int:
     if info.start_t is not None:
         print(f"  message time {info.start_t:.3f} .. {info.end_t:.3f} s ({d['duration_s']:.3f} s)")
     print(f"  {'truncated: ' + info.report.error if info.report.truncated else 'complete'}")
+    for key in info.report.unknown_schema_channels:
+        print(f"  note: {key} has a schema that is not nutmon's: replayed as is, not interpreted")
     for key, n in sorted(info.channels.items()):
         gap = info.gaps.get(key, 0)
         print(f"  {key:45s} {n:8d}" + (f"   {gap} missing by sequence" if gap else ""))
