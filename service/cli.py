@@ -16,6 +16,7 @@ from nutmon.service import (
     cmd_replay,
     cmd_sim,
     cmd_up,
+    cmd_view,
 )
 from nutmon.sim.tomlcheck import InputFileError
 
@@ -29,6 +30,7 @@ VERBS = (
     cmd_record,
     cmd_replay,
     cmd_recording,
+    cmd_view,
 )
 
 

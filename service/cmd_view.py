@@ -1,0 +1,202 @@
+"""`nutmon view [RUN.mcap]`: Rerun visualisation, live from the bus or from a recording."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from nutmon.sim.bus import add_bus_arguments, config_from_args
+from nutmon.sim.tomlcheck import InputFileError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "view",
+        help="Rerun view of the bus (live) or of a recording: viewer, .rrd or web",
+        description="Time series of rates, hinge angle, nutation (with the envelopes of the exact "
+        "and Eq. 30 time constants), tau against its prediction, wobble, margin, events, and a 3D "
+        "view of the spacecraft, boom, H and the nutation cone, laid out by a blueprint.",
+    )
+    p.add_argument("recording", nargs="?", type=Path, help="an MCAP recording (default: live from the bus)")
+    p.add_argument("-o", "--output", type=Path, help="write an .rrd file instead of opening a viewer")
+    p.add_argument("--web", action="store_true", help="serve the web viewer (http://BIND:WEB_PORT)")
+    p.add_argument("--bind", default="127.0.0.1", help="address for --web (default 127.0.0.1)")
+    p.add_argument("--web-port", type=int, default=9090)
+    p.add_argument("--grpc-port", type=int, default=9876)
+    p.add_argument("--rate", type=float, default=10.0, help="live: rows per entity per message-time second")
+    p.add_argument("--duration", type=float, help="live: stop after this many wall seconds")
+    add_bus_arguments(p)
+    p.set_defaults(run=run)
+
+
+def _rerun_cli() -> str:
+    exe = shutil.which("rerun", path=os.path.dirname(sys.executable)) or shutil.which("rerun")
+    if exe is None:
+        raise InputFileError(["the `rerun` command (from rerun-sdk) was not found"], "nutmon view")
+    return exe
+
+
+def _has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or sys.platform == "darwin"
+
+
+def convert(path: Path, out: Path) -> dict:
+    """A recording to an .rrd file (monitor outputs computed offline if the recording has none)."""
+    import rerun as rr
+
+    from nutmon.schemas import codec
+    from nutmon.service.cmd_monitor import monitor_recording
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.recording import read_messages
+    from nutmon.service.viewer import ViewState, blueprint, write_columns
+
+    t0 = time.perf_counter()
+    state = ViewState()
+    has_monitor = False
+    for m in read_messages(path):
+        if m.schema is None:
+            continue
+        has_monitor |= m.schema in ("estimate", "event")
+        state.add(m.key, codec.decode(m.data))
+    if not has_monitor:
+        for key, doc in monitor_recording(path, MonitorSettings()):
+            state.add(key, doc)
+    rec = rr.RecordingStream("nutmon", recording_id=path.stem)
+    rec.save(str(out), default_blueprint=blueprint())
+    write_columns(rec, state)
+    rec.flush()
+    rec.disconnect()
+    rows = sum(len(c[0]) for c in state.columns.values())
+    return {
+        "seconds": time.perf_counter() - t0,
+        "scalar_rows": rows,
+        "events": len(state.events),
+        "truth": len(state.truth),
+        "monitor_offline": not has_monitor,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.recording is not None:
+        return _from_recording(args)
+    return _live(args)
+
+
+def _from_recording(args: argparse.Namespace) -> int:
+    from nutmon.service.recording import RecordingError
+
+    out = args.output
+    temp = None
+    if out is None:
+        if not (args.web or _has_display()):
+            raise InputFileError(["no display: give -o RUN.rrd or --web"], "nutmon view")
+        temp = tempfile.TemporaryDirectory()
+        out = Path(temp.name) / f"{args.recording.stem}.rrd"
+    try:
+        stats = convert(args.recording, out)
+    except RecordingError as exc:
+        raise InputFileError([str(exc)], str(args.recording)) from None
+    print(
+        f"nutmon view: {args.recording} -> {out} in {stats['seconds']:.2f} s "
+        f"({stats['scalar_rows']} scalar rows, {stats['events']} events, {stats['truth']} 3D frames"
+        f"{', monitor run offline' if stats['monitor_offline'] else ''})",
+        file=sys.stderr,
+    )
+    if args.output is not None:
+        return 0
+    if args.web:
+        print(
+            f"nutmon view: web viewer at http://{args.bind}:{args.web_port} (Ctrl-C to stop)", file=sys.stderr
+        )
+        cmd = [
+            _rerun_cli(),
+            "--serve-web",
+            "--bind",
+            args.bind,
+            "--web-viewer-port",
+            str(args.web_port),
+            "--port",
+            str(args.grpc_port),
+            str(out),
+        ]
+    else:
+        cmd = [_rerun_cli(), str(out)]
+    try:
+        return subprocess.call(cmd)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if temp is not None:
+            temp.cleanup()
+
+
+def _live(args: argparse.Namespace) -> int:
+    import signal
+
+    import rerun as rr
+    import zenoh
+
+    from nutmon.schemas import codec
+    from nutmon.service.viewer import LiveLogger, blueprint
+
+    rec = rr.RecordingStream("nutmon", recording_id=f"live-{int(time.time())}")
+    server = None
+    if args.output is not None:
+        rec.save(str(args.output), default_blueprint=blueprint())
+    elif args.web:
+        server = subprocess.Popen(
+            [
+                _rerun_cli(),
+                "--serve-web",
+                "--bind",
+                args.bind,
+                "--web-viewer-port",
+                str(args.web_port),
+                "--port",
+                str(args.grpc_port),
+            ]
+        )
+        time.sleep(2.0)
+        rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
+        print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)
+    elif _has_display():
+        rec.spawn(default_blueprint=blueprint())
+    else:
+        raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    logger = LiveLogger(rec, rate_hz=args.rate)
+    t_end = None if args.duration is None else time.monotonic() + args.duration
+    try:
+        with zenoh.open(config_from_args(args)) as session:
+            sub = session.declare_subscriber("nutmon/**", zenoh.handlers.FifoChannel(1 << 16))
+            while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+                busy = False
+                while (s := sub.try_recv()) is not None:
+                    busy = True
+                    key = str(s.key_expr)
+                    if codec.schema_for_key(key) in ("telemetry", "truth", "config", "estimate", "event"):
+                        try:
+                            logger.add(key, codec.decode(s.payload.to_bytes()))
+                        except (codec.MessageError, KeyError, TypeError, ValueError):
+                            continue  # the viewer shows what it can; the monitor reports bad input
+                if not busy:
+                    stop.wait(0.01)
+            sub.undeclare()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        rec.flush()
+        rec.disconnect()
+        if server is not None:
+            server.terminate()
+            server.wait(timeout=10)
+    print(f"nutmon view: {logger.rows} rows logged", file=sys.stderr)
+    return 0

@@ -1,0 +1,259 @@
+"""Rerun visualisation of nutmon traffic, live or from a recording (a thin adapter over rerun-sdk).
+
+Everything is on the `message_time` timeline (seconds of the simulator's clock). Entities:
+  telemetry/rates/{w_x,w_y,w_z} (rad/s), telemetry/beta_deg
+  nutation/{estimate,truth,envelope_exact,envelope_eq30}_deg   the estimate and the predicted envelopes
+  tau/{estimate,lo95,hi95,predicted_exact,predicted_eq30} (s)
+  wobble/{w_x,w_y} (rad/s), wobble/{beta,angle}_deg
+  margin/{predicted,measured}                                   Eq. 39; measured from the wobble (Eq. 46)
+  events                                                        text log with severity
+  world/body (attitude), world/body/{bus,boom} (boom deflected by beta x exaggeration), world/H,
+  world/spin_axis, world/cone_trace                             the 3D view, from truth messages
+Recordings are converted with send_columns (columns, not rows); live logging is rate-limited per entity.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict, deque
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+TIMELINE = "message_time"
+EXAGGERATION = 50.0  # beta exaggeration in the 3D view
+TRACE_POINTS = 600  # points of the nutation-cone trace kept
+_LEVEL = {
+    "FATAL": rr.TextLogLevel.CRITICAL,
+    "WARNING_HI": rr.TextLogLevel.WARN,
+    "WARNING_LO": rr.TextLogLevel.WARN,
+    "ACTIVITY_HI": rr.TextLogLevel.INFO,
+    "ACTIVITY_LO": rr.TextLogLevel.INFO,
+    "DIAGNOSTIC": rr.TextLogLevel.DEBUG,
+}
+DEG = 180.0 / math.pi
+
+
+def blueprint() -> rrb.Blueprint:
+    """The operator's layout: time series on the left, the 3D view, wobble, margin and events on the right."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/telemetry/rates", name="body rates (rad/s)"),
+                rrb.TimeSeriesView(
+                    origin="/nutation", name="nutation angle (deg): estimate, truth, predicted"
+                ),
+                rrb.TimeSeriesView(origin="/tau", name="time constant tau (s): estimate, 95 %, predicted"),
+                rrb.TimeSeriesView(origin="/telemetry/beta_deg", name="hinge angle beta (deg)"),
+            ),
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="/world", name="spacecraft, H, spin axis, nutation cone"),
+                rrb.TimeSeriesView(origin="/wobble", name="wobble"),
+                rrb.TimeSeriesView(origin="/margin", name="stability margin"),
+                rrb.TextLogView(origin="/events", name="events"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _styles(rec: rr.RecordingStream) -> None:
+    names = {
+        "telemetry/rates/w_x": "w_x",
+        "telemetry/rates/w_y": "w_y",
+        "telemetry/rates/w_z": "w_z",
+        "nutation/estimate_deg": "estimate",
+        "nutation/truth_deg": "truth (Z to H, with wobble)",
+        "nutation/envelope_exact_deg": "envelope, exact tau",
+        "nutation/envelope_eq30_deg": "envelope, Eq. 30 tau",
+        "tau/estimate": "estimate",
+        "tau/lo95": "95 % low",
+        "tau/hi95": "95 % high",
+        "tau/predicted_exact": "predicted (exact)",
+        "tau/predicted_eq30": "predicted (Eq. 30, lambda0)",
+        "margin/predicted": "predicted (Eq. 39)",
+        "margin/measured": "from the wobble (Eq. 46)",
+    }
+    for path, name in names.items():
+        rec.log(path, rr.SeriesLines(names=name), static=True)
+
+
+class ViewState:
+    """Turns messages into entity rows: columns for a recording, or rows for live logging."""
+
+    def __init__(self) -> None:
+        self.columns: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
+        self.events: list[tuple[float, str, Any]] = []
+        self.truth: list[dict[str, Any]] = []
+        self.craft: dict[str, Any] | None = None
+        self._envelope: tuple[float, float, float, float] | None = None  # t0, theta0, tau_exact, tau_eq30
+        self._window_start: float | None = None
+        self._j0_ratio: float | None = None
+
+    def _add(self, path: str, t: float, value: float | None) -> None:
+        if value is not None and math.isfinite(value):
+            ts, vs = self.columns[path]
+            ts.append(t)
+            vs.append(value)
+
+    def add(self, key: str, doc: dict[str, Any]) -> list[str]:
+        """One message; returns the entity paths it touched."""
+        topic = key.split("/", 2)[-1]
+        t = float(doc.get("t", 0.0))
+        before = {p: len(c[0]) for p, c in self.columns.items()}
+        if topic == "telemetry":
+            for axis, v in zip(("w_x", "w_y", "w_z"), doc["rates"], strict=True):
+                self._add(f"telemetry/rates/{axis}", t, v)
+            self._add("telemetry/beta_deg", t, doc["beta"] * DEG)
+        elif topic == "truth":
+            self._add("nutation/truth_deg", t, doc["nutation_angle"] * DEG)
+            if doc.get("quaternion") is not None:
+                self.truth.append(doc)
+        elif topic == "config":
+            from nutmon.sim.spacecraft_file import spacecraft_from_dict
+
+            self.craft = doc
+            craft = spacecraft_from_dict(doc["spacecraft"])
+            mp = craft.mass_properties
+            self._j0_ratio = craft.j0 / (mp.C - mp.B)
+        elif topic == "monitor/estimate":
+            self._estimate(t, doc)
+        elif topic == "monitor/event":
+            self.events.append(
+                (t, f"{doc['name']} {doc['state']}: {doc['text']}", _LEVEL.get(doc["severity"]))
+            )
+        return [p for p, c in self.columns.items() if len(c[0]) != before.get(p, 0)]
+
+    def _estimate(self, t: float, e: dict[str, Any]) -> None:
+        p = e["predicted"]
+        nut = e.get("nutation_angle")
+        self._add("nutation/estimate_deg", t, None if nut is None else nut * DEG)
+        if e["window"]["start"] != self._window_start:
+            self._window_start, self._envelope = e["window"]["start"], None
+        if self._envelope is None and nut is not None and p.get("tau_exact"):
+            self._envelope = (t, nut, p["tau_exact"], p.get("tau_eq30_lambda0") or math.nan)
+        if self._envelope is not None:
+            t0, th0, tau_x, tau_30 = self._envelope
+            self._add("nutation/envelope_exact_deg", t, th0 * math.exp(-(t - t0) / tau_x) * DEG)
+            if math.isfinite(tau_30) and tau_30 > 0:
+                self._add("nutation/envelope_eq30_deg", t, th0 * math.exp(-(t - t0) / tau_30) * DEG)
+        lo, hi = e["tau_95"]
+        self._add("tau/estimate", t, e.get("tau"))
+        self._add("tau/lo95", t, lo)
+        self._add("tau/hi95", t, hi)
+        self._add("tau/predicted_exact", t, p.get("tau_exact"))
+        self._add("tau/predicted_eq30", t, p.get("tau_eq30_lambda0"))
+        w = e["wobble"]
+        self._add("wobble/w_x", t, w.get("w_x"))
+        self._add("wobble/w_y", t, w.get("w_y"))
+        self._add("wobble/beta_deg", t, None if w.get("beta") is None else w["beta"] * DEG)
+        self._add("wobble/angle_deg", t, None if w.get("angle") is None else w["angle"] * DEG)
+        self._add("margin/predicted", t, p.get("stability_margin"))
+        zeta = e.get("zeta_from_wobble")
+        if zeta is not None and self._j0_ratio is not None:
+            self._add("margin/measured", t, 1.0 - zeta - self._j0_ratio)
+
+
+def _geometry(config: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Hinge point (m, body 1 axes), boom vector at beta = 0 (m), bus half-size (m) from the config."""
+    if config is None:
+        return np.array([0.0, 1.5, 0.0]), np.array([0.0, 10.0, 0.0]), 1.2
+    sc = config["spacecraft"]
+    hinge = np.asarray(sc["body1"]["hinge_position"], dtype=float)
+    boom = 2.0 * np.asarray(sc["body2"]["cm_from_hinge"], dtype=float)  # a uniform boom: tip at 2 R2
+    return hinge, boom, max(float(np.linalg.norm(hinge)), 0.5)
+
+
+def log_3d(
+    rec: rr.RecordingStream, state: ViewState, truth: list[dict[str, Any]], trace: deque | None = None
+) -> None:
+    """The 3D scene for each truth message: attitude, deflected boom, H, spin axis, the cone's trace."""
+    from nutmon.sim.dynamics import quaternion_to_matrix
+
+    hinge, boom, half = _geometry(state.craft)
+    rec.log(
+        "world/body/bus",
+        rr.Boxes3D(half_sizes=[[half, half, 0.8 * half]], colors=[[150, 150, 170]]),
+        static=True,
+    )
+    trace = deque(maxlen=TRACE_POINTS) if trace is None else trace
+    for doc in truth:
+        q = doc["quaternion"]
+        rec.set_time(TIMELINE, duration=float(doc["t"]))
+        rec.log("world/body", rr.Transform3D(quaternion=rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]])))
+        b = doc["beta"] * EXAGGERATION
+        c, s = math.cos(b), math.sin(b)
+        tip = hinge + np.array([boom[0], c * boom[1] - s * boom[2], s * boom[1] + c * boom[2]])
+        rec.log("world/body/boom", rr.LineStrips3D([[hinge, tip]], colors=[[230, 160, 40]], radii=[0.08]))
+        R = quaternion_to_matrix(np.asarray(q))
+        spin = R @ np.array([0.0, 0.0, 1.0])
+        h = np.asarray(doc["h_inertial"], dtype=float)
+        h_unit = h / np.linalg.norm(h)
+        scale = 2.5 * np.linalg.norm(hinge + boom)
+        rec.log("world/H", rr.Arrows3D(vectors=[h_unit * scale], colors=[[80, 200, 120]], labels=["H"]))
+        rec.log(
+            "world/spin_axis",
+            rr.Arrows3D(vectors=[spin * scale * 0.9], colors=[[220, 60, 60]], labels=["body Z"]),
+        )
+        trace.append(spin * scale * 0.9)
+        rec.log("world/cone_trace", rr.LineStrips3D([list(trace)], colors=[[220, 60, 60]], radii=[0.03]))
+
+
+def write_columns(rec: rr.RecordingStream, state: ViewState) -> None:
+    """Everything gathered so far, as columns (fast: one call per entity)."""
+    _styles(rec)
+    for path, (ts, vs) in state.columns.items():
+        if ts:
+            rec.send_columns(
+                path,
+                indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ts))],
+                columns=rr.Scalars.columns(scalars=np.asarray(vs)),
+            )
+    for t, text, level in state.events:
+        rec.set_time(TIMELINE, duration=t)
+        rec.log("events", rr.TextLog(text, level=level))
+    log_3d(rec, state, state.truth)
+
+
+class LiveLogger:
+    """Live logging, rate-limited per entity (at most `rate_hz` rows per entity per second of message time;
+    the 3D view at `rate_3d_hz`), so a long run never floods the viewer."""
+
+    def __init__(self, rec: rr.RecordingStream, rate_hz: float = 10.0, rate_3d_hz: float = 1.0) -> None:
+        self.rec = rec
+        self.state = ViewState()
+        self.min_dt = 1.0 / rate_hz
+        self.min_dt_3d = 1.0 / rate_3d_hz
+        self._last: dict[str, float] = {}
+        self._last_3d = -math.inf
+        self._trace: deque = deque(maxlen=TRACE_POINTS)
+        self.rows = 0
+        _styles(rec)
+
+    def add(self, key: str, doc: dict[str, Any]) -> None:
+        touched = self.state.add(key, doc)
+        t = float(doc.get("t", 0.0))
+        for path in touched:
+            if t - self._last.get(path, -math.inf) >= self.min_dt:
+                self._last[path] = t
+                self.rec.set_time(TIMELINE, duration=t)
+                self.rec.log(path, rr.Scalars(self.state.columns[path][1][-1]))
+                self.rows += 1
+        # keep memory flat: the live state holds only what the next rows need
+        for ts, vs in self.state.columns.values():
+            if len(ts) > 2:
+                del ts[:-1], vs[:-1]
+        if self.state.events:
+            for te, text, level in self.state.events:
+                self.rec.set_time(TIMELINE, duration=te)
+                self.rec.log("events", rr.TextLog(text, level=level))
+                self.rows += 1
+            self.state.events.clear()
+        if self.state.truth and t - self._last_3d >= self.min_dt_3d:
+            self._last_3d = t
+            log_3d(self.rec, self.state, self.state.truth[-1:], self._trace)
+            self.rows += 1
+        self.state.truth.clear()
