@@ -42,6 +42,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="run length, overrides the scenario's")
     p.add_argument("-o", "--output", type=Path, help="recording (default run-<scenario>.mcap)")
     p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="also open the Rerun view (native viewer with a display, else the web viewer on "
+        "http://127.0.0.1:9090)",
+    )
     p.set_defaults(run=run)
 
 
@@ -101,6 +107,12 @@ def run(args: argparse.Namespace) -> int:
         procs["record"] = _spawn(["record", "-o", str(output), "--listen", hub])
         time.sleep(1.0)
         procs["monitor"] = _spawn(["monitor", "--quiet", *peer])
+        if args.view:
+            from nutmon.service.cmd_view import _has_display
+
+            procs["view"] = _spawn(["view", *([] if _has_display() else ["--web"]), *peer])
+            if not _has_display():
+                print("  Rerun web viewer: http://127.0.0.1:9090")
         time.sleep(1.0)
         sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *peer]
         if args.duration is not None:
@@ -147,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         if tty:
             print()
     finally:
-        for key in ("sim", "monitor", "record"):
+        for key in ("sim", "monitor", "view", "record"):
             proc = procs.get(key)
             if proc is not None and proc.poll() is None:
                 proc.send_signal(signal.SIGINT)

@@ -11,6 +11,7 @@ import jsonschema
 import zenoh
 
 from nutmon.schemas import codec
+from nutmon.service.monitor import MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
 from nutmon.sim.bus import session_config
 from nutmon.sim.node import SimNode
@@ -33,14 +34,14 @@ def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
         sim_thread = threading.Thread(target=sim.run, daemon=True)
         sim_thread.start()
         time.sleep(1.0)  # the monitor joins late: it must query the configuration
-        monitor = MonitorNode(mon_session)
+        monitor = MonitorNode(mon_session, MonitorSettings(stale_after=1.0))
         mon_thread = threading.Thread(target=monitor.run, daemon=True)
         mon_thread.start()
         time.sleep(0.5)
         client.put(codec.telemetry_key(CRAFT), b"{broken")
         client.put(codec.telemetry_key(CRAFT), codec.encode({"craft": CRAFT, "t": 1.0}))
         sim_thread.join(timeout=30)
-        time.sleep(1.0)
+        time.sleep(2.0)  # silence: the one wall-clock check, TELEMETRY_STALE
         monitor.stop()
         mon_thread.join(timeout=10)
         docs = []
@@ -56,4 +57,6 @@ def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
     bad = [e for e in events if e["name"] == "BAD_MESSAGE"]
     assert len(bad) == 2 and "malformed" in bad[0]["text"] and "missing required field" in bad[1]["text"]
     assert monitor.counters.decode_errors == 2
+    stale = [e for e in events if e["name"] == "TELEMETRY_STALE"]
+    assert stale and stale[0]["state"] == "raised" and stale[0]["severity"] == "WARNING_HI"
     assert not mon_thread.is_alive()

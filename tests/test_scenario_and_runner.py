@@ -15,7 +15,7 @@ import pytest
 from nutmon.sim import dynamics as dyn
 from nutmon.sim import theory
 from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import ScenarioFileError, load_scenario, scenario_from_dict, shipped_scenarios
+from nutmon.sim.scenario import Event, ScenarioFileError, load_scenario, scenario_from_dict, shipped_scenarios
 
 SHIPPED = {
     "galileo_low_spin",
@@ -228,3 +228,33 @@ def test_unstable_appendage_diverges_statically() -> None:
     # a static divergence: beta drifts one way, it does not oscillate with growing amplitude
     late = block.beta[len(block.beta) // 2 :]
     assert np.all(np.sign(late) == np.sign(late[-1]))
+
+
+def test_spin_torque_event_changes_the_spin_rate_in_both_models() -> None:
+    base = _short("galileo_low_spin", duration=60.0)
+    sc = dataclasses.replace(base.scenario, events=(Event(t=10.0, kind="spin", duration=20.0, torque_z=5.0),))
+    mp = sc.spacecraft.mass_properties
+    expected = 5.0 * 20.0 / mp.C  # rad/s: T_z dt / C
+    for model in ("nonlinear", "linear"):
+        block = Simulation(dataclasses.replace(sc, model=model)).advance(10**6)
+        gain = block.rates[-1, 2] - block.rates[0, 2]
+        assert gain == pytest.approx(expected, rel=0.02), model
+
+
+def test_wobble_split_leaves_a_nutation_that_obeys_eqs_7_to_9() -> None:
+    from nutmon.sim.linear import LinearStepper, wobble_split
+
+    craft = load_scenario("galileo_low_spin").spacecraft
+    mp, K, b, Om = (
+        craft.mass_properties,
+        craft.hinge.k_low,
+        1466.0,
+        load_scenario("galileo_low_spin").initial.spin_rate,
+    )
+    T = np.array([0.4, -0.2, 1.5])
+    x0 = np.array([0.003, -0.001, 0.002, 0.0])
+    forced = LinearStepper.build(mp, K, b, Om, 0.1).run(x0, T, 500)
+    _, nut0 = wobble_split(mp, K, Om, x0, T)
+    _, nutation = wobble_split(mp, K, Om, forced, T)
+    free = LinearStepper.build(mp, K, b, Om, 0.1).run(nut0, np.zeros(3), 500)  # Eqs. 7-9: no forcing
+    np.testing.assert_allclose(nutation, free, atol=1e-12)
