@@ -36,22 +36,26 @@ _LEVEL = {
 DEG = 180.0 / math.pi
 
 
+def _series(origin: str, name: str) -> rrb.TimeSeriesView:
+    """A time-series panel whose time axis shows the whole run (up to the cursor), not the last seconds."""
+    whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative())
+    return rrb.TimeSeriesView(origin=origin, name=name, axis_x=rrb.TimeAxis(view_range=whole))
+
+
 def blueprint() -> rrb.Blueprint:
     """The operator's layout: time series on the left, the 3D view, wobble, margin and events on the right."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.TimeSeriesView(origin="/telemetry/rates", name="body rates (rad/s)"),
-                rrb.TimeSeriesView(
-                    origin="/nutation", name="nutation angle (deg): estimate, truth, predicted"
-                ),
-                rrb.TimeSeriesView(origin="/tau", name="time constant tau (s): estimate, 95 %, predicted"),
-                rrb.TimeSeriesView(origin="/telemetry/beta_deg", name="hinge angle beta (deg)"),
+                _series("/telemetry/rates", "body rates (rad/s)"),
+                _series("/nutation", "nutation angle (deg): estimate, truth, predicted"),
+                _series("/tau", "time constant tau (s): estimate, 95 %, predicted"),
+                _series("/telemetry/beta_deg", "hinge angle beta (deg)"),
             ),
             rrb.Vertical(
                 rrb.Spatial3DView(origin="/world", name="spacecraft, H, spin axis, nutation cone"),
-                rrb.TimeSeriesView(origin="/wobble", name="wobble"),
-                rrb.TimeSeriesView(origin="/margin", name="stability margin"),
+                _series("/wobble", "wobble"),
+                _series("/margin", "stability margin"),
                 rrb.TextLogView(origin="/events", name="events"),
             ),
             column_shares=[3, 2],
@@ -192,7 +196,7 @@ def log_3d(
         spin = R @ np.array([0.0, 0.0, 1.0])
         h = np.asarray(doc["h_inertial"], dtype=float)
         h_unit = h / np.linalg.norm(h)
-        scale = 2.5 * np.linalg.norm(hinge + boom)
+        scale = 1.3 * np.linalg.norm(hinge + boom)  # arrows a little longer than the boom
         rec.log("world/H", rr.Arrows3D(vectors=[h_unit * scale], colors=[[80, 200, 120]], labels=["H"]))
         rec.log(
             "world/spin_axis",
