@@ -161,6 +161,8 @@ def _live(args: argparse.Namespace) -> int:
                 str(args.web_port),
                 "--port",
                 str(args.grpc_port),
+                "--server-memory-limit",  # the server drops the oldest data rather than grow without bound
+                "25%",
             ]
         )
         time.sleep(2.0)
@@ -193,8 +195,11 @@ def _live(args: argparse.Namespace) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        rec.flush()
-        rec.disconnect()
+        try:
+            rec.flush()
+            rec.disconnect()
+        except RuntimeError as exc:  # the viewer went away first: what was sent is kept
+            print(f"nutmon view: viewer connection lost: {exc}", file=sys.stderr)
         if server is not None:
             server.terminate()
             server.wait(timeout=10)
