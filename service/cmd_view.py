@@ -178,7 +178,9 @@ def _live(args: argparse.Namespace) -> int:
     t_end = None if args.duration is None else time.monotonic() + args.duration
     try:
         with zenoh.open(config_from_args(args)) as session:
-            sub = session.declare_subscriber("nutmon/**", zenoh.handlers.FifoChannel(1 << 16))
+            # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of slowing the
+            # bus (publishers BLOCK) or pinning receive buffers; the recorder is the one that keeps everything.
+            sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))
             while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
                 busy = False
                 while (s := sub.try_recv()) is not None:
@@ -196,6 +198,7 @@ def _live(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         try:
+            logger.flush()
             rec.flush()
             rec.disconnect()
         except RuntimeError as exc:  # the viewer went away first: what was sent is kept

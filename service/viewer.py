@@ -24,7 +24,7 @@ import rerun.blueprint as rrb
 
 TIMELINE = "message_time"
 EXAGGERATION = 50.0  # beta exaggeration in the 3D view
-TRACE_POINTS = 600  # points of the nutation-cone trace kept
+TRACE_POINTS = 240  # points of the nutation-cone trace kept
 _LEVEL = {
     "FATAL": rr.TextLogLevel.CRITICAL,
     "WARNING_HI": rr.TextLogLevel.WARN,
@@ -224,15 +224,21 @@ def write_columns(rec: rr.RecordingStream, state: ViewState) -> None:
 
 class LiveLogger:
     """Live logging, rate-limited per entity (at most `rate_hz` rows per entity per second of message time;
-    the 3D view at `rate_3d_hz`), so a long run never floods the viewer."""
+    the 3D view at `rate_3d_hz`) and sent in small column batches every `batch_s` of message time, so a
+    long run neither floods the viewer nor grows this process (one row at a time costs the SDK far more)."""
 
-    def __init__(self, rec: rr.RecordingStream, rate_hz: float = 10.0, rate_3d_hz: float = 1.0) -> None:
+    def __init__(
+        self, rec: rr.RecordingStream, rate_hz: float = 10.0, rate_3d_hz: float = 1.0, batch_s: float = 2.0
+    ) -> None:
         self.rec = rec
         self.state = ViewState()
         self.min_dt = 1.0 / rate_hz
         self.min_dt_3d = 1.0 / rate_3d_hz
+        self.batch_s = batch_s
         self._last: dict[str, float] = {}
         self._last_3d = -math.inf
+        self._pending: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
+        self._last_send = -math.inf
         self._trace: deque = deque(maxlen=TRACE_POINTS)
         self.rows = 0
         _styles(rec)
@@ -243,9 +249,9 @@ class LiveLogger:
         for path in touched:
             if t - self._last.get(path, -math.inf) >= self.min_dt:
                 self._last[path] = t
-                self.rec.set_time(TIMELINE, duration=t)
-                self.rec.log(path, rr.Scalars(self.state.columns[path][1][-1]))
-                self.rows += 1
+                ts, vs = self._pending[path]
+                ts.append(t)
+                vs.append(self.state.columns[path][1][-1])
         # keep memory flat: the live state holds only what the next rows need
         for ts, vs in self.state.columns.values():
             if len(ts) > 2:
@@ -261,3 +267,19 @@ class LiveLogger:
             log_3d(self.rec, self.state, self.state.truth[-1:], self._trace)
             self.rows += 1
         self.state.truth.clear()
+        if t - self._last_send >= self.batch_s:
+            self.flush()
+            self._last_send = t
+
+    def flush(self) -> None:
+        """Send the pending rows, one column batch per entity."""
+        for path, (ts, vs) in self._pending.items():
+            if ts:
+                self.rec.send_columns(
+                    path,
+                    indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ts))],
+                    columns=rr.Scalars.columns(scalars=np.asarray(vs)),
+                )
+                self.rows += len(ts)
+                ts.clear()
+                vs.clear()

@@ -117,6 +117,7 @@ def test_live_view_writes_rrd(tmp_path: Path) -> None:
                     logger.add(key, codec.decode(s.payload.to_bytes()))
             time.sleep(0.01)
         monitor.stop()
+    logger.flush()
     rec.flush()
     rec.disconnect()
     chunks = _chunks(out)
