@@ -178,8 +178,8 @@ def _live(args: argparse.Namespace) -> int:
     t_end = None if args.duration is None else time.monotonic() + args.duration
     try:
         with zenoh.open(config_from_args(args)) as session:
-            # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of slowing the
-            # bus (publishers BLOCK) or pinning receive buffers; the recorder is the one that keeps everything.
+            # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of slowing
+            # the bus (publishers BLOCK) or pinning receive buffers; the recorder keeps everything.
             sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))
             while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
                 busy = False
