@@ -43,6 +43,20 @@ def _rerun_cli() -> str:
     return exe
 
 
+def _serve_web(args: argparse.Namespace) -> list[str]:
+    """The `rerun --serve-web` command line: web viewer on BIND:WEB_PORT, gRPC on GRPC_PORT."""
+    return [
+        _rerun_cli(),
+        "--serve-web",
+        "--bind",
+        args.bind,
+        "--web-viewer-port",
+        str(args.web_port),
+        "--port",
+        str(args.grpc_port),
+    ]
+
+
 def _has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or sys.platform == "darwin"
 
@@ -115,17 +129,7 @@ def _from_recording(args: argparse.Namespace) -> int:
         print(
             f"nutmon view: web viewer at http://{args.bind}:{args.web_port} (Ctrl-C to stop)", file=sys.stderr
         )
-        cmd = [
-            _rerun_cli(),
-            "--serve-web",
-            "--bind",
-            args.bind,
-            "--web-viewer-port",
-            str(args.web_port),
-            "--port",
-            str(args.grpc_port),
-            str(out),
-        ]
+        cmd = [*_serve_web(args), str(out)]
     else:
         cmd = [_rerun_cli(), str(out)]
     try:
@@ -151,20 +155,8 @@ def _live(args: argparse.Namespace) -> int:
     if args.output is not None:
         rec.save(str(args.output), default_blueprint=blueprint())
     elif args.web:
-        server = subprocess.Popen(
-            [
-                _rerun_cli(),
-                "--serve-web",
-                "--bind",
-                args.bind,
-                "--web-viewer-port",
-                str(args.web_port),
-                "--port",
-                str(args.grpc_port),
-                "--server-memory-limit",  # the server drops the oldest data rather than grow without bound
-                "25%",
-            ]
-        )
+        # the server drops the oldest data rather than grow without bound
+        server = subprocess.Popen([*_serve_web(args), "--server-memory-limit", "25%"])
         time.sleep(2.0)
         rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
         print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)

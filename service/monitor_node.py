@@ -10,7 +10,6 @@ The only wall-clock logic is TELEMETRY_STALE (no telemetry for `stale_after` wal
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -21,6 +20,7 @@ import zenoh
 from nutmon.schemas import codec
 from nutmon.service.events import Condition
 from nutmon.service.monitor import Monitor, MonitorSettings, Outputs
+from nutmon.sim.bus import run_node_until_signal
 
 _BATCH = 4096  # messages taken from the channel per loop turn
 _CHANNEL = 1 << 18  # FIFO depth: subscribers never drop while the loop catches up (publishers BLOCK)
@@ -185,26 +185,4 @@ def run_monitor(
     session_config: zenoh.Config, node_kwargs: dict, log: Callable[[str], None] = print
 ) -> NodeCounters:
     """Open a session and run the monitor until SIGINT/SIGTERM."""
-    # Handlers stay installed until the session is closed: a second signal during shutdown is ignored.
-    stop = threading.Event()
-    node_box: list = []
-
-    def on_signal(*_: object) -> None:
-        stop.set()
-        if node_box:
-            node_box[0].stop()
-
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, on_signal)
-    try:
-        with zenoh.open(session_config) as session:
-            node = MonitorNode(session, log=log, **node_kwargs)
-            node_box.append(node)
-            if stop.is_set():
-                node.stop()
-            return node.run()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    return run_node_until_signal(session_config, lambda session: MonitorNode(session, log=log, **node_kwargs))

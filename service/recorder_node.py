@@ -6,7 +6,6 @@ is dropped while the recorder runs; the loop drains them and writes; SIGINT/SIGT
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -15,6 +14,7 @@ from pathlib import Path
 import zenoh
 
 from nutmon.service.recording import RecordingWriter
+from nutmon.sim.bus import run_node_until_signal
 
 _CHANNEL = 1 << 18
 _BATCH = 8192
@@ -61,26 +61,6 @@ class RecorderNode:
 def run_recorder(
     session_config: zenoh.Config, path: Path, keys: list[str], log: Callable[[str], None]
 ) -> RecordingWriter:
-    stop = threading.Event()
-    box: list[RecorderNode] = []
-
-    def on_signal(*_: object) -> None:
-        stop.set()
-        if box:
-            box[0].stop()
-
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, on_signal)
-    try:
-        with zenoh.open(session_config) as session:
-            node = RecorderNode(session, path, keys)
-            box.append(node)
-            if stop.is_set():
-                node.stop()
-            log(f"nutmon record: writing {path}")
-            return node.run()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    """Record until SIGINT/SIGTERM; the file is finished on the way out."""
+    log(f"nutmon record: writing {path}")
+    return run_node_until_signal(session_config, lambda session: RecorderNode(session, path, keys))

@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import socket
+import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, Protocol
 
 import zenoh
 
@@ -71,3 +75,37 @@ def session_config(
 
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     return session_config(args.zenoh_config, args.connect, args.listen)
+
+
+class _Node(Protocol):
+    def run(self) -> Any: ...
+
+    def stop(self) -> None: ...
+
+
+def run_node_until_signal(session_config: zenoh.Config, make_node: Callable[[zenoh.Session], _Node]) -> Any:
+    """Open a session, build a node on it, run it until it returns or SIGINT/SIGTERM stops it, close the
+    session. The handlers stay installed until the session is closed, so a second signal during the
+    shutdown is ignored instead of interrupting it."""
+    stop = threading.Event()
+    nodes: list[_Node] = []
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        if nodes:
+            nodes[0].stop()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        with zenoh.open(session_config) as session:
+            node = make_node(session)
+            nodes.append(node)
+            if stop.is_set():
+                node.stop()
+            return node.run()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

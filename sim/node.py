@@ -14,7 +14,6 @@ All zenoh calls happen in the main loop (handlers are FIFO channels), never in c
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -24,6 +23,7 @@ from typing import Any
 import zenoh
 
 from nutmon.schemas import codec
+from nutmon.sim.bus import run_node_until_signal
 from nutmon.sim.messages import ack_message, config_message, telemetry_messages, truth_messages
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import Scenario
@@ -177,26 +177,4 @@ def run_node(
     session_config: zenoh.Config, scenario: Scenario, speed: float | None, log: Callable[[str], None] = print
 ) -> NodeStats:
     """Open a session, run the node until the end or SIGINT/SIGTERM, close everything."""
-    # Handlers stay installed until the session is closed: a second signal during shutdown is ignored.
-    stop = threading.Event()
-    node_box: list = []
-
-    def on_signal(*_: object) -> None:
-        stop.set()
-        if node_box:
-            node_box[0].stop()
-
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, on_signal)
-    try:
-        with zenoh.open(session_config) as session:
-            node = SimNode(session, scenario, speed, log)
-            node_box.append(node)
-            if stop.is_set():
-                node.stop()
-            return node.run()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    return run_node_until_signal(session_config, lambda session: SimNode(session, scenario, speed, log))
