@@ -15,7 +15,7 @@ Recordings are converted with send_columns (columns, not rows); live logging is 
 from __future__ import annotations
 
 import math
-from collections import defaultdict, deque
+from collections import defaultdict
 from typing import Any
 
 import numpy as np
@@ -24,7 +24,7 @@ import rerun.blueprint as rrb
 
 TIMELINE = "message_time"
 EXAGGERATION = 50.0  # beta exaggeration in the 3D view
-TRACE_POINTS = 240  # points of the nutation-cone trace kept
+TRACE_SECONDS = 300.0  # the 3D view shows the spin-axis tip of the last 5 min: the nutation cone
 _LEVEL = {
     "FATAL": rr.TextLogLevel.CRITICAL,
     "WARNING_HI": rr.TextLogLevel.WARN,
@@ -53,7 +53,17 @@ def blueprint() -> rrb.Blueprint:
                 _series("/telemetry/beta_deg", "hinge angle beta (deg)"),
             ),
             rrb.Vertical(
-                rrb.Spatial3DView(origin="/world", name="spacecraft, H, spin axis, nutation cone"),
+                rrb.Spatial3DView(
+                    origin="/world",
+                    name="spacecraft, H, spin axis, nutation cone",
+                    time_ranges=[
+                        rrb.VisibleTimeRange(
+                            TIMELINE,
+                            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRACE_SECONDS),
+                            end=rrb.TimeRangeBoundary.cursor_relative(),
+                        )
+                    ],
+                ),
                 _series("/wobble", "wobble"),
                 _series("/margin", "stability margin"),
                 rrb.TextLogView(origin="/events", name="events"),
@@ -96,6 +106,7 @@ class ViewState:
         self._envelope: tuple[float, float, float, float] | None = None  # t0, theta0, tau_exact, tau_eq30
         self._window_start: float | None = None
         self._j0_ratio: float | None = None
+        self.bus_logged = False
 
     def _add(self, path: str, t: float, value: float | None) -> None:
         if value is not None and math.isfinite(value):
@@ -171,39 +182,58 @@ def _geometry(config: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray, fl
     return hinge, boom, max(float(np.linalg.norm(hinge)), 0.5)
 
 
-def log_3d(
-    rec: rr.RecordingStream, state: ViewState, truth: list[dict[str, Any]], trace: deque | None = None
-) -> None:
-    """The 3D scene for each truth message: attitude, deflected boom, H, spin axis, the cone's trace."""
+def log_3d(rec: rr.RecordingStream, state: ViewState, truth: list[dict[str, Any]]) -> None:
+    """The 3D scene for truth messages, as columns: attitude, the boom deflected by beta x EXAGGERATION,
+    H, the spin axis, and the spin axis tip as one point per frame (the 3D view shows the last
+    TRACE_SECONDS of them: the nutation cone's trace, without re-logging it every frame)."""
     from nutmon.sim.dynamics import quaternion_to_matrix
 
     hinge, boom, half = _geometry(state.craft)
-    rec.log(
-        "world/body/bus",
-        rr.Boxes3D(half_sizes=[[half, half, 0.8 * half]], colors=[[150, 150, 170]]),
-        static=True,
-    )
-    trace = deque(maxlen=TRACE_POINTS) if trace is None else trace
-    for doc in truth:
-        q = doc["quaternion"]
-        rec.set_time(TIMELINE, duration=float(doc["t"]))
-        rec.log("world/body", rr.Transform3D(quaternion=rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]])))
-        b = doc["beta"] * EXAGGERATION
-        c, s = math.cos(b), math.sin(b)
-        tip = hinge + np.array([boom[0], c * boom[1] - s * boom[2], s * boom[1] + c * boom[2]])
-        rec.log("world/body/boom", rr.LineStrips3D([[hinge, tip]], colors=[[230, 160, 40]], radii=[0.08]))
-        R = quaternion_to_matrix(np.asarray(q))
-        spin = R @ np.array([0.0, 0.0, 1.0])
-        h = np.asarray(doc["h_inertial"], dtype=float)
-        h_unit = h / np.linalg.norm(h)
-        scale = 1.3 * np.linalg.norm(hinge + boom)  # arrows a little longer than the boom
-        rec.log("world/H", rr.Arrows3D(vectors=[h_unit * scale], colors=[[80, 200, 120]], labels=["H"]))
+    if not state.bus_logged:  # static: once per stream (every static write is kept)
+        state.bus_logged = True
         rec.log(
-            "world/spin_axis",
-            rr.Arrows3D(vectors=[spin * scale * 0.9], colors=[[220, 60, 60]], labels=["body Z"]),
+            "world/body/bus",
+            rr.Boxes3D(half_sizes=[[half, half, 0.8 * half]], colors=[[150, 150, 170]]),
+            static=True,
         )
-        trace.append(spin * scale * 0.9)
-        rec.log("world/cone_trace", rr.LineStrips3D([list(trace)], colors=[[220, 60, 60]], radii=[0.03]))
+        for path, color, label in (
+            ("world/H", [80, 200, 120], "H"),
+            ("world/spin_axis", [220, 60, 60], "body Z"),
+            ("world/body/boom", [230, 160, 40], "boom"),
+        ):
+            rec.log(path, rr.Arrows3D.from_fields(colors=[color], labels=[label]), static=True)
+        rec.log(
+            "world/cone_trace", rr.Points3D.from_fields(colors=[[220, 60, 60]], radii=[0.05]), static=True
+        )
+    if not truth:
+        return
+    t = np.array([float(d["t"]) for d in truth])
+    q = np.array([d["quaternion"] for d in truth], dtype=float)
+    beta = np.array([d["beta"] for d in truth], dtype=float) * EXAGGERATION
+    c, s = np.cos(beta), np.sin(beta)
+    boom_vec = np.column_stack(
+        [np.full(len(t), boom[0]), c * boom[1] - s * boom[2], s * boom[1] + c * boom[2]]
+    )
+    spin = np.einsum("nij,j->ni", quaternion_to_matrix(q), np.array([0.0, 0.0, 1.0]))
+    h = np.array([d["h_inertial"] for d in truth], dtype=float)
+    scale = 1.3 * float(np.linalg.norm(hinge + boom))  # arrows a little longer than the boom
+    h_vec = h / np.linalg.norm(h, axis=1, keepdims=True) * scale
+    index = [rr.TimeColumn(TIMELINE, duration=t)]
+    rec.send_columns(
+        "world/body", indexes=index, columns=rr.Transform3D.columns(quaternion=q[:, [1, 2, 3, 0]])
+    )
+    rec.send_columns(
+        "world/body/boom",
+        indexes=index,
+        columns=rr.Arrows3D.columns(origins=np.tile(hinge, (len(t), 1)), vectors=boom_vec),
+    )
+    rec.send_columns("world/H", indexes=index, columns=rr.Arrows3D.columns(vectors=h_vec))
+    rec.send_columns(
+        "world/spin_axis", indexes=index, columns=rr.Arrows3D.columns(vectors=0.9 * scale * spin)
+    )
+    rec.send_columns(
+        "world/cone_trace", indexes=index, columns=rr.Points3D.columns(positions=0.9 * scale * spin)
+    )
 
 
 def write_columns(rec: rr.RecordingStream, state: ViewState) -> None:
@@ -239,7 +269,7 @@ class LiveLogger:
         self._last_3d = -math.inf
         self._pending: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
         self._last_send = -math.inf
-        self._trace: deque = deque(maxlen=TRACE_POINTS)
+        self._truth_pending: list[dict[str, Any]] = []
         self.rows = 0
         _styles(rec)
 
@@ -264,8 +294,7 @@ class LiveLogger:
             self.state.events.clear()
         if self.state.truth and t - self._last_3d >= self.min_dt_3d:
             self._last_3d = t
-            log_3d(self.rec, self.state, self.state.truth[-1:], self._trace)
-            self.rows += 1
+            self._truth_pending.append(self.state.truth[-1])
         self.state.truth.clear()
         if t - self._last_send >= self.batch_s:
             self.flush()
@@ -273,6 +302,10 @@ class LiveLogger:
 
     def flush(self) -> None:
         """Send the pending rows, one column batch per entity."""
+        if self._truth_pending:
+            log_3d(self.rec, self.state, self._truth_pending)
+            self.rows += len(self._truth_pending)
+            self._truth_pending = []
         for path, (ts, vs) in self._pending.items():
             if ts:
                 self.rec.send_columns(
