@@ -28,7 +28,7 @@ Z95 = 1.959963984540054
 BLOCKS_PER_PERIOD = 16
 MIN_CYCLES = 1.5  # data span, in nutation periods, before a fit is attempted
 CONVERGED_REL_SIGMA = 0.03  # tau's 1-sigma below this fraction: "converged"
-MAX_BLOCKS = 4096  # window cap; the oldest blocks drop out beyond it
+MAX_BLOCKS = 4096  # window cap: 256 nutation periods; the oldest blocks drop out beyond it
 _GN_ITERATIONS = 30
 
 

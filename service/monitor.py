@@ -157,8 +157,15 @@ def _harmonic(
 class CraftMonitor:
     """Estimation and checks for one spacecraft."""
 
-    def __init__(self, craft: Spacecraft, hinge: HingeState, settings: MonitorSettings) -> None:
+    def __init__(
+        self,
+        craft: Spacecraft,
+        hinge: HingeState,
+        settings: MonitorSettings,
+        sample_rate: float | None = None,
+    ) -> None:
         self.craft = craft
+        self._sample_rate = sample_rate  # Hz, from the configuration until measured from the telemetry
         self.mp = craft.mass_properties
         self.settings = settings
         self.hinge = hinge
@@ -254,7 +261,8 @@ class CraftMonitor:
         return [report(t, "ESTIMATOR_RESTARTED", f"estimators restarted: {reason}", {"reason": reason})]
 
     def _rate_estimate(self) -> float:
-        return self._sample_rate if getattr(self, "_sample_rate", None) else 10.0
+        """Telemetry rate, Hz: measured, else configured, else 10 (it only sizes the averaging blocks)."""
+        return self._sample_rate or 10.0
 
     # --- input -----------------------------------------------------------------------------------
 
@@ -706,6 +714,11 @@ class CraftMonitor:
         }
 
 
+def _rate(doc: dict[str, Any]) -> float | None:
+    rate = doc.get("sample_rate")
+    return float(rate) if isinstance(rate, int | float) and not isinstance(rate, bool) and rate > 0 else None
+
+
 @dataclass
 class Outputs:
     """What one input produced, per spacecraft: lists of (craft, doc) for each output topic."""
@@ -759,9 +772,8 @@ class Monitor:
         self.configs[craft_id] = (craft, hinge)
         t = float(doc.get("t", 0.0))
         if craft_id not in self.crafts:
-            self.crafts[craft_id] = CraftMonitor(craft, hinge, self.settings)
-            if self.unknown.pop(craft_id, 0):
-                pass
+            self.crafts[craft_id] = CraftMonitor(craft, hinge, self.settings, _rate(doc))
+            self.unknown.pop(craft_id, None)
             self._emit_events(
                 out,
                 craft_id,
@@ -775,7 +787,7 @@ class Monitor:
                 ],
             )
         elif previous is not None and previous[0] != craft:
-            self.crafts[craft_id] = CraftMonitor(craft, hinge, self.settings)
+            self.crafts[craft_id] = CraftMonitor(craft, hinge, self.settings, _rate(doc))
             self._emit_events(
                 out, craft_id, [report(t, "CONFIGURATION_CHANGED", "spacecraft description changed", {})]
             )

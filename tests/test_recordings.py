@@ -104,7 +104,8 @@ def test_galileo_high_spin() -> None:
     e = estimates[-1]
     assert e["state"] == "converged" and e["predicted"]["wobble_amplification"] < 1.1
     # the preset's stiction adds dissipation where the dashpot is far below its optimum: faster than linear
-    assert 0.75 < e["tau"] / e["predicted"]["tau_exact"] < 0.95  # measured: 0.84
+    # over the fit window (the last 256 nutation periods) friction makes the decay faster than linear: 0.70
+    assert 0.6 < e["tau"] / e["predicted"]["tau_exact"] < 0.9
     assert set(raised(events)) <= {"TAU_INCONSISTENT"}
 
 
