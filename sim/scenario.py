@@ -36,7 +36,7 @@ from nutmon.sim import theory
 from nutmon.sim.sensors import SensorSpec
 from nutmon.sim.spacecraft import RPM, Spacecraft, SpringSetting
 from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft, parse_spacecraft_toml
-from nutmon.sim.tomlcheck import Checker, InputFileError
+from nutmon.sim.tomlcheck import Checker, InputFileError, read_input_text
 
 EVENT_TYPES = ("torque", "burn", "spin", "spring", "lockout")
 MODELS = ("nonlinear", "linear")
@@ -375,14 +375,7 @@ def load_scenario(spec: str | Path) -> Scenario:
         source = f"scenario {spec_str}"
     else:
         path = Path(spec)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ScenarioFileError(
-                [f"(file): {path} does not exist (shipped: {', '.join(shipped_scenarios())})"], str(path)
-            ) from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ScenarioFileError([f"(file): cannot read {path}: {exc}"], str(path)) from None
+        text = read_input_text(path, ScenarioFileError, f" (shipped: {', '.join(shipped_scenarios())})")
         base_dir = path.parent
         source = str(path)
     try:

@@ -40,7 +40,7 @@ from nutmon.sim.spacecraft import (
     composite_inertia,
     mass_properties,
 )
-from nutmon.sim.tomlcheck import Checker, InputFileError
+from nutmon.sim.tomlcheck import Checker, InputFileError, read_input_text
 
 PRESETS = {"galileo-like": "galileo_like.toml"}
 _TOP_KEYS = {"spacecraft", "body1", "body2", "hinge", "j0", "requirements", "phases"}
@@ -316,14 +316,7 @@ def load_spacecraft(spec: str | Path) -> Spacecraft:
     if spec_str in PRESETS:
         return parse_spacecraft_toml(preset_text(spec_str), f"preset {spec_str}")
     path = Path(spec)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpacecraftFileError(
-            [f"(file): {path} does not exist (and is not a preset: {', '.join(PRESETS)})"], str(path)
-        ) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpacecraftFileError([f"(file): cannot read {path}: {exc}"], str(path)) from None
+    text = read_input_text(path, SpacecraftFileError, f" (and is not a preset: {', '.join(PRESETS)})")
     return parse_spacecraft_toml(text, str(path))
 
 

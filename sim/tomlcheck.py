@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -134,3 +135,13 @@ class Checker:
             )
             return None
         return arr
+
+
+def read_input_text(path: Path, error: type[InputFileError], not_found_hint: str = "") -> str:
+    """The text of an input file, or `error` naming the file: missing (with a hint), unreadable, not UTF-8."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error([f"(file): {path} does not exist{not_found_hint}"], str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error([f"(file): cannot read {path}: {exc}"], str(path)) from None

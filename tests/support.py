@@ -100,3 +100,16 @@ def without_stiction(scenario):
     craft = scenario.spacecraft
     hinge = dataclasses.replace(craft.hinge, stiction_torque=0.0)
     return dataclasses.replace(scenario, spacecraft=dataclasses.replace(craft, hinge=hinge))
+
+
+def median_time(fn, repeats: int = 7) -> float:
+    """Median wall time of repeated calls, s (benchmarks)."""
+    import statistics
+    import time
+
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)

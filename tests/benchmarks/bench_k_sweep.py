@@ -7,15 +7,18 @@ quantities computed by a Python loop of scalar calls (per point, extrapolated to
 
 from __future__ import annotations
 
-import statistics
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nutmon.sim import theory
 from nutmon.sim.design import design
 from nutmon.sim.exact import exact_modes
 from nutmon.sim.spacecraft_file import load_spacecraft
+from support import median_time
 
 N = 10_000
 REPEATS = 7
@@ -32,15 +35,6 @@ def sweep(mp, K, b, Om, j0) -> dict[str, np.ndarray]:
         "exact_b": exact_modes(mp, K, b, Om).tau,
         "exact_b0": exact_modes(mp, K, b0, Om).tau,
     }
-
-
-def median_time(fn, repeats: int = REPEATS) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:

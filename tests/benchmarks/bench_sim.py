@@ -25,18 +25,9 @@ from nutmon.sim import dynamics as dyn
 from nutmon.sim.exact import exact_modes
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
-from support import REFERENCE_CASES, bodies_from_case, case_mass_properties, fit_damped_sinusoid
+from support import REFERENCE_CASES, bodies_from_case, case_mass_properties, fit_damped_sinusoid, median_time
 
 THREE_HOURS = 3 * 3600.0
-
-
-def median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def scenario_run(model: str) -> float:
