@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import subprocess
@@ -14,6 +15,11 @@ from pathlib import Path
 
 from nutmon.sim.bus import add_bus_arguments, config_from_args
 from nutmon.sim.tomlcheck import InputFileError
+
+# Rerun drops the oldest data beyond these, so a long live run levels off instead of growing (the browser's
+# web viewer has its own fixed budget of about 2.5 GB, wasm32).
+VIEWER_MEMORY_LIMIT = "2GB"
+SERVER_MEMORY_LIMIT = "1GB"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,16 +37,68 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--web-port", type=int, default=9090)
     p.add_argument("--grpc-port", type=int, default=9876)
     p.add_argument("--rate", type=float, default=10.0, help="live: rows per entity per message-time second")
+    p.add_argument(
+        "--memory-limit",
+        default=VIEWER_MEMORY_LIMIT,
+        help=f"native viewer: drop the oldest data beyond this (default {VIEWER_MEMORY_LIMIT}; or 25%%)",
+    )
+    p.add_argument(
+        "--server-memory-limit",
+        default=SERVER_MEMORY_LIMIT,
+        help=f"--web: the server's buffer for late-joining viewers (default {SERVER_MEMORY_LIMIT})",
+    )
     p.add_argument("--duration", type=float, help="live: stop after this many wall seconds")
     add_bus_arguments(p)
     p.set_defaults(run=run)
 
 
 def _rerun_cli() -> str:
+    """The rerun binary itself: the `rerun` script is a Python wrapper that would leave its child (the
+    server) running if only the wrapper were stopped."""
+    try:
+        import rerun_cli
+
+        exe = os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")
+        if os.access(exe, os.X_OK):
+            return exe
+    except ImportError:
+        pass
     exe = shutil.which("rerun", path=os.path.dirname(sys.executable)) or shutil.which("rerun")
     if exe is None:
         raise InputFileError(["the `rerun` command (from rerun-sdk) was not found"], "nutmon view")
     return exe
+
+
+def _parent_death_signal():
+    """A pre-exec hook for Linux: SIGTERM when the parent dies, so a killed `nutmon view` does not leave a
+    server behind. prctl is looked up here, in the parent: the hook itself only makes the one call."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+    import signal
+
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    pr_set_pdeathsig, sigterm = 1, int(signal.SIGTERM)
+    return lambda: prctl(pr_set_pdeathsig, sigterm)
+
+
+def start_server(cmd: list[str]) -> subprocess.Popen:
+    """A rerun server or viewer as a child in its own process group, gone with this process."""
+    return subprocess.Popen(cmd, start_new_session=True, preexec_fn=_parent_death_signal())
+
+
+def stop_server(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGTERM to the child's whole process group, then SIGKILL if it does not go."""
+    import signal
+
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
 
 
 def _serve_web(args: argparse.Namespace) -> list[str]:
@@ -131,12 +189,14 @@ def _from_recording(args: argparse.Namespace) -> int:
         )
         cmd = [*_serve_web(args), str(out)]
     else:
-        cmd = [_rerun_cli(), str(out)]
+        cmd = [_rerun_cli(), "--memory-limit", args.memory_limit, str(out)]
+    viewer = start_server(cmd)
     try:
-        return subprocess.call(cmd)
+        return viewer.wait()
     except KeyboardInterrupt:
         return 0
     finally:
+        stop_server(viewer)
         if temp is not None:
             temp.cleanup()
 
@@ -156,12 +216,12 @@ def _live(args: argparse.Namespace) -> int:
         rec.save(str(args.output), default_blueprint=blueprint())
     elif args.web:
         # the server drops the oldest data rather than grow without bound
-        server = subprocess.Popen([*_serve_web(args), "--server-memory-limit", "25%"])
+        server = start_server([*_serve_web(args), "--server-memory-limit", args.server_memory_limit])
         time.sleep(2.0)
         rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
         print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)
     elif _has_display():
-        rec.spawn(default_blueprint=blueprint())
+        rec.spawn(default_blueprint=blueprint(), memory_limit=args.memory_limit)
     else:
         raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
     stop = threading.Event()
@@ -184,6 +244,7 @@ def _live(args: argparse.Namespace) -> int:
                         except (codec.MessageError, KeyError, TypeError, ValueError):
                             continue  # the viewer shows what it can; the monitor reports bad input
                 if not busy:
+                    logger.idle()
                     stop.wait(0.01)
             sub.undeclare()
     finally:
@@ -196,7 +257,6 @@ def _live(args: argparse.Namespace) -> int:
         except RuntimeError as exc:  # the viewer went away first: what was sent is kept
             print(f"nutmon view: viewer connection lost: {exc}", file=sys.stderr)
         if server is not None:
-            server.terminate()
-            server.wait(timeout=10)
+            stop_server(server)
     print(f"nutmon view: {logger.rows} rows logged", file=sys.stderr)
     return 0

@@ -15,7 +15,9 @@ Recordings are converted with send_columns (columns, not rows); live logging is 
 from __future__ import annotations
 
 import math
+import time
 from collections import defaultdict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -253,24 +255,43 @@ def write_columns(rec: rr.RecordingStream, state: ViewState) -> None:
 
 
 class LiveLogger:
-    """Live logging, rate-limited per entity (at most `rate_hz` rows per entity per second of message time;
-    the 3D view at `rate_3d_hz`) and sent in small column batches every `batch_s` of message time, so a
-    long run neither floods the viewer nor grows this process (one row at a time costs the SDK far more)."""
+    """Live logging, rate-limited per entity: at most `rate_hz` rows per entity per second of message time
+    (the 3D view at `rate_3d_hz`), so which rows are logged depends on message time only.
+
+    Rows are sent as column batches, one chunk per entity, when `batch_s` of message time has passed and
+    at least `min_send_interval` of wall time since the last send (`clock`, s). The wall-clock gate only
+    decides when rows go out: at real time a send every 2 s of message time, in an accelerated run one a
+    second, so chunks grow with the speed instead of multiplying. Chunks, not rows, are what a viewer pays
+    for: Rerun's web viewer (headless Chromium, software rendering) took in about 57 chunks per wall second
+    here and fell behind at 4 sends a second (25 entities each), and it, the web server and an .rrd
+    file's index all keep a fixed overhead per chunk (web viewer, 20 scalar entities: ~1.2 KB per row in
+    5-row chunks, 0.6 KB in 20-row chunks, 0.4 KB in 200-row chunks)."""
 
     def __init__(
-        self, rec: rr.RecordingStream, rate_hz: float = 10.0, rate_3d_hz: float = 1.0, batch_s: float = 2.0
+        self,
+        rec: rr.RecordingStream,
+        rate_hz: float = 10.0,
+        rate_3d_hz: float = 1.0,
+        batch_s: float = 2.0,
+        min_send_interval: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.rec = rec
         self.state = ViewState()
-        self.min_dt = 1.0 / rate_hz
-        self.min_dt_3d = 1.0 / rate_3d_hz
+        # 0.1 % short of the period: 10-Hz stamps (0.1 * i) fall a rounding error short of 0.1 s apart
+        self.min_dt = (1.0 - 1e-3) / rate_hz
+        self.min_dt_3d = (1.0 - 1e-3) / rate_3d_hz
         self.batch_s = batch_s
+        self.min_send_interval = min_send_interval
+        self.clock = clock
         self._last: dict[str, float] = {}
         self._last_3d = -math.inf
         self._pending: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
         self._last_send = -math.inf
+        self._last_send_wall = -math.inf
         self._truth_pending: list[dict[str, Any]] = []
         self.rows = 0
+        self.sends = 0
         _styles(rec)
 
     def add(self, key: str, doc: dict[str, Any]) -> None:
@@ -296,12 +317,21 @@ class LiveLogger:
             self._last_3d = t
             self._truth_pending.append(self.state.truth[-1])
         self.state.truth.clear()
-        if t - self._last_send >= self.batch_s:
-            self.flush()
+        due = t - self._last_send >= self.batch_s
+        if due and self.clock() - self._last_send_wall >= self.min_send_interval:
             self._last_send = t
+            self.flush()
+
+    def idle(self, after: float = 1.0) -> None:
+        """The bus is quiet: send what is pending once `after` s of wall time have passed since a send."""
+        if self.clock() - self._last_send_wall >= after:
+            self.flush()
 
     def flush(self) -> None:
         """Send the pending rows, one column batch per entity."""
+        self._last_send_wall = self.clock()
+        if any(ts for ts, _ in self._pending.values()) or self._truth_pending:
+            self.sends += 1
         if self._truth_pending:
             log_3d(self.rec, self.state, self._truth_pending)
             self.rows += len(self._truth_pending)

@@ -125,3 +125,95 @@ def test_live_view_writes_rrd(tmp_path: Path) -> None:
     # rate limited: 2 rows per entity per second of message time, not the 10 Hz of the telemetry
     assert 200 <= len(t) <= 242 and np.all(np.diff(t) >= 0.5 - 1e-9)
     assert "/tau/estimate" in chunks and "/world/body" in chunks and "/events" in chunks
+
+
+def _live_rrd(path: Path, speed: float, seconds: float = 1000.0) -> dict[str, list]:
+    """Synthetic 10-Hz telemetry through a LiveLogger whose wall clock runs at 1/speed of message time."""
+    import rerun as rr
+
+    from nutmon.service.viewer import LiveLogger
+
+    wall = [0.0]
+    rec = rr.RecordingStream("nutmon", recording_id=f"speed-{speed:g}")
+    rec.save(str(path))
+    logger = LiveLogger(rec, rate_hz=10.0, clock=lambda: wall[0])
+    for i in range(1, int(seconds * 10) + 1):
+        t = 0.1 * i
+        wall[0] = t / speed
+        logger.add("nutmon/x/telemetry", {"t": t, "rates": [0.01 * np.sin(t), 0.0, 0.33], "beta": 1e-3})
+    logger.flush()
+    rec.flush()
+    rec.disconnect()
+    return _chunks(path)
+
+
+def test_live_rows_depend_on_message_time_only_and_chunks_grow_with_speed(tmp_path: Path) -> None:
+    real_time = _live_rrd(tmp_path / "x1.rrd", speed=1.0)
+    fast = _live_rrd(tmp_path / "x100.rrd", speed=100.0)
+    t1, v1 = _scalars(real_time["/telemetry/rates/w_x"])
+    t100, v100 = _scalars(fast["/telemetry/rates/w_x"])
+    assert len(t1) == 10000 and np.array_equal(t1, t100) and np.array_equal(v1, v100)
+    rows_per_chunk = [
+        len(t1) / len(real_time["/telemetry/rates/w_x"]),
+        len(t100) / len(fast["/telemetry/rates/w_x"]),
+    ]
+    # real time: a send per 2 s of message time (20 rows); x100: one send per wall second (1000 rows)
+    assert 18 <= rows_per_chunk[0] <= 21 and rows_per_chunk[1] >= 800
+
+
+def _processes_with(text: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            except OSError:
+                continue
+            if text in cmd and state != "Z":
+                pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+@pytest.mark.parametrize("stop", ["SIGINT", "SIGKILL"])
+def test_live_web_view_leaves_no_server_behind(stop: str) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    grpc, web, hub = free_port(), free_port(), free_port()
+    marker = f"--port {grpc}"
+    view = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "nutmon.service.cli",
+            "view",
+            "--web",
+            "--web-port",
+            str(web),
+            "--grpc-port",
+            str(grpc),
+            "--listen",
+            f"tcp/127.0.0.1:{hub}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not _processes_with(marker) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        servers = [p for p in _processes_with(marker) if p != view.pid]
+        assert servers, "the web server did not start"
+        time.sleep(1.0)
+        view.send_signal(getattr(signal, stop))
+        view.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while _processes_with(marker) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert _processes_with(marker) == []
+    finally:
+        if view.poll() is None:
+            view.kill()
