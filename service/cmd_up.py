@@ -59,7 +59,8 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _spawn(args: list[str]) -> subprocess.Popen:
+def spawn_nutmon(args: list[str]) -> subprocess.Popen:
+    """`nutmon ARGS...` as a child process with this interpreter; its stderr piped (text), stdout dropped."""
     return subprocess.Popen(
         [sys.executable, "-m", "nutmon.service.cli", *args],
         stdout=subprocess.DEVNULL,
@@ -104,20 +105,20 @@ def run(args: argparse.Namespace) -> int:
     estimate: dict | None = None
     events: list[dict] = []
     try:
-        procs["record"] = _spawn(["record", "-o", str(output), "--listen", hub])
+        procs["record"] = spawn_nutmon(["record", "-o", str(output), "--listen", hub])
         time.sleep(1.0)
-        procs["monitor"] = _spawn(["monitor", "--quiet", *peer])
+        procs["monitor"] = spawn_nutmon(["monitor", "--quiet", *peer])
         if args.view:
             from nutmon.service.cmd_view import _has_display
 
-            procs["view"] = _spawn(["view", *([] if _has_display() else ["--web"]), *peer])
+            procs["view"] = spawn_nutmon(["view", *([] if _has_display() else ["--web"]), *peer])
             if not _has_display():
                 print("  Rerun web viewer: http://127.0.0.1:9090")
         time.sleep(1.0)
         sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *peer]
         if args.duration is not None:
             sim_args += ["--duration", f"{args.duration:g}"]
-        procs["sim"] = _spawn(sim_args)
+        procs["sim"] = spawn_nutmon(sim_args)
         with zenoh.open(session_config(connect=[hub])) as session:
             est_sub = session.declare_subscriber(
                 codec.monitor_key(craft, "estimate"), zenoh.handlers.FifoChannel(4096)
