@@ -20,6 +20,8 @@ from nutmon.sim.tomlcheck import InputFileError
 # web viewer has its own fixed budget of about 2.5 GB, wasm32).
 VIEWER_MEMORY_LIMIT = "2GB"
 SERVER_MEMORY_LIMIT = "1GB"
+LIVE_BATCH_S = 2.0  # s of message time between sends to a viewer (and at least 1 s of wall time)
+FILE_BATCH_S = 10.0  # the same for a live .rrd file (-o)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -226,7 +228,8 @@ def _live(args: argparse.Namespace) -> int:
         raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    logger = LiveLogger(rec, rate_hz=args.rate)
+    # a file has no one watching: larger chunks, as an .rrd file's index keeps ~0.2 KB per chunk in memory
+    logger = LiveLogger(rec, rate_hz=args.rate, batch_s=FILE_BATCH_S if args.output else LIVE_BATCH_S)
     t_end = None if args.duration is None else time.monotonic() + args.duration
     try:
         with zenoh.open(config_from_args(args)) as session:
