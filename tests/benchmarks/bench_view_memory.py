@@ -152,7 +152,8 @@ class MessageClock:
         self._sub.undeclare()
 
 
-def run_once(sink: str, hours: float, speed: float, browser: bool, rate: float, shot: Path | None) -> dict:
+def run_once(args: argparse.Namespace, sink: str) -> dict:
+    hours, speed, browser, rate, shot = args.hours, args.speed, args.browser, args.rate, args.screenshot
     port = free_port()
     hub = f"tcp/127.0.0.1:{port}"
     peer = ["--connect", hub, "--listen", "tcp/127.0.0.1:0"]
@@ -166,6 +167,7 @@ def run_once(sink: str, hours: float, speed: float, browser: bool, rate: float, 
         view = ["view", "--rate", f"{rate:g}", *peer]
         if sink == "web":
             view += ["--web", "--web-port", str(web_port), "--grpc-port", str(grpc_port)]
+            view += ["--server-memory-limit", args.server_memory_limit]
         else:
             view += ["-o", str(Path(tmp.name) / "live.rrd")]
         procs["view"] = spawn_nutmon(view)
@@ -267,9 +269,10 @@ def main() -> None:
     ap.add_argument("--sink", nargs="+", default=["web", "file"], choices=["web", "file"])
     ap.add_argument("--browser", action="store_true", help="a headless Chromium shows the web viewer")
     ap.add_argument("--screenshot", type=Path, help="with --browser: a PNG of the web viewer at the end")
+    ap.add_argument("--server-memory-limit", default="1GB", help="passed to nutmon view (default 1GB)")
     args = ap.parse_args()
     for sink in args.sink:
-        report(run_once(sink, args.hours, args.speed, args.browser, args.rate, args.screenshot))
+        report(run_once(args, sink))
 
 
 if __name__ == "__main__":
