@@ -11,6 +11,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from nutmon.sim.bus import add_bus_arguments, config_from_args
@@ -71,7 +72,7 @@ def _rerun_cli() -> str:
     return exe
 
 
-def _parent_death_signal():
+def _parent_death_signal() -> Callable[[], object] | None:
     """A pre-exec hook for Linux: SIGTERM when the parent dies, so a killed `nutmon view` does not leave a
     server behind. prctl is looked up here, in the parent: the hook itself only makes the one call."""
     if not sys.platform.startswith("linux"):
@@ -228,7 +229,7 @@ def _live(args: argparse.Namespace) -> int:
         raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    # a file has no one watching: larger chunks, as an .rrd file's index keeps ~0.2 KB per chunk in memory
+    # a file has no one watching: larger chunks, as an .rrd file's index keeps ~0.25 KB per chunk in memory
     logger = LiveLogger(rec, rate_hz=args.rate, batch_s=FILE_BATCH_S if args.output else LIVE_BATCH_S)
     t_end = None if args.duration is None else time.monotonic() + args.duration
     try:

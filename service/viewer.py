@@ -291,7 +291,6 @@ class LiveLogger:
         self._last_send_wall = -math.inf
         self._truth_pending: list[dict[str, Any]] = []
         self.rows = 0
-        self.sends = 0
         _styles(rec)
 
     def add(self, key: str, doc: dict[str, Any]) -> None:
@@ -330,8 +329,6 @@ class LiveLogger:
     def flush(self) -> None:
         """Send the pending rows, one column batch per entity."""
         self._last_send_wall = self.clock()
-        if any(ts for ts, _ in self._pending.values()) or self._truth_pending:
-            self.sends += 1
         if self._truth_pending:
             log_3d(self.rec, self.state, self._truth_pending)
             self.rows += len(self._truth_pending)

@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nutmon.schemas import codec
 from nutmon.service.cmd_up import spawn_nutmon
+from nutmon.service.cmd_view import SERVER_MEMORY_LIMIT
 from nutmon.sim.bus import session_config
 from support import free_port
 
@@ -269,7 +270,7 @@ def main() -> None:
     ap.add_argument("--sink", nargs="+", default=["web", "file"], choices=["web", "file"])
     ap.add_argument("--browser", action="store_true", help="a headless Chromium shows the web viewer")
     ap.add_argument("--screenshot", type=Path, help="with --browser: a PNG of the web viewer at the end")
-    ap.add_argument("--server-memory-limit", default="1GB", help="passed to nutmon view (default 1GB)")
+    ap.add_argument("--server-memory-limit", default=SERVER_MEMORY_LIMIT, help="passed to nutmon view")
     args = ap.parse_args()
     for sink in args.sink:
         report(run_once(args, sink))
