@@ -263,7 +263,8 @@ class LiveLogger:
     decides when rows go out: at real time a send every 2 s of message time, in an accelerated run one a
     second, so chunks grow with the speed instead of multiplying. Chunks, not rows, are what a viewer pays
     for: Rerun's web viewer (headless Chromium, software rendering) took in about 57 chunks per wall second
-    here and fell behind at 4 sends a second (25 entities each), and it, the web server and an .rrd
+    here (inferred from how far it lagged at x20 and x100) and fell behind at 4 sends a second (25
+    entities each), and it, the web server and an .rrd
     file's index all keep a fixed overhead per chunk (web viewer, 20 scalar entities: ~1.2 KB per row in
     5-row chunks, 0.6 KB in 20-row chunks, 0.4 KB in 200-row chunks)."""
 
