@@ -1,8 +1,11 @@
 """The message codec and the key expressions of the bus: one place for the wire format.
 
-Messages are JSON objects (UTF-8, compact, no NaN/Infinity), each described by a JSON Schema in this
-folder (`schema(name)`); the same schema is the MCAP channel schema. Keys are namespaced per spacecraft:
-`nutmon/<craft>/<topic>`.
+Messages are JSON objects (UTF-8, compact, no NaN/Infinity), each a typed struct of `messages.py`
+whose generated JSON Schema is in this folder (`schema(name)`); the same schema is the MCAP channel
+schema. Keys are namespaced per spacecraft: `nutmon/<craft>/<topic>`.
+
+`encode` writes a struct; `decode_as` / `convert_as` read a payload or a parsed document into one,
+raising `MessageError` with a readable reason.
 """
 
 from __future__ import annotations
@@ -11,14 +14,33 @@ import json
 import math
 from functools import cache
 from importlib import resources
-from typing import Any
+from typing import Any, TypeVar
 
-SCHEMA_NAMES = ("telemetry", "truth", "config", "command", "ack", "estimate", "event", "housekeeping")
+import msgspec
+
+from nutmon.schemas.errors import MessageError
+from nutmon.schemas.messages import MESSAGE_TYPES
+
+__all__ = [
+    "ROOT",
+    "SCHEMA_NAMES",
+    "MessageError",
+    "convert_as",
+    "decode",
+    "decode_as",
+    "decode_for_key",
+    "encode",
+    "json_safe",
+    "key",
+    "schema",
+    "schema_for_key",
+    "schema_text",
+    "to_builtins",
+]
+
+SCHEMA_NAMES = tuple(MESSAGE_TYPES)
 ROOT = "nutmon"
-
-
-class MessageError(ValueError):
-    """A payload that is not a valid message (not UTF-8 JSON, not an object, NaN/Infinity)."""
+T = TypeVar("T")
 
 
 def json_safe(obj: Any) -> Any:
@@ -38,9 +60,66 @@ def _refuse_constant(name: str) -> None:
     raise MessageError(f"non-finite number {name} is not allowed")
 
 
-def encode(doc: dict[str, Any]) -> bytes:
-    """A message as compact UTF-8 JSON; ValueError on NaN or Infinity (they are not JSON)."""
+def _numpy_scalar(obj: Any) -> Any:
+    if hasattr(obj, "item"):
+        return obj.item()
+    raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+def to_builtins(msg: Any) -> Any:
+    """A struct (or anything holding structs and numpy scalars) as plain JSON types, fields in their
+    declared order, UNSET fields left out, non-finite floats as None."""
+    return json_safe(msgspec.to_builtins(msg, enc_hook=_numpy_scalar))
+
+
+def encode(msg: msgspec.Struct | dict[str, Any]) -> bytes:
+    """A message as compact UTF-8 JSON; ValueError on NaN or Infinity in a dict (they are not JSON).
+    The text is Python's JSON (not msgspec's), so the bytes on the bus are those of earlier versions."""
+    doc = to_builtins(msg) if isinstance(msg, msgspec.Struct) else msg
     return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _readable(exc: Exception) -> str:
+    return str(exc).replace("Object contains unknown field", "unknown field")
+
+
+@cache
+def _decoder(cls: Any) -> msgspec.json.Decoder:
+    return msgspec.json.Decoder(cls)
+
+
+def decode_as(payload: bytes | bytearray | memoryview | str, cls: type[T]) -> T:
+    """Decode and validate a payload as message struct `cls`; MessageError says why it is not one."""
+    try:
+        return _decoder(cls).decode(payload)
+    except msgspec.ValidationError as exc:
+        raise MessageError(f"not a {cls.__name__.lower()} message: {_readable(exc)}") from None
+    except msgspec.DecodeError as exc:
+        raise MessageError(f"not JSON: {exc}") from None
+
+
+def decode_for_key(key_expr: str, payload: bytes | bytearray | memoryview | str) -> Any:
+    """Decode a payload as the message type its key carries (`schema_for_key`); MessageError if the key
+    is outside the contract or the payload is not a valid message of that type."""
+    from nutmon.schemas.messages import COMMANDS
+
+    name = schema_for_key(key_expr)
+    if name is None:
+        raise MessageError(f"{key_expr}: not a key of the contract")
+    if name == "command":
+        command = COMMANDS.get(key_expr.rsplit("/", 1)[-1])
+        if command is None:
+            raise MessageError(f"{key_expr}: no such command (commands: {', '.join(COMMANDS)})")
+        return decode_as(payload, command)
+    return decode_as(payload, MESSAGE_TYPES[name])
+
+
+def convert_as(doc: Any, cls: type[T]) -> T:
+    """Validate an already parsed document (a recording, a test) as message struct `cls`."""
+    try:
+        return msgspec.convert(doc, cls, strict=True)
+    except msgspec.ValidationError as exc:
+        raise MessageError(f"not a {cls.__name__.lower()} message: {_readable(exc)}") from None
 
 
 def decode(payload: bytes | bytearray | memoryview | str) -> dict[str, Any]:

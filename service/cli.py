@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from nutmon.schemas.errors import NutmonError
 from nutmon.service import (
     cmd_design,
     cmd_monitor,
@@ -18,7 +19,6 @@ from nutmon.service import (
     cmd_up,
     cmd_view,
 )
-from nutmon.sim.tomlcheck import InputFileError
 
 VERBS = (
     cmd_up,
@@ -51,7 +51,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.run(args))
-    except InputFileError as exc:
+    except NutmonError as exc:
         print(f"nutmon {args.verb}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `nutmon predict ... | head`

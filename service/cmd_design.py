@@ -7,10 +7,10 @@ import json
 import sys
 from pathlib import Path
 
+from nutmon.schemas.errors import InputFileError
 from nutmon.sim.design import DEFAULT_POINTS, design
 from nutmon.sim.report import design_document, design_text
 from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft
-from nutmon.sim.tomlcheck import InputFileError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

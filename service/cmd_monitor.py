@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from nutmon.sim.bus import add_bus_arguments, config_from_args
-from nutmon.sim.spacecraft_file import load_spacecraft, spacecraft_to_dict
-from nutmon.sim.tomlcheck import InputFileError
+from nutmon.schemas.bus import add_bus_arguments, config_from_args
+from nutmon.schemas.errors import InputFileError, RecordingError, UsageError
+from nutmon.sim.spacecraft_file import load_spacecraft
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -51,25 +51,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from nutmon.service.monitor import MonitorSettings
-    from nutmon.service.monitor_node import run_monitor
 
     only = None if args.spacecraft == "all" else args.spacecraft
     static = []
     if args.spacecraft_file:
         if only is None:
-            raise InputFileError(["--spacecraft-file: also give --spacecraft ID"], "nutmon monitor")
-        craft = load_spacecraft(args.spacecraft_file)
-        static.append(
-            {
-                "craft": only,
-                "t": 0.0,
-                "spacecraft": spacecraft_to_dict(craft),
-                "spring": "low",
-                "locked": False,
-            }
-        )
+            raise UsageError(["--spacecraft-file: also give --spacecraft ID"], "nutmon monitor")
+        static.append((only, load_spacecraft(args.spacecraft_file)))
     if not args.estimate_period > 0:
-        raise InputFileError(
+        raise UsageError(
             [f"--estimate-period: must be positive, got {args.estimate_period}"], "nutmon monitor"
         )
     settings = MonitorSettings(
@@ -78,9 +68,11 @@ def run(args: argparse.Namespace) -> int:
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     if args.input is not None:
         return _offline(args.input, settings, only, static, log)
+    from nutmon.service.monitor_node import run_monitor
+
     print(f"nutmon monitor: serving {args.spacecraft}", file=sys.stderr, flush=True)
     counters = run_monitor(
-        config_from_args(args), {"settings": settings, "only": only, "static_configs": static}, log
+        config_from_args(args), {"settings": settings, "only": only, "static_descriptions": static}, log
     )
     print(
         f"nutmon monitor: stopped: {counters.received} messages in, {counters.published} out, "
@@ -90,47 +82,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def monitor_recording(path: Path, settings, only: str | None = None, static: list | None = None):
-    """Run the monitor core over a recording in recorded order; yields (key, message) outputs."""
-    from nutmon.schemas import codec
-    from nutmon.service.monitor import Monitor
-    from nutmon.service.recording import read_messages
-
-    monitor = Monitor(settings, only)
-    for doc in static or []:
-        yield from _outputs(monitor.configure(doc))
-    for m in read_messages(path):
-        craft = m.key.split("/")[1] if m.key.count("/") >= 2 else "unknown"
-        if m.schema == "config" and not static:
-            try:
-                yield from _outputs(monitor.configure(codec.decode(m.data)))
-            except codec.MessageError as exc:
-                yield from _outputs(monitor.bad_message(craft, 0.0, f"config not decodable: {exc}"))
-        elif m.schema == "telemetry":
-            yield from _outputs(monitor.telemetry_bytes(m.data, craft))
-
-
-def _outputs(out):
-    from nutmon.schemas import codec
-
-    for topic, items in (
-        ("estimate", out.estimates),
-        ("event", out.events),
-        ("housekeeping", out.housekeeping),
-    ):
-        for craft, doc in items:
-            yield codec.monitor_key(craft, topic), doc
-
-
 def _offline(path: Path, settings, only, static, log) -> int:
-    from nutmon.service.recording import RecordingError
+    """The outputs as JSON lines {"key": ..., "message": ...} on stdout; events also to `log`."""
+    from nutmon.schemas.codec import to_builtins
+    from nutmon.schemas.messages import EventMessage
+    from nutmon.service.events import event_line
+    from nutmon.service.offline import monitor_recording
 
     try:
-        for key, doc in monitor_recording(path, settings, only, static):
-            print(json.dumps({"key": key, "message": doc}, separators=(",", ":")))
-            if key.endswith("/event"):
-                what = f"{doc['severity']} {doc['name']} {doc['state']}"
-                log(f"{doc['craft']} t={doc['t']:.1f} {what}: {doc['text']}")
+        for key, msg in monitor_recording(path, settings, only, static):
+            print(json.dumps({"key": key, "message": to_builtins(msg)}, separators=(",", ":")))
+            if isinstance(msg, EventMessage):
+                log(event_line(msg))
     except RecordingError as exc:
         raise InputFileError([str(exc)], str(path)) from None
     except BrokenPipeError:

@@ -6,10 +6,10 @@ import argparse
 import json
 import sys
 
+from nutmon.schemas.errors import InputFileError
 from nutmon.sim.predict import predict_phase, requirement_checks
 from nutmon.sim.report import prediction_document, prediction_text, spacecraft_header
 from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft
-from nutmon.sim.tomlcheck import InputFileError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from nutmon.sim.bus import add_bus_arguments, config_from_args
+from nutmon.schemas.bus import add_bus_arguments, config_from_args
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

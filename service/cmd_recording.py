@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from nutmon.schemas.errors import InputFileError
 from nutmon.service.recording import RecordingError, RecordingWriter, recording_info, repair
-from nutmon.sim.tomlcheck import InputFileError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -80,10 +80,8 @@ def _make_reference(args: argparse.Namespace) -> int:
         sc = load_scenario(name)
         path = args.output / f"{name}.mcap"
         writer = RecordingWriter(path, flush_interval=1e9, chunk_size=512 * 1024)
-        for key, doc in scenario_traffic(Simulation(sc)):
-            writer.add(
-                key, codec.encode(doc), log_time_ns=round(doc["t"] * 1e9)
-            )  # deterministic: message time
+        for key, msg in scenario_traffic(Simulation(sc)):
+            writer.add(key, codec.encode(msg), log_time_ns=round(msg.t * 1e9))  # deterministic: message time
         writer.finish()
         print(f"{path}: {sum(writer.counts.values())} messages, {path.stat().st_size / 1e6:.2f} MB")
     return 0

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
+from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals
+from nutmon.schemas.errors import InputFileError
 from nutmon.service.recording import ReadReport, RecordingError, read_messages
-from nutmon.sim.bus import add_bus_arguments, config_from_args
-from nutmon.sim.tomlcheck import InputFileError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -97,24 +96,19 @@ def run(args: argparse.Namespace) -> int:
     if not (args.as_fast_as_possible or args.speed > 0):
         raise InputFileError([f"--speed: must be positive, got {args.speed}"], str(args.file))
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        with zenoh.open(config_from_args(args)) as session:
-            time.sleep(0.5)  # let subscribers connect
-            while True:
-                sent, report = replay(
-                    session, args.file, None if args.as_fast_as_possible else args.speed, stop, args.only
+    with on_stop_signals(stop.set), zenoh.open(config_from_args(args)) as session:
+        time.sleep(0.5)  # let subscribers connect
+        while True:
+            sent, report = replay(
+                session, args.file, None if args.as_fast_as_possible else args.speed, stop, args.only
+            )
+            if report.truncated:
+                print(
+                    f"nutmon replay: {args.file} is truncated ({report.error}); replayed the {sent} "
+                    "valid messages before the cut",
+                    file=sys.stderr,
                 )
-                if report.truncated:
-                    print(
-                        f"nutmon replay: {args.file} is truncated ({report.error}); replayed the {sent} "
-                        "valid messages before the cut",
-                        file=sys.stderr,
-                    )
-                if not args.loop or stop.is_set():
-                    break
-            time.sleep(0.3)  # let the last messages leave
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            if not args.loop or stop.is_set():
+                break
+        time.sleep(0.3)  # let the last messages leave
     return 0

@@ -6,9 +6,9 @@ import argparse
 import dataclasses
 import sys
 
-from nutmon.sim.bus import add_bus_arguments, config_from_args
+from nutmon.schemas.bus import add_bus_arguments, config_from_args
+from nutmon.schemas.errors import InputFileError
 from nutmon.sim.scenario import MODELS, load_scenario, shipped_scenarios
-from nutmon.sim.tomlcheck import InputFileError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

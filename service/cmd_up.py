@@ -13,7 +13,7 @@ import threading
 import time
 from pathlib import Path
 
-from nutmon.sim.tomlcheck import InputFileError
+from nutmon.schemas.errors import UsageError
 
 DEFAULT_SCENARIO = "galileo_low_spin"
 DEFAULT_SPEED = 20.0
@@ -51,17 +51,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def spawn_nutmon(args: list[str]) -> subprocess.Popen:
     """`nutmon ARGS...` as a child process with this interpreter; its stderr piped (text), stdout dropped."""
-    return subprocess.Popen(
+    from nutmon.service.processes import start_child
+
+    # its own process group (a Ctrl-C reaches `up`, which stops the nodes in order) and gone if `up` dies
+    return start_child(
         [sys.executable, "-m", "nutmon.service.cli", *args],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -78,21 +73,55 @@ def _num(x: float | None, unit: str = "s") -> str:
     return "-" if x is None else f"{x:.4g} {unit}"
 
 
+_READY_TIMEOUT = 60.0  # wall s for a node to declare itself ready (a first run imports rerun, numba)
+
+
+def _start(
+    procs: dict[str, subprocess.Popen], session, role: str, args: list[str], stop: threading.Event
+) -> None:
+    """Spawn `nutmon ARGS` and wait until it declares its liveliness token; UsageError if it dies first."""
+    from nutmon.schemas.bus import wait_for_node
+
+    proc = procs[role] = spawn_nutmon(args)
+    ready = wait_for_node(session, role, _READY_TIMEOUT, lambda: proc.poll() is None and not stop.is_set())
+    if not ready and not stop.is_set():
+        err = proc.stderr.read() if proc.poll() is not None and proc.stderr else ""
+        raise UsageError(
+            [f"{role}: did not start ({err.strip()[-1500:] or 'no token within the time limit'})"],
+            "nutmon up",
+        )
+
+
+def _status(e, n_events: int) -> str:
+    """The live status line from the newest estimate."""
+    p = e.predicted
+    lo, hi = e.tau_95
+    return (
+        f"t={e.t:8.1f} s  nutation {_deg(e.nutation_angle)}  tau {_num(e.tau)} "
+        f"[{_num(lo)}, {_num(hi)}] vs predicted {_num(p.tau_exact)} "
+        f"(Eq. 30: {_num(p.tau_eq30_lambda0)}/{_num(p.tau_eq30_improved)})  "
+        f"{e.state}  events {n_events}"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
     from nutmon.schemas import codec
+    from nutmon.schemas.bus import free_port, on_stop_signals, session_config
+    from nutmon.schemas.messages import Estimate, EventMessage, EventState
+    from nutmon.service.events import event_line
+    from nutmon.service.processes import has_display
     from nutmon.service.recording import recording_info
-    from nutmon.sim.bus import session_config
     from nutmon.sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)  # fail early, with the loader's message, on a bad file
     if not args.speed > 0:
-        raise InputFileError([f"--speed: must be positive, got {args.speed}"], "nutmon up")
+        raise UsageError([f"--speed: must be positive, got {args.speed}"], "nutmon up")
     craft = scenario.craft_id
     name = Path(str(args.scenario)).stem
     output = args.output or Path(f"run-{name}.mcap")
-    port = args.port or _free_port()
+    port = args.port or free_port()
     hub = f"tcp/127.0.0.1:{port}"
     peer = ["--connect", hub, "--listen", "tcp/127.0.0.1:0"]
     tty = sys.stdout.isatty()
@@ -100,59 +129,45 @@ def run(args: argparse.Namespace) -> int:
     print("  (the first run on a machine compiles the dynamics: about 30 s before the simulator starts)")
 
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     procs: dict[str, subprocess.Popen] = {}
-    estimate: dict | None = None
-    events: list[dict] = []
+    estimate: Estimate | None = None
+    events: list[EventMessage] = []
     try:
-        procs["record"] = spawn_nutmon(["record", "-o", str(output), "--listen", hub])
-        time.sleep(1.0)
-        procs["monitor"] = spawn_nutmon(["monitor", "--quiet", *peer])
-        if args.view:
-            from nutmon.service.cmd_view import _has_display
-
-            procs["view"] = spawn_nutmon(["view", *([] if _has_display() else ["--web"]), *peer])
-            if not _has_display():
-                print("  Rerun web viewer: http://127.0.0.1:9090")
-        time.sleep(1.0)
-        sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *peer]
-        if args.duration is not None:
-            sim_args += ["--duration", f"{args.duration:g}"]
-        procs["sim"] = spawn_nutmon(sim_args)
-        with zenoh.open(session_config(connect=[hub])) as session:
+        with on_stop_signals(stop.set), zenoh.open(session_config(connect=[hub])) as session:
             est_sub = session.declare_subscriber(
                 codec.monitor_key(craft, "estimate"), zenoh.handlers.FifoChannel(4096)
             )
             ev_sub = session.declare_subscriber(
                 codec.monitor_key(craft, "event"), zenoh.handlers.FifoChannel(4096)
             )
+            # start-up in order, each node ready (its liveliness token declared) before the next
+            _start(procs, session, "record", ["record", "-o", str(output), "--listen", hub], stop)
+            _start(procs, session, "monitor", ["monitor", "--quiet", *peer], stop)
+            if args.view:
+                procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *peer])
+                if not has_display():
+                    print("  Rerun web viewer: http://127.0.0.1:9090")
+            sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *peer]
+            if args.duration is not None:
+                sim_args += ["--duration", f"{args.duration:g}"]
+            procs["sim"] = spawn_nutmon(sim_args)
             last_print = 0.0
             while not stop.is_set():
                 while (s := est_sub.try_recv()) is not None:
-                    estimate = codec.decode(s.payload.to_bytes())
+                    estimate = codec.decode_as(s.payload.to_bytes(), Estimate)
                 while (s := ev_sub.try_recv()) is not None:
-                    ev = codec.decode(s.payload.to_bytes())
+                    ev = codec.decode_as(s.payload.to_bytes(), EventMessage)
                     events.append(ev)
-                    line = (
-                        f"t={ev['t']:8.1f} s  {ev['severity']:11s} {ev['name']} {ev['state']}: {ev['text']}"
-                    )
-                    print(("\r\033[K" if tty else "") + line)
+                    print(("\r\033[K" if tty else "") + event_line(ev))
                 now = time.monotonic()
                 if estimate is not None and (now - last_print > (0.25 if tty else 5.0)):
                     last_print = now
-                    e, p = estimate, estimate["predicted"]
-                    lo, hi = e["tau_95"]
-                    status = (
-                        f"t={e['t']:8.1f} s  nutation {_deg(e['nutation_angle'])}  tau {_num(e['tau'])} "
-                        f"[{_num(lo)}, {_num(hi)}] vs predicted {_num(p['tau_exact'])} "
-                        f"(Eq. 30: {_num(p['tau_eq30_lambda0'])}/{_num(p['tau_eq30_improved'])})  "
-                        f"{e['state']}  events {len(events)}"
-                    )
+                    status = _status(estimate, len(events))
                     print(("\r\033[K" + status) if tty else status, end="" if tty else "\n", flush=True)
                 if procs["sim"].poll() is not None:
                     time.sleep(1.0)  # let the monitor and recorder take the last messages
                     while (s := est_sub.try_recv()) is not None:
-                        estimate = codec.decode(s.payload.to_bytes())
+                        estimate = codec.decode_as(s.payload.to_bytes(), Estimate)
                     break
                 stop.wait(0.05)
             est_sub.undeclare()
@@ -168,8 +183,6 @@ def run(args: argparse.Namespace) -> int:
                     proc.wait(timeout=20)
                 except subprocess.TimeoutExpired:
                     proc.kill()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     failures = {k: p.returncode for k, p in procs.items() if p.returncode not in (0, None)}
     for key, code in failures.items():
         err = procs[key].stderr.read() if procs[key].stderr else ""
@@ -183,15 +196,16 @@ def run(args: argparse.Namespace) -> int:
             f"{_num(info.start_t)} .. {_num(info.end_t)}, {sum(info.gaps.values())} telemetry samples missing"
         )
     if estimate is not None:
-        p = estimate["predicted"]
-        lo, hi = estimate["tau_95"]
+        p = estimate.predicted
+        lo, hi = estimate.tau_95
+        margin = "-" if p.stability_margin is None else f"{p.stability_margin:.3g}"
         print(
-            f"  last estimate (t = {estimate['t']:.1f} s): {estimate['state']}, tau {_num(estimate['tau'])} "
-            f"(95 % {_num(lo)} .. {_num(hi)}) vs exact {_num(p['tau_exact'])}; "
-            f"nutation {_deg(estimate['nutation_angle'])}; margin {p['stability_margin']:.3g}"
+            f"  last estimate (t = {estimate.t:.1f} s): {estimate.state}, tau {_num(estimate.tau)} "
+            f"(95 % {_num(lo)} .. {_num(hi)}) vs exact {_num(p.tau_exact)}; "
+            f"nutation {_deg(estimate.nutation_angle)}; margin {margin}"
         )
-    raised = [e for e in events if e["state"] == "raised"]
-    names = ", ".join(sorted({e["name"] for e in raised})) or "none"
+    raised = [e for e in events if e.state == EventState.RAISED]
+    names = ", ".join(sorted({e.name for e in raised})) or "none"
     print(f"  events: {len(events)} ({len(raised)} raised: {names})")
     print(f"  look into it: nutmon recording info {output}; nutmon monitor --input {output}")
     return 1 if failures else 0

@@ -3,19 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
-import shutil
-import subprocess
 import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
-from nutmon.sim.bus import add_bus_arguments, config_from_args
-from nutmon.sim.tomlcheck import InputFileError
+from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals
+from nutmon.schemas.errors import InputFileError, RecordingError
+from nutmon.service.processes import has_display, rerun_cli, start_child, stop_child
 
 # Rerun drops the oldest data beyond these, so a long live run levels off instead of growing (the browser's
 # web viewer has its own fixed budget of about 2.5 GB, wasm32).
@@ -55,59 +51,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _rerun_cli() -> str:
-    """The rerun binary itself: the `rerun` script is a Python wrapper that would leave its child (the
-    server) running if only the wrapper were stopped."""
-    try:
-        import rerun_cli
-
-        exe = os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")
-        if os.access(exe, os.X_OK):
-            return exe
-    except ImportError:
-        pass
-    exe = shutil.which("rerun", path=os.path.dirname(sys.executable)) or shutil.which("rerun")
-    if exe is None:
-        raise InputFileError(["the `rerun` command (from rerun-sdk) was not found"], "nutmon view")
-    return exe
-
-
-def _parent_death_signal() -> Callable[[], object] | None:
-    """A pre-exec hook for Linux: SIGTERM when the parent dies, so a killed `nutmon view` does not leave a
-    server behind. prctl is looked up here, in the parent: the hook itself only makes the one call."""
-    if not sys.platform.startswith("linux"):
-        return None
-    import ctypes
-    import signal
-
-    prctl = ctypes.CDLL(None, use_errno=True).prctl
-    pr_set_pdeathsig, sigterm = 1, int(signal.SIGTERM)
-    return lambda: prctl(pr_set_pdeathsig, sigterm)
-
-
-def start_server(cmd: list[str]) -> subprocess.Popen:
-    """A rerun server or viewer as a child in its own process group, gone with this process."""
-    return subprocess.Popen(cmd, start_new_session=True, preexec_fn=_parent_death_signal())
-
-
-def stop_server(proc: subprocess.Popen, timeout: float = 10.0) -> None:
-    """SIGTERM to the child's whole process group, then SIGKILL if it does not go."""
-    import signal
-
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-
-
 def _serve_web(args: argparse.Namespace) -> list[str]:
     """The `rerun --serve-web` command line: web viewer on BIND:WEB_PORT, gRPC on GRPC_PORT."""
     return [
-        _rerun_cli(),
+        rerun_cli(),
         "--serve-web",
         "--bind",
         args.bind,
@@ -118,46 +65,6 @@ def _serve_web(args: argparse.Namespace) -> list[str]:
     ]
 
 
-def _has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or sys.platform == "darwin"
-
-
-def convert(path: Path, out: Path) -> dict:
-    """A recording to an .rrd file (monitor outputs computed offline if the recording has none)."""
-    import rerun as rr
-
-    from nutmon.schemas import codec
-    from nutmon.service.cmd_monitor import monitor_recording
-    from nutmon.service.monitor import MonitorSettings
-    from nutmon.service.recording import read_messages
-    from nutmon.service.viewer import ViewState, blueprint, write_columns
-
-    t0 = time.perf_counter()
-    state = ViewState()
-    has_monitor = False
-    for m in read_messages(path):
-        if m.schema is None:
-            continue
-        has_monitor |= m.schema in ("estimate", "event")
-        state.add(m.key, codec.decode(m.data))
-    if not has_monitor:
-        for key, doc in monitor_recording(path, MonitorSettings()):
-            state.add(key, doc)
-    rec = rr.RecordingStream("nutmon", recording_id=path.stem)
-    rec.save(str(out), default_blueprint=blueprint())
-    write_columns(rec, state)
-    rec.flush()
-    rec.disconnect()
-    rows = sum(len(c[0]) for c in state.columns.values())
-    return {
-        "seconds": time.perf_counter() - t0,
-        "scalar_rows": rows,
-        "events": len(state.events),
-        "truth": len(state.truth),
-        "monitor_offline": not has_monitor,
-    }
-
-
 def run(args: argparse.Namespace) -> int:
     if args.recording is not None:
         return _from_recording(args)
@@ -165,17 +72,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _from_recording(args: argparse.Namespace) -> int:
-    from nutmon.service.recording import RecordingError
+    from nutmon.service.viewer import convert_recording
 
     out = args.output
     temp = None
     if out is None:
-        if not (args.web or _has_display()):
+        if not (args.web or has_display()):
             raise InputFileError(["no display: give -o RUN.rrd or --web"], "nutmon view")
         temp = tempfile.TemporaryDirectory()
         out = Path(temp.name) / f"{args.recording.stem}.rrd"
     try:
-        stats = convert(args.recording, out)
+        stats = convert_recording(args.recording, out)
     except RecordingError as exc:
         raise InputFileError([str(exc)], str(args.recording)) from None
     print(
@@ -192,26 +99,24 @@ def _from_recording(args: argparse.Namespace) -> int:
         )
         cmd = [*_serve_web(args), str(out)]
     else:
-        cmd = [_rerun_cli(), "--memory-limit", args.memory_limit, str(out)]
-    viewer = start_server(cmd)
+        cmd = [rerun_cli(), "--memory-limit", args.memory_limit, str(out)]
+    viewer = start_child(cmd)
     try:
         return viewer.wait()
     except KeyboardInterrupt:
         return 0
     finally:
-        stop_server(viewer)
+        stop_child(viewer)
         if temp is not None:
             temp.cleanup()
 
 
 def _live(args: argparse.Namespace) -> int:
-    import signal
-
     import rerun as rr
     import zenoh
 
     from nutmon.schemas import codec
-    from nutmon.service.viewer import LiveLogger, blueprint
+    from nutmon.service.viewer import SHOWN, LiveLogger, blueprint
 
     rec = rr.RecordingStream("nutmon", recording_id=f"live-{int(time.time())}")
     server = None
@@ -219,21 +124,20 @@ def _live(args: argparse.Namespace) -> int:
         rec.save(str(args.output), default_blueprint=blueprint())
     elif args.web:
         # the server drops the oldest data rather than grow without bound
-        server = start_server([*_serve_web(args), "--server-memory-limit", args.server_memory_limit])
+        server = start_child([*_serve_web(args), "--server-memory-limit", args.server_memory_limit])
         time.sleep(2.0)
         rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
         print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)
-    elif _has_display():
+    elif has_display():
         rec.spawn(default_blueprint=blueprint(), memory_limit=args.memory_limit)
     else:
         raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     # a file has no one watching: larger chunks, as an .rrd file's index keeps ~0.25 KB per chunk in memory
     logger = LiveLogger(rec, rate_hz=args.rate, batch_s=FILE_BATCH_S if args.output else LIVE_BATCH_S)
     t_end = None if args.duration is None else time.monotonic() + args.duration
     try:
-        with zenoh.open(config_from_args(args)) as session:
+        with on_stop_signals(stop.set), zenoh.open(config_from_args(args)) as session:
             # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of slowing
             # the bus (publishers BLOCK) or pinning receive buffers; the recorder keeps everything.
             sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))
@@ -242,18 +146,16 @@ def _live(args: argparse.Namespace) -> int:
                 while (s := sub.try_recv()) is not None:
                     busy = True
                     key = str(s.key_expr)
-                    if codec.schema_for_key(key) in ("telemetry", "truth", "config", "estimate", "event"):
+                    if codec.schema_for_key(key) in SHOWN:
                         try:
-                            logger.add(key, codec.decode(s.payload.to_bytes()))
-                        except (codec.MessageError, KeyError, TypeError, ValueError):
+                            logger.add(key, codec.decode_for_key(key, s.payload.to_bytes()))
+                        except codec.MessageError:
                             continue  # the viewer shows what it can; the monitor reports bad input
                 if not busy:
                     logger.idle()
                     stop.wait(0.01)
             sub.undeclare()
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         try:
             logger.flush()
             rec.flush()
@@ -261,6 +163,6 @@ def _live(args: argparse.Namespace) -> int:
         except RuntimeError as exc:  # the viewer went away first: what was sent is kept
             print(f"nutmon view: viewer connection lost: {exc}", file=sys.stderr)
         if server is not None:
-            stop_server(server)
+            stop_child(server)
     print(f"nutmon view: {logger.rows} rows logged", file=sys.stderr)
     return 0

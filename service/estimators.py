@@ -24,11 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-Z95 = 1.959963984540054
-BLOCKS_PER_PERIOD = 16
-MIN_CYCLES = 1.5  # data span, in nutation periods, before a fit is attempted
-CONVERGED_REL_SIGMA = 0.03  # tau's 1-sigma below this fraction: "converged"
-MAX_BLOCKS = 4096  # window cap: 256 nutation periods; the oldest blocks drop out beyond it
+__all__ = ["BlockAverager", "FitResult", "fit_damped_mode", "harmonic_fit", "profile_scan"]
+
+MAX_BLOCKS = 4096  # default window cap (MonitorSettings.max_blocks): the oldest blocks drop out beyond it
 _GN_ITERATIONS = 30
 
 
@@ -66,6 +64,33 @@ def _basis(t: np.ndarray, alpha: float, lam: float) -> tuple[np.ndarray, np.ndar
     return env, env * np.cos(lam * t), env * np.sin(lam * t)
 
 
+def _jacobian(
+    tt: np.ndarray,
+    ec: np.ndarray,
+    es: np.ndarray,
+    ar: np.ndarray,
+    ai: np.ndarray,
+    B: np.ndarray,
+    sw: np.ndarray,
+    R: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The weighted Jacobian of the model over (alpha, lam, then d, Re a, Im a per channel), (n m, 2 + 3 m),
+    and the weighted residuals (n m,), channel after channel."""
+    n, m = R.shape
+    # derivatives of the model with respect to alpha and lam, per channel (n, m)
+    dalpha = -tt[:, None] * (ec[:, None] * ar - es[:, None] * ai)
+    dlam = -tt[:, None] * (es[:, None] * ar + ec[:, None] * ai)
+    J = np.zeros((n * m, 2 + 3 * m))
+    r = np.empty(n * m)
+    for c in range(m):
+        rows = slice(c * n, (c + 1) * n)
+        J[rows, 0] = dalpha[:, c] * sw[c]
+        J[rows, 1] = dlam[:, c] * sw[c]
+        J[rows, 2 + 3 * c : 5 + 3 * c] = B * sw[c]
+        r[rows] = R[:, c] * sw[c]
+    return J, r
+
+
 def fit_damped_mode(
     t: np.ndarray,
     Y: np.ndarray,
@@ -101,18 +126,7 @@ def fit_damped_mode(
             return None
         d, ar, ai = lin
         R = Y - B @ lin
-        # derivatives of the model with respect to alpha and lam, per channel (n, m)
-        dalpha = -tt[:, None] * (ec[:, None] * ar - es[:, None] * ai)
-        dlam = -tt[:, None] * (es[:, None] * ar + ec[:, None] * ai)
-        # full Jacobian over (alpha, lam, then 3 linear params per channel), weighted
-        J = np.zeros((n * m, 2 + 3 * m))
-        r = np.empty(n * m)
-        for c in range(m):
-            rows = slice(c * n, (c + 1) * n)
-            J[rows, 0] = dalpha[:, c] * sw[c]
-            J[rows, 1] = dlam[:, c] * sw[c]
-            J[rows, 2 + 3 * c : 5 + 3 * c] = B * sw[c]
-            r[rows] = R[:, c] * sw[c]
+        J, r = _jacobian(tt, ec, es, ar, ai, B, sw, R)
         JTJ = J.T @ J
         try:
             step = np.linalg.solve(JTJ, J.T @ r)
@@ -146,14 +160,7 @@ def fit_damped_mode(
     dof = max(n * m - (2 + 3 * m), 1)
     # common noise scale from the weighted residuals; per-channel rms for reporting
     s2 = float(np.sum((R**2) * weights)) / dof
-    dalpha = -tt[:, None] * (ec[:, None] * ar - es[:, None] * ai)
-    dlam = -tt[:, None] * (es[:, None] * ar + ec[:, None] * ai)
-    J = np.zeros((n * m, 2 + 3 * m))
-    for c in range(m):
-        rows = slice(c * n, (c + 1) * n)
-        J[rows, 0] = dalpha[:, c] * sw[c]
-        J[rows, 1] = dlam[:, c] * sw[c]
-        J[rows, 2 + 3 * c : 5 + 3 * c] = B * sw[c]
+    J, _ = _jacobian(tt, ec, es, ar, ai, B, sw, R)
     try:
         cov_all = s2 * np.linalg.inv(J.T @ J) * _correlation_inflation(R)
     except np.linalg.LinAlgError:
@@ -177,13 +184,13 @@ def fit_damped_mode(
 class BlockAverager:
     """Averages consecutive samples into blocks of `length` samples (the last partial block waits).
 
-    Keeps at most MAX_BLOCKS blocks (the oldest drop out). Per-sample work is a few float additions."""
+    Keeps at most `max_blocks` blocks (the oldest drop out). Per-sample work is a few float additions."""
 
-    def __init__(self, length: int, channels: int = 3) -> None:
+    def __init__(self, length: int, channels: int = 3, max_blocks: int = MAX_BLOCKS) -> None:
         self.length = length
         self.channels = channels
-        self.t: deque[float] = deque(maxlen=MAX_BLOCKS)
-        self.y: deque[tuple[float, ...]] = deque(maxlen=MAX_BLOCKS)
+        self.t: deque[float] = deque(maxlen=max_blocks)
+        self.y: deque[tuple[float, ...]] = deque(maxlen=max_blocks)
         self._sum = [0.0] * (channels + 1)
         self._count = 0
 
@@ -207,3 +214,35 @@ class BlockAverager:
 
     def __len__(self) -> int:
         return len(self.t)
+
+
+def harmonic_fit(
+    t: np.ndarray, Y: np.ndarray, lam: float, alpha: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least squares of Y onto [1, e^(-alpha t) cos, e^(-alpha t) sin](lam t): (dc, complex amplitude at
+    t[-1], residual rms) per column. alpha (1/s): the decay rate, so the amplitude refers to the newest
+    sample. The constants are the wobble (Eq. 6), the amplitudes the nutation mode (Eqs. 7-9)."""
+    tt = t - t[-1]
+    env = np.exp(-alpha * tt)
+    B = np.column_stack([np.ones(len(t)), env * np.cos(lam * tt), -env * np.sin(lam * tt)])
+    coef, *_ = np.linalg.lstsq(B, Y, rcond=None)
+    resid = Y - B @ coef
+    return coef[0], coef[1] + 1j * coef[2], np.sqrt(np.mean(resid**2, axis=0))
+
+
+def profile_scan(tb: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarray, default: float) -> float:
+    """The frequency of `lams` (rad/s) whose damped sinusoid plus constant fits `gyro` best (least RSS),
+    `default` if none fits: a start for `fit_damped_mode` when its frequency is lost."""
+    tt = tb - tb[-1]
+    best, best_lam = math.inf, default
+    for lam in lams:
+        B = (
+            np.column_stack([np.ones(len(tt)), np.cos(lam * tt), np.sin(lam * tt)])
+            * np.exp(-alpha0 * tt)[:, None]
+        )
+        B[:, 0] = 1.0
+        coef, *_ = np.linalg.lstsq(B, gyro, rcond=None)
+        rss = float(np.sum((gyro - B @ coef) ** 2))
+        if rss < best:
+            best, best_lam = rss, lam
+    return best_lam

@@ -15,12 +15,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import msgspec
 import zenoh
 
 from nutmon.schemas import codec
-from nutmon.service.events import Condition
-from nutmon.service.monitor import Monitor, MonitorSettings, Outputs
-from nutmon.sim.bus import run_node_until_signal
+from nutmon.schemas.bus import node_alive_key, run_node_until_signal
+from nutmon.schemas.messages import EventMessage, Housekeeping, ProcessStats, Spring
+from nutmon.service.events import Condition, StaleValues, event_line
+from nutmon.service.monitor import HingeState, Monitor, MonitorSettings, Outputs
+from nutmon.service.offline import StaticDescription
 
 _BATCH = 4096  # messages taken from the channel per loop turn
 _CHANNEL = 1 << 18  # FIFO depth: subscribers never drop while the loop catches up (publishers BLOCK)
@@ -40,7 +43,7 @@ class MonitorNode:
         session: zenoh.Session,
         settings: MonitorSettings | None = None,
         only: str | None = None,
-        static_configs: list[dict] | None = None,
+        static_descriptions: list[StaticDescription] | None = None,
         log: Callable[[str], None] | None = None,
     ) -> None:
         self.session = session
@@ -55,8 +58,9 @@ class MonitorNode:
         self._last_t: dict[str, float] = {}
         self._stale: dict[str, Condition] = {}
         self._queried: dict[str, float] = {}
-        self._static = static_configs or []
+        self._static = static_descriptions or []
         self._start = time.monotonic()
+        self._rejected_seen = 0  # the monitor's count of rejected messages already counted here
 
     def stop(self) -> None:
         self._stop.set()
@@ -69,26 +73,17 @@ class MonitorNode:
         return pub
 
     def _publish(self, out: Outputs) -> None:
-        for topic, items in (
-            ("estimate", out.estimates),
-            ("event", out.events),
-            ("housekeeping", out.housekeeping),
-        ):
-            for craft, doc in items:
-                if topic == "housekeeping":
-                    doc = {
-                        **doc,
-                        "process": {
-                            "uptime_s": time.monotonic() - self._start,
-                            "decode_errors": self.counters.decode_errors,
-                            "crafts": len(self.monitor.crafts),
-                        },
-                    }
-                self._publisher(codec.monitor_key(craft, topic)).put(codec.encode(doc))
+        for topic, items in out.by_topic():
+            for craft, msg in items:
+                if isinstance(msg, Housekeeping):
+                    process = ProcessStats(
+                        time.monotonic() - self._start, self.counters.decode_errors, len(self.monitor.crafts)
+                    )
+                    msg = msgspec.structs.replace(msg, process=process)
+                self._publisher(codec.monitor_key(craft, topic)).put(codec.encode(msg))
                 self.counters.published += 1
-                if topic == "event":
-                    what = f"{doc['severity']} {doc['name']} {doc['state']}"
-                    self._log(f"{craft} t={doc['t']:.1f} {what}: {doc['text']}")
+                if isinstance(msg, EventMessage):
+                    self._log(event_line(msg))
 
     def _serve(self, craft: str) -> None:
         if craft not in self._tokens and craft in self.monitor.crafts:
@@ -103,14 +98,15 @@ class MonitorNode:
             if reply.ok is not None:
                 self._handle_config(reply.ok.payload.to_bytes(), craft)
 
+    def _count_rejected(self) -> None:
+        """Add the messages the core rejected since the last look to the node's decode errors."""
+        self.counters.decode_errors += self.monitor.rejected - self._rejected_seen
+        self._rejected_seen = self.monitor.rejected
+
     def _handle_config(self, payload: bytes, craft_hint: str) -> None:
-        try:
-            doc = codec.decode(payload)
-        except codec.MessageError as exc:
-            self.counters.decode_errors += 1
-            self._publish(self.monitor.bad_message(craft_hint, 0.0, f"config not decodable: {exc}"))
-            return
-        self._publish(self.monitor.configure(doc))
+        out = self.monitor.configure_bytes(payload, craft_hint)
+        self._count_rejected()
+        self._publish(out)
         self._serve(craft_hint)
 
     def process(self, key: str, payload: bytes) -> None:
@@ -124,8 +120,7 @@ class MonitorNode:
             self._handle_config(payload, craft)
             return
         out = self.monitor.telemetry_bytes(payload, craft, self._last_t.get(craft, 0.0))
-        if out.events and out.events[-1][1]["name"] == "BAD_MESSAGE":
-            self.counters.decode_errors += 1
+        self._count_rejected()
         self._publish(out)
         if craft not in self.monitor.crafts:
             self._query_config(craft)
@@ -138,16 +133,16 @@ class MonitorNode:
         now = time.monotonic()
         limit = self.monitor.settings.stale_after
         for craft, last in self._last_wall.items():
-            cond = self._stale.setdefault(craft, Condition("TELEMETRY_STALE", 1, 1))
+            cond = self._stale.setdefault(craft, Condition("TELEMETRY_STALE"))
             e = cond.update(
                 self._last_t.get(craft, 0.0),
                 now - last > limit,
                 f"no telemetry for {now - last:.1f} s (wall)",
-                {"silent_s": now - last, "limit_s": limit},
+                StaleValues(now - last, limit),
             )
             if e:
                 out = Outputs()
-                self.monitor._emit_events(out, craft, [e])
+                self.monitor.emit(out, craft, [e])
                 self._publish(out)
 
     def run(self) -> NodeCounters:
@@ -156,9 +151,10 @@ class MonitorNode:
             codec.key(self.only or "*", "telemetry"), zenoh.handlers.FifoChannel(_CHANNEL)
         )
         cfg = s.declare_subscriber(codec.key(self.only or "*", "config"), zenoh.handlers.FifoChannel(1024))
-        for doc in self._static:
-            self._publish(self.monitor.configure(doc))
-            self._serve(doc["craft"])
+        node_token = s.liveliness().declare_token(node_alive_key("monitor"))
+        for craft_id, craft in self._static:
+            self._publish(self.monitor.describe(craft_id, craft, HingeState(Spring.LOW, False)))
+            self._serve(craft_id)
         try:
             while not self._stop.is_set():
                 busy = False
@@ -174,6 +170,7 @@ class MonitorNode:
                 if not busy:
                     self._stop.wait(0.005)
         finally:
+            node_token.undeclare()
             for token in self._tokens.values():
                 token.undeclare()
             sub.undeclare()

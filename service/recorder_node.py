@@ -7,14 +7,13 @@ is dropped while the recorder runs; the loop drains them and writes; SIGINT/SIGT
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
 
+from nutmon.schemas.bus import node_alive_key, run_node_until_signal
 from nutmon.service.recording import RecordingWriter
-from nutmon.sim.bus import run_node_until_signal
 
 _CHANNEL = 1 << 18
 _BATCH = 8192
@@ -33,6 +32,7 @@ class RecorderNode:
 
     def run(self) -> RecordingWriter:
         subs = [self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(_CHANNEL)) for k in self.keys]
+        token = self.session.liveliness().declare_token(node_alive_key("record"))
         self.ready.set()
         try:
             while True:
@@ -47,11 +47,10 @@ class RecorderNode:
                 if self._stop.is_set() and not busy:
                     break
                 if not busy:
-                    if time.monotonic() - self.writer._last_flush >= self.writer.flush_interval:
-                        self.writer.flush()
-                        self.writer._last_flush = time.monotonic()
+                    self.writer.flush_if_due()
                     self._stop.wait(0.005)
         finally:
+            token.undeclare()
             for sub in subs:
                 sub.undeclare()
             self.writer.finish()

@@ -25,14 +25,11 @@ from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 
 from nutmon.schemas import codec
+from nutmon.schemas.errors import RecordingError
 
 CHUNK_SIZE = 64 * 1024
 FLUSH_INTERVAL = 0.5  # s of wall time
 LIBRARY = "nutmon"
-
-
-class RecordingError(RuntimeError):
-    """A file that cannot be read as a recording at all."""
 
 
 class _Stamp(msgspec.Struct):
@@ -95,16 +92,22 @@ class RecordingWriter:
             sequence=stamp.seq & 0xFFFFFFFF,
         )
         self.counts[key] += 1
+        self.flush_if_due()
+        return True
+
+    def flush_if_due(self) -> bool:
+        """Flush if `flush_interval` wall seconds have passed since the last flush; True if it did."""
         now = time.monotonic()
-        if now - self._last_flush >= self.flush_interval:
-            self.flush()
-            self._last_flush = now
+        if now - self._last_flush < self.flush_interval:
+            return False
+        self.flush()
         return True
 
     def flush(self) -> None:
         """Close the open chunk and push it to the disk (what a SIGKILL cannot take back)."""
         self._writer.flush()
         self._file.flush()
+        self._last_flush = time.monotonic()
 
     def finish(self) -> None:
         if not self._finished:

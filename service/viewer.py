@@ -18,11 +18,18 @@ import math
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+
+from nutmon.schemas import codec
+from nutmon.schemas.errors import MessageError
+from nutmon.schemas.messages import Config, Estimate, EventMessage, Telemetry, Truth
+from nutmon.sim.spacecraft import Spacecraft
 
 TIMELINE = "message_time"
 EXAGGERATION = 50.0  # beta exaggeration in the 3D view
@@ -97,14 +104,17 @@ def _styles(rec: rr.RecordingStream) -> None:
         rec.log(path, rr.SeriesLines(names=name), static=True)
 
 
+SHOWN = ("telemetry", "truth", "config", "estimate", "event")  # the message types the view draws
+
+
 class ViewState:
     """Turns messages into entity rows: columns for a recording, or rows for live logging."""
 
     def __init__(self) -> None:
         self.columns: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
         self.events: list[tuple[float, str, Any]] = []
-        self.truth: list[dict[str, Any]] = []
-        self.craft: dict[str, Any] | None = None
+        self.truth: list[Truth] = []
+        self.spacecraft: Spacecraft | None = None
         self._envelope: tuple[float, float, float, float] | None = None  # t0, theta0, tau_exact, tau_eq30
         self._window_start: float | None = None
         self._j0_ratio: float | None = None
@@ -116,81 +126,80 @@ class ViewState:
             ts.append(t)
             vs.append(value)
 
-    def add(self, key: str, doc: dict[str, Any]) -> list[str]:
-        """One message; returns the entity paths it touched."""
-        topic = key.split("/", 2)[-1]
-        t = float(doc.get("t", 0.0))
+    def add(self, key: str, msg: Any) -> list[str]:
+        """One message struct (types the view does not draw are ignored); returns the entity paths it
+        touched."""
+        if not isinstance(msg, msgspec.Struct):
+            raise TypeError(
+                f"ViewState takes message structs (nutmon.schemas.messages), not {type(msg).__name__}"
+            )
         before = {p: len(c[0]) for p, c in self.columns.items()}
-        if topic == "telemetry":
-            for axis, v in zip(("w_x", "w_y", "w_z"), doc["rates"], strict=True):
-                self._add(f"telemetry/rates/{axis}", t, v)
-            self._add("telemetry/beta_deg", t, doc["beta"] * DEG)
-        elif topic == "truth":
-            self._add("nutation/truth_deg", t, doc["nutation_angle"] * DEG)
-            if doc.get("quaternion") is not None:
-                self.truth.append(doc)
-        elif topic == "config":
+        if isinstance(msg, Telemetry):
+            for axis, v in zip(("w_x", "w_y", "w_z"), msg.rates, strict=True):
+                self._add(f"telemetry/rates/{axis}", msg.t, v)
+            self._add("telemetry/beta_deg", msg.t, msg.beta * DEG)
+        elif isinstance(msg, Truth):
+            self._add("nutation/truth_deg", msg.t, msg.nutation_angle * DEG)
+            if msg.quaternion is not None and msg.h_inertial is not None:
+                self.truth.append(msg)
+        elif isinstance(msg, Config):
             from nutmon.sim.spacecraft_file import spacecraft_from_dict
 
-            self.craft = doc
-            craft = spacecraft_from_dict(doc["spacecraft"])
+            self.spacecraft = craft = spacecraft_from_dict(msg.spacecraft)
             mp = craft.mass_properties
             self._j0_ratio = craft.j0 / (mp.C - mp.B)
-        elif topic == "monitor/estimate":
-            self._estimate(t, doc)
-        elif topic == "monitor/event":
-            self.events.append(
-                (t, f"{doc['name']} {doc['state']}: {doc['text']}", _LEVEL.get(doc["severity"]))
-            )
+        elif isinstance(msg, Estimate):
+            self._estimate(msg.t, msg)
+        elif isinstance(msg, EventMessage):
+            self.events.append((msg.t, f"{msg.name} {msg.state}: {msg.text}", _LEVEL.get(msg.severity)))
         return [p for p, c in self.columns.items() if len(c[0]) != before.get(p, 0)]
 
-    def _estimate(self, t: float, e: dict[str, Any]) -> None:
-        p = e["predicted"]
-        nut = e.get("nutation_angle")
+    def _estimate(self, t: float, e: Estimate) -> None:
+        p = e.predicted
+        nut = e.nutation_angle
         self._add("nutation/estimate_deg", t, None if nut is None else nut * DEG)
-        if e["window"]["start"] != self._window_start:
-            self._window_start, self._envelope = e["window"]["start"], None
-        if self._envelope is None and nut is not None and p.get("tau_exact"):
-            self._envelope = (t, nut, p["tau_exact"], p.get("tau_eq30_lambda0") or math.nan)
+        if e.window.start != self._window_start:
+            self._window_start, self._envelope = e.window.start, None
+        if self._envelope is None and nut is not None and p.tau_exact:
+            self._envelope = (t, nut, p.tau_exact, p.tau_eq30_lambda0 or math.nan)
         if self._envelope is not None:
             t0, th0, tau_x, tau_30 = self._envelope
             self._add("nutation/envelope_exact_deg", t, th0 * math.exp(-(t - t0) / tau_x) * DEG)
             if math.isfinite(tau_30) and tau_30 > 0:
                 self._add("nutation/envelope_eq30_deg", t, th0 * math.exp(-(t - t0) / tau_30) * DEG)
-        lo, hi = e["tau_95"]
-        self._add("tau/estimate", t, e.get("tau"))
+        lo, hi = e.tau_95
+        self._add("tau/estimate", t, e.tau)
         self._add("tau/lo95", t, lo)
         self._add("tau/hi95", t, hi)
-        self._add("tau/predicted_exact", t, p.get("tau_exact"))
-        self._add("tau/predicted_eq30", t, p.get("tau_eq30_lambda0"))
-        w = e["wobble"]
-        self._add("wobble/w_x", t, w.get("w_x"))
-        self._add("wobble/w_y", t, w.get("w_y"))
-        self._add("wobble/beta_deg", t, None if w.get("beta") is None else w["beta"] * DEG)
-        self._add("wobble/angle_deg", t, None if w.get("angle") is None else w["angle"] * DEG)
-        self._add("margin/predicted", t, p.get("stability_margin"))
-        zeta = e.get("zeta_from_wobble")
+        self._add("tau/predicted_exact", t, p.tau_exact)
+        self._add("tau/predicted_eq30", t, p.tau_eq30_lambda0)
+        w = e.wobble
+        self._add("wobble/w_x", t, w.w_x)
+        self._add("wobble/w_y", t, w.w_y)
+        self._add("wobble/beta_deg", t, None if w.beta is None else w.beta * DEG)
+        self._add("wobble/angle_deg", t, None if w.angle is None else w.angle * DEG)
+        self._add("margin/predicted", t, p.stability_margin)
+        zeta = e.zeta_from_wobble
         if zeta is not None and self._j0_ratio is not None:
             self._add("margin/measured", t, 1.0 - zeta - self._j0_ratio)
 
 
-def _geometry(config: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray, float]:
-    """Hinge point (m, body 1 axes), boom vector at beta = 0 (m), bus half-size (m) from the config."""
-    if config is None:
+def _geometry(craft: Spacecraft | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Hinge point (m, body 1 axes), boom vector at beta = 0 (m), bus half-size (m) of the spacecraft."""
+    if craft is None:
         return np.array([0.0, 1.5, 0.0]), np.array([0.0, 10.0, 0.0]), 1.2
-    sc = config["spacecraft"]
-    hinge = np.asarray(sc["body1"]["hinge_position"], dtype=float)
-    boom = 2.0 * np.asarray(sc["body2"]["cm_from_hinge"], dtype=float)  # a uniform boom: tip at 2 R2
+    hinge = np.asarray(craft.body1.hinge_position, dtype=float)
+    boom = 2.0 * np.asarray(craft.body2.cm_from_hinge, dtype=float)  # a uniform boom: tip at 2 R2
     return hinge, boom, max(float(np.linalg.norm(hinge)), 0.5)
 
 
-def log_3d(rec: rr.RecordingStream, state: ViewState, truth: list[dict[str, Any]]) -> None:
+def log_3d(rec: rr.RecordingStream, state: ViewState, truth: list[Truth]) -> None:
     """The 3D scene for truth messages, as columns: attitude, the boom deflected by beta x EXAGGERATION,
     H, the spin axis, and the spin axis tip as one point per frame (the 3D view shows the last
     TRACE_SECONDS of them: the nutation cone's trace, without re-logging it every frame)."""
     from nutmon.sim.dynamics import quaternion_to_matrix
 
-    hinge, boom, half = _geometry(state.craft)
+    hinge, boom, half = _geometry(state.spacecraft)
     if not state.bus_logged:  # static: once per stream (every static write is kept)
         state.bus_logged = True
         rec.log(
@@ -209,15 +218,15 @@ def log_3d(rec: rr.RecordingStream, state: ViewState, truth: list[dict[str, Any]
         )
     if not truth:
         return
-    t = np.array([float(d["t"]) for d in truth])
-    q = np.array([d["quaternion"] for d in truth], dtype=float)
-    beta = np.array([d["beta"] for d in truth], dtype=float) * EXAGGERATION
+    t = np.array([d.t for d in truth])
+    q = np.array([d.quaternion for d in truth], dtype=float)
+    beta = np.array([d.beta for d in truth], dtype=float) * EXAGGERATION
     c, s = np.cos(beta), np.sin(beta)
     boom_vec = np.column_stack(
         [np.full(len(t), boom[0]), c * boom[1] - s * boom[2], s * boom[1] + c * boom[2]]
     )
     spin = np.einsum("nij,j->ni", quaternion_to_matrix(q), np.array([0.0, 0.0, 1.0]))
-    h = np.array([d["h_inertial"] for d in truth], dtype=float)
+    h = np.array([d.h_inertial for d in truth], dtype=float)
     scale = 1.3 * float(np.linalg.norm(hinge + boom))  # arrows a little longer than the boom
     h_vec = h / np.linalg.norm(h, axis=1, keepdims=True) * scale
     index = [rr.TimeColumn(TIMELINE, duration=t)]
@@ -290,13 +299,14 @@ class LiveLogger:
         self._pending: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
         self._last_send = -math.inf
         self._last_send_wall = -math.inf
-        self._truth_pending: list[dict[str, Any]] = []
+        self._truth_pending: list[Truth] = []
         self.rows = 0
         _styles(rec)
 
-    def add(self, key: str, doc: dict[str, Any]) -> None:
-        touched = self.state.add(key, doc)
-        t = float(doc.get("t", 0.0))
+    def add(self, key: str, msg: Any) -> None:
+        """One message struct; rows are chosen on its message time t."""
+        touched = self.state.add(key, msg)
+        t = float(getattr(msg, "t", 0.0))
         for path in touched:
             if t - self._last.get(path, -math.inf) >= self.min_dt:
                 self._last[path] = t
@@ -344,3 +354,41 @@ class LiveLogger:
                 self.rows += len(ts)
                 ts.clear()
                 vs.clear()
+
+
+def convert_recording(path: Path, out: Path) -> dict[str, Any]:
+    """A recording to an .rrd file (monitor outputs computed offline if the recording has none)."""
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.offline import monitor_recording
+    from nutmon.service.recording import read_messages
+
+    t0 = time.perf_counter()
+    state = ViewState()
+    has_monitor = False
+    rejected = 0
+    for m in read_messages(path):
+        if m.schema is None:
+            continue
+        has_monitor |= m.schema in ("estimate", "event")
+        if m.schema in SHOWN:
+            try:
+                state.add(m.key, codec.decode_for_key(m.key, m.data))
+            except MessageError:
+                rejected += 1  # the view shows what it can; `nutmon recording info` names bad payloads
+    if not has_monitor:
+        for key, msg in monitor_recording(path, MonitorSettings()):
+            state.add(key, msg)
+    rec = rr.RecordingStream("nutmon", recording_id=path.stem)
+    rec.save(str(out), default_blueprint=blueprint())
+    write_columns(rec, state)
+    rec.flush()
+    rec.disconnect()
+    rows = sum(len(c[0]) for c in state.columns.values())
+    return {
+        "seconds": time.perf_counter() - t0,
+        "scalar_rows": rows,
+        "events": len(state.events),
+        "truth": len(state.truth),
+        "monitor_offline": not has_monitor,
+        "rejected": rejected,
+    }

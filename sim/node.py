@@ -17,18 +17,18 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
+import msgspec
 import zenoh
 
 from nutmon.schemas import codec
-from nutmon.sim.bus import run_node_until_signal
+from nutmon.schemas.bus import run_node_until_signal
+from nutmon.schemas.messages import COMMANDS, SpringCommand
 from nutmon.sim.messages import ack_message, config_message, telemetry_messages, truth_messages
-from nutmon.sim.runner import Simulation
+from nutmon.sim.runner import CommandResult, Simulation
 from nutmon.sim.scenario import Scenario
 
-COMMANDS = ("spring", "lockout")
 _MAX_BLOCK_SAMPLES = 2000  # samples computed and published per loop turn when running flat out
 _POLL_S = 0.02  # longest sleep between looks at commands and queries, wall seconds
 
@@ -46,11 +46,10 @@ class NodeStats:
     commands_rejected: int = 0
     sim_time: float = 0.0
     wall_time: float = 0.0
-    log: list[str] = field(default_factory=list)
 
 
-def _put(publisher: zenoh.Publisher, doc: dict[str, Any]) -> None:
-    publisher.put(codec.encode(doc))
+def _put(publisher: zenoh.Publisher, msg: msgspec.Struct) -> None:
+    publisher.put(codec.encode(msg))
 
 
 class SimNode:
@@ -73,6 +72,7 @@ class SimNode:
         self._truth_seq = 0
         self._config_seq = 0
         self._published_state = (self.sim.spring, self.sim.locked)
+        self._ack_seq: dict[str, int] = {}  # per ack key, as the contract says
 
     def stop(self) -> None:
         self._stop.set()
@@ -148,29 +148,39 @@ class SimNode:
             name = str(sample.key_expr).rsplit("/", 1)[-1]
             if name not in COMMANDS:
                 continue  # acks and other traffic under cmd/ are not commands
-            command_id, accepted, reason = None, False, ""
+            payload = sample.payload.to_bytes()
+            command_id, result = None, CommandResult(False, "")
             try:
-                doc = codec.decode(sample.payload.to_bytes())
-                command_id = doc.get("id") if isinstance(doc.get("id"), str) else None
-                if command_id is None:
-                    reason = 'a command needs a string "id"'
-                elif name == "spring":
-                    accepted, reason = self.sim.command_spring(doc.get("setting"))
-                else:
-                    accepted, reason = self.sim.command_lockout(doc.get("locked"))
+                command = codec.decode_as(payload, COMMANDS[name])
             except codec.MessageError as exc:
-                reason = f"unreadable command: {exc}"
-            if not accepted:
+                command_id = _salvaged_id(payload)
+                result = CommandResult(False, f"unreadable command: {exc}")
+            else:
+                command_id = command.id
+                if isinstance(command, SpringCommand):
+                    result = self.sim.command_spring(command.setting.value)
+                else:
+                    result = self.sim.command_lockout(command.locked)
+            if not result.accepted:
                 self.stats.commands_rejected += 1
-            _put(
-                acks[name],
-                ack_message(self.craft, self.sim.time, self.stats.acks, name, command_id, accepted, reason),
-            )
+            seq = self._ack_seq.get(name, 0)
+            self._ack_seq[name] = seq + 1
+            _put(acks[name], ack_message(self.craft, self.sim.time, seq, name, command_id, *result[:2]))
             self.stats.acks += 1
-            verdict = "accepted" if accepted else "rejected"
-            self._log(f"t={self.sim.time:.2f} s cmd/{name} {command_id}: {verdict}: {reason}")
-            if accepted and "already" not in reason:
+            verdict = "accepted" if result.accepted else "rejected"
+            self._log(f"t={self.sim.time:.2f} s cmd/{name} {command_id}: {verdict}: {result.reason}")
+            if result.changed:
                 self._publish_config(config, name)
+
+
+def _salvaged_id(payload: bytes) -> str | None:
+    """The id of a command that failed validation, when it has a readable one (to echo in the ack)."""
+    try:
+        doc = codec.decode(payload)
+    except codec.MessageError:
+        return None
+    command_id = doc.get("id")
+    return command_id if isinstance(command_id, str) and command_id else None
 
 
 def run_node(

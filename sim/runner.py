@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -49,6 +50,14 @@ class Block:
 
     def __len__(self) -> int:
         return len(self.t)
+
+
+class CommandResult(NamedTuple):
+    """The outcome of a command: accepted or not, why, and whether it changed the configuration."""
+
+    accepted: bool
+    reason: str
+    changed: bool = False
 
 
 class Simulation:
@@ -113,23 +122,23 @@ class Simulation:
 
     # --- commands ------------------------------------------------------------------------------
 
-    def command_spring(self, setting: str) -> tuple[bool, str]:
-        """Select the low or high spring from the next sample on. Returns (accepted, reason)."""
+    def command_spring(self, setting: str) -> CommandResult:
+        """Select the low or high spring from the next sample on."""
         if setting not in ("low", "high"):
-            return False, f'setting must be "low" or "high", got {setting!r}'
+            return CommandResult(False, f'setting must be "low" or "high", got {setting!r}')
         if setting == self.spring:
-            return True, f"spring already {setting}"
-        self.spring = setting  # type: ignore[assignment]
-        return True, f"spring set to {setting} (K = {self.K:g} N m/rad)"
+            return CommandResult(True, f"spring already {setting}")
+        self.spring = str(setting)  # type: ignore[assignment]
+        return CommandResult(True, f"spring set to {setting} (K = {self.K:g} N m/rad)", changed=True)
 
-    def command_lockout(self, locked: bool) -> tuple[bool, str]:
+    def command_lockout(self, locked: bool) -> CommandResult:
         """Lock (hold the hinge rigidly) or release the damper from the next sample on."""
         if not isinstance(locked, bool):
-            return False, f"locked must be true or false, got {locked!r}"
+            return CommandResult(False, f"locked must be true or false, got {locked!r}")
         if locked == self.locked:
-            return True, f"damper already {'locked' if locked else 'free'}"
+            return CommandResult(True, f"damper already {'locked' if locked else 'free'}")
         self._set_locked(locked)
-        return True, "damper locked" if locked else "damper released"
+        return CommandResult(True, "damper locked" if locked else "damper released", changed=True)
 
     def _set_locked(self, locked: bool) -> None:
         self.locked = locked

@@ -32,11 +32,12 @@ from typing import Any
 
 import numpy as np
 
+from nutmon.schemas.errors import InputFileError
 from nutmon.sim import theory
 from nutmon.sim.sensors import SensorSpec
 from nutmon.sim.spacecraft import RPM, Spacecraft, SpringSetting
 from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft, parse_spacecraft_toml
-from nutmon.sim.tomlcheck import Checker, InputFileError, read_input_text
+from nutmon.sim.tomlcheck import Checker, read_input_text
 
 EVENT_TYPES = ("torque", "burn", "spin", "spring", "lockout")
 MODELS = ("nonlinear", "linear")

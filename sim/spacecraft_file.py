@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from nutmon.schemas.errors import InputFileError
 from nutmon.sim.spacecraft import (
     RPM,
     Body1,
@@ -40,7 +41,7 @@ from nutmon.sim.spacecraft import (
     composite_inertia,
     mass_properties,
 )
-from nutmon.sim.tomlcheck import Checker, InputFileError, read_input_text
+from nutmon.sim.tomlcheck import Checker, read_input_text
 
 PRESETS = {"galileo-like": "galileo_like.toml"}
 _TOP_KEYS = {"spacecraft", "body1", "body2", "hinge", "j0", "requirements", "phases"}

@@ -8,16 +8,9 @@ from typing import Any
 
 import numpy as np
 
+from nutmon.schemas.errors import InputFileError
+
 _INERTIA_REL_TOL = 1e-9  # products of inertia below this fraction of the trace count as zero
-
-
-class InputFileError(ValueError):
-    """An input file (spacecraft, scenario) that cannot be used; `problems` lists `field: message [rule]`."""
-
-    def __init__(self, problems: list[str], source: str = "input") -> None:
-        self.problems = problems
-        self.source = source
-        super().__init__(f"{source}: {len(problems)} problem(s):\n  " + "\n  ".join(problems))
 
 
 class Checker:

@@ -67,30 +67,26 @@ def fit_damped_sinusoid(
     return float(best[1][1]), float(abs(best[1][2]))
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from nutmon.schemas.bus import free_port  # noqa: E402, F401 (the tests' free loopback ports)
 
 
 def monitor_offline(scenario, settings=None):
-    """Run a scenario's telemetry through the monitor core, as the node would; (estimates, events)."""
+    """Run a scenario's telemetry through the monitor core, as the node would; (estimates, events) as
+    the JSON documents a subscriber receives."""
+    from nutmon.schemas.codec import to_builtins
     from nutmon.service.monitor import Monitor
     from nutmon.sim.messages import config_message, telemetry_messages
     from nutmon.sim.runner import Simulation
 
     sim = Simulation(scenario)
     monitor = Monitor(settings)
-    events = [doc for _, doc in monitor.configure(config_message(sim, 0, "start")).events]
+    events = [to_builtins(m) for _, m in monitor.configure(config_message(sim, 0, "start")).events]
     estimates = []
     while not sim.done:
         for msg in telemetry_messages(scenario.craft_id, sim.advance(500)):
             out = monitor.telemetry(msg)
-            estimates += [doc for _, doc in out.estimates]
-            events += [doc for _, doc in out.events]
+            estimates += [to_builtins(m) for _, m in out.estimates]
+            events += [to_builtins(m) for _, m in out.events]
     return estimates, events
 
 

@@ -170,12 +170,15 @@ def _good(seq: int, t: float | None = None) -> dict:
         (lambda d: d.update(extra=1), "unknown field `extra`"),
         (lambda d: d.update(rates=[1.0, 2.0]), "at `$.rates`"),
         (lambda d: d.update(beta="x"), "Expected `float`, got `str` - at `$.beta`"),
-        (lambda d: d.update(beta=float("nan")), "finite numbers"),
+        (lambda d: d.update(beta=float("nan")), "at `$.beta`"),
         (lambda d: d.update(seq=True), "Expected `int`, got `bool` - at `$.seq`"),
-        (lambda d: d.update(rates=[0.0, 0.0, 1e6]), "absurd magnitude"),
+        (lambda d: d.update(rates=[0.0, 0.0, 1e6]), "<= 10.0 - at `$.rates[2]`"),
         (lambda d: d.update(spring="medium"), "at `$.spring`"),
-        (lambda d: d.update(seq=-1), "seq must be"),
-        (lambda d: d.update(t=float("inf")), "t must be"),
+        (lambda d: d.update(seq=-1), ">= 0 - at `$.seq`"),
+        (lambda d: d.update(seq=2**64), "at `$.seq`"),
+        (lambda d: d.update(t=float("inf")), "at `$.t`"),
+        (lambda d: d.update(t=1e308), "at `$.t`"),
+        (lambda d: d.update(craft="has space"), "at `$.craft`"),
     ],
 )
 def test_invalid_telemetry_is_rejected_with_a_reason(mutate, reason: str) -> None:
@@ -185,11 +188,11 @@ def test_invalid_telemetry_is_rejected_with_a_reason(mutate, reason: str) -> Non
     assert reason in (check_telemetry(doc) or "")
     out = monitor.telemetry(doc)
     (event,) = [e for _, e in out.events]
-    assert event["name"] == "BAD_MESSAGE" and reason in event["text"]
+    assert event.name == "BAD_MESSAGE" and reason in event.text
     assert monitor.rejected == 1
     good = monitor.telemetry(_good(2))  # still serving: the next good sample is taken
-    assert [e for _, e in good.events if e["name"] == "BAD_MESSAGE"] == []
-    assert monitor.crafts["galileo-like"].counters["received"] == 1
+    assert [e for _, e in good.events if e.name == "BAD_MESSAGE"] == []
+    assert monitor.crafts["galileo-like"].counters.received == 1
 
 
 def test_payloads_from_the_bus_are_decoded_and_checked_in_one_pass() -> None:
@@ -200,31 +203,31 @@ def test_payloads_from_the_bus_are_decoded_and_checked_in_one_pass() -> None:
         (b'{"craft":"galileo-like","t":NaN}', "malformed"),
     ):
         (event,) = [e for _, e in monitor.telemetry_bytes(payload, "galileo-like").events]
-        assert event["name"] == "BAD_MESSAGE" and reason in event["text"]
+        assert event.name == "BAD_MESSAGE" and reason in event.text
     other = codec.encode({**_good(1), "craft": "intruder"})
     (event,) = [e for _, e in monitor.telemetry_bytes(other, "galileo-like").events]
-    assert "came on 'galileo-like'" in event["text"]
+    assert "came on 'galileo-like'" in event.text
     first = monitor.telemetry_bytes(codec.encode(_good(1)), "galileo-like")
-    assert first.events[0][1]["name"] == "ESTIMATOR_RESTARTED"
+    assert first.events[0][1].name == "ESTIMATOR_RESTARTED"
 
 
 def test_sequence_gaps_repeats_and_time_going_backwards() -> None:
     monitor, _ = _configured()
     names = []
     for doc in (_good(1), _good(2), _good(5), _good(5), _good(4), _good(6, t=0.3), _good(7)):
-        names += [e["name"] for _, e in monitor.telemetry(doc).events]
+        names += [e.name for _, e in monitor.telemetry(doc).events]
     assert names.count("SEQUENCE_GAP") == 1  # 3 and 4 missing before 5 (4 came later: repeated)
     assert names.count("SEQUENCE_REPEATED") == 2
     assert names.count("TIME_BACKWARDS") == 1
     counters = monitor.crafts["galileo-like"].counters
-    assert counters["missing_samples"] == 2 and counters["repeated"] == 2 and counters["backwards"] == 1
-    assert counters["received"] == 7
+    assert counters.missing_samples == 2 and counters.repeated == 2 and counters.backwards == 1
+    assert counters.received == 7
 
 
 def test_unknown_spacecraft_is_reported_once_and_held() -> None:
     monitor = Monitor()
     doc = {**_good(1), "craft": "stranger"}
-    first = [e["name"] for _, e in monitor.telemetry(doc).events]
+    first = [e.name for _, e in monitor.telemetry(doc).events]
     second = monitor.telemetry({**doc, "seq": 2, "t": 0.2})
     assert first == ["UNKNOWN_SPACECRAFT"] and not second.events and not second.estimates
     assert monitor.unknown["stranger"] == 2
@@ -236,5 +239,5 @@ def test_unusable_config_is_an_event_not_a_crash() -> None:
         {"craft": "x", "t": 0.0, "spacecraft": {"body1": {}}, "spring": "low", "locked": False}
     )
     (event,) = [e for _, e in out.events]
-    assert event["name"] == "BAD_MESSAGE" and "unusable config" in event["text"]
+    assert event.name == "BAD_MESSAGE" and "unusable config" in event.text
     assert "x" not in monitor.crafts

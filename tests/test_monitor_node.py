@@ -11,9 +11,9 @@ import jsonschema
 import zenoh
 
 from nutmon.schemas import codec
+from nutmon.schemas.bus import session_config
 from nutmon.service.monitor import MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
-from nutmon.sim.bus import session_config
 from nutmon.sim.node import SimNode
 from nutmon.sim.scenario import load_scenario
 from support import free_port

@@ -19,15 +19,15 @@ import zenoh
 from mcap.reader import make_reader
 
 from nutmon.schemas import codec
+from nutmon.schemas.bus import session_config
 from nutmon.service.cli import main
-from nutmon.service.cmd_monitor import monitor_recording
 from nutmon.service.cmd_replay import replay
 from nutmon.service.monitor import MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
+from nutmon.service.offline import monitor_recording
 from nutmon.service.recorder_node import RecorderNode
 from nutmon.service.recording import RecordingError, RecordingWriter, read_messages, recording_info, repair
 from nutmon.sim import theory
-from nutmon.sim.bus import session_config
 from nutmon.sim.messages import scenario_traffic
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario, shipped_scenarios
@@ -40,7 +40,8 @@ _CACHE: dict[str, tuple[list[dict], list[dict]]] = {}
 def offline(name: str) -> tuple[list[dict], list[dict]]:
     if name not in _CACHE:
         estimates, events = [], []
-        for key, doc in monitor_recording(RECORDINGS / f"{name}.mcap", MonitorSettings()):
+        for key, msg in monitor_recording(RECORDINGS / f"{name}.mcap", MonitorSettings()):
+            doc = codec.to_builtins(msg)
             (estimates if key.endswith("/estimate") else events if key.endswith("/event") else []).append(doc)
         _CACHE[name] = (estimates, events)
     return _CACHE[name]
@@ -306,14 +307,15 @@ def test_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     mixed = tmp_path / "mixed.mcap"
     writer = RecordingWriter(mixed)
     sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=5.0))
-    for key, doc in scenario_traffic(sim):
-        writer.add(key, codec.encode(doc), round(doc["t"] * 1e9))
-        if key.endswith("telemetry") and doc["seq"] == 10:
-            writer.add(key, codec.encode({**doc, "seq": 10_000, "rates": "broken"}), round(doc["t"] * 1e9))
+    for key, msg in scenario_traffic(sim):
+        writer.add(key, codec.encode(msg), round(msg.t * 1e9))
+        if key.endswith("telemetry") and msg.seq == 10:
+            broken = {**codec.to_builtins(msg), "seq": 10_000, "rates": "broken"}
+            writer.add(key, codec.encode(broken), round(msg.t * 1e9))
     writer.finish()
     outs = list(monitor_recording(mixed, MonitorSettings()))
-    bad = [d for k, d in outs if k.endswith("/event") and d["name"] == "BAD_MESSAGE"]
-    assert len(bad) == 1 and "rates" in bad[0]["text"]
+    bad = [d for k, d in outs if k.endswith("/event") and d.name == "BAD_MESSAGE"]
+    assert len(bad) == 1 and "rates" in bad[0].text
     assert sum(1 for k, _ in outs if k.endswith("/estimate")) == 5
 
 

@@ -188,7 +188,7 @@ def test_spring_event_and_command_take_effect_between_samples() -> None:
     switch = np.argmax(~block.spring_high)
     assert block.t[switch] == pytest.approx(300.0 + 0.1)  # the first sample integrated on the low spring
     assert np.all(block.spring_high[:switch]) and not np.any(block.spring_high[switch:])
-    assert sim.command_spring("high") == (True, "spring set to high (K = 15000 N m/rad)")
+    assert sim.command_spring("high") == (True, "spring set to high (K = 15000 N m/rad)", True)
     assert sim.command_spring("medium")[0] is False
     assert sim.command_lockout("yes")[0] is False  # type: ignore[arg-type]
 

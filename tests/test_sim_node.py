@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from nutmon.schemas import codec
-from nutmon.sim.bus import session_config
+from nutmon.schemas.bus import session_config
 from nutmon.sim.node import NodeError, SimNode
 from nutmon.sim.scenario import load_scenario
 from nutmon.sim.spacecraft_file import spacecraft_from_dict

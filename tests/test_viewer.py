@@ -13,9 +13,11 @@ import pytest
 import zenoh
 from rerun.chunk import RrdReader
 
-from nutmon.service.cmd_view import convert
+from nutmon.schemas.bus import session_config
+from nutmon.schemas.messages import Spring, Telemetry
 from nutmon.service.monitor_node import MonitorNode
-from nutmon.sim.bus import session_config
+from nutmon.service.viewer import SHOWN
+from nutmon.service.viewer import convert_recording as convert
 from nutmon.sim.node import SimNode
 from nutmon.sim.scenario import load_scenario
 from support import free_port
@@ -113,8 +115,8 @@ def test_live_view_writes_rrd(tmp_path: Path) -> None:
         while time.monotonic() < t_end and (sim_thread.is_alive() or sub.try_recv() is not None):
             while (s := sub.try_recv()) is not None:
                 key = str(s.key_expr)
-                if codec.schema_for_key(key) in ("telemetry", "truth", "config", "estimate", "event"):
-                    logger.add(key, codec.decode(s.payload.to_bytes()))
+                if codec.schema_for_key(key) in SHOWN:
+                    logger.add(key, codec.decode_for_key(key, s.payload.to_bytes()))
             time.sleep(0.01)
         monitor.stop()
     logger.flush()
@@ -140,7 +142,8 @@ def _live_rrd(path: Path, speed: float, seconds: float = 1000.0) -> dict[str, li
     for i in range(1, int(seconds * 10) + 1):
         t = 0.1 * i
         wall[0] = t / speed
-        logger.add("nutmon/x/telemetry", {"t": t, "rates": [0.01 * np.sin(t), 0.0, 0.33], "beta": 1e-3})
+        sample = Telemetry("x", t, i, (0.01 * np.sin(t), 0.0, 0.33), 1e-3, Spring.LOW, False)
+        logger.add("nutmon/x/telemetry", sample)
     logger.flush()
     rec.flush()
     rec.disconnect()

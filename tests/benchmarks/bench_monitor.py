@@ -21,9 +21,9 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nutmon.schemas import codec
+from nutmon.schemas.bus import session_config
 from nutmon.service.estimators import _basis, fit_damped_mode
 from nutmon.service.monitor import Monitor
-from nutmon.sim.bus import session_config
 from nutmon.sim.messages import config_message, telemetry_messages
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario

@@ -1,0 +1,442 @@
+"""The message contract: every message of the bus, once, as a typed struct with its constraints.
+
+The JSON Schema files beside this module (`<name>.schema.json`, the MCAP channel schemas) are generated
+from these structs by `schemas/generate.py` and committed; a test fails when they differ. Decoding a
+payload into its struct validates it (shape, types, ranges, enums); building a struct is how every node
+writes a message. Units are SI and in each field's description.
+
+    Telemetry, Truth, Config              simulator -> bus        nutmon/<craft>/{telemetry,truth,config}
+    SpringCommand, LockoutCommand, Ack    operator <-> simulator  nutmon/<craft>/cmd/<name>[/ack]
+    Estimate, EventMessage, Housekeeping  monitor -> bus          nutmon/<craft>/monitor/<topic>
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated, Any, Literal
+
+import msgspec
+from msgspec import Meta
+
+__all__ = [
+    "MESSAGE_TYPES",
+    "Ack",
+    "CommandMessage",
+    "Config",
+    "Counters",
+    "Estimate",
+    "EstimatorState",
+    "EventMessage",
+    "EventState",
+    "FitState",
+    "HingeMode",
+    "Housekeeping",
+    "LockoutCommand",
+    "Model",
+    "Predicted",
+    "ProcessStats",
+    "Severity",
+    "Spring",
+    "SpringCommand",
+    "Telemetry",
+    "Truth",
+    "Window",
+    "Wobble",
+]
+
+# --- field types with their constraints --------------------------------------------------------------
+
+CRAFT_ID_PATTERN = "^[A-Za-z0-9_-]+$"
+ABSURD_RATE = 10.0  # rad/s: no spinning spacecraft of this class turns this fast
+ABSURD_BETA = 3.141592653589793  # rad: a hinge angle beyond +/- pi is not an angle
+# seq is an unsigned integer; 2**63 - 1 is the largest bound the decoder can enforce (msgspec checks
+# bounds in int64), and at 1 kHz it lasts 292 million years
+SEQ_MAX = 2**63 - 1
+# message time is finite: bounded by 10^12 s (31,700 years of mission), which also keeps it out of
+# overflow in every consumer (nanosecond log times, plots)
+T_MAX = 1e12
+
+CraftId = Annotated[
+    str, Meta(pattern=CRAFT_ID_PATTERN, min_length=1, max_length=64, description="Spacecraft id.")
+]
+Seq = Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Message number on its key, +1 per message.")]
+MessageTime = Annotated[
+    float, Meta(ge=0.0, le=T_MAX, description="Message time, s since the start of the run.")
+]
+Rate = Annotated[float, Meta(ge=-ABSURD_RATE, le=ABSURD_RATE)]
+Rates = Annotated[tuple[Rate, Rate, Rate], Meta(description="[w_x, w_y, w_z], rad/s, body 1 axes.")]
+HingeAngle = Annotated[float, Meta(ge=-ABSURD_BETA, le=ABSURD_BETA)]
+NonNegative = Annotated[float, Meta(ge=0.0)]
+Vector3 = tuple[float, float, float]
+Quaternion = tuple[float, float, float, float]
+OptFloat = float | None
+
+
+class Spring(StrEnum):
+    """Position of the two-position spring."""
+
+    LOW = "low"
+    HIGH = "high"
+
+
+class Model(StrEnum):
+    NONLINEAR = "nonlinear"
+    LINEAR = "linear"
+
+
+class HingeMode(StrEnum):
+    """Hinge state in the simulator: moving, held by stiction, or locked out."""
+
+    SLIP = "slip"
+    STUCK = "stuck"
+    LOCKED = "locked"
+
+
+class FitState(StrEnum):
+    """The monitor's estimator state (estimate.state)."""
+
+    NOT_ENOUGH_DATA = "not_enough_data"
+    CONVERGING = "converging"
+    CONVERGED = "converged"
+    GROWING = "growing"
+    STALLED = "stalled"
+
+
+EstimatorState = FitState  # the name the estimate's schema uses for the same thing
+
+
+class Severity(StrEnum):
+    """Event severities, after F Prime."""
+
+    DIAGNOSTIC = "DIAGNOSTIC"
+    ACTIVITY_LO = "ACTIVITY_LO"
+    ACTIVITY_HI = "ACTIVITY_HI"
+    WARNING_LO = "WARNING_LO"
+    WARNING_HI = "WARNING_HI"
+    FATAL = "FATAL"
+
+
+class EventState(StrEnum):
+    RAISED = "raised"
+    CLEARED = "cleared"
+    REPORT = "report"
+
+
+_STRUCT = {"forbid_unknown_fields": True, "frozen": True}
+
+# --- simulator -> bus --------------------------------------------------------------------------------
+
+
+class Telemetry(msgspec.Struct, **_STRUCT):
+    """One sensor sample from the spacecraft bus, key nutmon/<craft>/telemetry.
+    Published per sample by the simulator (or a flight computer)."""
+
+    craft: CraftId
+    t: Annotated[
+        float, Meta(ge=0.0, le=T_MAX, description="Message time of the sample, s since the start of the run.")
+    ]
+    seq: Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Sample number, +1 per sample; a jump is a gap.")]
+    rates: Annotated[
+        tuple[Rate, Rate, Rate],
+        Meta(
+            description="Measured body 1 angular rates [w_x, w_y, w_z] about the body 1 axes, rad/s "
+            "(X along the hinge line, Z the spin axis); |w| <= 10 rad/s."
+        ),
+    ]
+    beta: Annotated[
+        HingeAngle, Meta(description="Measured hinge angle of the appendage, rad, positive toward +Z1.")
+    ]
+    spring: Annotated[Spring, Meta(description="Selected position of the two-position spring.")]
+    locked: Annotated[bool, Meta(description="Damper lockout engaged (hinge held rigidly).")]
+
+
+class Truth(msgspec.Struct, **_STRUCT):
+    """The true state at a lower rate than telemetry, key nutmon/<craft>/truth.
+    Not available from a real spacecraft."""
+
+    craft: CraftId
+    t: MessageTime
+    seq: Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Truth message number, +1 per message.")]
+    model: Annotated[Model, Meta(description="Dynamics model of the run.")]
+    quaternion: Annotated[
+        Quaternion | None,
+        Meta(
+            description="Attitude of body 1, scalar-first unit quaternion body -> inertial; null in the "
+            "linear model."
+        ),
+    ]
+    rates: Annotated[Vector3, Meta(description="True body 1 rates, rad/s.")]
+    beta: Annotated[float, Meta(description="True hinge angle, rad.")]
+    beta_rate: Annotated[float, Meta(description="True hinge rate, rad/s.")]
+    h_body: Annotated[
+        Vector3,
+        Meta(description="Angular momentum about the system centre of mass in body 1 axes, kg m^2/s."),
+    ]
+    h_inertial: Annotated[
+        Vector3 | None,
+        Meta(description="Angular momentum in inertial axes, kg m^2/s; null in the linear model."),
+    ]
+    h_norm: Annotated[NonNegative, Meta(description="|H|, kg m^2/s.")]
+    energy: Annotated[
+        float, Meta(description="Mechanical energy about the system centre of mass (rotation + spring), J.")
+    ]
+    nutation_angle: Annotated[
+        NonNegative, Meta(description="Angle between body 1's Z axis and H, rad (nutation plus wobble).")
+    ]
+    hinge: Annotated[HingeMode, Meta(description="Hinge state: moving, held by stiction, or locked out.")]
+    spring: Spring
+    locked: bool
+
+
+ConfigReason = Literal["start", "spring", "lockout", "query"]
+
+
+class Config(msgspec.Struct, **_STRUCT):
+    """The spacecraft description and run configuration, key
+    nutmon/<craft>/config; published on start and on every change, and answered to queries on the same
+    key (late joiners)."""
+
+    craft: CraftId
+    t: Annotated[
+        float, Meta(ge=0.0, le=T_MAX, description="Message time at which this configuration took effect, s.")
+    ]
+    seq: Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Configuration number, +1 per change.")]
+    reason: Annotated[ConfigReason, Meta(description="Why it was published.")]
+    spacecraft: Annotated[
+        dict[str, Any],
+        Meta(
+            description="The spacecraft description in the TOML format of `nutmon presets` (SI units; "
+            "spin rates in rpm, residual nutation in deg)."
+        ),
+    ]
+    scenario: Annotated[dict[str, Any], Meta(description="The scenario document as run.")]
+    spring: Annotated[Spring, Meta(description="Selected spring.")]
+    locked: Annotated[bool, Meta(description="Damper lockout engaged.")]
+    K: Annotated[NonNegative, Meta(description="Spring constant now in effect, N m/rad.")]
+    b: Annotated[NonNegative, Meta(description="Dashpot constant, N m s/rad.")]
+    stiction_torque: Annotated[NonNegative, Meta(description="Hinge stiction torque, N m.")]
+    sample_rate: Annotated[float, Meta(gt=0.0, description="Telemetry rate, Hz.")]
+    model: Model
+
+
+# --- operator <-> simulator --------------------------------------------------------------------------
+
+CommandId = Annotated[
+    str, Meta(min_length=1, max_length=128, description="Caller's command id, echoed in the ack.")
+]
+
+
+class SpringCommand(msgspec.Struct, **_STRUCT):
+    """nutmon/<craft>/cmd/spring: select a spring position; acknowledged on .../cmd/spring/ack."""
+
+    id: CommandId
+    setting: Annotated[Spring, Meta(description="The spring position to select.")]
+
+
+class LockoutCommand(msgspec.Struct, **_STRUCT):
+    """nutmon/<craft>/cmd/lockout: lock or release the damper; acknowledged on .../cmd/lockout/ack."""
+
+    id: CommandId
+    locked: Annotated[bool, Meta(description="true locks the damper, false releases it.")]
+
+
+CommandMessage = SpringCommand | LockoutCommand
+COMMANDS: dict[str, type[SpringCommand] | type[LockoutCommand]] = {
+    "spring": SpringCommand,
+    "lockout": LockoutCommand,
+}
+
+
+class Ack(msgspec.Struct, **_STRUCT):
+    """Answer to a command, key nutmon/<craft>/cmd/<name>/ack: accepted (and applied from
+    message time t) or rejected with the reason."""
+
+    craft: CraftId
+    t: Annotated[
+        float,
+        Meta(ge=0.0, le=T_MAX, description="Message time at which the command was applied or rejected, s."),
+    ]
+    seq: Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Ack number, +1 per ack from this node.")]
+    command: Annotated[str, Meta(description="Command name (the last key segment before /ack).")]
+    id: Annotated[str | None, Meta(description="The command's id; null when the command was unreadable.")]
+    accepted: bool
+    reason: Annotated[str, Meta(description="What was done, or why not.")]
+
+
+# --- monitor -> bus ----------------------------------------------------------------------------------
+
+
+class Wobble(msgspec.Struct, **_STRUCT):
+    """The constant (wobble) parts of the motion (Eq. 6)."""
+
+    w_x: Annotated[OptFloat, Meta(description="Wobble (DC) part of w_x, rad/s (Eq. 6).")]
+    w_y: Annotated[OptFloat, Meta(description="Wobble part of w_y, rad/s.")]
+    beta: Annotated[OptFloat, Meta(description="Wobble part of beta, rad.")]
+    angle: Annotated[OptFloat, Meta(description="Wobble angle between body Z and H, rad (Eq. 19).")]
+
+
+class Window(msgspec.Struct, **_STRUCT):
+    start: Annotated[float, Meta(description="Message time of the last estimator restart, s.")]
+    blocks: Annotated[int, Meta(ge=0, description="Block means in the fit window.")]
+    span: Annotated[OptFloat, Meta(description="Time span of the data in the fit, s.")]
+
+
+class Predicted(msgspec.Struct, **_STRUCT):
+    """The predictions for the current spin rate and spring."""
+
+    tau_exact: Annotated[
+        OptFloat, Meta(description="Exact nutation tau of Eqs. 7-9 at the current spin and spring, s.")
+    ]
+    tau_eq30_lambda0: Annotated[OptFloat, Meta(description="Eq. 30 with lambda0, s.")]
+    tau_eq30_improved: Annotated[OptFloat, Meta(description="Eq. 30 with the improved lambda, s.")]
+    nutation_frequency: Annotated[OptFloat, Meta(description="Exact lambda, rad/s.")]
+    zeta: Annotated[OptFloat, Meta(description="Eq. 40.")]
+    stability_margin: Annotated[OptFloat, Meta(description="1 - zeta - J0/(C-B), Eq. 39.")]
+    wobble_amplification: Annotated[OptFloat, Meta(description="A_w11, Eq. 38 (null past the boundary).")]
+    residual_nutation: Annotated[OptFloat, Meta(description="Eq. 44, rad.")]
+    regime: Annotated[
+        Literal[
+            "NOMINAL",
+            "SLOW_REAL_MODE",
+            "UNDAMPED",
+            "STATIC_DIVERGENCE",
+            "OSCILLATORY_INSTABILITY",
+            "NO_NUTATION_MODE",
+        ],
+        Meta(description="Exact regime of Eqs. 7-9."),
+    ]
+    K: Annotated[float, Meta(description="N m/rad.")]
+    b: Annotated[float, Meta(description="N m s/rad (0 when locked).")]
+
+
+class Estimate(msgspec.Struct, **_STRUCT):
+    """The monitor's estimates for one spacecraft, key
+    nutmon/<craft>/monitor/estimate, about once per second of message time. null = not available (yet)."""
+
+    craft: CraftId
+    seq: Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Estimate number, +1 per estimate.")]
+    t: Annotated[
+        float, Meta(ge=0.0, le=T_MAX, description="Message time of the newest telemetry sample used, s.")
+    ]
+    state: Annotated[
+        FitState,
+        Meta(
+            description="Estimator state: not enough data (under 1.5 nutation periods), converging, "
+            "converged (tau 1-sigma < 3 %), growing (negative damping, significant), stalled (damper not "
+            "moving; tau frozen)."
+        ),
+    ]
+    spin_rate: Annotated[float, Meta(description="Mean w_z since the previous estimate, rad/s.")]
+    spring: Spring
+    locked: bool
+    nutation_angle: Annotated[
+        OptFloat,
+        Meta(
+            description="Nutation half-cone angle of body Z about H (nutation part only; semi-major axis of "
+            "the cone), rad."
+        ),
+    ]
+    nutation_frequency: Annotated[
+        OptFloat, Meta(description="Body-frame nutation frequency lambda from the fit, rad/s.")
+    ]
+    tau: Annotated[OptFloat, Meta(description="Nutation decay time constant, s (null if not decaying).")]
+    tau_sigma: Annotated[OptFloat, Meta(description="1-sigma of tau, s.")]
+    tau_95: Annotated[
+        tuple[OptFloat, OptFloat],
+        Meta(
+            description="95 % interval of tau [low, high], s; high null = unbounded (decay too slow to "
+            "resolve)."
+        ),
+    ]
+    decay_rate: Annotated[OptFloat, Meta(description="alpha = 1/tau, 1/s; negative = growing.")]
+    decay_rate_sigma: Annotated[OptFloat, Meta(description="1-sigma of alpha, 1/s.")]
+    growth_time: Annotated[
+        OptFloat, Meta(description="e-folding time of a growing nutation, s (null unless growing).")
+    ]
+    wobble: Wobble
+    zeta_from_wobble: Annotated[
+        OptFloat,
+        Meta(
+            description="Stability parameter measured from the wobble during a body-fixed torque: "
+            "-J Omega (beta_w/w_yw)/(C-B) (Eq. 46); null when the wobble is too small to use."
+        ),
+    ]
+    damper_stalled: Annotated[
+        bool, Meta(description="Hinge not moving (stiction or lockout) while nutation remains.")
+    ]
+    residual_nutation: Annotated[
+        OptFloat,
+        Meta(description="Nutation left while stalled, rad (Eq. 42 definition, compare with Eq. 44)."),
+    ]
+    window: Window
+    predicted: Predicted
+
+
+class EventMessage(msgspec.Struct, **_STRUCT):
+    """An event, key nutmon/<craft>/monitor/event: raised/cleared conditions (with
+    persistence and hysteresis) and one-shot reports. Severities after F Prime; the events are declared
+    in nutmon.service.events."""
+
+    craft: Annotated[str, Meta(description="Spacecraft id (as it came, for a message that was rejected).")]
+    t: Annotated[float, Meta(ge=0.0, le=T_MAX, description="Message time, s.")]
+    seq: Annotated[int, Meta(ge=0, le=SEQ_MAX)]
+    id: Annotated[int, Meta(description="Event id (0x1xx physics, 0x2xx input, 0x3xx activity).")]
+    name: str
+    severity: Severity
+    state: EventState
+    text: str
+    values: Annotated[dict[str, Any], Meta(description="The numbers behind the event (SI).")]
+
+
+class Counters(msgspec.Struct, **_STRUCT):
+    """Per-spacecraft input and output counts since the monitor first saw the spacecraft."""
+
+    received: int
+    rejected: int
+    gaps: int
+    missing_samples: int
+    repeated: int
+    backwards: int
+    events: int
+    estimates: int
+    restarts: int
+
+
+class EstimatorStatus(msgspec.Struct, **_STRUCT):
+    window_start: Annotated[float, Meta(description="Message time of the last restart, s.")]
+    blocks: int
+    stalled: bool
+    active_events: list[str]
+
+
+class ProcessStats(msgspec.Struct, **_STRUCT):
+    """Node-level counts, added by the live monitor node (absent offline)."""
+
+    uptime_s: Annotated[float, Meta(description="Wall seconds since the node started.")]
+    decode_errors: int
+    crafts: int
+
+
+class Housekeeping(msgspec.Struct, omit_defaults=True, **_STRUCT):
+    """Monitor housekeeping for one spacecraft, key nutmon/<craft>/monitor/housekeeping, every
+    10 s of message time."""
+
+    craft: CraftId
+    seq: Seq
+    t: MessageTime
+    counters: Counters
+    estimator: EstimatorStatus
+    process: ProcessStats | None = None
+
+
+# The message types by schema name (the MCAP schema is "nutmon.<name>").
+MESSAGE_TYPES: dict[str, Any] = {
+    "telemetry": Telemetry,
+    "truth": Truth,
+    "config": Config,
+    "command": CommandMessage,
+    "ack": Ack,
+    "estimate": Estimate,
+    "event": EventMessage,
+    "housekeeping": Housekeeping,
+}

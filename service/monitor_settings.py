@@ -1,0 +1,88 @@
+"""Every setting and threshold of the monitor, in one frozen dataclass, each with the reason for its value.
+
+Times are seconds of message time unless a name says wall; rates in 1/s; angles in rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Z95", "MonitorSettings"]
+
+Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
+
+
+@dataclass(frozen=True)
+class MonitorSettings:
+    """The operator's settings first (command-line options), then the thresholds."""
+
+    # --- the operator's settings ------------------------------------------------------------------
+    estimate_period: float = 1.0  # s between estimates
+    housekeeping_period: float = 10.0  # s between housekeeping messages
+    margin_warning: float = 0.1  # Eq. 39 margin below which STABILITY_MARGIN_LOW is raised
+    stale_after: float = 5.0  # wall s without telemetry before TELEMETRY_STALE (the node only)
+
+    # --- restarts ---------------------------------------------------------------------------------
+    # relative spin change that re-predicts and restarts: 1 % moves lambda and tau by about 1 %, the
+    # size of a converged interval
+    spin_restart: float = 0.01
+    # the prediction's own relative 1-sigma (mass-property knowledge): TAU_INCONSISTENT compares
+    # |tau_hat - tau_pred| with Z95 sqrt(sigma_tau^2 + (tolerance tau_pred)^2)
+    prediction_tolerance: float = 0.02
+    # the fit starts after the other (appendage) modes have died out: this many of their time constants
+    # (e^-3 = 5 % left), but never later than settle_cap after a restart
+    settle_time_constants: float = 3.0
+    settle_cap: float = 120.0
+    # lower bound of the predicted nutation frequency used to size windows, rad/s (a period of 17 h)
+    min_lambda: float = 1e-4
+
+    # --- the fit ----------------------------------------------------------------------------------
+    # block means per nutation period: a block scales the mode by sinc(pi/16) (about 1 % information lost)
+    blocks_per_period: int = 16
+    # window cap in blocks: 256 nutation periods, enough for a 0.1 % tau at 1e-4 rad/s noise
+    max_blocks: int = 4096
+    # data span, in nutation periods, before a fit is attempted: fewer cannot separate decay from phase
+    min_cycles: float = 1.5
+    # tau's relative 1-sigma below which the estimate is "converged"
+    converged_rel_sigma: float = 0.03
+    # relative residual per gyro axis above which the model does not explain the data: no verdict
+    fit_quality_limit: float = 0.3
+    # a fitted frequency further than this from the last one triggers a profile scan
+    rescan_lambda_change: float = 0.2
+    # the profile scan: lambda in [0.7, 1.3] x prediction, steps of pi/(4 span) (phase error < pi/4)
+    rescan_range: tuple[float, float] = (0.7, 1.3)
+    rescan_max_points: int = 2000
+    # "growing" needs a significant negative decay rate: the 95 % interval below zero and sigma under
+    # half of |alpha|
+    growing_max_rel_sigma: float = 0.5
+    # raise NUTATION_GROWING only after this many estimates, and never before a nutation period
+    growing_min_estimates: int = 3
+
+    # --- the recent cycles (wobble, stall) ---------------------------------------------------------
+    # span of the recent-cycles window, nutation periods: enough for a harmonic fit of one frequency
+    recent_periods: float = 2.0
+    # the recent-cycles fit needs this share of its span and at least 8 blocks
+    recent_min_share: float = 0.85
+    # the amplitude must be this many noise sigmas before a fit starts or the hinge is compared with it
+    snr_min: float = 5.0
+    # below this w_y amplitude (rad/s) there is no nutation to damp (gyro resolution)
+    nutating_min_rate: float = 1e-7
+    # hinge motion at the nutation frequency, as a fraction of Eq. 11's forced response: below
+    # stall_ratio the damper is stalled, above moving_ratio it moves again (hysteresis between them)
+    stall_ratio: float = 0.15
+    moving_ratio: float = 0.4
+    # a wobble step (a new constant torque): the recent mean moved by more than step_sigmas of both
+    # uncertainties and more than step_share of the wobble plus nutation amplitude
+    step_sigmas: float = 10.0
+    step_share: float = 0.05
+    # zeta from the wobble (Eq. 46) only when both beta_w and w_yw are this many sigmas
+    zeta_wobble_sigmas: float = 10.0
+
+    # --- static divergence --------------------------------------------------------------------------
+    # block means of beta and w_y over period/8, clamped to [2, 30] s: slow enough to average the
+    # nutation out, fast enough for a divergence of tens of seconds
+    drift_block_periods: float = 1.0 / 8.0
+    drift_block_range: tuple[float, float] = (2.0, 30.0)
+    drift_blocks: int = 5  # blocks compared: four steps, each larger than the last
+    drift_acceleration: float = 1.05  # each step this much larger than the one before (exponential)
+    drift_min_beta: float = 1e-3  # rad of beta drift over the blocks: far above sensor noise on a mean

@@ -1,0 +1,46 @@
+"""The monitor over a recording, offline: the same core, in recorded order, as `nutmon monitor --input`.
+
+Pure apart from reading the file: the outputs are those a live monitor would have published for the
+same messages.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from nutmon.schemas import codec
+from nutmon.schemas.messages import Spring
+from nutmon.service.monitor import HingeState, Monitor, MonitorSettings, Outputs
+from nutmon.service.recording import read_messages
+
+__all__ = ["StaticDescription", "monitor_recording"]
+
+StaticDescription = tuple[str, Any]  # (craft id, Spacecraft): a description from a file, not the bus
+
+
+def output_items(out: Outputs) -> Iterator[tuple[str, Any]]:
+    """(key, message struct) for every output, in the order estimates, events, housekeeping."""
+    for topic, items in out.by_topic():
+        for craft, msg in items:
+            yield codec.monitor_key(craft, topic), msg
+
+
+def monitor_recording(
+    path: Path,
+    settings: MonitorSettings,
+    only: str | None = None,
+    static: list[StaticDescription] | None = None,
+) -> Iterator[tuple[str, Any]]:
+    """Run the monitor core over a recording in recorded order; yields (key, message struct) outputs.
+    With `static` descriptions, the recording's own configurations are ignored."""
+    monitor = Monitor(settings, only)
+    for craft_id, craft in static or []:
+        yield from output_items(monitor.describe(craft_id, craft, HingeState(Spring.LOW, False)))
+    for m in read_messages(path):
+        craft = m.key.split("/")[1] if m.key.count("/") >= 2 else "unknown"
+        if m.schema == "config" and not static:
+            yield from output_items(monitor.configure_bytes(m.data, craft))
+        elif m.schema == "telemetry":
+            yield from output_items(monitor.telemetry_bytes(m.data, craft))

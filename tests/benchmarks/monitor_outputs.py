@@ -1,0 +1,73 @@
+"""The monitor's outputs over every reference recording, as SHA-256 digests: a behaviour snapshot.
+
+A refactoring must leave them byte-identical; a change that is meant to alter the monitor's behaviour
+rewrites them (`--write`) in the same commit, so the change is visible in review.
+
+    python tests/benchmarks/monitor_outputs.py            # compare (exit 1 if any differ)
+    python tests/benchmarks/monitor_outputs.py --write    # record the current outputs' digests
+    python tests/benchmarks/monitor_outputs.py --keep DIR # also keep the JSON lines for a diff
+
+Each digest is of `nutmon monitor --quiet --input recordings/NAME.mcap` (stdout, JSON lines).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import io
+import sys
+import time
+from pathlib import Path
+
+from nutmon.service.cli import main as nutmon
+
+ROOT = Path(__file__).resolve().parents[2]
+DIGESTS = Path(__file__).with_name("monitor_outputs.sha256")
+
+
+def outputs(recording: Path) -> bytes:
+    """What `nutmon monitor --quiet --input RECORDING` prints."""
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        rc = nutmon(["monitor", "--quiet", "--input", str(recording)])
+    if rc != 0:
+        raise SystemExit(f"{recording}: nutmon monitor exited {rc}")
+    return buffer.getvalue().encode()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--write", action="store_true", help="write the digests instead of comparing")
+    parser.add_argument("--keep", type=Path, metavar="DIR", help="also write each output to DIR/NAME.jsonl")
+    args = parser.parse_args()
+    expected = {}
+    if DIGESTS.exists():
+        for line in DIGESTS.read_text().splitlines():
+            digest, name = line.split()
+            expected[name] = digest
+    found, differ = {}, []
+    for recording in sorted((ROOT / "recordings").glob("*.mcap")):
+        t0 = time.perf_counter()
+        data = outputs(recording)
+        found[recording.stem] = hashlib.sha256(data).hexdigest()
+        if args.keep:
+            args.keep.mkdir(parents=True, exist_ok=True)
+            (args.keep / f"{recording.stem}.jsonl").write_bytes(data)
+        same = found[recording.stem] == expected.get(recording.stem)
+        differ += [] if same else [recording.stem]
+        lines = data.count(b"\n")
+        verdict = "same" if same else "DIFFERENT"
+        print(f"{recording.stem:20s} {lines:6d} lines {time.perf_counter() - t0:6.1f} s  {verdict}")
+    if args.write:
+        DIGESTS.write_text("".join(f"{d} {n}\n" for n, d in found.items()))
+        print(f"wrote {DIGESTS}")
+        return 0
+    print("all identical" if not differ else f"different: {', '.join(differ)}")
+    return 1 if differ else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,63 @@
+"""The contract: the committed JSON Schemas are the ones the structs generate, and every message the
+simulator and the monitor build validates against them."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jsonschema
+import pytest
+
+from nutmon.schemas import codec
+from nutmon.schemas.generate import generated_text
+from nutmon.schemas.messages import MESSAGE_TYPES, LockoutCommand, SpringCommand
+from nutmon.sim.messages import scenario_traffic
+from nutmon.sim.runner import Simulation
+from nutmon.sim.scenario import load_scenario
+
+
+@pytest.mark.parametrize("name", list(MESSAGE_TYPES))
+def test_committed_schema_is_the_generated_one(name: str) -> None:
+    assert codec.schema_text(name) == generated_text(name), "run: python -m nutmon.schemas.generate"
+
+
+def test_simulator_messages_validate_against_their_schema_and_decode_back() -> None:
+    sim = Simulation(dataclasses.replace(load_scenario("spring_switch"), duration=320.0))
+    seen = set()
+    for key, msg in scenario_traffic(sim, block_samples=400):
+        name = codec.schema_for_key(key)
+        payload = codec.encode(msg)
+        if name not in seen or msg.seq % 997 == 0:
+            jsonschema.validate(codec.decode(payload), codec.schema(name))
+            seen.add(name)
+        assert codec.decode_for_key(key, payload) == msg
+    assert seen == {"telemetry", "truth", "config"}
+
+
+@pytest.mark.parametrize(
+    ("key", "payload", "valid"),
+    [
+        ("nutmon/x/cmd/spring", b'{"id": "c1", "setting": "high"}', True),
+        ("nutmon/x/cmd/lockout", b'{"id": "c2", "locked": true}', True),
+        ("nutmon/x/cmd/spring", b'{"id": "c3", "setting": "medium"}', False),
+        ("nutmon/x/cmd/spring", b'{"id": "", "setting": "low"}', False),
+        ("nutmon/x/cmd/lockout", b'{"id": "c4", "locked": true, "setting": "low"}', False),
+    ],
+)
+def test_commands_follow_one_contract_in_the_schema_and_the_decoder(
+    key: str, payload: bytes, valid: bool
+) -> None:
+    schema_ok = jsonschema.Draft202012Validator(codec.schema("command")).is_valid(codec.decode(payload))
+    try:
+        msg = codec.decode_for_key(key, payload)
+        decoder_ok = True
+    except codec.MessageError:
+        decoder_ok = False
+    assert schema_ok == decoder_ok == valid
+    if valid:
+        assert isinstance(msg, SpringCommand if key.endswith("spring") else LockoutCommand)
+
+
+def test_a_key_outside_the_contract_is_a_message_error() -> None:
+    with pytest.raises(codec.MessageError, match="not a key of the contract"):
+        codec.decode_for_key("other/thing", b"{}")
