@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from nutmon.schemas.messages import Spring
 from nutmon.sim import dynamics as dyn
 from nutmon.sim.exact import exact_modes
 from nutmon.sim.linear import LinearStepper, angular_momentum_eq19
@@ -124,7 +125,7 @@ class Simulation:
 
     def command_spring(self, setting: str) -> CommandResult:
         """Select the low or high spring from the next sample on."""
-        if setting not in ("low", "high"):
+        if setting not in tuple(Spring):
             return CommandResult(False, f'setting must be "low" or "high", got {setting!r}')
         if setting == self.spring:
             return CommandResult(True, f"spring already {setting}")

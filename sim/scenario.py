@@ -25,23 +25,25 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
-import numpy as np
+import msgspec
+from msgspec import Meta
 
 from nutmon.schemas.errors import InputFileError
+from nutmon.schemas.messages import Model, Spring
 from nutmon.sim import theory
 from nutmon.sim.sensors import SensorSpec
 from nutmon.sim.spacecraft import RPM, Spacecraft, SpringSetting
 from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft, parse_spacecraft_toml
-from nutmon.sim.tomlcheck import Checker, read_input_text
+from nutmon.sim.tables import Problems, problem, read_input_text, read_table, value_or_none
 
-EVENT_TYPES = ("torque", "burn", "spin", "spring", "lockout")
-MODELS = ("nonlinear", "linear")
 SCENARIO_PACKAGE = "nutmon.sim.scenarios"
+MODELS = tuple(m.value for m in Model)
 
 
 class ScenarioFileError(InputFileError):
@@ -111,10 +113,127 @@ def transverse_rates_for_nutation(
     return h_t * math.cos(phase) / mp.A, h_t * math.sin(phase) / mp.B
 
 
-def _spacecraft(chk: Checker, spec: Any, base_dir: Path | None) -> tuple[Spacecraft | None, str]:
-    if not isinstance(spec, str) or not spec:
-        chk.fail("scenario.spacecraft", f"must be a preset name ({', '.join(PRESETS)}) or a file path")
-        return None, ""
+# --- the tables: shape, types and ranges --------------------------------------------------------------
+
+NonNegative = Annotated[float, Meta(ge=0.0)]
+Positive = Annotated[float, Meta(gt=0.0)]
+Vector3 = tuple[float, float, float]
+_TOP_KEYS = frozenset({"scenario", "hinge", "initial", "sensors", "events"})
+_STRUCT = {"frozen": True, "forbid_unknown_fields": True}
+
+
+class ScenarioTable(msgspec.Struct, **_STRUCT):
+    name: Annotated[str, Meta(min_length=1)]
+    spacecraft: Annotated[
+        str, Meta(min_length=1, extra={"expect": f"a preset name ({', '.join(PRESETS)}) or a file path"})
+    ]
+    duration: Positive  # s
+    description: str = ""
+    phase: str | None = None
+    model: Model = Model.NONLINEAR
+    max_step: Positive = 0.05  # s
+    seed: Annotated[int, Meta(ge=0, extra={"expect": "a non-negative integer"})] = 0
+
+
+class HingeOverrides(msgspec.Struct, **_STRUCT):
+    k_low: NonNegative | None = None  # N m/rad
+    k_high: NonNegative | None = None
+    damping: (
+        Annotated[NonNegative | Literal["b0"], Meta(extra={"expect": 'a number (N m s/rad) or "b0"'})] | None
+    ) = None
+    stiction_torque: NonNegative | None = None  # N m
+
+
+class InitialTable(msgspec.Struct, **_STRUCT):
+    spin_rate_rpm: Positive | None = None  # default: the phase's
+    spring: Spring | None = None  # default: the phase's, else low
+    locked: bool = False
+    nutation_angle_deg: Annotated[float, Meta(ge=0.0, lt=60.0)] | None = None
+    nutation_phase_deg: float = 0.0
+    beta_deg: float = 0.0
+    beta_rate: float = 0.0  # rad/s
+    transverse_rates: tuple[float, float] | None = None  # rad/s, instead of the nutation angle
+
+
+class SensorsTable(msgspec.Struct, **_STRUCT):
+    rate_hz: Positive = 10.0
+    truth_rate_hz: Positive = 1.0
+    gyro_noise_density: NonNegative = 0.0  # rad/s/sqrt(Hz)
+    gyro_bias: Vector3 = (0.0, 0.0, 0.0)  # rad/s
+    gyro_quantization: NonNegative = 0.0  # rad/s
+    hinge_noise: NonNegative = 0.0  # rad
+    hinge_quantization: NonNegative = 0.0  # rad
+
+
+_EVENT = {"tag_field": "type", **_STRUCT}
+
+
+class TorqueEvent(msgspec.Struct, tag="torque", **_EVENT):
+    t: NonNegative
+    torque: Vector3  # N m, body 1
+    duration: Positive | None = None  # s; None: stays on
+
+
+class BurnEvent(msgspec.Struct, tag="burn", **_EVENT):
+    t: NonNegative
+    acceleration: float  # m/s^2 along +Z
+    duration: Positive
+    torque: Vector3 = (0.0, 0.0, 0.0)
+    cm_offset: Vector3 = (0.0, 0.0, 0.0)  # m
+
+
+class SpinEvent(msgspec.Struct, tag="spin", **_EVENT):
+    t: NonNegative
+    torque_z: float  # N m
+    duration: Positive
+
+
+class SpringEvent(msgspec.Struct, tag="spring", **_EVENT):
+    t: NonNegative
+    setting: Spring
+
+
+class LockoutEvent(msgspec.Struct, tag="lockout", **_EVENT):
+    t: NonNegative
+    locked: bool
+
+
+EventTable = TorqueEvent | BurnEvent | SpinEvent | SpringEvent | LockoutEvent
+
+
+class ScenarioDocument(msgspec.Struct, **_STRUCT):
+    scenario: ScenarioTable
+    hinge: HingeOverrides | None = None
+    initial: InitialTable = InitialTable()
+    sensors: SensorsTable = SensorsTable()
+    events: list[EventTable] = []
+
+
+# --- the rules between fields ---------------------------------------------------------------------------
+
+
+def _timeline_rules(d: ScenarioDocument) -> Iterator[str]:
+    """The checks a type cannot make: events within the run, one way to give the nutation, sensor rates."""
+    for i, e in enumerate(d.events):
+        if e.t > d.scenario.duration:
+            yield problem(
+                f"events[{i}].t", f"is after the end of the run ({e.t:g} > {d.scenario.duration:g} s)"
+            )
+    if d.initial.transverse_rates is not None and d.initial.nutation_angle_deg is not None:
+        yield problem(
+            "initial.transverse_rates", "give either transverse_rates or nutation_angle_deg, not both"
+        )
+    if d.sensors.truth_rate_hz > d.sensors.rate_hz:
+        yield problem(
+            "sensors.truth_rate_hz",
+            f"must not exceed rate_hz ({d.sensors.truth_rate_hz:g} > {d.sensors.rate_hz:g})",
+        )
+
+
+SCENARIO_RULES = (_timeline_rules,)
+
+
+def _spacecraft(spec: str, base_dir: Path | None) -> tuple[Spacecraft, str]:
     if spec in PRESETS:
         return load_spacecraft(spec), spec
     if base_dir is None:  # a shipped scenario: its spacecraft files ship beside it
@@ -124,236 +243,114 @@ def _spacecraft(chk: Checker, spec: Any, base_dir: Path | None) -> tuple[Spacecr
     return load_spacecraft(path), str(path)
 
 
-def _hinge_overrides(chk: Checker, data: dict[str, Any] | None, craft: Spacecraft, spin: float) -> Spacecraft:
-    if not data:
+def _with_hinge(craft: Spacecraft, h: HingeOverrides | None, problems: Problems) -> Spacecraft:
+    """The spacecraft with the scenario's hinge overrides ("b0" damping is resolved by the caller)."""
+    if h is None:
         return craft
-    chk.unknown(data, {"k_low", "k_high", "damping", "stiction_torque"}, "hinge")
-    values = {}
-    for key in ("k_low", "k_high", "stiction_torque"):
-        if key in data:
-            values[key] = chk.number(data, key, "hinge", minimum=0)
-    if "damping" in data:
-        if data["damping"] == "b0":
-            values["damping"] = None  # resolved below, once the spring is known
-        else:
-            values["damping"] = chk.number(data, "damping", "hinge", minimum=0)
-    if any(v is None and k != "damping" for k, v in values.items()):
-        return craft
-    hinge = dataclasses.replace(craft.hinge, **{k: v for k, v in values.items() if v is not None})
+    values = {k: getattr(h, k) for k in ("k_low", "k_high", "stiction_torque") if getattr(h, k) is not None}
+    if isinstance(h.damping, float):
+        values["damping"] = h.damping
+    hinge = dataclasses.replace(craft.hinge, **values)
     if hinge.k_high < hinge.k_low:
-        chk.fail("hinge.k_high", f"must be at least k_low ({hinge.k_high:g} < {hinge.k_low:g})")
+        problems.append(
+            problem("hinge.k_high", f"must be at least k_low ({hinge.k_high:g} < {hinge.k_low:g})")
+        )
     return dataclasses.replace(craft, hinge=hinge)
 
 
-def _event(chk: Checker, raw: Any, path: str, duration: float) -> Event | None:
-    e = chk.table(raw, path)
-    if e is None:
-        return None
-    kind = e.get("type")
-    if kind not in EVENT_TYPES:
-        chk.fail(f"{path}.type", f"must be one of {', '.join(EVENT_TYPES)}, got {kind!r}")
-        return None
-    allowed = {
-        "torque": {"torque", "duration"},
-        "burn": {"acceleration", "duration", "torque", "cm_offset"},
-        "spin": {"torque_z", "duration"},
-        "spring": {"setting"},
-        "lockout": {"locked"},
-    }[kind] | {"t", "type"}
-    chk.unknown(e, allowed, path)
-    t = chk.number(e, "t", path, minimum=0)
-    if t is not None and t > duration:
-        chk.fail(f"{path}.t", f"is after the end of the run ({t:g} > {duration:g} s)")
-    if kind in ("burn", "spin") or "duration" in e:
-        dur = chk.number(e, "duration", path, minimum=0, exclusive=True)
-    else:
-        dur = None
-    torque = (0.0, 0.0, 0.0)
-    if "torque" in e or kind == "torque":
-        vec = chk.vector(e, "torque", path, 3)
-        torque = tuple(float(v) for v in vec) if vec is not None else None  # type: ignore[assignment]
-    fields: dict[str, Any] = {}
-    if kind == "burn":
-        fields["acceleration"] = chk.number(e, "acceleration", path)
-        if "cm_offset" in e:
-            off = chk.vector(e, "cm_offset", path, 3)
-            fields["cm_offset"] = None if off is None else tuple(float(v) for v in off)
-    if kind == "spin":
-        fields["torque_z"] = chk.number(e, "torque_z", path)
-    if kind == "spring":
-        if e.get("setting") not in ("low", "high"):
-            chk.fail(f"{path}.setting", f'must be "low" or "high", got {e.get("setting")!r}')
-            return None
-        fields["setting"] = e["setting"]
-    if kind == "lockout":
-        if not isinstance(e.get("locked"), bool):
-            chk.fail(f"{path}.locked", f"must be true or false, got {e.get('locked')!r}")
-            return None
-        fields["locked"] = e["locked"]
-    if t is None or torque is None or any(v is None for v in fields.values()):
-        return None
-    if (kind in ("burn", "spin") or "duration" in e) and dur is None:
-        return None
-    return Event(t=t, kind=kind, duration=dur, torque=torque, **fields)
+def _event(e: EventTable) -> Event:
+    kind = e.__struct_config__.tag
+    if isinstance(e, TorqueEvent):
+        return Event(e.t, kind, e.duration, torque=e.torque)
+    if isinstance(e, BurnEvent):
+        return Event(
+            e.t, kind, e.duration, torque=e.torque, acceleration=e.acceleration, cm_offset=e.cm_offset
+        )
+    if isinstance(e, SpinEvent):
+        return Event(e.t, kind, e.duration, torque_z=e.torque_z)
+    if isinstance(e, SpringEvent):
+        return Event(e.t, kind, setting=e.setting.value)  # type: ignore[arg-type]
+    return Event(e.t, kind, locked=e.locked)
 
 
 def scenario_from_dict(
     doc: dict[str, Any], source: str = "scenario", base_dir: Path | None = None
 ) -> Scenario:
-    """Validate a parsed scenario document; base_dir resolves a relative spacecraft path (None: shipped)."""
-    chk = Checker({"scenario", "hinge", "initial", "sensors", "events"})
+    """Validate a parsed scenario document; base_dir resolves a relative spacecraft path (None: shipped).
+    Raises `ScenarioFileError` listing every problem as `field: message [rule]`."""
+    problems: Problems = []
     if not isinstance(doc, dict):
         raise ScenarioFileError(["(document): must be a TOML table"], source)
-    chk.unknown(doc, {"scenario", "hinge", "initial", "sensors", "events"}, "")
-    meta = chk.table(doc.get("scenario"), "scenario")
-    if meta is None:
-        raise ScenarioFileError(chk.problems, source)
-    chk.unknown(
-        meta,
-        {"name", "description", "spacecraft", "phase", "duration", "model", "max_step", "seed"},
-        "scenario",
-    )
-    name = meta.get("name")
-    if not (isinstance(name, str) and name):
-        chk.fail("scenario.name", f"must be a non-empty string, got {name!r}")
-    try:
-        craft, craft_source = _spacecraft(chk, meta.get("spacecraft"), base_dir)
-    except InputFileError as exc:
-        chk.problems.extend(f"scenario.spacecraft: {p}" for p in exc.problems)
-        craft, craft_source = None, ""
-    except (OSError, UnicodeDecodeError) as exc:
-        chk.fail("scenario.spacecraft", f"cannot read {meta.get('spacecraft')!r}: {exc}")
-        craft, craft_source = None, ""
-    duration = chk.number(meta, "duration", "scenario", minimum=0, exclusive=True)
-    model = meta.get("model", "nonlinear")
-    if model not in MODELS:
-        chk.fail("scenario.model", f"must be one of {', '.join(MODELS)}, got {model!r}")
-    max_step = chk.number(meta, "max_step", "scenario", minimum=0, exclusive=True, default=0.05)
-    seed = meta.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        chk.fail("scenario.seed", f"must be a non-negative integer, got {seed!r}")
-        seed = 0
-
-    phase = None
-    if craft is not None and "phase" in meta:
+    d = read_table(doc, ScenarioDocument, "", problems, _TOP_KEYS)
+    craft, craft_source = None, ""
+    spec = value_or_none(doc, ("scenario", "spacecraft"), str)
+    if spec:
         try:
-            phase = craft.phase(str(meta["phase"]))
+            craft, craft_source = _spacecraft(spec, base_dir)
+        except InputFileError as exc:
+            problems.extend(f"scenario.spacecraft: {p}" for p in exc.problems)
+        except (OSError, UnicodeDecodeError) as exc:
+            problems.append(problem("scenario.spacecraft", f"cannot read {spec!r}: {exc}"))
+    phase = None
+    phase_name = value_or_none(doc, ("scenario", "phase"), str)
+    if craft is not None and phase_name is not None:
+        try:
+            phase = craft.phase(phase_name)
         except KeyError as exc:
-            chk.fail("scenario.phase", exc.args[0])
-
-    init = chk.table(doc.get("initial"), "initial", required=False) or {}
-    chk.unknown(
-        init,
-        {
-            "spin_rate_rpm",
-            "spring",
-            "locked",
-            "nutation_angle_deg",
-            "nutation_phase_deg",
-            "beta_deg",
-            "beta_rate",
-            "transverse_rates",
-        },
-        "initial",
-    )
-    rpm = chk.number(
-        init,
-        "spin_rate_rpm",
-        "initial",
-        minimum=0,
-        exclusive=True,
-        default=phase.spin_rate_rpm if phase else None,
-    )
-    spring = init.get("spring", phase.spring if phase else "low")
-    if spring not in ("low", "high"):
-        chk.fail("initial.spring", f'must be "low" or "high", got {spring!r}')
-    locked = init.get("locked", False)
-    if not isinstance(locked, bool):
-        chk.fail("initial.locked", f"must be true or false, got {locked!r}")
-    nut_deg = chk.number(init, "nutation_angle_deg", "initial", minimum=0, default=0.0)
-    if nut_deg is not None and nut_deg >= 60:
-        chk.fail("initial.nutation_angle_deg", f"must be below 60 deg, got {nut_deg:g}")
-    nut_phase = chk.number(init, "nutation_phase_deg", "initial", default=0.0)
-    beta_deg = chk.number(init, "beta_deg", "initial", default=0.0)
-    beta_rate = chk.number(init, "beta_rate", "initial", default=0.0)
-    rates = chk.vector(init, "transverse_rates", "initial", 2) if "transverse_rates" in init else None
-    if rates is not None and "nutation_angle_deg" in init:
-        chk.fail("initial.transverse_rates", "give either transverse_rates or nutation_angle_deg, not both")
-
-    sens = chk.table(doc.get("sensors"), "sensors", required=False) or {}
-    chk.unknown(
-        sens,
-        {
-            "rate_hz",
-            "truth_rate_hz",
-            "gyro_noise_density",
-            "gyro_bias",
-            "gyro_quantization",
-            "hinge_noise",
-            "hinge_quantization",
-        },
-        "sensors",
-    )
-    rate_hz = chk.number(sens, "rate_hz", "sensors", minimum=0, exclusive=True, default=10.0)
-    truth_hz = chk.number(sens, "truth_rate_hz", "sensors", minimum=0, exclusive=True, default=1.0)
-    if rate_hz is not None and truth_hz is not None and truth_hz > rate_hz:
-        chk.fail("sensors.truth_rate_hz", f"must not exceed rate_hz ({truth_hz:g} > {rate_hz:g})")
-    bias = chk.vector(sens, "gyro_bias", "sensors", 3) if "gyro_bias" in sens else np.zeros(3)
-    sensor_numbers = {
-        k: chk.number(sens, k, "sensors", minimum=0, default=0.0)
-        for k in ("gyro_noise_density", "gyro_quantization", "hinge_noise", "hinge_quantization")
-    }
-
-    raw_events = doc.get("events", [])
-    if not isinstance(raw_events, list):
-        chk.fail("events", "must be an array of tables ([[events]])")
-        raw_events = []
-    events = [
-        _event(chk, raw, f"events[{i}]", duration if duration is not None else math.inf)
-        for i, raw in enumerate(raw_events)
-    ]
-
-    if craft is not None and rpm is not None:
-        craft = _hinge_overrides(chk, chk.table(doc.get("hinge"), "hinge", required=False), craft, rpm * RPM)
-    if chk.problems:
-        raise ScenarioFileError(chk.problems, source)
-    assert craft is not None and rpm is not None and duration is not None and max_step is not None
-    assert rate_hz is not None and truth_hz is not None and bias is not None
+            problems.append(problem("scenario.phase", exc.args[0]))
+    if d is not None:
+        for rule in SCENARIO_RULES:
+            problems.extend(rule(d))
+        if craft is not None:
+            craft = _with_hinge(craft, d.hinge, problems)
+    rpm = d.initial.spin_rate_rpm if d is not None else None
+    if d is not None and rpm is None:
+        if phase is None:
+            problems.append(problem("initial.spin_rate_rpm", "required field missing"))
+        else:
+            rpm = phase.spin_rate_rpm
+    if problems or d is None:
+        raise ScenarioFileError(problems, source)
+    assert craft is not None and rpm is not None
+    init = d.initial
+    spring = init.spring.value if init.spring is not None else (phase.spring if phase else "low")
     spin = rpm * RPM
-    hinge_doc = doc.get("hinge") or {}
-    if hinge_doc.get("damping") == "b0":  # Eq. 32 with the improved lambda, at the initial spring and spin
+    if (
+        d.hinge is not None and d.hinge.damping == "b0"
+    ):  # Eq. 32 with the improved lambda, at the initial spring and spin
         mp = craft.mass_properties
-        K = craft.hinge.spring(spring)
+        K = craft.hinge.spring(spring)  # type: ignore[arg-type]
         b0 = float(theory.damping_b0(mp, K, spin, theory.lambda_improved(mp, K, spin)))
         craft = dataclasses.replace(craft, hinge=dataclasses.replace(craft.hinge, damping=b0))
-    if rates is None:
+    if init.transverse_rates is None:
         wx, wy = transverse_rates_for_nutation(
-            craft, spin, math.radians(nut_deg or 0.0), math.radians(nut_phase or 0.0)
+            craft, spin, math.radians(init.nutation_angle_deg or 0.0), math.radians(init.nutation_phase_deg)
         )
     else:
-        wx, wy = float(rates[0]), float(rates[1])
+        wx, wy = init.transverse_rates
+    sens, meta = d.sensors, d.scenario
     return Scenario(
-        name=str(name),
-        description=str(meta.get("description", "")),
+        name=meta.name,
+        description=meta.description,
         spacecraft=craft,
         spacecraft_source=craft_source,
-        duration=duration,
-        model=str(model),
-        max_step=max_step,
+        duration=meta.duration,
+        model=meta.model.value,
+        max_step=meta.max_step,
         initial=InitialState(
-            spin, spring, bool(locked), (wx, wy), math.radians(beta_deg or 0.0), beta_rate or 0.0
-        ),
+            spin, spring, init.locked, (wx, wy), math.radians(init.beta_deg), init.beta_rate
+        ),  # type: ignore[arg-type]
         sensors=SensorSpec(
-            rate_hz=rate_hz,
-            truth_rate_hz=truth_hz,
-            gyro_noise_density=sensor_numbers["gyro_noise_density"] or 0.0,
-            gyro_bias=(float(bias[0]), float(bias[1]), float(bias[2])),
-            gyro_quantization=sensor_numbers["gyro_quantization"] or 0.0,
-            hinge_noise=sensor_numbers["hinge_noise"] or 0.0,
-            hinge_quantization=sensor_numbers["hinge_quantization"] or 0.0,
-            seed=int(seed),
+            rate_hz=sens.rate_hz,
+            truth_rate_hz=sens.truth_rate_hz,
+            gyro_noise_density=sens.gyro_noise_density,
+            gyro_bias=sens.gyro_bias,
+            gyro_quantization=sens.gyro_quantization,
+            hinge_noise=sens.hinge_noise,
+            hinge_quantization=sens.hinge_quantization,
+            seed=meta.seed,
         ),
-        events=tuple(sorted((e for e in events if e is not None), key=lambda e: e.t)),
+        events=tuple(sorted((_event(e) for e in d.events), key=lambda e: e.t)),
         document=doc,
     )
 

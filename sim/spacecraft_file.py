@@ -22,13 +22,17 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+import msgspec
 import numpy as np
+from msgspec import Meta
 
 from nutmon.schemas.errors import InputFileError
+from nutmon.schemas.messages import CRAFT_ID_PATTERN, Spring
 from nutmon.sim.spacecraft import (
     RPM,
     Body1,
@@ -41,10 +45,10 @@ from nutmon.sim.spacecraft import (
     composite_inertia,
     mass_properties,
 )
-from nutmon.sim.tomlcheck import Checker, read_input_text
+from nutmon.sim.tables import Problems, problem, read_input_text, read_table, value_or_none
 
 PRESETS = {"galileo-like": "galileo_like.toml"}
-_TOP_KEYS = {"spacecraft", "body1", "body2", "hinge", "j0", "requirements", "phases"}
+_TOP_KEYS = frozenset({"spacecraft", "body1", "body2", "hinge", "j0", "requirements", "phases"})
 _INERTIA_REL_TOL = 1e-9  # products of inertia below this fraction of the trace count as zero
 _MAX_SPIN_AXIS_TILT_DEG = 1.0  # D3: composite max-inertia axis must lie within this of body Z
 _R7_RATIO = 0.05  # R7: |I_xy| << C - A, C - B; warn above this ratio
@@ -54,58 +58,215 @@ class SpacecraftFileError(InputFileError):
     """A spacecraft description that cannot be used."""
 
 
-def _requirements(
-    chk: Checker, data: dict[str, Any] | None, path: str, base: Requirements | None, override: bool
-) -> Requirements | None:
-    """The [requirements] table, or a phase's override of it (missing fields inherit from base)."""
-    if data is None:
-        return base
-    keys = {"max_wobble_amplification", "max_time_constant", "max_residual_nutation_deg"}
-    chk.unknown(data, keys, path)
-    inherited = {
-        "max_wobble_amplification": base.max_wobble_amplification if base else None,
-        "max_time_constant": base.max_time_constant if base else None,
-        "max_residual_nutation_deg": math.degrees(base.max_residual_nutation) if base else None,
-    }
-    minimum = {"max_wobble_amplification": 1.0, "max_time_constant": 0.0, "max_residual_nutation_deg": 0.0}
-    values = {}
-    for key in ("max_wobble_amplification", "max_time_constant", "max_residual_nutation_deg"):
-        if override and key not in data:
-            values[key] = inherited[key]  # None if the base table was bad: already reported there
-        else:
-            values[key] = chk.number(data, key, path, minimum=minimum[key], exclusive=True)
-    if any(v is None for v in values.values()):
-        return None
+# --- the tables: shape, types and ranges --------------------------------------------------------------
+
+Mass = Annotated[float, Meta(gt=0.0)]  # kg
+NonNegative = Annotated[float, Meta(ge=0.0)]
+Positive = Annotated[float, Meta(gt=0.0)]
+Vector3 = tuple[float, float, float]
+CRAFT_ID = "a non-empty string of letters, digits, '-' or '_'"
+
+
+class SpacecraftTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    id: Annotated[
+        str,
+        Meta(
+            pattern=CRAFT_ID_PATTERN, extra={"expect": CRAFT_ID, "missing": f"must be {CRAFT_ID}, got None"}
+        ),
+    ]
+    name: str | None = None
+    description: str = ""
+
+
+class Body1Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    mass: Mass
+    inertia: Any  # kg m^2: 3 principal moments or a 3x3 table (checked by `inertia_matrix`)
+    hinge_position: Vector3  # m, from body 1's c.m.
+
+
+class Body2Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    mass: Mass
+    inertia: Any
+    cm_from_hinge: Vector3  # m, R2
+
+
+class HingeTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    k_low: NonNegative  # N m/rad
+    k_high: NonNegative
+    damping: NonNegative  # N m s/rad
+    stiction_torque: NonNegative  # N m
+
+
+class RequirementsTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    max_wobble_amplification: Annotated[float, Meta(gt=1.0)]
+    max_time_constant: Positive  # s
+    max_residual_nutation_deg: Positive  # deg
+
+
+class RequirementsOverride(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """A phase's [phases.requirements]: missing fields inherit the spacecraft's."""
+
+    max_wobble_amplification: Annotated[float, Meta(gt=1.0)] | None = None
+    max_time_constant: Positive | None = None
+    max_residual_nutation_deg: Positive | None = None
+
+
+class LoadsTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    transverse_torque: tuple[float, float] = (0.0, 0.0)  # N m, [T_x, T_y]
+    axial_acceleration: float = 0.0  # m/s^2
+
+
+class PhaseTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    name: Annotated[str, Meta(min_length=1)]
+    spin_rate_rpm: Positive
+    spring: Spring
+    optimize_damping: bool = False
+    requirements: RequirementsOverride | None = None
+    loads: LoadsTable | None = None
+
+
+class SpacecraftDocument(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """A spacecraft file: the tables above; j0 (kg m^2, Eq. 38) before the first [table]."""
+
+    spacecraft: SpacecraftTable
+    body1: Body1Table
+    body2: Body2Table
+    hinge: HingeTable
+    requirements: RequirementsTable
+    phases: Annotated[
+        list[PhaseTable],
+        Meta(
+            extra={
+                "missing": "required: at least one [[phases]] entry",
+                "non_empty": "must be a non-empty array of tables ([[phases]])",
+            }
+        ),
+    ]
+    j0: NonNegative = 0.0
+
+
+# --- the paper's rules: what a type cannot say ----------------------------------------------------------
+
+
+def inertia_matrix(value: Any) -> tuple[np.ndarray | None, str | None]:
+    """An inertia matrix from 3 principal moments or a 3x3 table: symmetric, positive definite, obeying
+    the triangle inequality (a rigid body); (matrix, None) or (None, what is wrong)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None, f"must be 3 numbers or a 3x3 table of numbers, got {value!r}"
+    if arr.shape == (3,):
+        arr = np.diag(arr)
+    if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
+        return None, f"must be 3 numbers or a 3x3 table of finite numbers, got {value!r}"
+    scale = max(float(np.trace(np.abs(arr))), 1e-300)
+    if np.max(np.abs(arr - arr.T)) > _INERTIA_REL_TOL * scale:
+        return None, "must be symmetric"
+    principal = np.linalg.eigvalsh(arr)
+    if principal[0] <= 0:
+        return None, f"must be positive definite (principal moments {principal.round(6).tolist()})"
+    if principal[2] > principal[0] + principal[1] * (1 + 1e-9):
+        moments = principal.round(6).tolist()
+        return None, f"principal moments {moments} break the triangle inequality (no rigid body has them)"
+    return arr, None
+
+
+def _small(x: float, scale: float) -> bool:
+    return abs(x) <= 1e-9 * max(1.0, scale)
+
+
+# (rule, field, the check: None if it holds, else what is wrong); the first failure of a field is reported
+PaperRule = tuple[str | None, str, Callable[[dict[str, np.ndarray]], str | None]]
+PAPER_RULES: tuple[PaperRule, ...] = (
+    (
+        "D5",
+        "body1.hinge_position",
+        lambda v: (
+            None
+            if _small(v["hinge"][0], float(np.abs(v["hinge"]).max()))
+            else "x must be 0: choose the hinge point on the hinge line so that R1x = 0 "
+            f"(got x = {v['hinge'][0]:g})"
+        ),
+    ),
+    (
+        "R2: R2x = 0",
+        "body2.cm_from_hinge",
+        lambda v: (
+            None if _small(v["R2"][0], float(np.abs(v["R2"]).max())) else f"x must be 0 (got {v['R2'][0]:g})"
+        ),
+    ),
+    (
+        "R3: R2z = 0",
+        "body2.cm_from_hinge",
+        lambda v: (
+            None
+            if _small(v["R2"][2], float(np.abs(v["R2"]).max()))
+            else f"z must be 0 so that beta = 0 is an equilibrium (got {v['R2'][2]:g})"
+        ),
+    ),
+    (
+        None,
+        "body2.cm_from_hinge",
+        lambda v: (
+            None if v["R2"][1] != 0 else "y must be non-zero: the appendage's centre of mass is off the hinge"
+        ),
+    ),
+    (
+        "R4: I2xz = 0",
+        "body2.inertia",
+        lambda v: (
+            None
+            if abs(v["I2"][0, 2]) <= _INERTIA_REL_TOL * np.trace(v["I2"])
+            else f"I2xz must be 0 (got {v['I2'][0, 2]:g})"
+        ),
+    ),
+    (
+        "D1, R1",
+        "body2.inertia",
+        lambda v: (
+            None
+            if max(abs(v["I2"][0, 1]), abs(v["I2"][1, 2])) <= _INERTIA_REL_TOL * np.trace(v["I2"])
+            else "Y2 must be a principal axis (I2xy = I2yz = 0): the hinge line is perpendicular to the "
+            "minimum-inertia axis"
+        ),
+    ),
+    (
+        "D1, R1",
+        "body2.inertia",
+        lambda v: (
+            None
+            if v["I2"][1, 1] <= v["I2"][0, 0] and v["I2"][1, 1] <= v["I2"][2, 2]
+            else f"I2yy = {v['I2'][1, 1]:g} must be the smallest moment: Y2 is the axis along the boom"
+        ),
+    ),
+)
+
+
+def _between_fields(d: SpacecraftDocument, problems: Problems) -> None:
+    """The checks that relate fields: spring order, unique phase names, one optimised phase."""
+    if d.hinge.k_high < d.hinge.k_low:
+        problems.append(
+            problem("hinge.k_high", f"must be at least k_low ({d.hinge.k_high:g} < {d.hinge.k_low:g})")
+        )
+    seen: set[str] = set()
+    for i, p in enumerate(d.phases):
+        if p.name in seen:
+            problems.append(problem(f"phases[{i}].name", f"duplicate phase name {p.name!r}"))
+        seen.add(p.name)
+    if sum(p.optimize_damping for p in d.phases) > 1:
+        problems.append(problem("phases", "optimize_damping may be true for one phase only"))
+
+
+def _requirements(r: RequirementsTable | RequirementsOverride, base: Requirements | None) -> Requirements:
+    def pick(value: float | None, inherited: float | None) -> float:
+        assert value is not None or inherited is not None
+        return value if value is not None else inherited  # type: ignore[return-value]
+
+    deg = r.max_residual_nutation_deg
     return Requirements(
-        values["max_wobble_amplification"],
-        values["max_time_constant"],
-        math.radians(values["max_residual_nutation_deg"]),
-    )
-
-
-def _loads(chk: Checker, data: dict[str, Any] | None, path: str) -> Loads:
-    if data is None:
-        return Loads()
-    chk.unknown(data, {"transverse_torque", "axial_acceleration"}, path)
-    torque = chk.vector(data, "transverse_torque", path, 2) if "transverse_torque" in data else np.zeros(2)
-    accel = chk.number(data, "axial_acceleration", path, default=0.0)
-    if torque is None or accel is None:
-        return Loads()
-    return Loads((float(torque[0]), float(torque[1])), accel)
-
-
-def _rigid_body(
-    chk: Checker, doc: dict[str, Any], name: str, position_key: str
-) -> tuple[float | None, np.ndarray | None, np.ndarray | None]:
-    """A [body1] or [body2] table: mass (kg), inertia (kg m^2, 3x3), position vector (m)."""
-    table = chk.table(doc.get(name), name)
-    if table is None:
-        return None, None, None
-    chk.unknown(table, {"mass", "inertia", position_key}, name)
-    return (
-        chk.number(table, "mass", name, minimum=0, exclusive=True),
-        chk.inertia(table, name),
-        chk.vector(table, position_key, name, 3),
+        pick(r.max_wobble_amplification, base.max_wobble_amplification if base else None),
+        pick(r.max_time_constant, base.max_time_constant if base else None),
+        math.radians(deg) if deg is not None else base.max_residual_nutation,  # type: ignore[union-attr]
     )
 
 
@@ -114,182 +275,85 @@ def _as_matrix(arr: np.ndarray) -> tuple[tuple[float, float, float], ...]:
 
 
 def spacecraft_from_dict(doc: dict[str, Any], source: str = "spacecraft description") -> Spacecraft:
-    """Validate a parsed spacecraft document and build the `Spacecraft`; raises `SpacecraftFileError`."""
-    chk = Checker(_TOP_KEYS)
+    """Validate a parsed spacecraft document and build the `Spacecraft`; raises `SpacecraftFileError`
+    listing every problem as `field: message [rule]`."""
+    problems: Problems = []
     if not isinstance(doc, dict):
         raise SpacecraftFileError(["(document): must be a TOML table"], source)
-    chk.unknown(doc, _TOP_KEYS, "")
-
-    meta_table = chk.table(doc.get("spacecraft"), "spacecraft")
-    meta = meta_table or {}
-    chk.unknown(meta, {"id", "name", "description"}, "spacecraft")
-    craft_id = meta.get("id")
-    if meta_table is not None and not (
-        isinstance(craft_id, str) and craft_id and all(c.isalnum() or c in "-_" for c in craft_id)
-    ):
-        chk.fail(
-            "spacecraft.id", f"must be a non-empty string of letters, digits, '-' or '_', got {craft_id!r}"
-        )
-    name = meta.get("name", craft_id)
-    description = meta.get("description", "")
-
-    m1, I1, hinge_pos = _rigid_body(chk, doc, "body1", "hinge_position")
-    if hinge_pos is not None and abs(hinge_pos[0]) > 1e-9 * max(1.0, float(np.abs(hinge_pos).max())):
-        chk.fail(
-            "body1.hinge_position",
-            f"x must be 0: choose the hinge point on the hinge line so that R1x = 0 "
-            f"(got x = {hinge_pos[0]:g})",
-            "D5",
-        )
-        hinge_pos = None
-
-    m2, I2, R2 = _rigid_body(chk, doc, "body2", "cm_from_hinge")
-    if R2 is not None:
-        scale = max(1.0, float(np.abs(R2).max()))
-        if abs(R2[0]) > 1e-9 * scale:
-            chk.fail("body2.cm_from_hinge", f"x must be 0 (got {R2[0]:g})", "R2: R2x = 0")
-            R2 = None
-        elif abs(R2[2]) > 1e-9 * scale:
-            chk.fail(
-                "body2.cm_from_hinge",
-                f"z must be 0 so that beta = 0 is an equilibrium (got {R2[2]:g})",
-                "R3: R2z = 0",
-            )
-            R2 = None
-        elif R2[1] == 0:
-            chk.fail(
-                "body2.cm_from_hinge", "y must be non-zero: the appendage's centre of mass is off the hinge"
-            )
-            R2 = None
-    if I2 is not None:
-        scale = float(np.trace(I2))
-        if abs(I2[0, 2]) > _INERTIA_REL_TOL * scale:
-            chk.fail("body2.inertia", f"I2xz must be 0 (got {I2[0, 2]:g})", "R4: I2xz = 0")
-            I2 = None
-        elif abs(I2[0, 1]) > _INERTIA_REL_TOL * scale or abs(I2[1, 2]) > _INERTIA_REL_TOL * scale:
-            chk.fail(
-                "body2.inertia",
-                "Y2 must be a principal axis (I2xy = I2yz = 0): the hinge line is perpendicular to the "
-                "minimum-inertia axis",
-                "D1, R1",
-            )
-            I2 = None
-        elif not (I2[1, 1] <= I2[0, 0] and I2[1, 1] <= I2[2, 2]):
-            chk.fail(
-                "body2.inertia",
-                f"I2yy = {I2[1, 1]:g} must be the smallest moment: Y2 is the axis along the boom",
-                "D1, R1",
-            )
-            I2 = None
-
-    # Hinge
-    h = chk.table(doc.get("hinge"), "hinge")
-    k_low = k_high = damping = stiction = None
-    if h is not None:
-        chk.unknown(h, {"k_low", "k_high", "damping", "stiction_torque"}, "hinge")
-        k_low = chk.number(h, "k_low", "hinge", minimum=0)
-        k_high = chk.number(h, "k_high", "hinge", minimum=0)
-        damping = chk.number(h, "damping", "hinge", minimum=0)
-        stiction = chk.number(h, "stiction_torque", "hinge", minimum=0)
-    if k_low is not None and k_high is not None and k_high < k_low:
-        chk.fail("hinge.k_high", f"must be at least k_low ({k_high:g} < {k_low:g})")
-
-    j0 = chk.number(doc, "j0", "", minimum=0, default=0.0)
-
-    requirements = _requirements(
-        chk, chk.table(doc.get("requirements"), "requirements"), "requirements", None, override=False
-    )
-
-    # Phases
-    phases: list[Phase] = []
-    raw_phases = doc.get("phases")
-    if raw_phases is None:
-        chk.fail("phases", "required: at least one [[phases]] entry")
-        raw_phases = []
-    elif not isinstance(raw_phases, list) or not raw_phases:
-        chk.fail("phases", "must be a non-empty array of tables ([[phases]])")
-        raw_phases = []
-    seen: set[str] = set()
-    for i, raw in enumerate(raw_phases):
-        path = f"phases[{i}]"
-        p = chk.table(raw, path)
-        if p is None:
+    d = read_table(doc, SpacecraftDocument, "", problems, _TOP_KEYS)
+    values: dict[str, np.ndarray] = {}
+    for key in ("body1", "body2"):  # inertias of the tables that were readable
+        table = doc.get(key)
+        if isinstance(table, dict) and "inertia" in table:
+            arr, why = inertia_matrix(table["inertia"])
+            if why:
+                problems.append(problem(f"{key}.inertia", why))
+            else:
+                values["I1" if key == "body1" else "I2"] = arr  # type: ignore[assignment]
+    for name, where in (("hinge", ("body1", "hinge_position")), ("R2", ("body2", "cm_from_hinge"))):
+        vector = value_or_none(doc, where, Vector3)
+        if vector is not None:
+            values[name] = np.asarray(vector)
+    failed: set[str] = set()
+    for rule, field, check in PAPER_RULES:
+        needs = {"body1.hinge_position": "hinge", "body2.cm_from_hinge": "R2", "body2.inertia": "I2"}[field]
+        if field in failed or needs not in values:
             continue
-        chk.unknown(p, {"name", "spin_rate_rpm", "spring", "optimize_damping", "requirements", "loads"}, path)
-        pname = p.get("name")
-        if not (isinstance(pname, str) and pname):
-            chk.fail(f"{path}.name", f"must be a non-empty string, got {pname!r}")
-            pname = None
-        elif pname in seen:
-            chk.fail(f"{path}.name", f"duplicate phase name {pname!r}")
-        else:
-            seen.add(pname)
-        rpm = chk.number(p, "spin_rate_rpm", path, minimum=0, exclusive=True)
-        spring = p.get("spring")
-        if spring not in ("low", "high"):
-            chk.fail(f"{path}.spring", f'must be "low" or "high", got {spring!r}')
-            spring = None
-        opt = p.get("optimize_damping", False)
-        if not isinstance(opt, bool):
-            chk.fail(f"{path}.optimize_damping", f"must be true or false, got {opt!r}")
-            opt = False
-        req = _requirements(
-            chk,
-            chk.table(p.get("requirements"), f"{path}.requirements", False),
-            f"{path}.requirements",
-            requirements,
-            override=True,
-        )
-        loads = _loads(chk, chk.table(p.get("loads"), f"{path}.loads", False), f"{path}.loads")
-        if pname and rpm is not None and spring and req is not None:
-            phases.append(Phase(pname, rpm * RPM, spring, req, loads, opt))
-    if sum(p.optimize_damping for p in phases) > 1:
-        chk.fail("phases", "optimize_damping may be true for one phase only")
+        why = check(values)
+        if why:
+            failed.add(field)
+            problems.append(problem(field, why, rule))
+    if d is not None:
+        _between_fields(d, problems)
+    if problems or d is None:
+        raise SpacecraftFileError(problems, source)
 
-    warnings: list[str] = []
-    if chk.problems:
-        raise SpacecraftFileError(chk.problems, source)
-    assert m1 is not None and I1 is not None and hinge_pos is not None
-    assert m2 is not None and I2 is not None and R2 is not None
-    assert k_low is not None and k_high is not None and damping is not None and stiction is not None
-    assert requirements is not None and j0 is not None
-
-    body1 = Body1(m1, _as_matrix(I1), (float(hinge_pos[0]), float(hinge_pos[1]), float(hinge_pos[2])))
-    body2 = Body2(m2, _as_matrix(I2), (float(R2[0]), float(R2[1]), float(R2[2])))
-
+    body1 = Body1(d.body1.mass, _as_matrix(values["I1"]), d.body1.hinge_position)
+    body2 = Body2(d.body2.mass, _as_matrix(values["I2"]), d.body2.cm_from_hinge)
     # D3: the spin axis Z must be the composite maximum-inertia axis (beta = 0).
     inertia = composite_inertia(body1, body2)
     _, axes = np.linalg.eigh(inertia)
     tilt = math.degrees(math.acos(min(1.0, abs(float(axes[2, 2])))))
     mp = mass_properties(body1, body2)
     if not (mp.C > mp.A and mp.C > mp.B) or tilt > _MAX_SPIN_AXIS_TILT_DEG:
-        chk.fail(
-            "body1.inertia",
+        message = (
             f"the spin axis Z must be the composite maximum-inertia axis: A, B, C = {mp.A:.6g}, {mp.B:.6g}, "
-            f"{mp.C:.6g} kg m^2, max axis {tilt:.3g} deg from Z (limit {_MAX_SPIN_AXIS_TILT_DEG} deg)",
-            "D3",
+            f"{mp.C:.6g} kg m^2, max axis {tilt:.3g} deg from Z (limit {_MAX_SPIN_AXIS_TILT_DEG} deg)"
         )
-        raise SpacecraftFileError(chk.problems, source)
-    for label, value, ref in (("I_xy", mp.Ixy, min(mp.C - mp.A, mp.C - mp.B)),):
-        if abs(value) > _R7_RATIO * ref:
-            warnings.append(
-                f"R7: composite {label} = {value:.4g} kg m^2 is not << C - A, C - B "
-                f"(ratio {abs(value) / ref:.3g}); the closed forms lose accuracy"
-            )
+        raise SpacecraftFileError([problem("body1.inertia", message, "D3")], source)
+    warnings: list[str] = []
+    if abs(mp.Ixy) > _R7_RATIO * min(mp.C - mp.A, mp.C - mp.B):
+        warnings.append(
+            f"R7: composite I_xy = {mp.Ixy:.4g} kg m^2 is not << C - A, C - B "
+            f"(ratio {abs(mp.Ixy) / min(mp.C - mp.A, mp.C - mp.B):.3g}); the closed forms lose accuracy"
+        )
     if abs(mp.Ixz) > _R7_RATIO * (mp.C - mp.A) or abs(mp.Iyz) > _R7_RATIO * (mp.C - mp.B):
         warnings.append(
             f"composite I_xz = {mp.Ixz:.4g}, I_yz = {mp.Iyz:.4g} kg m^2 are not small (the paper's I has "
             "them zero; R1z != 0 makes I_yz)"
         )
+    requirements = _requirements(d.requirements, None)
+    phases = tuple(
+        Phase(
+            p.name,
+            p.spin_rate_rpm * RPM,
+            p.spring.value,  # type: ignore[arg-type]
+            _requirements(p.requirements, requirements) if p.requirements else requirements,
+            Loads(p.loads.transverse_torque, p.loads.axial_acceleration) if p.loads else Loads(),
+            p.optimize_damping,
+        )
+        for p in d.phases
+    )
+    t = d.spacecraft
     return Spacecraft(
-        id=str(craft_id),
-        name=str(name),
-        description=str(description),
+        id=t.id,
+        name=t.name if t.name is not None else t.id,
+        description=t.description,
         body1=body1,
         body2=body2,
-        hinge=Hinge(k_low, k_high, damping, stiction),
-        j0=j0,
-        phases=tuple(phases),
+        hinge=Hinge(d.hinge.k_low, d.hinge.k_high, d.hinge.damping, d.hinge.stiction_torque),
+        j0=d.j0,
+        phases=phases,
         requirements=requirements,
         warnings=tuple(warnings),
     )

@@ -66,7 +66,10 @@ def test_initial_nutation_angle_sets_the_transverse_rates() -> None:
     ("mutate", "expected"),
     [
         (lambda d: d["scenario"].pop("duration"), "scenario.duration: required field missing"),
-        (lambda d: d["scenario"].update(model="quantum"), "scenario.model: must be one of nonlinear, linear"),
+        (
+            lambda d: d["scenario"].update(model="quantum"),
+            'scenario.model: must be "nonlinear" or "linear", got \'quantum\'',
+        ),
         (lambda d: d["scenario"].update(seed=-1), "scenario.seed: must be a non-negative integer"),
         (lambda d: d["scenario"].update(phase="cruise"), "scenario.phase: no phase named 'cruise'"),
         (lambda d: d["scenario"].update(spacecraft="nowhere-craft"), "scenario.spacecraft:"),
@@ -101,7 +104,7 @@ def test_initial_nutation_angle_sets_the_transverse_rates() -> None:
             lambda d: d.update(initial={"nutation_angle_deg": 1.0, "transverse_rates": [0.0, 0.0]}),
             "initial.transverse_rates: give either",
         ),
-        (lambda d: d.update(initial={"spring": "medium"}), "initial.spring: must be"),
+        (lambda d: d.update(initial={"spring": "medium"}), 'initial.spring: must be "low" or "high"'),
         (lambda d: d["sensors"].update(rate_hz=0), "sensors.rate_hz: must be positive"),
         (
             lambda d: d["sensors"].update(truth_rate_hz=100.0),
