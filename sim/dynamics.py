@@ -31,6 +31,7 @@ energy dissipated by friction (J).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -94,13 +95,44 @@ def system_cm_point(body1: Body1, body2: Body2) -> np.ndarray:
     return mu2 * (np.asarray(body1.hinge_position, dtype=float) + body2.R2)
 
 
+class Geometry(NamedTuple):
+    """The mass-matrix blocks at one beta and their beta-derivatives (kg m^2, kg m^2/rad), body 1 axes:
+    M_ww (6 entries), m_wb (3), J* (Js), dM_ww/dbeta (6), dm_wb/dbeta (3), the vector d from body 1's
+    c.m. to body 2's (m) and its beta-derivative (y, z), and mu2 = m2/(m1 + m2)."""
+
+    Mxx: float
+    Myy: float
+    Mzz: float
+    Mxy: float
+    Mxz: float
+    Myz: float
+    mbx: float
+    mby: float
+    mbz: float
+    Js: float
+    dMxx: float
+    dMyy: float
+    dMzz: float
+    dMxy: float
+    dMxz: float
+    dMyz: float
+    dmbx: float
+    dmby: float
+    dmbz: float
+    dx: float
+    dy: float
+    dz: float
+    dby: float
+    dbz: float
+    mu2: float
+
+
 @njit(cache=True, inline="always")
-def _geometry(p: np.ndarray, beta: float):
+def _geometry(p: np.ndarray, beta: float) -> Geometry:
     """The mass-matrix blocks and their beta-derivatives, as scalars (no allocation).
 
     Body 2's inertia is diagonal and R2 = [0, R2y, 0] (R1-R4, enforced by `body_parameters`), so
-    C I2 C^T has the closed form below. Returns (M_ww 6 entries xx yy zz xy xz yz, m_wb 3, J*,
-    dM_ww 6, dm_wb 3, d 3, d_beta 3, mu2)."""
+    C I2 C^T has the closed form below."""
     m1, m2 = p[_M1], p[_M2]
     m = m1 * m2 / (m1 + m2)
     c, s = np.cos(beta), np.sin(beta)
@@ -136,7 +168,7 @@ def _geometry(p: np.ndarray, beta: float):
     dmbx = m * (dy * (-s * R) - dz * (-c * R))
     dmby = m * dx * s * R
     dmbz = -m * dx * c * R
-    return (
+    return Geometry(
         Mxx,
         Myy,
         Mzz,
@@ -192,62 +224,38 @@ def _accelerations(p: np.ndarray, x: np.ndarray, inp: np.ndarray, friction: floa
     """(w_dot x, y, z, beta_ddot, hinge torque needed to hold beta_ddot = 0).
 
     held: beta_dot = beta_ddot = 0 (stuck or locked hinge)."""
-    (
-        Mxx,
-        Myy,
-        Mzz,
-        Mxy,
-        Mxz,
-        Myz,
-        mbx,
-        mby,
-        mbz,
-        Js,
-        dMxx,
-        dMyy,
-        dMzz,
-        dMxy,
-        dMxz,
-        dMyz,
-        dmbx,
-        dmby,
-        dmbz,
-        dx,
-        dy,
-        dz,
-        dby,
-        dbz,
-        mu2,
-    ) = _geometry(p, x[7])
+    g = _geometry(p, x[7])
     w0, w1, w2 = x[4], x[5], x[6]
     bdot = x[8]
-    Hx, Hy, Hz = _sym_apply(Mxx, Myy, Mzz, Mxy, Mxz, Myz, w0, w1, w2)
-    Hx += mbx * bdot
-    Hy += mby * bdot
-    Hz += mbz * bdot
+    Hx, Hy, Hz = _sym_apply(g.Mxx, g.Myy, g.Mzz, g.Mxy, g.Mxz, g.Myz, w0, w1, w2)
+    Hx += g.mbx * bdot
+    Hy += g.mby * bdot
+    Hz += g.mbz * bdot
     Fx, Fy, Fz = inp[IN_F], inp[IN_F + 1], inp[IN_F + 2]
     # the force acts at force_point on body 1, which sits at force_point - mu2 d from the system c.m.
-    rx = inp[IN_FP] - mu2 * dx
-    ry = inp[IN_FP + 1] - mu2 * dy
-    rz = inp[IN_FP + 2] - mu2 * dz
+    rx = inp[IN_FP] - g.mu2 * g.dx
+    ry = inp[IN_FP + 1] - g.mu2 * g.dy
+    rz = inp[IN_FP + 2] - g.mu2 * g.dz
     tx = inp[IN_TAU] + ry * Fz - rz * Fy
     ty = inp[IN_TAU + 1] + rz * Fx - rx * Fz
     tz = inp[IN_TAU + 2] + rx * Fy - ry * Fx
-    gx, gy, gz = _sym_apply(dMxx, dMyy, dMzz, dMxy, dMxz, dMyz, w0, w1, w2)  # dM_ww w
-    dmw = dmbx * w0 + dmby * w1 + dmbz * w2
-    fwx = tx - (w1 * Hz - w2 * Hy) - (gx + dmbx * bdot) * bdot
-    fwy = ty - (w2 * Hx - w0 * Hz) - (gy + dmby * bdot) * bdot
-    fwz = tz - (w0 * Hy - w1 * Hx) - (gz + dmbz * bdot) * bdot
+    gx, gy, gz = _sym_apply(g.dMxx, g.dMyy, g.dMzz, g.dMxy, g.dMxz, g.dMyz, w0, w1, w2)  # dM_ww w
+    dmw = g.dmbx * w0 + g.dmby * w1 + g.dmbz * w2
+    fwx = tx - (w1 * Hz - w2 * Hy) - (gx + g.dmbx * bdot) * bdot
+    fwy = ty - (w2 * Hx - w0 * Hz) - (gy + g.dmby * bdot) * bdot
+    fwz = tz - (w0 * Hy - w1 * Hx) - (gz + g.dmbz * bdot) * bdot
     dT_dbeta = 0.5 * (w0 * gx + w1 * gy + w2 * gz) + bdot * dmw
-    q_beta = -inp[IN_K] * x[7] - inp[IN_B] * bdot + inp[IN_TH] - mu2 * (Fy * dby + Fz * dbz)
+    q_beta = -inp[IN_K] * x[7] - inp[IN_B] * bdot + inp[IN_TH] - g.mu2 * (Fy * g.dby + Fz * g.dbz)
     f_b = q_beta - dmw * bdot + dT_dbeta
-    ax, ay, az = _sym_solve(Mxx, Myy, Mzz, Mxy, Mxz, Myz, fwx, fwy, fwz)
-    hold = mbx * ax + mby * ay + mbz * az - f_b
+    ax, ay, az = _sym_solve(g.Mxx, g.Myy, g.Mzz, g.Mxy, g.Mxz, g.Myz, fwx, fwy, fwz)
+    hold = g.mbx * ax + g.mby * ay + g.mbz * az - f_b
     if held:
         return ax, ay, az, 0.0, hold
     # Schur complement on beta: (J* - m^T M^-1 m) beta_ddot = f_b + friction - m^T M^-1 f_w
-    cx, cy, cz = _sym_solve(Mxx, Myy, Mzz, Mxy, Mxz, Myz, mbx, mby, mbz)
-    beta_dd = (f_b + friction - (mbx * ax + mby * ay + mbz * az)) / (Js - (mbx * cx + mby * cy + mbz * cz))
+    cx, cy, cz = _sym_solve(g.Mxx, g.Myy, g.Mzz, g.Mxy, g.Mxz, g.Myz, g.mbx, g.mby, g.mbz)
+    beta_dd = (f_b + friction - (g.mbx * ax + g.mby * ay + g.mbz * az)) / (
+        g.Js - (g.mbx * cx + g.mby * cy + g.mbz * cz)
+    )
     return ax - cx * beta_dd, ay - cy * beta_dd, az - cz * beta_dd, beta_dd, hold
 
 
@@ -383,8 +391,8 @@ def propagate(
 def angular_momentum_body(p: np.ndarray, x: np.ndarray) -> np.ndarray:
     """H about the system c.m., body 1 axes, kg m^2/s."""
     g = _geometry(p, x[7])
-    h = _sym_apply(g[0], g[1], g[2], g[3], g[4], g[5], x[4], x[5], x[6])
-    return np.array([h[0] + g[6] * x[8], h[1] + g[7] * x[8], h[2] + g[8] * x[8]])
+    h = _sym_apply(g.Mxx, g.Myy, g.Mzz, g.Mxy, g.Mxz, g.Myz, x[4], x[5], x[6])
+    return np.array([h[0] + g.mbx * x[8], h[1] + g.mby * x[8], h[2] + g.mbz * x[8]])
 
 
 @njit(cache=True)
@@ -392,11 +400,11 @@ def mechanical_energy(p: np.ndarray, x: np.ndarray, K: float) -> float:
     """T + U about the system c.m. (rotation + relative translation + spring), J."""
     g = _geometry(p, x[7])
     w0, w1, w2, bdot = x[4], x[5], x[6], x[8]
-    mw = _sym_apply(g[0], g[1], g[2], g[3], g[4], g[5], w0, w1, w2)
+    mw = _sym_apply(g.Mxx, g.Myy, g.Mzz, g.Mxy, g.Mxz, g.Myz, w0, w1, w2)
     return (
         0.5 * (w0 * mw[0] + w1 * mw[1] + w2 * mw[2])
-        + bdot * (g[6] * w0 + g[7] * w1 + g[8] * w2)
-        + 0.5 * g[9] * bdot * bdot
+        + bdot * (g.mbx * w0 + g.mby * w1 + g.mbz * w2)
+        + 0.5 * g.Js * bdot * bdot
         + 0.5 * K * x[7] ** 2
     )
 
@@ -404,7 +412,7 @@ def mechanical_energy(p: np.ndarray, x: np.ndarray, K: float) -> float:
 def mass_matrix_ww(p: np.ndarray, beta: float) -> np.ndarray:
     """M_ww(beta), the 3x3 inertia of the whole craft about the system c.m. with the hinge held, kg m^2."""
     g = _geometry(p, beta)
-    return np.array([[g[0], g[3], g[4]], [g[3], g[1], g[5]], [g[4], g[5], g[2]]])
+    return np.array([[g.Mxx, g.Mxy, g.Mxz], [g.Mxy, g.Myy, g.Myz], [g.Mxz, g.Myz, g.Mzz]])
 
 
 @njit(cache=True)

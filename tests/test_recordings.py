@@ -355,3 +355,14 @@ def test_nutmon_up_runs_the_live_system(tmp_path: Path) -> None:
     for topic in ("telemetry", "truth", "config", "monitor/estimate", "monitor/event"):
         assert f"nutmon/galileo-like/{topic}" in keys
     assert info.channels["nutmon/galileo-like/telemetry"] == 2000
+
+
+def test_the_simulator_still_writes_the_committed_reference_traffic(tmp_path: Path) -> None:
+    """Every message of a regenerated reference recording is byte for byte the committed one (the
+    schemas embedded in the file may change; the traffic may not, unless the recordings are remade)."""
+    assert main(["recording", "make-reference", "-o", str(tmp_path), "unstable_appendage"]) == 0
+
+    def traffic(path: Path) -> list[tuple]:
+        return [(m.key, m.log_time, m.publish_time, m.sequence, m.data) for m in read_messages(path)]
+
+    assert traffic(tmp_path / "unstable_appendage.mcap") == traffic(RECORDINGS / "unstable_appendage.mcap")
