@@ -1,7 +1,7 @@
 """Exact analysis of the linear equations of motion (Eqs. 7-9), beyond the paper's closed forms.
 
 Eqs. 7-9 in x = [w_xn, w_yn, beta, beta_dot] read M x' = S x with the mass matrix
-M = [[A, 0, 0, J'], [0, B, 0, 0], [0, 0, 1, 0], [J', 0, 0, J*]] (PAPER-NOTES). The eigenvalues of
+M = [[A, 0, 0, J'], [0, B, 0, 0], [0, 0, 1, 0], [J', 0, 0, J*]] (sim/PAPER_NOTES.md). The eigenvalues of
 M^-1 S give the exact decay time constant and frequency of the nutation mode of the linear model,
 and stability without approximation. Near and past the stability boundary they show what the closed
 form cannot: a slow non-oscillating mode, then a static divergence (a real eigenvalue crossing zero).

@@ -4,7 +4,7 @@ Pure data: frozen dataclasses in SI units, and the derived inertia quantities of
 (composite A, B, C about the system centre of mass, reduced mass, J, J', J*). No I/O here; the
 TOML reader is `nutmon.sim.spacecraft_file`.
 
-Axes and signs follow the paper (D1-D6, R1-R4) as verified in PAPER-NOTES: X along the hinge line,
+Axes and signs follow the paper (D1-D6, R1-R4) as verified in sim/PAPER_NOTES.md: X along the hinge line,
 Y2 along the boom (body 2's minimum-inertia axis), Z the spin axis; R1 runs from the hinge point to
 body 1's centre of mass, R2 from the hinge point to body 2's centre of mass.
 """
@@ -196,7 +196,7 @@ def composite_inertia(body1: Body1, body2: Body2) -> np.ndarray:
 
 
 def mass_properties(body1: Body1, body2: Body2) -> MassProperties:
-    """Composite A, B, C and the appendage parameters J, J', J* (Nomenclature, PAPER-NOTES)."""
+    """Composite A, B, C and the appendage parameters J, J', J* (Nomenclature; sim/PAPER_NOTES.md)."""
     m = body1.mass * body2.mass / (body1.mass + body2.mass)
     inertia = composite_inertia(body1, body2)
     I2 = np.asarray(body2.inertia, dtype=float)

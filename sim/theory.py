@@ -1,4 +1,4 @@
-"""The paper's closed-form analysis, equation by equation (verified forms: PAPER-NOTES.md).
+"""The paper's closed-form analysis, equation by equation (verified forms: sim/PAPER_NOTES.md).
 
 Every function is pure and vectorised: K (N m/rad), b (N m s/rad), Omega (rad/s), lam (rad/s) and
 the loads may be numpy arrays of any broadcastable shape; the mass properties are scalars. SI units.
@@ -97,7 +97,7 @@ def gamma(
 ) -> Array:
     """Gamma, kg m^2: available energy E_a = Gamma w_T^2 / 2 (Eq. 25), from Eq. 26.
 
-    The last term of Eq. 26 is divided by C (PAPER-NOTES correction: without it the term has units of
+    The last term of Eq. 26 is divided by C (sim/PAPER_NOTES.md, corrections: without it the term has units of
     inertia squared; it vanishes for J' = J). eq26_as_printed=True leaves the 1/C out, as the OCR'd
     paper prints it; the `paper` values of the Basilisk reference file were computed that way.
     """

@@ -11,6 +11,11 @@ from nutmon.sim.spacecraft import Body1, Body2, MassProperties, mass_properties
 
 REFERENCE = Path(__file__).parent / "reference" / "basilisk_hinged_boom.json"
 
+# Tolerances shared by the test files (relative unless named _ABS; the unit is the quantity's own)
+IDENTITY_REL = 1e-12  # the same quantity computed two ways: rounding only
+SOLVER_REL = 1e-9  # a root or fixed point found by bisection or iteration vs its defining equation
+SOLVER_LOOSE_REL = 1e-6  # the same, for an end refined on the exact (eigenvalue) tau
+
 
 def diag(values: list[float] | tuple[float, ...]) -> tuple[tuple[float, float, float], ...]:
     return tuple(tuple(float(x) for x in row) for row in np.diag(values))  # type: ignore[return-value]

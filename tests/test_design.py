@@ -13,6 +13,7 @@ from nutmon.sim.exact import exact_modes
 from nutmon.sim.predict import predict
 from nutmon.sim.spacecraft import Requirements, Spacecraft
 from nutmon.sim.spacecraft_file import load_spacecraft
+from support import IDENTITY_REL, SOLVER_LOOSE_REL, SOLVER_REL
 
 
 @pytest.fixture(scope="module")
@@ -41,14 +42,14 @@ def test_interval_ends_are_the_requirement_boundaries(craft: Spacecraft, result)
     Om = science.phase.spin_rate
     (iv,) = science.intervals
     # lower end: the wobble amplification requirement, in closed form
-    assert iv.low == pytest.approx(science.k_min_wobble, rel=1e-9)
+    assert iv.low == pytest.approx(science.k_min_wobble, rel=SOLVER_REL)
     assert float(theory.wobble_amplification(mp, iv.low, Om, craft.j0)) == pytest.approx(
-        req.max_wobble_amplification, rel=1e-9
+        req.max_wobble_amplification, rel=SOLVER_REL
     )
     # upper end: the exact time constant at b = b0(K) reaches the requirement
     b0 = float(theory.damping_b0(mp, iv.high, Om, theory.lambda_improved(mp, iv.high, Om)))
     assert float(exact_modes(mp, iv.high, b0, Om).dominant_tau) == pytest.approx(
-        req.max_time_constant, rel=1e-6
+        req.max_time_constant, rel=SOLVER_LOOSE_REL
     )
 
 
@@ -56,7 +57,9 @@ def test_k_min_for_wobble_inverts_eq38(craft: Spacecraft) -> None:
     mp = craft.mass_properties
     for Om, a_max in ((0.3, 1.5), (1.1, 1.1), (0.5, 1.02)):
         k = k_min_for_wobble(mp, Om, a_max, craft.j0)
-        assert float(theory.wobble_amplification(mp, k, Om, craft.j0)) == pytest.approx(a_max, rel=1e-12)
+        assert float(theory.wobble_amplification(mp, k, Om, craft.j0)) == pytest.approx(
+            a_max, rel=IDENTITY_REL
+        )
     assert k_min_for_wobble(mp, 0.3, 1.0001, j0=0.5 * (mp.C - mp.B)) == float("inf")  # J0 alone too large
     assert k_min_for_wobble(mp, 0.3, 100.0, 0.0) == 0.0  # J < C - B: no spring needed for A_w = 100
 
@@ -70,8 +73,8 @@ def test_one_spring_serves_all_when_requirements_allow(craft: Spacecraft) -> Non
     (both,) = r.single_k
     lows = [pd.intervals[0].low for pd in r.phases]
     highs = [pd.intervals[0].high for pd in r.phases]
-    assert both.low == pytest.approx(max(lows), rel=1e-9)
-    assert both.high == pytest.approx(min(highs), rel=1e-9)
+    assert both.low == pytest.approx(max(lows), rel=SOLVER_REL)
+    assert both.high == pytest.approx(min(highs), rel=SOLVER_REL)
 
 
 def test_vectorised_sweep_equals_scalar_predictions(craft: Spacecraft) -> None:
@@ -81,10 +84,10 @@ def test_vectorised_sweep_equals_scalar_predictions(craft: Spacecraft) -> None:
     curve = tradeoff_curve(mp, K, phase.spin_rate, craft.hinge.damping, craft.j0, phase)
     for i in (0, 500, 1234, 2000):
         p = predict(mp, K[i], craft.hinge.damping, phase.spin_rate, craft.j0)
-        assert curve.tau_exact_design_b[i] == pytest.approx(p.tau_exact, rel=1e-12)
-        assert curve.tau_exact_b0[i] == pytest.approx(p.tau_exact_at_b0, rel=1e-12)
-        assert curve.tau0_eq34[i] == pytest.approx(p.tau0, rel=1e-12)
-        assert curve.wobble_amplification[i] == pytest.approx(p.wobble_amplification_eq38, rel=1e-12)
+        assert curve.tau_exact_design_b[i] == pytest.approx(p.tau_exact, rel=IDENTITY_REL)
+        assert curve.tau_exact_b0[i] == pytest.approx(p.tau_exact_at_b0, rel=IDENTITY_REL)
+        assert curve.tau0_eq34[i] == pytest.approx(p.tau0, rel=IDENTITY_REL)
+        assert curve.wobble_amplification[i] == pytest.approx(p.wobble_amplification_eq38, rel=IDENTITY_REL)
 
 
 def test_damping_design(craft: Spacecraft, result) -> None:
@@ -100,6 +103,6 @@ def test_stiction_spec_inverts_eq44(craft: Spacecraft, result) -> None:
     for name, spec in result.stiction.per_phase:
         phase = craft.phase(name)
         theta = float(theory.residual_nutation_stiction(mp, phase.spin_rate, spec))
-        assert theta == pytest.approx(phase.requirements.max_residual_nutation, rel=1e-12)
+        assert theta == pytest.approx(phase.requirements.max_residual_nutation, rel=IDENTITY_REL)
     assert result.stiction.spec == min(v for _, v in result.stiction.per_phase)
     assert result.stiction.configured_ok

@@ -17,6 +17,10 @@ from nutmon.sim.spacecraft import Body2, composite_inertia
 from nutmon.sim.spacecraft_file import load_spacecraft
 from support import REFERENCE_CASES, bodies_from_case, fit_damped_sinusoid
 
+NONLINEAR_VS_REFERENCE_REL = 5e-3  # tau, lambda fitted to our nonlinear run vs Basilisk's and the exact ones
+STICTION_RESIDUAL_REL = 0.1  # simulated residual nutation after the stall vs Eq. 44
+
+
 GALILEO = load_spacecraft("galileo-like")
 P_GALILEO = dyn.body_parameters(GALILEO.body1, GALILEO.body2)
 SCIENCE = GALILEO.phase("science").spin_rate
@@ -64,8 +68,8 @@ def test_fitted_tau_and_frequency_match_basilisk(case: dict) -> None:
     tau, lam = fit_damped_sinusoid(
         tr.t[keep], tr.rates[keep, 1], case["basilisk"]["tau"], case["basilisk"]["lambda"]
     )
-    assert tau == pytest.approx(case["basilisk"]["tau"], rel=5e-3)
-    assert lam == pytest.approx(case["basilisk"]["lambda"], rel=5e-3)
+    assert tau == pytest.approx(case["basilisk"]["tau"], rel=NONLINEAR_VS_REFERENCE_REL)
+    assert lam == pytest.approx(case["basilisk"]["lambda"], rel=NONLINEAR_VS_REFERENCE_REL)
 
 
 @pytest.mark.parametrize("phase", ["science", "orbit-insertion"])
@@ -79,8 +83,8 @@ def test_small_amplitude_nonlinear_run_matches_exact_linear_analysis(phase: str)
     tr = dyn.simulate(P_GALILEO, x0, dyn.make_inputs(K, b), duration, 0.05, 4)
     keep = tr.t > 60.0
     fit_tau, fit_lam = fit_damped_sinusoid(tr.t[keep], tr.rates[keep, 1], tau, lam)
-    assert fit_tau == pytest.approx(tau, rel=5e-3)
-    assert fit_lam == pytest.approx(lam, rel=5e-3)
+    assert fit_tau == pytest.approx(tau, rel=NONLINEAR_VS_REFERENCE_REL)
+    assert fit_lam == pytest.approx(lam, rel=NONLINEAR_VS_REFERENCE_REL)
 
 
 def test_linear_model_reproduces_the_nonlinear_one_at_small_amplitude() -> None:
@@ -177,7 +181,7 @@ def test_stiction_leaves_the_eq44_residual_and_the_hinge_sticks() -> None:
     w_y = tr.rates[last, 1]
     residual = mp.B * 0.5 * np.ptp(w_y) / (mp.C * Om)  # Eq. 42: nutation angle from the w_yn amplitude
     eq44 = float(theory.residual_nutation_stiction(mp, Om, t_st))
-    assert residual == pytest.approx(eq44, rel=0.1)
+    assert residual == pytest.approx(eq44, rel=STICTION_RESIDUAL_REL)
     assert np.mean(tr.mode[last] == dyn.STUCK) > 0.5
     stuck = tr.mode == dyn.STUCK
     assert np.all(tr.beta_rate[stuck] == 0.0)

@@ -1,4 +1,4 @@
-"""Near and past the stability boundary the exact analysis says what happens (PAPER-NOTES)."""
+"""Near and past the stability boundary the exact analysis says what happens (sim/PAPER_NOTES.md)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from nutmon.sim.exact import Regime, exact_modes
 from nutmon.sim.predict import predict, requirement_checks
 from nutmon.sim.report import prediction_text
 from nutmon.sim.spacecraft import Loads, Phase, Requirements
-from support import boom_spacecraft
+from support import IDENTITY_REL, boom_spacecraft
 
 OMEGA = 3 * 2 * np.pi / 60
 
@@ -35,7 +35,7 @@ def test_slow_non_oscillating_mode_near_the_boundary(big) -> None:
     modes = exact_modes(mp, K, _b0(mp, K), OMEGA)
     assert int(modes.regime) == Regime.SLOW_REAL_MODE
     assert float(modes.slow_real_tau) > 5 * float(modes.tau)
-    assert float(modes.dominant_tau) == pytest.approx(float(modes.slow_real_tau), rel=1e-12)
+    assert float(modes.dominant_tau) == pytest.approx(float(modes.slow_real_tau), rel=IDENTITY_REL)
     slow = modes.eigenvalues[np.argmin(np.abs(modes.eigenvalues))]
     assert slow.imag == 0.0 and slow.real < 0  # non-oscillating, decaying
 
@@ -57,7 +57,7 @@ def test_static_divergence_past_the_boundary_is_not_a_growing_nutation(big) -> N
     growing = modes.eigenvalues[modes.eigenvalues.real > 0]
     assert growing.size == 1 and growing[0].imag == 0.0  # one real eigenvalue > 0: no oscillation
     assert float(modes.tau) > 0  # the nutation mode itself still decays
-    assert float(modes.divergence_time) == pytest.approx(1 / growing[0].real, rel=1e-12)
+    assert float(modes.divergence_time) == pytest.approx(1 / growing[0].real, rel=IDENTITY_REL)
     assert math.isnan(float(modes.dominant_tau))
 
 

@@ -12,10 +12,23 @@ import pytest
 from nutmon.schemas import codec
 from nutmon.service.monitor import Monitor, MonitorSettings, check_telemetry
 from nutmon.sim import theory
+from nutmon.sim.exact import exact_modes
 from nutmon.sim.messages import config_message
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
 from support import monitor_offline, without_stiction
+
+# Tolerances, per quantity (the truth is the exact linear analysis of Eqs. 7-9 or the nonlinear simulation)
+TAU_NOISE_FREE_REL = 0.01  # converged tau vs exact, noise-free telemetry, by 3 tau
+LAMBDA_REL = 0.01  # fitted nutation frequency vs exact
+NUTATION_ANGLE_REL = 0.01  # the monitor's half-cone angle vs the simulated truth's over a cycle
+TAU_SIGMA_REL_MAX = 0.05  # a noisy run's reported relative 1-sigma of tau at 2-4 tau
+GROWTH_TIME_REL = 0.25  # divergence e-folding time from the wobble drift vs the exact real root
+WOBBLE_REL = 0.02  # measured wobble (beta_w, w_yw) vs Eqs. 46-48, and zeta from it vs Eq. 40
+RESIDUAL_TRUTH_REL = (
+    0.15  # stalled residual (Eq. 42 form) vs the simulation's w_y amplitude (it reads 9 % low)
+)
+SWITCH_TIME_S = 0.11  # s: the spring switch is seen within a sample (10 Hz) of its commanded time
 
 
 def _at(estimates: list[dict], t: float) -> dict:
@@ -33,12 +46,16 @@ def low_spin():
 
 
 def test_noise_free_tau_within_one_percent_of_exact_by_three_tau(low_spin) -> None:
-    _, estimates, events = low_spin
-    tau_exact = estimates[-1]["predicted"]["tau_exact"]
+    sc, estimates, events = low_spin
+    mp, K, b = sc.spacecraft.mass_properties, sc.spacecraft.hinge.k_low, sc.spacecraft.hinge.damping
+    tau_exact = float(exact_modes(mp, K, b, sc.initial.spin_rate).tau)
     e = _at(estimates, 3 * tau_exact)
     assert e["state"] == "converged"
-    assert e["tau"] == pytest.approx(tau_exact, rel=0.01)
-    assert e["nutation_frequency"] == pytest.approx(e["predicted"]["nutation_frequency"], rel=0.01)
+    assert e["tau"] == pytest.approx(tau_exact, rel=TAU_NOISE_FREE_REL)
+    mp, K, b = sc.spacecraft.mass_properties, sc.spacecraft.hinge.k_low, sc.spacecraft.hinge.damping
+    assert e["nutation_frequency"] == pytest.approx(
+        exact_modes(mp, K, b, sc.initial.spin_rate).frequency, rel=LAMBDA_REL
+    )
     assert not {"TAU_INCONSISTENT", "NUTATION_GROWING", "WOBBLE_DIVERGING", "DAMPER_STALLED"} & set(
         _names(events)
     )
@@ -64,7 +81,7 @@ def test_nutation_angle_is_the_half_cone_angle_of_the_truth() -> None:
     e = estimates[-1]
     period = 2 * math.pi / e["nutation_frequency"]
     truth_max = max(block.nutation_angle[block.t > block.t[-1] - period])
-    assert e["nutation_angle"] == pytest.approx(truth_max, rel=0.01)
+    assert e["nutation_angle"] == pytest.approx(truth_max, rel=NUTATION_ANGLE_REL)
 
 
 def test_noisy_sensors_exact_tau_inside_the_reported_interval() -> None:
@@ -75,7 +92,7 @@ def test_noisy_sensors_exact_tau_inside_the_reported_interval() -> None:
         e = _at(estimates, t)
         lo, hi = e["tau_95"]
         assert lo <= tau_exact <= (hi if hi is not None else math.inf), (t, e["tau"], e["tau_95"])
-        assert e["tau_sigma"] / e["tau"] < 0.05
+        assert e["tau_sigma"] / e["tau"] < TAU_SIGMA_REL_MAX
     assert "TAU_INCONSISTENT" not in _names(events)
 
 
@@ -87,8 +104,11 @@ def test_unstable_appendage_raises_divergence_within_a_few_cycles() -> None:
     assert raised["STABILITY_MARGIN_GONE"]["t"] < 5.0
     assert raised["WOBBLE_DIVERGING"]["t"] < 2 * period
     growth = raised["WOBBLE_DIVERGING"]["values"]["growth_time"]
-    predicted = 1 / 0.01035686867822586  # the real eigenvalue of Eqs. 7-9 (see nutmon predict)
-    assert growth == pytest.approx(predicted, rel=0.25)
+    h = sc.spacecraft.hinge
+    exact = exact_modes(
+        sc.spacecraft.mass_properties, h.spring(sc.initial.spring), h.damping, sc.initial.spin_rate
+    )
+    assert growth == pytest.approx(float(exact.divergence_time), rel=GROWTH_TIME_REL)  # the real root > 0
     assert raised["WOBBLE_DIVERGING"]["severity"] == "FATAL"
     assert "NUTATION_GROWING" not in raised  # a static divergence, not a growing nutation
 
@@ -99,26 +119,32 @@ def test_stiction_stalls_the_damper_at_the_eq44_residual() -> None:
     assert "DAMPER_STALLED" in _names(events, "raised")
     assert "RESIDUAL_NUTATION_HIGH" in _names(events, "raised")
     last = estimates[-1]
+    mp = sc.spacecraft.mass_properties
     eq44 = float(
-        theory.residual_nutation_stiction(
-            sc.spacecraft.mass_properties, sc.initial.spin_rate, sc.spacecraft.hinge.stiction_torque
-        )
+        theory.residual_nutation_stiction(mp, sc.initial.spin_rate, sc.spacecraft.hinge.stiction_torque)
     )
     assert last["damper_stalled"] and last["state"] == "stalled"
-    assert last["predicted"]["residual_nutation"] == pytest.approx(eq44)
-    assert 0.5 * eq44 < last["residual_nutation"] < 2.0 * eq44
+    assert 0.5 * eq44 < last["residual_nutation"] < 2.0 * eq44  # the paper's residual, roughly
+    # the truth: the simulated w_y nutation amplitude over the last two cycles, in the Eq. 42 form
+    block = Simulation(sc).advance(10**7)
+    recent = block.t > block.t[-1] - 2 * (2 * math.pi / last["nutation_frequency"])
+    w_y = block.rates[recent, 1]
+    truth = math.atan2(mp.B * (w_y.max() - w_y.min()) / 2, mp.C * abs(block.rates[-1, 2]))
+    assert last["residual_nutation"] == pytest.approx(truth, rel=RESIDUAL_TRUTH_REL)
 
 
 def test_spring_switch_rebaselines_the_predictions() -> None:
     sc = without_stiction(load_scenario("spring_switch"))
     estimates, events = monitor_offline(sc)
     changes = [e for e in events if e["name"] == "CONFIGURATION_CHANGED" and e["t"] > 1]
-    assert len(changes) == 1 and changes[0]["t"] == pytest.approx(300.1, abs=0.11)
+    assert len(changes) == 1 and changes[0]["t"] == pytest.approx(300.1, abs=SWITCH_TIME_S)
     before, after = _at(estimates, 290.0), _at(estimates, 300.0 + 3 * 184.0)
     assert before["predicted"]["K"] == sc.spacecraft.hinge.k_high and before["spring"] == "high"
     assert after["predicted"]["K"] == sc.spacecraft.hinge.k_low and after["spring"] == "low"
     assert after["window"]["start"] >= 300.0
-    assert after["tau"] == pytest.approx(after["predicted"]["tau_exact"], rel=0.01)
+    K_low, b = sc.spacecraft.hinge.k_low, sc.spacecraft.hinge.damping
+    tau_exact = float(exact_modes(sc.spacecraft.mass_properties, K_low, b, sc.initial.spin_rate).tau)
+    assert after["tau"] == pytest.approx(tau_exact, rel=TAU_NOISE_FREE_REL)
 
 
 def test_thruster_step_measures_the_wobble_and_zeta() -> None:
@@ -128,12 +154,13 @@ def test_thruster_step_measures_the_wobble_and_zeta() -> None:
     K, Om = craft.hinge.k_low, sc.initial.spin_rate
     _, w_yw, beta_w = (float(v) for v in theory.bft_wobble(mp, K, Om, 0.5, 0.0))
     e = estimates[-1]
-    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=0.02)
-    assert e["wobble"]["beta"] == pytest.approx(beta_w, rel=0.02)
-    assert e["zeta_from_wobble"] == pytest.approx(e["predicted"]["zeta"], rel=0.02)
+    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=WOBBLE_REL)
+    assert e["wobble"]["beta"] == pytest.approx(beta_w, rel=WOBBLE_REL)
+    assert e["zeta_from_wobble"] == pytest.approx(float(theory.stability_zeta(mp, K, Om)), rel=WOBBLE_REL)
     assert any(x["name"] == "ESTIMATOR_RESTARTED" and "wobble step" in x["text"] for x in events)
     assert not {"NUTATION_GROWING", "TAU_INCONSISTENT", "WOBBLE_DIVERGING"} & set(_names(events))
-    assert e["tau"] == pytest.approx(e["predicted"]["tau_exact"], rel=0.01)
+    tau_exact = float(exact_modes(mp, K, craft.hinge.damping, Om).tau)
+    assert e["tau"] == pytest.approx(tau_exact, rel=TAU_NOISE_FREE_REL)
 
 
 def test_the_same_messages_give_the_same_outputs() -> None:

@@ -33,6 +33,13 @@ from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario, shipped_scenarios
 from support import free_port
 
+TAU_REL = 0.02  # a converged tau from a reference recording (the preset has 0.02 N m of stiction) vs exact
+SWITCH_TIME_S = 0.11  # s: a spring switch is seen within a sample (10 Hz)
+WOBBLE_REL = 0.02  # BFT wobble w_yw (rad/s) vs Eq. 46
+WOBBLE_AMPLIFICATION_REL = 0.03  # A_w11 and zeta measured from the wobble vs Eqs. 38, 40
+TAL_WOBBLE_REL = 0.05  # TAL + BFT wobble during a burn vs Eqs. 46-48 (Eq. 48 is first order)
+
+
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 _CACHE: dict[str, tuple[list[dict], list[dict]]] = {}
 
@@ -95,7 +102,7 @@ def test_make_reference_is_deterministic(tmp_path: Path) -> None:
 def test_galileo_low_spin() -> None:
     estimates, events = offline("galileo_low_spin")
     e = at(estimates, 3 * 184.3)
-    assert e["state"] == "converged" and e["tau"] == pytest.approx(e["predicted"]["tau_exact"], rel=0.02)
+    assert e["state"] == "converged" and e["tau"] == pytest.approx(e["predicted"]["tau_exact"], rel=TAU_REL)
     r = raised(events)
     assert set(r) <= {"DAMPER_STALLED"} and r["DAMPER_STALLED"]["t"] > 5 * 184.3  # the stiction floor, late
 
@@ -113,10 +120,10 @@ def test_galileo_high_spin() -> None:
 def test_spring_switch_rebaselines() -> None:
     estimates, events = offline("spring_switch")
     change = [e for e in events if e["name"] == "CONFIGURATION_CHANGED" and e["t"] > 1]
-    assert len(change) == 1 and change[0]["t"] == pytest.approx(300.1, abs=0.11)
+    assert len(change) == 1 and change[0]["t"] == pytest.approx(300.1, abs=SWITCH_TIME_S)
     before, after = at(estimates, 290), at(estimates, 300 + 3 * 184)
     assert before["predicted"]["tau_exact"] > 1e5 and after["predicted"]["tau_exact"] < 200
-    assert after["tau"] == pytest.approx(after["predicted"]["tau_exact"], rel=0.02)
+    assert after["tau"] == pytest.approx(after["predicted"]["tau_exact"], rel=TAU_REL)
     assert not NEVER & set(raised(events))
 
 
@@ -137,9 +144,11 @@ def test_thruster_step_wobble_amplification() -> None:
     _, w_yw, _ = (float(v) for v in theory.bft_wobble(mp, K, Om, 0.5, 0.0))
     rigid = 0.5 / (Om * (mp.C - mp.B))
     e = estimates[-1]
-    assert e["wobble"]["w_y"] / rigid == pytest.approx(e["predicted"]["wobble_amplification"], rel=0.03)
-    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=0.02)
-    assert e["zeta_from_wobble"] == pytest.approx(e["predicted"]["zeta"], rel=0.03)
+    assert e["wobble"]["w_y"] / rigid == pytest.approx(
+        e["predicted"]["wobble_amplification"], rel=WOBBLE_AMPLIFICATION_REL
+    )
+    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=WOBBLE_REL)
+    assert e["zeta_from_wobble"] == pytest.approx(e["predicted"]["zeta"], rel=WOBBLE_AMPLIFICATION_REL)
     assert not raised(events)
 
 
@@ -152,8 +161,8 @@ def test_axial_burn_tal_and_bft_wobble() -> None:
         float(v) for v in theory.wobble_dc(mp, K, Om, tx, 0.0, float(theory.tal_torque(mp, 0.2)))
     )
     e = at(estimates, 600.0)
-    assert e["wobble"]["beta"] == pytest.approx(beta_w, rel=0.05)
-    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=0.05)
+    assert e["wobble"]["beta"] == pytest.approx(beta_w, rel=TAL_WOBBLE_REL)
+    assert e["wobble"]["w_y"] == pytest.approx(w_yw, rel=TAL_WOBBLE_REL)
     restarts = [x["t"] for x in events if x["name"] == "ESTIMATOR_RESTARTED" and "wobble step" in x["text"]]
     assert any(60 < t < 120 for t in restarts) and any(660 < t < 720 for t in restarts)
     assert not NEVER & set(raised(events))

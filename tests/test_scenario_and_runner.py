@@ -16,6 +16,7 @@ from nutmon.sim import dynamics as dyn
 from nutmon.sim import theory
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import Event, ScenarioFileError, load_scenario, scenario_from_dict, shipped_scenarios
+from support import IDENTITY_REL
 
 SHIPPED = {
     "galileo_low_spin",
@@ -51,7 +52,7 @@ def test_b0_damping_override_is_eq32() -> None:
     sc = load_scenario("galileo_low_spin")
     mp, K, Om = sc.spacecraft.mass_properties, sc.spacecraft.hinge.k_low, sc.initial.spin_rate
     assert sc.spacecraft.hinge.damping == pytest.approx(
-        float(theory.damping_b0(mp, K, Om, theory.lambda_improved(mp, K, Om))), rel=1e-12
+        float(theory.damping_b0(mp, K, Om, theory.lambda_improved(mp, K, Om))), rel=IDENTITY_REL
     )
 
 

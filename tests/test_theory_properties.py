@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from nutmon.sim import theory
 from nutmon.sim.exact import Regime, exact_modes, exact_optimal_damping
 from nutmon.sim.spacecraft import MassProperties
-from support import boom_spacecraft
+from support import IDENTITY_REL, SOLVER_REL, boom_spacecraft
 
 RPM = 2 * np.pi / 60
 
@@ -39,7 +39,7 @@ def stable_point(draw: st.DrawFn) -> tuple[MassProperties, float, float, float]:
 def test_iterated_lambda_is_the_undamped_exact_frequency(point) -> None:
     mp, K, _, Om = point
     lam_c = float(theory.lambda_converged(mp, K, Om))
-    assert lam_c == pytest.approx(float(exact_modes(mp, K, 0.0, Om).frequency), rel=1e-9)
+    assert lam_c == pytest.approx(float(exact_modes(mp, K, 0.0, Om).frequency), rel=SOLVER_REL)
 
 
 @settings(max_examples=40, deadline=None)
@@ -57,7 +57,7 @@ def test_iterated_lambda_solves_the_frequency_equation_as_a_quadratic(point) -> 
     h = g * mp.Jp / ((mp.C - mp.B) * Om)
     roots = np.roots([d, -(u_c + e + lam0**2 * (d + h)), lam0**2 * (u_c + f)])
     x = roots[np.argmin(np.abs(roots - lam0**2))].real
-    assert float(theory.lambda_converged(mp, K, Om)) == pytest.approx(np.sqrt(x), rel=1e-9)
+    assert float(theory.lambda_converged(mp, K, Om)) == pytest.approx(np.sqrt(x), rel=SOLVER_REL)
 
 
 def test_closed_form_tends_to_exact_as_the_appendage_shrinks() -> None:
@@ -97,7 +97,7 @@ def test_b0_minimises_eq30_when_gamma_is_held_fixed(point) -> None:
     slope = (tau_fixed_gamma(b0 * 1.0001) - tau_fixed_gamma(b0 * 0.9999)) / (0.0002 * b0)
     assert abs(float(slope)) * b0 / float(tau[3]) < 1e-6
     # and tau0 (Eq. 34) is that minimum
-    assert float(theory.tau0(mp, K, Om, lam)) == pytest.approx(float(tau[3]), rel=1e-12)
+    assert float(theory.tau0(mp, K, Om, lam)) == pytest.approx(float(tau[3]), rel=IDENTITY_REL)
 
 
 @given(st.floats(1e-3, 1e3), st.floats(1e-3, 1e3))
@@ -129,7 +129,7 @@ def test_zeta_decreases_with_K(m2: float, length: float, Om: float) -> None:
     K = np.geomspace(1e-3, 1e6, 500)
     zeta = theory.stability_zeta(mp, K, Om)
     assert np.all(np.diff(zeta) < 0)
-    assert float(theory.stability_zeta(mp, 0.0, Om)) == pytest.approx(mp.J / (mp.C - mp.B), rel=1e-12)
+    assert float(theory.stability_zeta(mp, 0.0, Om)) == pytest.approx(mp.J / (mp.C - mp.B), rel=IDENTITY_REL)
 
 
 def big_boom() -> MassProperties:

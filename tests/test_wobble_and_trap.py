@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from nutmon.sim import theory
 from nutmon.sim.spacecraft import Body2, composite_inertia
 from nutmon.sim.spacecraft_file import load_spacecraft
-from support import boom_spacecraft
+from support import IDENTITY_REL, SOLVER_REL, boom_spacecraft
 
 torque = st.floats(-5.0, 5.0)
 
@@ -43,7 +43,9 @@ def test_bft_wobble_amplification_is_eq37() -> None:
     mp, Om, K, Tx = boom_spacecraft(80.0, 10.0), 0.6, 150.0, 1.3
     _, w_yw, _ = theory.bft_wobble(mp, K, Om, Tx, 0.0)
     rigid = Tx / (Om * (mp.C - mp.B))
-    assert float(w_yw) / rigid == pytest.approx(float(theory.wobble_amplification(mp, K, Om)), rel=1e-12)
+    assert float(w_yw) / rigid == pytest.approx(
+        float(theory.wobble_amplification(mp, K, Om)), rel=IDENTITY_REL
+    )
 
 
 def test_tal_wobble_is_eq6_with_the_eq47_torque() -> None:
@@ -82,4 +84,4 @@ def test_wobble_angle_from_eq19() -> None:
     w_xw, w_yw, beta_w = 1e-4, -2e-4, 3e-3
     H = np.array([mp.A * w_xw, mp.B * w_yw - mp.J * beta_w * Om, mp.C * Om])  # Eq. 19, first order
     angle = np.arccos(H[2] / np.linalg.norm(H))
-    assert float(theory.wobble_angle(mp, Om, w_xw, w_yw, beta_w)) == pytest.approx(angle, rel=1e-9)
+    assert float(theory.wobble_angle(mp, Om, w_xw, w_yw, beta_w)) == pytest.approx(angle, rel=SOLVER_REL)
