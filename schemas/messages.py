@@ -38,6 +38,7 @@ __all__ = [
     "Severity",
     "Spring",
     "SpringCommand",
+    "Stamp",
     "Telemetry",
     "Truth",
     "Window",
@@ -427,6 +428,14 @@ class Housekeeping(msgspec.Struct, omit_defaults=True, **_STRUCT):
     counters: Counters
     estimator: EstimatorStatus
     process: ProcessStats | None = None
+
+
+class Stamp(msgspec.Struct, frozen=True):
+    """What every message of the contract carries, whatever its type: its time stamp and its number on
+    its key (the recorder's MCAP publish_time and sequence). Unknown fields are ignored."""
+
+    t: float = 0.0
+    seq: int = 0
 
 
 # The message types by schema name (the MCAP schema is "nutmon.<name>").

@@ -11,7 +11,9 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from nutmon.schemas.errors import UsageError
 
@@ -104,42 +106,121 @@ def _status(e, n_events: int) -> str:
     )
 
 
-def run(args: argparse.Namespace) -> int:
+@dataclass
+class _Watch:
+    """What `up` has seen of the monitor's outputs for its spacecraft."""
+
+    estimate: Any = None  # the newest Estimate
+    events: list[Any] = field(default_factory=list)  # EventMessage
+
+
+def _watch(
+    session, craft: str, procs: dict[str, subprocess.Popen], stop: threading.Event, seen: _Watch
+) -> None:
+    """Print events and the status line until the simulator ends or a signal stops `up`."""
     import zenoh
 
     from nutmon.schemas import codec
-    from nutmon.schemas.bus import free_port, on_stop_signals, session_config
-    from nutmon.schemas.messages import Estimate, EventMessage, EventState
+    from nutmon.schemas.messages import Estimate, EventMessage
     from nutmon.service.events import event_line
-    from nutmon.service.processes import has_display
+
+    tty = sys.stdout.isatty()
+    est_sub = session.declare_subscriber(
+        codec.monitor_key(craft, "estimate"), zenoh.handlers.FifoChannel(4096)
+    )
+    ev_sub = session.declare_subscriber(codec.monitor_key(craft, "event"), zenoh.handlers.FifoChannel(4096))
+
+    def drain() -> None:
+        while (s := est_sub.try_recv()) is not None:
+            seen.estimate = codec.decode_as(s.payload.to_bytes(), Estimate)
+        while (s := ev_sub.try_recv()) is not None:
+            ev = codec.decode_as(s.payload.to_bytes(), EventMessage)
+            seen.events.append(ev)
+            print(("\r\033[K" if tty else "") + event_line(ev))
+
+    last_print = 0.0
+    try:
+        while not stop.is_set():
+            drain()
+            now = time.monotonic()
+            if seen.estimate is not None and (now - last_print > (0.25 if tty else 5.0)):
+                last_print = now
+                status = _status(seen.estimate, len(seen.events))
+                print(("\r\033[K" + status) if tty else status, end="" if tty else "\n", flush=True)
+            if procs["sim"].poll() is not None:
+                time.sleep(1.0)  # let the monitor and recorder take the last messages
+                drain()
+                break
+            stop.wait(0.05)
+    finally:
+        est_sub.undeclare()
+        ev_sub.undeclare()
+        if tty:
+            print()
+
+
+def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
+    """SIGINT to each node in order (sim, monitor, view, recorder), SIGKILL after 20 s."""
+    for key in ("sim", "monitor", "view", "record"):
+        proc = procs.get(key)
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _summary(output: Path, seen: _Watch) -> None:
+    from nutmon.schemas.messages import EventState
     from nutmon.service.recording import recording_info
+
+    print("\nSummary")
+    if output.exists():
+        info = recording_info(output)
+        total = sum(info.channels.values())
+        print(
+            f"  recording {output}: {total} messages on {len(info.channels)} channels, message time "
+            f"{_num(info.start_t)} .. {_num(info.end_t)}, {sum(info.gaps.values())} telemetry samples missing"
+        )
+    estimate = seen.estimate
+    if estimate is not None:
+        p = estimate.predicted
+        lo, hi = estimate.tau_95
+        margin = "-" if p.stability_margin is None else f"{p.stability_margin:.3g}"
+        print(
+            f"  last estimate (t = {estimate.t:.1f} s): {estimate.state}, tau {_num(estimate.tau)} "
+            f"(95 % {_num(lo)} .. {_num(hi)}) vs exact {_num(p.tau_exact)}; "
+            f"nutation {_deg(estimate.nutation_angle)}; margin {margin}"
+        )
+    raised = [e for e in seen.events if e.state == EventState.RAISED]
+    names = ", ".join(sorted({e.name for e in raised})) or "none"
+    print(f"  events: {len(seen.events)} ({len(raised)} raised: {names})")
+    print(f"  look into it: nutmon recording info {output}; nutmon monitor --input {output}")
+
+
+def run(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from nutmon.schemas.bus import free_port, on_stop_signals, session_config
+    from nutmon.service.processes import has_display
     from nutmon.sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)  # fail early, with the loader's message, on a bad file
     if not args.speed > 0:
         raise UsageError([f"--speed: must be positive, got {args.speed}"], "nutmon up")
-    craft = scenario.craft_id
-    name = Path(str(args.scenario)).stem
-    output = args.output or Path(f"run-{name}.mcap")
-    port = args.port or free_port()
-    hub = f"tcp/127.0.0.1:{port}"
+    output = args.output or Path(f"run-{Path(str(args.scenario)).stem}.mcap")
+    hub = f"tcp/127.0.0.1:{args.port or free_port()}"
     peer = ["--connect", hub, "--listen", "tcp/127.0.0.1:0"]
-    tty = sys.stdout.isatty()
-    print(f"nutmon up: {scenario.name} ({craft}) at x{args.speed:g}, hub {hub}, recording {output}")
+    print(
+        f"nutmon up: {scenario.name} ({scenario.craft_id}) at x{args.speed:g}, hub {hub}, recording {output}"
+    )
     print("  (the first run on a machine compiles the dynamics: about 30 s before the simulator starts)")
-
     stop = threading.Event()
     procs: dict[str, subprocess.Popen] = {}
-    estimate: Estimate | None = None
-    events: list[EventMessage] = []
+    seen = _Watch()
     try:
         with on_stop_signals(stop.set), zenoh.open(session_config(connect=[hub])) as session:
-            est_sub = session.declare_subscriber(
-                codec.monitor_key(craft, "estimate"), zenoh.handlers.FifoChannel(4096)
-            )
-            ev_sub = session.declare_subscriber(
-                codec.monitor_key(craft, "event"), zenoh.handlers.FifoChannel(4096)
-            )
             # start-up in order, each node ready (its liveliness token declared) before the next
             _start(procs, session, "record", ["record", "-o", str(output), "--listen", hub], stop)
             _start(procs, session, "monitor", ["monitor", "--quiet", *peer], stop)
@@ -151,61 +232,12 @@ def run(args: argparse.Namespace) -> int:
             if args.duration is not None:
                 sim_args += ["--duration", f"{args.duration:g}"]
             procs["sim"] = spawn_nutmon(sim_args)
-            last_print = 0.0
-            while not stop.is_set():
-                while (s := est_sub.try_recv()) is not None:
-                    estimate = codec.decode_as(s.payload.to_bytes(), Estimate)
-                while (s := ev_sub.try_recv()) is not None:
-                    ev = codec.decode_as(s.payload.to_bytes(), EventMessage)
-                    events.append(ev)
-                    print(("\r\033[K" if tty else "") + event_line(ev))
-                now = time.monotonic()
-                if estimate is not None and (now - last_print > (0.25 if tty else 5.0)):
-                    last_print = now
-                    status = _status(estimate, len(events))
-                    print(("\r\033[K" + status) if tty else status, end="" if tty else "\n", flush=True)
-                if procs["sim"].poll() is not None:
-                    time.sleep(1.0)  # let the monitor and recorder take the last messages
-                    while (s := est_sub.try_recv()) is not None:
-                        estimate = codec.decode_as(s.payload.to_bytes(), Estimate)
-                    break
-                stop.wait(0.05)
-            est_sub.undeclare()
-            ev_sub.undeclare()
-        if tty:
-            print()
+            _watch(session, scenario.craft_id, procs, stop, seen)
     finally:
-        for key in ("sim", "monitor", "view", "record"):
-            proc = procs.get(key)
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+        _stop_all(procs)
     failures = {k: p.returncode for k, p in procs.items() if p.returncode not in (0, None)}
     for key, code in failures.items():
         err = procs[key].stderr.read() if procs[key].stderr else ""
         print(f"nutmon up: {key} exited with {code}:\n{err[-2000:]}", file=sys.stderr)
-    print("\nSummary")
-    if output.exists():
-        info = recording_info(output)
-        total = sum(info.channels.values())
-        print(
-            f"  recording {output}: {total} messages on {len(info.channels)} channels, message time "
-            f"{_num(info.start_t)} .. {_num(info.end_t)}, {sum(info.gaps.values())} telemetry samples missing"
-        )
-    if estimate is not None:
-        p = estimate.predicted
-        lo, hi = estimate.tau_95
-        margin = "-" if p.stability_margin is None else f"{p.stability_margin:.3g}"
-        print(
-            f"  last estimate (t = {estimate.t:.1f} s): {estimate.state}, tau {_num(estimate.tau)} "
-            f"(95 % {_num(lo)} .. {_num(hi)}) vs exact {_num(p.tau_exact)}; "
-            f"nutation {_deg(estimate.nutation_angle)}; margin {margin}"
-        )
-    raised = [e for e in events if e.state == EventState.RAISED]
-    names = ", ".join(sorted({e.name for e in raised})) or "none"
-    print(f"  events: {len(events)} ({len(raised)} raised: {names})")
-    print(f"  look into it: nutmon recording info {output}; nutmon monitor --input {output}")
+    _summary(output, seen)
     return 1 if failures else 0

@@ -24,7 +24,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BlockAverager", "FitResult", "fit_damped_mode", "harmonic_fit", "profile_scan"]
+__all__ = [
+    "BlockAverager",
+    "FitResult",
+    "TauInterval",
+    "fit_damped_mode",
+    "harmonic_fit",
+    "profile_scan",
+    "tau_interval",
+]
+
+Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
 
 MAX_BLOCKS = 4096  # default window cap (MonitorSettings.max_blocks): the oldest blocks drop out beyond it
 _GN_ITERATIONS = 30
@@ -46,6 +56,41 @@ class FitResult:
     t_span: float
     n: int
     converged: bool
+
+
+@dataclass(frozen=True)
+class TauInterval:
+    """tau's estimate and 95 % interval from a fit's decay rate alpha = 1/tau (1/s): tau, its 1-sigma,
+    lo/hi (s; lo None when alpha's interval reaches past +inf, hi inf when it reaches zero or below:
+    a decay too slow to resolve), growth = -1/alpha (s) when alpha < 0. Never a negative tau."""
+
+    alpha: float
+    sigma_alpha: float
+    tau: float | None
+    sigma_tau: float | None
+    lo: float | None
+    hi: float
+    growth: float | None
+
+
+def tau_interval(fit: FitResult) -> TauInterval:
+    alpha, sigma_alpha = fit.alpha, math.sqrt(max(fit.cov[0, 0], 0.0))
+    lo_a, hi_a = alpha - Z95 * sigma_alpha, alpha + Z95 * sigma_alpha
+    tau = sigma_tau = growth = None
+    if alpha > 0:
+        tau = 1.0 / alpha
+        sigma_tau = sigma_alpha / alpha**2
+    else:
+        growth = -1.0 / alpha if alpha < 0 else None
+    return TauInterval(
+        alpha,
+        sigma_alpha,
+        tau,
+        sigma_tau,
+        1.0 / hi_a if hi_a > 0 else None,
+        1.0 / lo_a if lo_a > 0 else math.inf,
+        growth,
+    )
 
 
 def _correlation_inflation(R: np.ndarray) -> float:

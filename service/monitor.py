@@ -39,7 +39,7 @@ from nutmon.schemas.messages import (
     Window,
     Wobble,
 )
-from nutmon.service.estimators import FitResult, fit_damped_mode, harmonic_fit, profile_scan
+from nutmon.service.estimators import FitResult, TauInterval, tau_interval
 from nutmon.service.events import (
     ConfigurationValues,
     CraftValues,
@@ -47,7 +47,7 @@ from nutmon.service.events import (
     ReasonValues,
     report,
 )
-from nutmon.service.fit_window import Baseline, FitWindow, make_baseline
+from nutmon.service.fit_window import Baseline, FitWindow, Recent, make_baseline
 from nutmon.service.monitor_checks import (
     Conditions,
     DriftTracker,
@@ -57,7 +57,7 @@ from nutmon.service.monitor_checks import (
     margin_checks,
     stall_checks,
 )
-from nutmon.service.monitor_settings import Z95, MonitorSettings
+from nutmon.service.monitor_settings import MonitorSettings
 from nutmon.service.telemetry_input import SequenceTracker, decode_telemetry, parse_telemetry
 from nutmon.sim import theory
 from nutmon.sim.exact import Regime
@@ -87,23 +87,6 @@ class HingeState:
 def check_telemetry(doc: Any) -> str | None:
     """Why a decoded telemetry document is unusable (the contract's checks), or None if it is fine."""
     return parse_telemetry(doc)[1]
-
-
-@dataclass(frozen=True)
-class _Recent:
-    """What the recent cycles say: the wobble (dc), the nutation's size and the hinge's response."""
-
-    dc: np.ndarray  # (3,) w_x, w_y rad/s, beta rad
-    dc_sigma: np.ndarray  # (3,)
-    nutation_angle: float | None  # rad, Eq. 19 semi-major axis form
-    residual_eq42: float | None  # rad, theta = B w_yn/(C Omega)
-    beta_ratio: float | None  # hinge motion / Eq. 11's forced response
-    a_y: float  # rad/s, w_y nutation amplitude
-    noise_y: float  # rad/s, its noise
-
-    @staticmethod
-    def none() -> _Recent:
-        return _Recent(np.full(3, np.nan), np.full(3, np.inf), None, None, None, 0.0, 0.0)
 
 
 class CraftMonitor:
@@ -221,102 +204,27 @@ class CraftMonitor:
             ]
         return spin_now, []
 
-    def _recent_cycles(self, spin: float) -> _Recent:
-        """A harmonic fit of the recent cycles at the fit's frequency and decay (the prediction's until
-        there is a fit): the wobble, the nutation angle and the hinge's response to the nutation."""
-        w, base, s = self.window, self.baseline, self.settings
-        assert w is not None and base is not None
-        tw, Yw = w.recent.arrays()
-        if not (len(tw) >= 8 and tw[-1] - tw[0] >= s.recent_min_share * w.recent.span):
-            return _Recent.none()
-        lam_h = w.fit.lam if w.fit is not None else base.lam_pred
-        alpha_h = w.fit.alpha if w.fit is not None else base.alpha_exact
-        dc4, amp4, resid4 = harmonic_fit(tw, Yw, lam_h, alpha_h)
-        a_x, a_y_c, a_b = amp4[0], amp4[1], amp4[2]
-        a_y = abs(a_y_c)
-        # H_t,n phasor (Eq. 19); beta_dot_n = i lam beta_n
-        hx = self.mp.A * a_x + self.mp.Jp * 1j * lam_h * a_b
-        hy = self.mp.B * a_y_c - self.mp.J * a_b * spin
-        semi_major = math.sqrt(max((abs(hx) ** 2 + abs(hy) ** 2 + abs(hx * hx + hy * hy)) / 2.0, 0.0))
-        pred = base.prediction
-        # Eq. 11's forced hinge response per unit w_y: |g| / |u + i v|
-        expected = abs(pred.g) / math.hypot(pred.u_improved, pred.v_improved) if not self.hinge.locked else 0
-        noise_y = resid4[1] / math.sqrt(len(tw))
-        w.snr = a_y / max(noise_y, 1e-15)
-        beta_ratio = (abs(a_b) / a_y) / expected if a_y > s.snr_min * noise_y and expected > 0 else None
-        return _Recent(
-            dc=dc4[:3],
-            dc_sigma=resid4[:3] * math.sqrt(2.0 / len(tw)),  # ~ rms / sqrt(N/2) for a mean beside a sinusoid
-            nutation_angle=math.atan2(semi_major, self.mp.C * spin),
-            residual_eq42=math.atan2(self.mp.B * a_y, self.mp.C * spin),  # Eq. 42: theta = B w_yn/(C Omega)
-            beta_ratio=beta_ratio,
-            a_y=a_y,
-            noise_y=noise_y,
-        )
-
-    def _wobble_step(self, t: float, recent: _Recent) -> list[Event]:
-        """A new constant torque (thruster, burn) shifts the wobble: compare the recent cycles' mean with
-        that of the window before them; a shift far beyond both uncertainties restarts the fit."""
-        w, s = self.window, self.settings
-        assert w is not None
-        dc, dc_sigma = recent.dc, recent.dc_sigma
-        w.dc_history.append((t, dc[:2].copy(), dc_sigma[:2].copy()))
-        earlier = [h for h in w.dc_history if h[0] <= t - w.recent.span]
-        if earlier:
-            _, dc0, sig0 = earlier[-1]
-            shift = np.abs(dc[:2] - dc0)
-            scale = np.sqrt(dc_sigma[:2] ** 2 + sig0**2) + 1e-15
-            size = s.step_share * (np.abs(dc[:2]) + recent.a_y) + 1e-12
-            if np.any((shift / scale > s.step_sigmas) & (shift > size)):
-                return self._restart(t, "wobble step (a new constant torque)")
-        return []
-
     def _estimate(self, t: float) -> tuple[Estimate, list[Event]]:
         spin, events = self._spin_change(t)
         assert self.window is not None and self.baseline is not None
-        period = self.baseline.period
-        recent = self._recent_cycles(spin)
+        recent = self.window.recent_cycles(self.mp, self.hinge.locked, spin)
         if recent.nutation_angle is not None:
-            more, stalled = stall_checks(
-                self.conditions,
-                t,
-                self.hinge.locked,
-                self.window.stalled,
-                recent.beta_ratio,
-                recent.residual_eq42,
-                recent.a_y,
-                recent.noise_y,
-                self.craft.requirements.max_residual_nutation,
-                self.settings,
-            )
-            events += more
-            if stalled != self.window.stalled:
-                self.window.stalled = stalled
-                if not stalled:
-                    events += self._restart(t, "damper moving again")
-        if not self.window.stalled and np.all(np.isfinite(recent.dc)):
-            events += self._wobble_step(t, recent)
-        fit_state, fit = self._fit_step(t, period)
-        tau = tau_lo = tau_hi = sigma_tau = growth = None
-        alpha = sigma_alpha = None
-        if fit is not None:
-            alpha, sigma_alpha = fit.alpha, math.sqrt(max(fit.cov[0, 0], 0.0))
-            lo_a, hi_a = alpha - Z95 * sigma_alpha, alpha + Z95 * sigma_alpha
-            if alpha > 0:
-                tau = 1.0 / alpha
-                sigma_tau = sigma_alpha / alpha**2
-            else:
-                growth = -1.0 / alpha if alpha < 0 else None
-            tau_lo = 1.0 / hi_a if hi_a > 0 else None
-            tau_hi = 1.0 / lo_a if lo_a > 0 else math.inf
+            events += self._stall(t, recent)
+        w = self.window
+        if not w.stalled and np.all(np.isfinite(recent.dc)) and w.wobble_stepped(t, recent):
+            events += self._restart(t, "wobble step (a new constant torque)")
+        fit_state, fit = self.window.advance_fit(t)
+        interval = tau_interval(fit) if fit is not None else None
+        if interval is not None:
+            i = interval
             events += fit_checks(
                 self.conditions,
                 t,
                 self.baseline.prediction,
-                alpha,
-                sigma_alpha,
-                tau_lo,
-                tau_hi,
+                i.alpha,
+                i.sigma_alpha,
+                i.lo,
+                i.hi,
                 fit_state,
                 self.settings,
             )
@@ -324,6 +232,41 @@ class CraftMonitor:
         events += margin_checks(
             self.conditions, t, self.baseline.prediction, self.baseline.spin, self.K, self.settings
         )
+        self.counters.estimates += 1
+        return self._message(t, spin, fit_state, fit, interval, recent), events
+
+    def _stall(self, t: float, recent: Recent) -> list[Event]:
+        """The stall checks; a damper moving again restarts the fit."""
+        assert self.window is not None
+        events, stalled = stall_checks(
+            self.conditions,
+            t,
+            self.hinge.locked,
+            self.window.stalled,
+            recent.beta_ratio,
+            recent.residual_eq42,
+            recent.a_y,
+            recent.noise_y,
+            self.craft.requirements.max_residual_nutation,
+            self.settings,
+        )
+        if stalled != self.window.stalled:
+            self.window.stalled = stalled
+            if not stalled:
+                events += self._restart(t, "damper moving again")
+        return events
+
+    def _message(
+        self,
+        t: float,
+        spin: float,
+        fit_state: FitState,
+        fit: FitResult | None,
+        i: TauInterval | None,
+        recent: Recent,
+    ) -> Estimate:
+        """The estimate message (craft and seq are set by `Monitor`)."""
+        assert self.window is not None
         dc, dc_sigma = recent.dc, recent.dc_sigma
         zeta_w = None
         significant = (
@@ -336,8 +279,9 @@ class CraftMonitor:
             zeta_w = -self.mp.J * spin * (dc[2] / dc[1]) / (self.mp.C - self.mp.B)
         wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if np.all(np.isfinite(dc)) else None
         stalled = self.window.stalled
-        est = Estimate(
-            craft="",  # set by Monitor with the sequence number
+        hi = i.hi if i is not None else None
+        return Estimate(
+            craft="",
             seq=0,
             t=t,
             state=fit_state,
@@ -346,15 +290,15 @@ class CraftMonitor:
             locked=self.hinge.locked,
             nutation_angle=json_float(recent.nutation_angle),
             nutation_frequency=json_float(fit.lam if fit is not None else None),
-            tau=json_float(tau),
-            tau_sigma=json_float(sigma_tau),
+            tau=json_float(i.tau if i else None),
+            tau_sigma=json_float(i.sigma_tau if i else None),
             tau_95=(
-                json_float(tau_lo),
-                json_float(tau_hi) if tau_hi is not None and math.isfinite(tau_hi) else None,
+                json_float(i.lo if i else None),
+                json_float(hi) if hi is not None and math.isfinite(hi) else None,
             ),
-            decay_rate=json_float(alpha),
-            decay_rate_sigma=json_float(sigma_alpha),
-            growth_time=json_float(growth),
+            decay_rate=json_float(i.alpha if i else None),
+            decay_rate_sigma=json_float(i.sigma_alpha if i else None),
+            growth_time=json_float(i.growth if i else None),
             wobble=Wobble(json_float(dc[0]), json_float(dc[1]), json_float(dc[2]), json_float(wobble_angle)),
             zeta_from_wobble=json_float(zeta_w),
             damper_stalled=stalled,
@@ -366,8 +310,6 @@ class CraftMonitor:
             ),
             predicted=self._predicted(),
         )
-        self.counters.estimates += 1
-        return est, events
 
     def _predicted(self) -> Predicted:
         assert self.baseline is not None
@@ -385,46 +327,6 @@ class CraftMonitor:
             K=self.K,
             b=0.0 if self.hinge.locked else self.craft.hinge.damping,
         )
-
-    def _fit_step(self, t: float, period: float) -> tuple[FitState, FitResult | None]:
-        """Advance the damped-mode fit over the window: (its state, the fit or None)."""
-        w, s = self.window, self.settings
-        assert w is not None and self.baseline is not None
-        if w.stalled:
-            return FitState.STALLED, w.fit
-        if w.fit is None and w.snr < s.snr_min:
-            return FitState.NOT_ENOUGH_DATA, None  # no nutation above the noise: nothing to fit yet
-        tb, Yb = w.blocks.arrays()
-        if len(tb) < 8 or tb[-1] - tb[0] < s.min_cycles * period:
-            return FitState.NOT_ENOUGH_DATA, None
-        gyro = Yb[:, :2]
-        alpha0 = w.fit_alpha if w.fit_alpha is not None else self.baseline.alpha_exact
-        fit = fit_damped_mode(tb, gyro, np.ones(2), alpha0, w.fit_lam)
-        if (fit is None or abs(fit.lam / w.fit_lam - 1) > s.rescan_lambda_change) and t >= w.next_rescan:
-            w.next_rescan = t + period  # a profile scan costs: at most once a period
-            lam_pred = self.baseline.lam_pred
-            span = max(tb[-1] - tb[0], 1e-3)
-            lo, hi = s.rescan_range
-            lams = np.arange(lo * lam_pred, hi * lam_pred, math.pi / (4.0 * span))[: s.rescan_max_points]
-            fit = fit_damped_mode(
-                tb, gyro, np.ones(2), alpha0, profile_scan(tb, gyro, alpha0, lams, lam_pred)
-            )
-        if fit is None:
-            return FitState.NOT_ENOUGH_DATA, None
-        w.keep(fit)
-        sigma_alpha = math.sqrt(max(fit.cov[0, 0], 0.0))
-        quality = float(np.mean(fit.sigma / np.maximum(np.abs(fit.amp[:2]), 1e-15)))
-        if quality > s.fit_quality_limit:  # the model does not explain the data (yet): no verdict on tau
-            return FitState.CONVERGING, fit
-        if (
-            fit.alpha < 0
-            and fit.alpha + Z95 * sigma_alpha < 0
-            and sigma_alpha < s.growing_max_rel_sigma * abs(fit.alpha)
-        ):
-            return FitState.GROWING, fit
-        if fit.alpha > 0 and sigma_alpha / fit.alpha < s.converged_rel_sigma:
-            return FitState.CONVERGED, fit
-        return FitState.CONVERGING, fit
 
     def housekeeping(self, t: float) -> Housekeeping:
         w = self.window

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 __all__ = ["Z95", "MonitorSettings"]
 
-Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
+from nutmon.service.estimators import Z95
 
 
 @dataclass(frozen=True)

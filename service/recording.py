@@ -11,7 +11,6 @@ sequence = its seq. Chunks are zstd-compressed, small, and flushed to disk at le
 
 from __future__ import annotations
 
-import json
 import time
 from collections import Counter, defaultdict
 from collections.abc import Iterator
@@ -26,20 +25,14 @@ from mcap.writer import CompressionType, Writer
 
 from nutmon.schemas import codec
 from nutmon.schemas.errors import RecordingError
+from nutmon.schemas.messages import Config, Stamp
 
 CHUNK_SIZE = 64 * 1024
 FLUSH_INTERVAL = 0.5  # s of wall time
 LIBRARY = "nutmon"
 
 
-class _Stamp(msgspec.Struct):
-    """The fields a recorder needs from any message: its time stamp and sequence number."""
-
-    t: float = 0.0
-    seq: int = 0
-
-
-_STAMP = msgspec.json.Decoder(_Stamp)
+_STAMP = msgspec.json.Decoder(Stamp)
 
 
 class RecordingWriter:
@@ -238,10 +231,12 @@ def recording_info(path: str | Path) -> RecordingInfo:
             t1 = t if t1 is None else max(t1, t)
         elif m.schema == "config" and scenario is None:
             try:
-                doc = json.loads(m.data)
-                scenario = doc.get("scenario", {}).get("scenario", {}).get("name")
-            except (ValueError, AttributeError):
+                config = codec.decode_as(m.data, Config)
+            except codec.MessageError:
                 invalid[m.key] += 1
+            else:  # the scenario document as run: its [scenario] table's name
+                table = config.scenario.get("scenario")
+                scenario = table.get("name") if isinstance(table, dict) else None
     return RecordingInfo(
         str(path), sorted(crafts), scenario, t0, t1, dict(counts), dict(gaps), dict(invalid), report
     )

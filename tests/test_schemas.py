@@ -61,3 +61,28 @@ def test_commands_follow_one_contract_in_the_schema_and_the_decoder(
 def test_a_key_outside_the_contract_is_a_message_error() -> None:
     with pytest.raises(codec.MessageError, match="not a key of the contract"):
         codec.decode_for_key("other/thing", b"{}")
+
+
+def test_the_readme_events_table_is_the_declared_one() -> None:
+    """Every event of `EVENTS` is in the README's table with its id, severity and persistence."""
+    import re
+    from pathlib import Path
+
+    from nutmon.service.events import EVENTS
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    rows = {
+        m.group(2): (int(m.group(1), 16), m.group(3), m.group(4))
+        for m in re.finditer(r"^\| (0x[0-9a-f]{3}) \| (\w+) \| (\w+) \| ([^|]+) \|", readme, re.M)
+    }
+    assert set(rows) == set(EVENTS)
+    for name, e in EVENTS.items():
+        event_id, severity, persistence = rows[name]
+        assert (event_id, severity) == (e.id, e.severity.value), name
+        if e.persistence is None:
+            assert persistence.strip() == "one-shot", name
+        else:
+            assert persistence.strip().endswith(f"/ {e.persistence.clear_after}"), name
+            assert (
+                persistence.strip().startswith(str(e.persistence.raise_after)) or "period" in persistence
+            ), name
