@@ -25,6 +25,7 @@ __all__ = [
     "ROOT",
     "SCHEMA_NAMES",
     "MessageError",
+    "command_id_of",
     "convert_as",
     "decode",
     "decode_as",
@@ -112,6 +113,20 @@ def decode_for_key(key_expr: str, payload: bytes | bytearray | memoryview | str)
             raise MessageError(f"{key_expr}: no such command (commands: {', '.join(COMMANDS)})")
         return decode_as(payload, command)
     return decode_as(payload, MESSAGE_TYPES[name])
+
+
+class _CommandId(msgspec.Struct):
+    id: Any = None
+
+
+def command_id_of(payload: bytes | bytearray | memoryview | str) -> str | None:
+    """The id of a command payload that failed validation, when it has a readable one (to echo in the
+    ack, so that the operator can match the rejection to the command)."""
+    try:
+        found = _decoder(_CommandId).decode(payload).id
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return None
+    return found if isinstance(found, str) and found else None
 
 
 def convert_as(doc: Any, cls: type[T]) -> T:

@@ -153,7 +153,7 @@ class SimNode:
             try:
                 command = codec.decode_as(payload, COMMANDS[name])
             except codec.MessageError as exc:
-                command_id = _salvaged_id(payload)
+                command_id = codec.command_id_of(payload)
                 result = CommandResult(False, f"unreadable command: {exc}")
             else:
                 command_id = command.id
@@ -171,16 +171,6 @@ class SimNode:
             self._log(f"t={self.sim.time:.2f} s cmd/{name} {command_id}: {verdict}: {result.reason}")
             if result.changed:
                 self._publish_config(config, name)
-
-
-def _salvaged_id(payload: bytes) -> str | None:
-    """The id of a command that failed validation, when it has a readable one (to echo in the ack)."""
-    try:
-        doc = codec.decode(payload)
-    except codec.MessageError:
-        return None
-    command_id = doc.get("id")
-    return command_id if isinstance(command_id, str) and command_id else None
 
 
 def run_node(
