@@ -47,7 +47,7 @@ from nutmon.sim.spacecraft import (
 )
 from nutmon.sim.tables import Problems, problem, read_input_text, read_table, value_or_none
 
-PRESETS = {"galileo-like": "galileo_like.toml"}
+PRESETS = {"galileo-like": "galileo_like.toml", "thin-boom": "thin_boom.toml"}
 _TOP_KEYS = frozenset({"spacecraft", "body1", "body2", "hinge", "j0", "requirements", "phases"})
 _INERTIA_REL_TOL = 1e-9  # products of inertia below this fraction of the trace count as zero
 _MAX_SPIN_AXIS_TILT_DEG = 1.0  # D3: composite max-inertia axis must lie within this of body Z
@@ -149,8 +149,9 @@ class SpacecraftDocument(msgspec.Struct, frozen=True, forbid_unknown_fields=True
 
 
 def inertia_matrix(value: Any) -> tuple[np.ndarray | None, str | None]:
-    """An inertia matrix from 3 principal moments or a 3x3 table: symmetric, positive definite, obeying
-    the triangle inequality (a rigid body); (matrix, None) or (None, what is wrong)."""
+    """An inertia matrix from 3 principal moments or a 3x3 table: symmetric, positive semi-definite
+    (a thin boom has I2yy = 0), obeying the triangle inequality (a rigid body); (matrix, None) or (None,
+    what is wrong). Only the composite inertia must be positive definite (checked with D3)."""
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -163,8 +164,9 @@ def inertia_matrix(value: Any) -> tuple[np.ndarray | None, str | None]:
     if np.max(np.abs(arr - arr.T)) > _INERTIA_REL_TOL * scale:
         return None, "must be symmetric"
     principal = np.linalg.eigvalsh(arr)
-    if principal[0] <= 0:
-        return None, f"must be positive definite (principal moments {principal.round(6).tolist()})"
+    # positive semi-definite: a line mass (the paper's long thin boom, I2yy = 0) has a zero moment
+    if principal[0] < -_INERTIA_REL_TOL * scale:
+        return None, f"must be positive semi-definite (principal moments {principal.round(6).tolist()})"
     if principal[2] > principal[0] + principal[1] * (1 + 1e-9):
         moments = principal.round(6).tolist()
         return None, f"principal moments {moments} break the triangle inequality (no rigid body has them)"
@@ -315,6 +317,13 @@ def spacecraft_from_dict(doc: dict[str, Any], source: str = "spacecraft descript
     _, axes = np.linalg.eigh(inertia)
     tilt = math.degrees(math.acos(min(1.0, abs(float(axes[2, 2])))))
     mp = mass_properties(body1, body2)
+    principal = np.linalg.eigvalsh(inertia)
+    if principal[0] <= _INERTIA_REL_TOL * float(np.trace(inertia)):
+        # the dynamics solve with the composite inertia (nothing inverts a body's own): it alone must be
+        # invertible
+        moments = principal.round(6).tolist()
+        message = f"the composite inertia must be positive definite (principal moments {moments})"
+        raise SpacecraftFileError([problem("body1.inertia", message)], source)
     if not (mp.C > mp.A and mp.C > mp.B) or tilt > _MAX_SPIN_AXIS_TILT_DEG:
         message = (
             f"the spin axis Z must be the composite maximum-inertia axis: A, B, C = {mp.A:.6g}, {mp.B:.6g}, "

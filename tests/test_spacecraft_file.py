@@ -118,8 +118,8 @@ def test_negative_or_zero_mass(table: str) -> None:
 @pytest.mark.parametrize(
     ("inertia", "message"),
     [
-        ([100.0, -1.0, 100.0], "must be positive definite"),
-        ([[100.0, 80.0, 0.0], [80.0, 50.0, 0.0], [0.0, 0.0, 120.0]], "must be positive definite"),
+        ([100.0, -1.0, 100.0], "must be positive semi-definite"),
+        ([[100.0, 80.0, 0.0], [80.0, 50.0, 0.0], [0.0, 0.0, 120.0]], "must be positive semi-definite"),
         ([[100.0, 1.0, 0.0], [2.0, 50.0, 0.0], [0.0, 0.0, 120.0]], "must be symmetric"),
         ([10.0, 10.0, 100.0], "triangle inequality"),
         ([1.0, 2.0], "must be 3 numbers or a 3x3 table"),
