@@ -30,18 +30,13 @@ class Baseline:
 
     spin: float
     prediction: Prediction
-    lam_pred: float  # rad/s: the exact nutation frequency (the rigid body's if there is none)
+    lam_pred: float  # rad/s: the frequency the gyros see oscillate (the rigid body's if there is none)
+    alpha_seen: float  # 1/s: that oscillation's decay rate (0 if it does not decay): the fit's first guess
     settle: float  # s to wait after a restart for the other modes to die out
 
     @property
     def period(self) -> float:
         return 2 * math.pi / self.lam_pred
-
-    @property
-    def alpha_exact(self) -> float:
-        """1/tau of the exact prediction (0 if it does not decay): the fit's first guess, 1/s."""
-        tau = self.prediction.tau_exact
-        return 1.0 / tau if math.isfinite(tau) and tau > 0 else 0.0
 
 
 def make_baseline(
@@ -49,23 +44,21 @@ def make_baseline(
 ) -> Baseline:
     h = craft.hinge
     mp = craft.mass_properties
-    prediction = predict(mp, K, 0.0 if locked else h.damping, spin, craft.j0, h.stiction_torque)
+    prediction = predict(mp, K, 0.0 if locked else h.damping, spin, craft.j0, h.stiction_torque, optima=False)
     modes = exact_modes(mp, K, h.damping, spin)
+    # the fit follows what the gyros see oscillate: the oscillatory mode with the most rigid-body energy
+    # (past the boundary the nutation root itself is real; the oscillation left is this mode)
+    seen = complex(modes.oscillatory_eigenvalue)
     others = [
         -1.0 / z.real
         for z in modes.eigenvalues
-        if z.real < 0
-        and abs(z - modes.nutation_eigenvalue) > 1e-12
-        and abs(z - np.conj(modes.nutation_eigenvalue)) > 1e-12
+        if z.real < 0 and abs(z - seen) > 1e-12 and abs(z - np.conj(seen)) > 1e-12
     ]
     # let the fast appendage mode die out before the fit starts
     settle = min(settings.settle_time_constants * max(others, default=0.0), settings.settle_cap)
-    lam = (
-        prediction.lambda_exact
-        if math.isfinite(prediction.lambda_exact)
-        else float(theory.lambda_rigid(mp, spin))
-    )
-    return Baseline(spin, prediction, max(lam, settings.min_lambda), settle)
+    lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
+    alpha = -seen.real if math.isfinite(seen.real) and seen.real < 0 else 0.0
+    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle)
 
 
 class RecentCycles:
@@ -143,7 +136,7 @@ class FitWindow:
         if not (len(tw) >= 8 and tw[-1] - tw[0] >= s.recent_min_share * self.recent.span):
             return Recent.none()
         lam_h = self.fit.lam if self.fit is not None else base.lam_pred
-        alpha_h = self.fit.alpha if self.fit is not None else base.alpha_exact
+        alpha_h = self.fit.alpha if self.fit is not None else base.alpha_seen
         dc4, amp4, resid4 = harmonic_fit(tw, Yw, lam_h, alpha_h)
         a_x, a_y_c, a_b = amp4[0], amp4[1], amp4[2]
         a_y = abs(a_y_c)
@@ -194,7 +187,7 @@ class FitWindow:
         if len(tb) < 8 or tb[-1] - tb[0] < s.min_cycles * period:
             return FitState.NOT_ENOUGH_DATA, None
         gyro = Yb[:, :2]
-        alpha0 = self.fit_alpha if self.fit_alpha is not None else base.alpha_exact
+        alpha0 = self.fit_alpha if self.fit_alpha is not None else base.alpha_seen
         fit = fit_damped_mode(tb, gyro, np.ones(2), alpha0, self.fit_lam)
         if (
             fit is None or abs(fit.lam / self.fit_lam - 1) > s.rescan_lambda_change

@@ -80,16 +80,32 @@ def state_matrix(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLik
     return np.linalg.solve(M, S)
 
 
+# A mode with at least this share of its energy in the rigid-body rates moves the spin axis visibly: it
+# governs settling when it is the slowest (the nutation root always counts, whatever its share: near
+# the boundary it keeps only 25-40 %; the boom's modes carry 25-45 % on the reference spacecraft but
+# are far faster except near zeta -> 1, where a slow one takes over)
+GOVERNING_SHARE = 0.25
+_CONTINUATION_STEPS = 48  # log-spaced steps of K from the rigid spacecraft to the K asked for
+_RIGID_K = 1e3  # the rigid reference: K this many times the gyroscopic, inertial and damping stiffness
+
+
 @dataclass(frozen=True)
 class ExactModes:
     """Eigen-analysis of Eqs. 7-9 at each point of a (broadcast) grid of K, b, Omega.
 
-    eigenvalues: (..., 4) complex, 1/s.
-    nutation_eigenvalue: (...) complex, the oscillatory mode with the most rigid-body energy
-        (Im > 0); nan where there is none.
-    tau: (...) s, nutation decay time constant -1/Re(s); inf when undamped; negative when the
-        nutation grows (then -tau is its e-folding time); nan without a nutation mode.
-    frequency: (...) rad/s, body-frame nutation frequency Im(s).
+    eigenvalues: (..., 4) complex, 1/s; rigid_share: (..., 4) their share of rigid-body energy.
+    nutation_eigenvalue: (...) the nutation root, followed by continuity from the rigid spacecraft
+        (K large) down to the K asked for; represented with Im >= 0. Past the stability boundary it is
+        real: the statically diverging root (Re > 0).
+    nutation_share: (...) its rigid-body share.
+    oscillatory_eigenvalue: (...) the oscillatory mode (Im > 0) with the most rigid-body energy: what a
+        gyro sees oscillate at the nutation frequency; nan where there is none.
+    tau: (...) s, the nutation root's time constant -1/Re(s); inf when undamped; negative when it grows
+        (then -tau is its e-folding time).
+    frequency: (...) rad/s, its body-frame frequency Im(s) (0 for a real root).
+    governing_tau: (...) s, the time constant of the slowest of the nutation root and the modes with at
+        least GOVERNING_SHARE of rigid-body energy: what governs settling (inf if undamped, nan if
+        unstable).
     slow_real_tau: (...) s, time constant of the slowest decaying non-oscillating mode (nan if none).
     max_real: (...) 1/s, the largest real part over all modes (> 0: unstable).
     divergence_time: (...) s, e-folding time of a statically diverging mode (nan if none).
@@ -97,9 +113,13 @@ class ExactModes:
     """
 
     eigenvalues: np.ndarray
+    rigid_share: np.ndarray
     nutation_eigenvalue: np.ndarray
+    nutation_share: np.ndarray
+    oscillatory_eigenvalue: np.ndarray
     tau: np.ndarray
     frequency: np.ndarray
+    governing_tau: np.ndarray
     slow_real_tau: np.ndarray
     max_real: np.ndarray
     divergence_time: np.ndarray
@@ -117,41 +137,95 @@ class ExactModes:
             return np.where(self.stable, -1.0 / np.minimum(self.max_real, -0.0), np.nan)
 
 
-def exact_modes(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike) -> ExactModes:
-    """Eigenvalues of Eqs. 7-9, the nutation mode among them, and the regime, at each grid point."""
-    K, b, Omega = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (K, b, Omega)))
-    w, V = np.linalg.eig(state_matrix(mp, K, b, Omega))
-    scale = np.max(np.abs(w), axis=-1, keepdims=True)
-    tol = _REL_TOL * scale
-    is_complex = np.abs(w.imag) > tol
-    is_real = ~is_complex
-
-    # Rigid-body share of each mode's energy: (A|w_x|^2 + B|w_y|^2) / total, with the appendage's
-    # kinetic (J*|beta_dot|^2) and potential ((K + J Omega^2)|beta|^2) parts. The nutation mode is the
-    # oscillatory mode that is mostly rigid-body motion; the appendage mode is mostly hinge motion.
+def _rigid_share(mp: MassProperties, K: np.ndarray, Omega: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Share of each mode's energy in the rigid-body rates: (A|w_x|^2 + B|w_y|^2) / total, the total
+    with the appendage's kinetic (J*|beta_dot|^2) and potential ((K + J Omega^2)|beta|^2) parts."""
     weights = np.stack(
         [np.full(K.shape, mp.A), np.full(K.shape, mp.B), K + mp.J * Omega**2, np.full(K.shape, mp.Js)],
         axis=-1,
     )
     energy = weights[..., :, None] * np.abs(V) ** 2  # (..., component, mode)
-    rigid_share = (energy[..., 0, :] + energy[..., 1, :]) / np.sum(energy, axis=-2)
+    return (energy[..., 0, :] + energy[..., 1, :]) / np.sum(energy, axis=-2)
+
+
+def _upper(w: np.ndarray) -> np.ndarray:
+    """Eigenvalues folded onto Im >= 0 (a conjugate pair is one mode)."""
+    return w.real + 1j * np.abs(w.imag)
+
+
+def _follow_nutation(mp: MassProperties, K: np.ndarray, b: np.ndarray, Omega: np.ndarray) -> np.ndarray:
+    """The nutation root at (K, b, Omega), followed from the rigid spacecraft.
+
+    At K_ref (K large against J Omega^2, J* Omega^2 and b Omega) the nutation is the oscillatory mode
+    that is almost all rigid-body motion. K then steps down (log-spaced) to the K asked for, each step
+    taking the eigenvalue nearest the last. Where the pair meets the real axis and splits in two real
+    roots, the root with the larger real part (the slower one, which past the boundary crosses zero) is
+    followed. Returns eigenvalues with Im >= 0."""
+    scale = mp.J * Omega**2 + mp.Js * Omega**2 + np.abs(b * Omega)
+    K_ref = np.maximum(_RIGID_K * scale, K)
+    floor = 1e-6 * scale + 1e-12  # K = 0 is allowed: step in log(K + floor)
+    w, V = np.linalg.eig(state_matrix(mp, K_ref, b, Omega))
+    share = _rigid_share(mp, K_ref, Omega, V)
+    start = np.argmax(np.where(w.imag > 0, share, -np.inf), axis=-1)
+    z = _upper(np.take_along_axis(w, start[..., None], axis=-1)[..., 0])
+    log_a, log_b = np.log(K_ref + floor), np.log(K + floor)
+    for s in np.linspace(0.0, 1.0, _CONTINUATION_STEPS + 1)[1:]:
+        K_s = np.where(s < 1.0, np.exp(log_a + (log_b - log_a) * s) - floor, K)
+        w = _upper(np.linalg.eigvals(state_matrix(mp, K_s, b, Omega)))
+        tol = _REL_TOL * np.max(np.abs(w), axis=-1, keepdims=True)
+        d = np.abs(w - z[..., None])
+        nearest = np.argmin(d, axis=-1)
+        picked = np.take_along_axis(w, nearest[..., None], axis=-1)[..., 0]
+        # a split: the tracked pair turns into two real roots about equally near; follow the slower
+        is_real = np.abs(w.imag) <= tol
+        close = is_real & (d <= 2.0 * np.min(d, axis=-1, keepdims=True) + tol)
+        split = (z.imag > tol[..., 0]) & (np.abs(picked.imag) <= tol[..., 0]) & (np.sum(close, axis=-1) >= 2)
+        slower = np.argmax(np.where(close, w.real, -np.inf), axis=-1)
+        z = np.where(split, np.take_along_axis(w, slower[..., None], axis=-1)[..., 0], picked)
+    return z
+
+
+def exact_modes(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike) -> ExactModes:
+    """Eigenvalues of Eqs. 7-9, the nutation root among them, the governing mode and the regime, at each
+    grid point."""
+    K, b, Omega = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (K, b, Omega)))
+    w, V = np.linalg.eig(state_matrix(mp, K, b, Omega))
+    scale = np.max(np.abs(w), axis=-1, keepdims=True)
+    tol = _REL_TOL * scale
+    tol0 = tol[..., 0]
+    is_complex = np.abs(w.imag) > tol
+    is_real = ~is_complex
+    share = _rigid_share(mp, K, Omega, V)
+
+    # the oscillatory mode a gyro sees: the complex mode with the most rigid-body energy
     candidate = is_complex & (w.imag > 0)
-    score = np.where(candidate, rigid_share, -np.inf)
-    idx = np.argmax(score, axis=-1)
-    has_nutation = np.any(candidate, axis=-1)
-    s_nut = np.take_along_axis(w, idx[..., None], axis=-1)[..., 0]
-    s_nut = np.where(has_nutation, s_nut, np.nan + 0j)
+    idx = np.argmax(np.where(candidate, share, -np.inf), axis=-1)
+    has_oscillation = np.any(candidate, axis=-1)
+    s_osc = np.take_along_axis(w, idx[..., None], axis=-1)[..., 0]
+    s_osc = np.where(has_oscillation, s_osc, np.nan + 0j)
+
+    # the nutation root, by continuity from the rigid spacecraft; snapped to this point's eigenvalue
+    followed = _follow_nutation(mp, K, b, Omega)
+    at = np.argmin(np.abs(_upper(w) - followed[..., None]), axis=-1)
+    s_nut = _upper(np.take_along_axis(w, at[..., None], axis=-1)[..., 0])
+    s_nut = np.where(np.abs(s_nut.imag) <= tol0, s_nut.real + 0j, s_nut)
+    nut_share = np.take_along_axis(share, at[..., None], axis=-1)[..., 0]
+    has_nutation = np.abs(s_nut.imag) > tol0  # an oscillatory nutation
 
     re_nut = s_nut.real
-    tol0 = tol[..., 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         tau = np.where(np.abs(re_nut) <= tol0, np.inf, -1.0 / re_nut)
-    tau = np.where(has_nutation, tau, np.nan)
-    frequency = np.where(has_nutation, s_nut.imag, np.nan)
+    frequency = s_nut.imag
 
     max_real = np.max(w.real, axis=-1)
+    # the governing mode: the slowest of the nutation root and every mode that moves the spin axis
+    rigid = share >= GOVERNING_SHARE
+    slowest_rigid = np.maximum(np.max(np.where(rigid, w.real, -np.inf), axis=-1), re_nut)
     real_parts = np.where(is_real, w.real, np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
+        governing_tau = np.where(
+            max_real > tol0, np.nan, np.where(slowest_rigid >= -tol0, np.inf, -1.0 / slowest_rigid)
+        )
         decaying_real = np.where(real_parts < -tol, real_parts, np.nan)
         slow_real_tau = np.where(
             np.any(np.isfinite(decaying_real), axis=-1),
@@ -177,9 +251,13 @@ def exact_modes(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike
     regime = np.where(any_growing_real, int(Regime.STATIC_DIVERGENCE), regime)
     return ExactModes(
         eigenvalues=w,
+        rigid_share=share,
         nutation_eigenvalue=s_nut,
+        nutation_share=nut_share,
+        oscillatory_eigenvalue=s_osc,
         tau=tau,
         frequency=frequency,
+        governing_tau=governing_tau,
         slow_real_tau=slow_real_tau,
         max_real=max_real,
         divergence_time=divergence_time,
@@ -195,20 +273,24 @@ def exact_tau(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike) 
 def exact_optimal_damping(
     mp: MassProperties, K: ArrayLike, Omega: ArrayLike, span: float = 30.0
 ) -> np.ndarray:
-    """The dashpot b that minimises the exact nutation time constant, N m s/rad (nan if none).
+    """The dashpot b that minimises the time constant of the mode that governs settling (the slowest
+    mode that moves the spin axis, `ExactModes.governing_tau`), N m s/rad; nan where none
+    exists: past the stability boundary (the divergence does not depend on b) or where Eq. 32 has no b0.
 
     Golden-section search in log b over [b0/span, b0*span], b0 from Eq. 32 with the one-step
-    improved lambda. Where the nutation grows or vanishes tau is treated as infinite.
+    improved lambda. Near zeta -> 1 the nutation pair's own tau keeps falling with b until the pair
+    turns real, while a slow mode that moves the spin axis takes over: that mode is minimised.
     """
     K, Omega = np.broadcast_arrays(np.asarray(K, dtype=float), np.asarray(Omega, dtype=float))
     lam = theory.lambda_improved(mp, K, Omega)
     b0 = theory.damping_b0(mp, K, Omega, lam)
 
     def objective(b: np.ndarray) -> np.ndarray:
-        tau = exact_modes(mp, K, b, Omega).tau
+        tau = exact_modes(mp, K, b, Omega).governing_tau
         return np.where(np.isfinite(tau) & (tau > 0), tau, np.inf)
 
-    ok = np.isfinite(b0) & (b0 > 0)
+    diverges = theory.stability_zeta(mp, K, Omega) >= 1.0  # Eq. 40: no b helps past the boundary
+    ok = np.isfinite(b0) & (b0 > 0) & ~diverges
     b0_safe = np.where(ok, b0, 1.0)
     b_opt = golden_minimize_log(objective, b0_safe / span, b0_safe * span)
     return np.where(ok, b_opt, np.nan)

@@ -18,6 +18,28 @@ from nutmon.sim.exact import REGIME_TEXT, Regime, exact_modes, exact_optimal_dam
 from nutmon.sim.spacecraft import MassProperties, Phase, Spacecraft
 
 VALIDITY_LIMIT = 0.1  # the paper's check 1 - exp(-2 pi/(lambda tau)) "<< 1": flagged above this
+PAST_BOUNDARY = "past the stability boundary (zeta >= 1, Eq. 40) the spacecraft diverges at every b"
+_UNDEFINED = {  # why a quantity has no value when `predict` gives no specific reason
+    "b0": "Eq. 32 needs u > 0",
+    "tau0": "Eq. 34 needs b0",
+    "tau_exact_at_b0": "Eq. 32 gives no b0",
+    "slow_real_tau": "no decaying non-oscillating mode",
+    "divergence_time": "no diverging mode",
+    "growth_time": "the nutation does not grow",
+    "tau_governing": "a mode grows: nothing settles",
+    "lambda_improved": "the improved lambda (after Eq. 14) has no real value (lambda^2 < 0)",
+    "lambda_converged": "the iterated lambda (after Eq. 14) has no real value (lambda^2 < 0)",
+    "u_improved": "needs the improved lambda",
+    "v_improved": "needs the improved lambda",
+    "gamma_improved": "needs the improved lambda",
+    "validity_check": "needs the Eq. 30 tau",
+    "tau_ratio_eq35": "needs b0",
+    "tau_eq30_at_b_opt": "needs the Eq. 31 optimum",
+    "tau_eq30_lambda0": "Gamma <= 0 (Eq. 26): the energy-sink argument of Eq. 30 has no meaning here",
+    "tau_eq30_improved": "Gamma <= 0 (Eq. 26): the energy-sink argument of Eq. 30 has no meaning here",
+    "wobble_amplification_eq37": "past the stability boundary (Eq. 37's denominator <= 0)",
+    "wobble_amplification_eq38": "past the stability boundary (Eq. 38's denominator <= 0)",
+}
 
 
 @dataclass(frozen=True)
@@ -56,6 +78,9 @@ class Prediction:
     tau_exact_at_b0: float
     slow_real_tau: float
     divergence_time: float
+    tau_governing: float  # s: the slowest mode that moves the spin axis (exact.ExactModes.governing_tau)
+    growth_time: float  # s: e-folding time of the nutation root when it grows (past the boundary: real)
+    nutation_share: float  # the nutation root's share of rigid-body energy
     regime: int
     regime_text: str
     eigenvalues: tuple[complex, ...]
@@ -80,6 +105,8 @@ class Prediction:
     tal_beta_w: float
     tal_wobble_angle: float
     tal_dIyz: float
+    # why a quantity has no value (keyed by field name): "does not exist" is not "infinite"
+    reasons: tuple[tuple[str, str], ...] = ()
 
     @property
     def tau_eq30_error_lambda0(self) -> float:
@@ -91,9 +118,25 @@ class Prediction:
         return _rel(self.tau_eq30_improved, self.tau_exact)
 
     def as_dict(self) -> dict[str, object]:
+        """The prediction as JSON types. A quantity without a finite value is null and has an entry in
+        `status`: "+infinite" / "-infinite" (e.g. the tau of an undamped system), or "not defined: <why>"
+        (e.g. an optimum past the stability boundary)."""
         d = asdict(self)
         d["eigenvalues"] = [[z.real, z.imag] for z in self.eigenvalues]
         d["regime"] = Regime(self.regime).name
+        reasons = dict(self.reasons)
+        del d["reasons"]
+        status = {}
+        for key, value in d.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                if key in reasons:
+                    d[key] = None
+                    status[key] = f"not defined: {reasons[key]}"
+                elif math.isinf(value):
+                    status[key] = "+infinite" if value > 0 else "-infinite"
+                else:
+                    status[key] = f"not defined: {reasons.get(key, _UNDEFINED.get(key, 'no value here'))}"
+        d["status"] = status
         return d
 
 
@@ -122,19 +165,36 @@ def predict(
     transverse_torque: tuple[float, float] = (0.0, 0.0),
     axial_acceleration: float = 0.0,
     max_residual_nutation: float | None = None,
+    optima: bool = True,
 ) -> Prediction:
-    """All predictions at spring K (N m/rad), dashpot b (N m s/rad), spin Omega (rad/s)."""
+    """All predictions at spring K (N m/rad), dashpot b (N m s/rad), spin Omega (rad/s). optima=False
+    skips the search for the exact optimal damping (the monitor does not need it): nan then."""
     lam0 = theory.lambda_rigid(mp, Omega)
     lam1 = theory.lambda_improved(mp, K, Omega)
     lamc = theory.lambda_converged(mp, K, Omega)
     tau_l0 = theory.tau_closed_form(mp, K, b, Omega, lam0)
     tau_l1 = theory.tau_closed_form(mp, K, b, Omega, lam1)
     b0 = theory.damping_b0(mp, K, Omega, lam1)
-    b_opt = theory.damping_optimal_closed_form(mp, K, Omega, lam1)
+    zeta = theory.stability_zeta(mp, K, Omega)
+    past_boundary = bool(zeta >= 1.0)  # Eq. 40: a static divergence that no dashpot removes
+    reasons: list[tuple[str, str]] = []
+    if past_boundary:
+        # Eq. 31's "optimum" there is only where Gamma crosses zero; no b makes the spacecraft settle
+        b_opt = math.nan
+        reasons += [
+            (k, PAST_BOUNDARY)
+            for k in ("b_opt_eq30", "tau_eq30_at_b_opt", "b_opt_exact", "tau_exact_at_b_opt")
+        ]
+    else:
+        b_opt = theory.damping_optimal_closed_form(mp, K, Omega, lam1)
     modes = exact_modes(mp, K, b, Omega)
     undamped = exact_modes(mp, K, 0.0, Omega)
-    b_opt_exact = exact_optimal_damping(mp, K, Omega)
-    zeta = theory.stability_zeta(mp, K, Omega)
+    if optima:
+        b_opt_exact = exact_optimal_damping(mp, K, Omega)
+    else:
+        b_opt_exact = math.nan
+        reasons += [("b_opt_exact", "not searched (optima=False)"), ("tau_exact_at_b_opt", "not searched")]
+    tau_nut = _x(modes.tau)
     Tx, Ty = transverse_torque
     bft = theory.bft_wobble(mp, K, Omega, Tx, Ty)
     tal = theory.tal_wobble(mp, K, Omega, axial_acceleration)
@@ -167,6 +227,9 @@ def predict(
         tau_exact_at_b0=_exact_tau_or_nan(mp, K, _x(b0), Omega),
         slow_real_tau=_x(modes.slow_real_tau),
         divergence_time=_x(modes.divergence_time),
+        tau_governing=_x(modes.governing_tau),
+        growth_time=-tau_nut if tau_nut < 0 else math.nan,
+        nutation_share=_x(modes.nutation_share),
         regime=int(modes.regime),
         regime_text=REGIME_TEXT[Regime(int(modes.regime))],
         eigenvalues=tuple(complex(z) for z in np.sort_complex(modes.eigenvalues)),
@@ -191,6 +254,7 @@ def predict(
         tal_beta_w=_x(tal[2]),
         tal_wobble_angle=_x(theory.wobble_angle(mp, Omega, *tal)),
         tal_dIyz=_x(theory.trap_state_product_of_inertia(mp, tal[2])),
+        reasons=tuple(reasons),
     )
 
 

@@ -72,6 +72,8 @@ def prediction_rows(p: Prediction) -> list[tuple[str, str, str, str, str, str]]:
     row("tau at b0", None, p.tau_exact_at_b0, "s", "eig Eqs. 7-9")
     row("tau / tau0 at the configured b", p.tau_ratio_eq35, None, "-", "Eq. 35")
     row("slowest non-oscillating mode", None, p.slow_real_tau, "s", "eig Eqs. 7-9")
+    row("governing mode time constant", None, p.tau_governing, "s", "eig: slowest mode moving the spin axis")
+    row("nutation growth (e-folding) time", None, p.growth_time, "s", "eig: the nutation root, if it grows")
     row("stability parameter zeta", p.zeta, None, "-", "Eq. 40")
     row("stability margin 1 - zeta - J0/(C-B)", p.stability_margin, None, "-", "Eq. 39")
     row("wobble amplification A_w11 (no J0)", p.wobble_amplification_eq37, None, "-", "Eq. 37")
@@ -116,6 +118,9 @@ def prediction_text(phase: Phase, p: Prediction, checks: list[RequirementCheck])
         )
     if p.regime != 0:
         notes.append("note: outside the nominal regime the closed-form tau does not describe the decay.")
+    for key, why in p.reasons:
+        if key in ("b_opt_eq30", "b_opt_exact"):
+            notes.append(f"note: {key} is not defined: {why}.")
     req_rows = []
     for c in checks:
         value, limit = _check_value(c)

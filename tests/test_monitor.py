@@ -98,8 +98,12 @@ def test_noisy_sensors_exact_tau_inside_the_reported_interval() -> None:
 
 def test_unstable_appendage_raises_divergence_within_a_few_cycles() -> None:
     sc = load_scenario("unstable_appendage")
-    estimates, events = monitor_offline(sc)
-    period = 2 * math.pi / estimates[0]["predicted"]["nutation_frequency"]
+    _, events = monitor_offline(sc)
+    h = sc.spacecraft.hinge
+    exact = exact_modes(
+        sc.spacecraft.mass_properties, h.spring(sc.initial.spring), h.damping, sc.initial.spin_rate
+    )
+    period = 2 * math.pi / float(exact.oscillatory_eigenvalue.imag)  # the oscillation the gyros see
     raised = {e["name"]: e for e in events if e["state"] == "raised"}
     assert raised["STABILITY_MARGIN_GONE"]["t"] < 5.0
     assert raised["WOBBLE_DIVERGING"]["t"] < 2 * period

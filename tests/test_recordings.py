@@ -28,6 +28,7 @@ from nutmon.service.offline import monitor_recording
 from nutmon.service.recorder_node import RecorderNode
 from nutmon.service.recording import RecordingError, RecordingWriter, read_messages, recording_info, repair
 from nutmon.sim import theory
+from nutmon.sim.exact import exact_modes
 from nutmon.sim.messages import scenario_traffic
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario, shipped_scenarios
@@ -171,7 +172,16 @@ def test_axial_burn_tal_and_bft_wobble() -> None:
 def test_unstable_appendage_diverges() -> None:
     estimates, events = offline("unstable_appendage")
     r = raised(events)
-    period = 2 * math.pi / estimates[0]["predicted"]["nutation_frequency"]
+    # past the boundary the nutation root is real: predicted frequency 0, the growth its e-folding time
+    assert (
+        estimates[0]["predicted"]["nutation_frequency"] == 0.0 and estimates[0]["predicted"]["tau_exact"] < 0
+    )
+    sc = load_scenario("unstable_appendage")
+    h = sc.spacecraft.hinge
+    seen = exact_modes(
+        sc.spacecraft.mass_properties, h.spring(sc.initial.spring), h.damping, sc.initial.spin_rate
+    )
+    period = 2 * math.pi / float(seen.oscillatory_eigenvalue.imag)  # the oscillation the gyros see
     assert r["STABILITY_MARGIN_GONE"]["t"] < 5 and r["WOBBLE_DIVERGING"]["t"] < 2 * period
     assert "NUTATION_GROWING" not in r
 
