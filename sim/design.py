@@ -36,8 +36,8 @@ class TradeoffCurve:
     wobble_amplification: np.ndarray  # Eq. 38
     b0: np.ndarray  # Eq. 32 (improved lambda), N m s/rad
     tau0_eq34: np.ndarray  # Eq. 34, s
-    tau_exact_b0: np.ndarray  # exact nutation tau at b = b0, s
-    tau_exact_design_b: np.ndarray  # exact nutation tau at the hinge's configured b, s
+    tau_exact_b0: np.ndarray  # exact tau of the governing mode at b = b0, s
+    tau_exact_design_b: np.ndarray  # exact tau of the governing mode at the hinge's configured b, s
     admissible: np.ndarray  # bool: meets both requirements (and stable)
 
 
@@ -152,7 +152,7 @@ def tradeoff_curve(
     """Fig. 2 arrays for one phase over the K grid (vectorised; one batched eigen-solve per b)."""
     lam = theory.lambda_improved(mp, K, Omega)
     b0 = theory.damping_b0(mp, K, Omega, lam)
-    tau_b0 = exact_modes(mp, K, np.where(np.isfinite(b0), b0, 0.0), Omega).tau
+    tau_b0 = exact_modes(mp, K, np.where(np.isfinite(b0), b0, 0.0), Omega).governing_tau
     tau_b0 = np.where(np.isfinite(b0), tau_b0, np.nan)
     curve = TradeoffCurve(
         K=K,
@@ -162,7 +162,7 @@ def tradeoff_curve(
         b0=b0,
         tau0_eq34=theory.tau0(mp, K, Omega, lam),
         tau_exact_b0=tau_b0,
-        tau_exact_design_b=exact_modes(mp, K, b_design, Omega).tau,
+        tau_exact_design_b=exact_modes(mp, K, b_design, Omega).governing_tau,
         admissible=np.zeros(K.shape, dtype=bool),
     )
     ok = _admissible(mp, K, Omega, j0, phase)
@@ -172,8 +172,8 @@ def tradeoff_curve(
 def _admissible(mp: MassProperties, K: np.ndarray, Omega: float, j0: float, phase: Phase) -> np.ndarray:
     """K meets the phase's A_w11 and time-constant requirements at b = b0(K), and is stable.
 
-    The time constant judged is that of the slowest mode of Eqs. 7-9 (the nutation mode unless a
-    slow non-oscillating mode appears near the stability boundary)."""
+    The time constant judged is that of the governing mode of Eqs. 7-9 (the slowest mode that moves the
+    spin axis: the nutation unless a slow non-oscillating mode takes over near the stability boundary)."""
     req = phase.requirements
     aw = theory.wobble_amplification(mp, K, Omega, j0)
     lam = theory.lambda_improved(mp, K, Omega)
@@ -182,7 +182,7 @@ def _admissible(mp: MassProperties, K: np.ndarray, Omega: float, j0: float, phas
     modes = exact_modes(mp, K, np.where(good_b0, b0, 0.0), Omega)
     # The slowest mode counts: near the boundary a non-oscillating mode outlasts the nutation.
     with np.errstate(invalid="ignore"):
-        tau_ok = good_b0 & modes.stable & (modes.tau > 0) & (modes.dominant_tau <= req.max_time_constant)
+        tau_ok = good_b0 & modes.stable & (modes.governing_tau <= req.max_time_constant)
         return tau_ok & (aw <= req.max_wobble_amplification)
 
 
@@ -263,7 +263,9 @@ def design(craft: Spacecraft, points: int = DEFAULT_POINTS) -> DesignResult:
     b_opt_exact = float(exact_optimal_damping(mp, K_d, dphase.spin_rate))
 
     def tau_at(b: float) -> float:
-        return float(exact_modes(mp, K_d, b, dphase.spin_rate).tau) if np.isfinite(b) else float("nan")
+        return (
+            float(exact_modes(mp, K_d, b, dphase.spin_rate).governing_tau) if np.isfinite(b) else float("nan")
+        )
 
     damping = DampingDesign(
         phase=dphase.name,

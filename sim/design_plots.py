@@ -103,7 +103,8 @@ def plot_damping(craft: Spacecraft, result: DesignResult, path: Path, points: in
     lam0 = theory.lambda_rigid(mp, phase.spin_rate)
     lam1 = theory.lambda_improved(mp, d.K, phase.spin_rate)
     fig, ax = plt.subplots(figsize=(7, 5), dpi=110)
-    ax.loglog(b, exact_modes(mp, d.K, b, phase.spin_rate).tau, color="C0", lw=2, label="exact (eig Eqs. 7-9)")
+    gov = exact_modes(mp, d.K, b, phase.spin_rate).governing_tau
+    ax.loglog(b, gov, color="C0", lw=2, label="exact, governing mode (eig Eqs. 7-9)")
     ax.loglog(
         b,
         theory.tau_closed_form(mp, d.K, b, phase.spin_rate, lam0),

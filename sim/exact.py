@@ -81,10 +81,11 @@ def state_matrix(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLik
 
 
 # A mode with at least this share of its energy in the rigid-body rates moves the spin axis visibly: it
-# governs settling when it is the slowest (the nutation root always counts, whatever its share: near
-# the boundary it keeps only 25-40 %; the boom's modes carry 25-45 % on the reference spacecraft but
-# are far faster except near zeta -> 1, where a slow one takes over)
-GOVERNING_SHARE = 0.25
+# governs settling when it is the slowest. The nutation root always counts, whatever its share. Measured
+# on the reference spacecraft: the slow non-oscillating mode near the boundary carries 24-29 %, the boom's
+# own modes 25-47 % (but they are fast), a lightly damped boom mode on a weakly coupled boom 2-5 %
+# (it barely moves the spin axis and must not govern).
+GOVERNING_SHARE = 0.1
 _CONTINUATION_STEPS = 48  # log-spaced steps of K from the rigid spacecraft to the K asked for
 _RIGID_K = 1e3  # the rigid reference: K this many times the gyroscopic, inertial and damping stiffness
 

@@ -151,8 +151,8 @@ def _x(a: np.ndarray | float) -> float:
 
 
 def _exact_tau_or_nan(mp: MassProperties, K: float, b: float, Omega: float) -> float:
-    """Exact nutation tau at a dashpot that may not exist (b0 needs u > 0): nan then."""
-    return _x(exact_modes(mp, K, b, Omega).tau) if math.isfinite(b) else math.nan
+    """Exact tau of the governing mode at a dashpot that may not exist (b0 needs u > 0): nan then."""
+    return _x(exact_modes(mp, K, b, Omega).governing_tau) if math.isfinite(b) else math.nan
 
 
 def predict(
@@ -294,7 +294,7 @@ def requirement_checks(pred: Prediction, phase: Phase) -> list[RequirementCheck]
     is Eq. 44."""
     req = phase.requirements
     decays = pred.stable_exact and math.isfinite(pred.tau_exact) and pred.tau_exact > 0
-    slowest = max(pred.tau_exact, pred.slow_real_tau) if math.isfinite(pred.slow_real_tau) else pred.tau_exact
+    governing = pred.tau_governing
     return [
         RequirementCheck(
             "wobble amplification A_w11",
@@ -313,12 +313,12 @@ def requirement_checks(pred: Prediction, phase: Phase) -> list[RequirementCheck]
             "exact eigenvalues of Eqs. 7-9",
         ),
         RequirementCheck(
-            "slowest mode time constant",
+            "governing mode time constant",
             req.max_time_constant,
-            slowest if decays else math.inf,
+            governing if decays and math.isfinite(governing) else math.inf,
             "s",
-            decays and slowest <= req.max_time_constant,
-            "exact eigenvalues of Eqs. 7-9 (all modes)",
+            decays and governing <= req.max_time_constant,
+            "exact: the slowest mode moving the spin axis",
         ),
         RequirementCheck(
             "residual nutation (stiction)",

@@ -56,7 +56,9 @@ def test_static_divergence_past_the_boundary_is_not_a_growing_nutation(big) -> N
     assert int(modes.regime) == Regime.STATIC_DIVERGENCE
     growing = modes.eigenvalues[modes.eigenvalues.real > 0]
     assert growing.size == 1 and growing[0].imag == 0.0  # one real eigenvalue > 0: no oscillation
-    assert float(modes.tau) > 0  # the nutation mode itself still decays
+    # with this much damping (b0 of 1.5 kc: the boom mode overdamped) the root crossing zero is the
+    # boom's slow real mode; the nutation root, followed from the rigid spacecraft, still decays
+    assert float(modes.tau) > 0 and float(modes.nutation_share) > 0.95
     assert float(modes.divergence_time) == pytest.approx(1 / growing[0].real, rel=IDENTITY_REL)
     assert math.isnan(float(modes.dominant_tau))
 
@@ -80,8 +82,8 @@ def test_prediction_reports_the_slow_mode_and_judges_the_requirement_on_it(big) 
     assert pred.regime == Regime.SLOW_REAL_MODE
     checks = {c.name: c for c in requirement_checks(pred, _phase(max_tau=2 * pred.tau_exact))}
     assert checks["nutation time constant"].passed
-    assert not checks["slowest mode time constant"].passed
-    assert checks["slowest mode time constant"].value == pytest.approx(pred.slow_real_tau)
+    assert not checks["governing mode time constant"].passed
+    assert checks["governing mode time constant"].value == pytest.approx(pred.slow_real_tau)
     text = prediction_text(_phase(1e9), pred, [])
     assert "slow non-oscillating mode" in text and "closed-form tau does not describe" in text
 
@@ -96,3 +98,25 @@ def test_prediction_past_the_boundary_fails_and_says_static_divergence(big) -> N
     checks = requirement_checks(pred, _phase(1e9))
     assert not any(c.passed for c in checks if "time constant" in c.name or "wobble" in c.name)
     assert "Divergence e-folding time" in prediction_text(_phase(1e9), pred, checks)
+
+
+def test_with_moderate_damping_the_nutation_root_itself_diverges_past_the_boundary() -> None:
+    """The unstable_appendage spacecraft (b = 3000): followed down in K from the rigid spacecraft, the
+    nutation pair meets the real axis just above the boundary, and its slower root crosses zero: the
+    nutation root is the diverging real root (the gyros still see a decaying oscillation, another mode)."""
+    from importlib import resources
+
+    from nutmon.sim.spacecraft_file import parse_spacecraft_toml
+
+    text = resources.files("nutmon.sim.scenarios").joinpath("big_boom.toml").read_text()
+    craft = parse_spacecraft_toml(text)
+    mp, h, spin = craft.mass_properties, craft.hinge, craft.phases[0].spin_rate
+    modes = exact_modes(mp, h.k_low, h.damping, spin)
+    growing = modes.eigenvalues[modes.eigenvalues.real > 0]
+    assert int(modes.regime) == Regime.STATIC_DIVERGENCE and growing.size == 1
+    assert complex(modes.nutation_eigenvalue) == pytest.approx(complex(growing[0]), rel=IDENTITY_REL)
+    assert float(modes.frequency) == 0.0 and float(modes.tau) == pytest.approx(-float(modes.divergence_time))
+    assert float(modes.oscillatory_eigenvalue.real) < 0 and float(modes.oscillatory_eigenvalue.imag) > 0
+    assert math.isnan(float(modes.governing_tau))  # nothing settles
+    undamped = exact_modes(mp, h.k_low, 0.0, spin)  # b = 0: the nutation is the real divergent pair
+    assert float(undamped.frequency) == 0.0 and float(undamped.tau) < 0

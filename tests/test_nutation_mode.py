@@ -1,0 +1,143 @@
+"""Which root is the nutation, near and past the stability boundary: chosen by physics (continuity from
+the rigid spacecraft, rigid-body share), and the optimum damping of the mode that governs settling."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from nutmon.sim import theory
+from nutmon.sim.exact import GOVERNING_SHARE, Regime, exact_modes, exact_optimal_damping, state_matrix
+from nutmon.sim.predict import predict
+from nutmon.sim.spacecraft_file import load_spacecraft, parse_spacecraft_toml
+from support import boom_spacecraft
+
+OMEGA = 3 * 2 * np.pi / 60
+B_OPT_REL = 0.01  # the golden-section optimum vs a 4000-point brute-force scan (its step is 0.17 %)
+TAU_AT_OPT_REL = 1e-3  # the governing tau there vs the scan's minimum (tau is flat at its minimum)
+
+
+def _big_boom():
+    text = resources.files("nutmon.sim.scenarios").joinpath("big_boom.toml").read_text()
+    craft = parse_spacecraft_toml(text)
+    return craft.mass_properties, craft.hinge.damping, craft.phases[0].spin_rate
+
+
+CRAFT = {
+    "big_boom": _big_boom,
+    "heavy_boom": lambda: (
+        boom_spacecraft(100.0, 20.0, body1_inertia=(2200.0, 4500.0, 2400.0)),
+        800.0,
+        OMEGA,
+    ),
+    "thin_boom": lambda: (load_spacecraft("thin-boom").mass_properties, 1400.0, 10.5 * 2 * np.pi / 60),
+}
+
+
+def _upper(w: np.ndarray) -> np.ndarray:
+    return w.real + 1j * np.abs(w.imag)
+
+
+def _assert_continuous(mp, K, b, Omega) -> None:
+    """The chosen root at each point is (one of) the nearest roots to the previous point's choice."""
+    modes = exact_modes(mp, K, b, Omega)
+    s = modes.nutation_eigenvalue
+    w = _upper(np.linalg.eigvals(state_matrix(mp, K, b, Omega)))
+    for i in range(1, len(s)):
+        nearest = np.min(np.abs(w[i] - s[i - 1]))
+        step = abs(s[i] - s[i - 1])
+        assert step <= 2.0 * nearest + 1e-9 * np.max(np.abs(w[i])), (i, s[i - 1], s[i], w[i])
+
+
+@pytest.mark.parametrize("name", list(CRAFT))
+def test_the_nutation_root_is_continuous_across_a_K_sweep_through_the_boundary(name: str) -> None:
+    mp, b, Omega = CRAFT[name]()
+    kc = max(mp.J * Omega**2 * (mp.J / (mp.C - mp.B) - 1.0), 1e-3 * mp.J * Omega**2)  # zeta = 1 (if any)
+    K = np.geomspace(100 * kc, kc / 20, 600)
+    _assert_continuous(mp, K, np.full(K.shape, b), np.full(K.shape, Omega))
+
+
+@pytest.mark.parametrize("name", ["big_boom", "heavy_boom"])
+def test_the_nutation_root_is_continuous_in_b_and_in_spin(name: str) -> None:
+    """Spin sweeps cross the boundary (zeta rises with the spin). b sweeps are continuous well inside
+    it; near and past it a b sweep crosses the branch cut of the exceptional point where the nutation
+    pair meets the real axis (paths from the rigid spacecraft on one side split the pair, on the other
+    they go round it), and there the label jumps between the pair's two descendants: a known limit."""
+    mp, b, Omega = CRAFT[name]()
+    kc = mp.J * Omega**2 * (mp.J / (mp.C - mp.B) - 1.0)
+    bs = np.geomspace(b / 100, b * 30, 500)
+    _assert_continuous(mp, np.full(bs.shape, 3 * kc), bs, np.full(bs.shape, Omega))
+    spins = np.linspace(0.5 * Omega, 2.0 * Omega, 500)  # zeta rises with the spin: crosses the boundary
+    _assert_continuous(mp, np.full(spins.shape, 1.5 * kc), np.full(spins.shape, b), spins)
+
+
+@pytest.mark.parametrize("name", list(CRAFT))
+def test_in_the_nominal_regime_the_nutation_is_the_most_rigid_oscillatory_mode(name: str) -> None:
+    mp, b, Omega = CRAFT[name]()
+    K = np.geomspace(1e3 * mp.J * Omega**2, 1e-2 * mp.J * Omega**2, 300)
+    modes = exact_modes(mp, K, b, Omega)
+    # away from the boundary; near it the nutation pair's share falls below a boom mode's (30 % against
+    # 32 % at zeta = 0.999 on the heavy boom) and only continuity tells them apart
+    away = theory.stability_zeta(mp, K, Omega) < 0.9
+    nominal = (modes.regime == Regime.NOMINAL) & away
+    assert np.any(nominal)
+    np.testing.assert_allclose(modes.nutation_eigenvalue[nominal], modes.oscillatory_eigenvalue[nominal])
+    osc = (np.abs(modes.eigenvalues.imag) > 0) & (modes.eigenvalues.imag > 0)
+    best = np.max(np.where(osc, modes.rigid_share, -1.0), axis=-1)
+    np.testing.assert_allclose(modes.nutation_share[nominal], best[nominal], rtol=1e-12)
+    # wherever it is, the nutation root keeps a substantial rigid-body share
+    assert np.all(modes.nutation_share >= GOVERNING_SHARE)
+
+
+def test_past_the_boundary_at_b_0_the_nutation_is_the_real_divergent_pair() -> None:
+    mp, _, Omega = _big_boom()
+    modes = exact_modes(mp, 5.0, 0.0, Omega)
+    w = modes.eigenvalues
+    assert float(modes.frequency) == 0.0 and float(modes.nutation_eigenvalue.real) > 0
+    assert np.any(np.isclose(w, -modes.nutation_eigenvalue))  # the pair +-sigma of a conservative system
+    others = w[np.abs(w.imag) > 0]  # the boom modes, which a choice by position would have called nutation
+    shares = modes.rigid_share[np.abs(w.imag) > 0]
+    assert np.all(shares < float(modes.nutation_share)) and others.size == 2
+
+
+def _zeta_K(mp, Omega: float, zeta: float) -> float:
+    """K at which Eq. 40 gives zeta."""
+    return mp.J * Omega**2 * (mp.J / (zeta * (mp.C - mp.B)) - 1.0)
+
+
+@pytest.mark.parametrize("zeta", [0.9, 0.97, 0.99])
+def test_optimal_damping_near_the_boundary_minimises_the_governing_mode(zeta: float) -> None:
+    mp = boom_spacecraft(100.0, 20.0, body1_inertia=(2200.0, 4500.0, 2400.0))
+    K = _zeta_K(mp, OMEGA, zeta)
+    assert float(theory.stability_zeta(mp, K, OMEGA)) == pytest.approx(zeta)
+    b_opt = float(exact_optimal_damping(mp, K, OMEGA))
+    b0 = float(theory.damping_b0(mp, K, OMEGA, theory.lambda_improved(mp, K, OMEGA)))
+    scan = np.geomspace(b0 / 30, b0 * 30, 4000)
+    governing = exact_modes(mp, np.full(scan.shape, K), scan, OMEGA).governing_tau
+    i = int(np.nanargmin(governing))
+    assert b_opt == pytest.approx(scan[i], rel=B_OPT_REL)
+    tau_opt = float(exact_modes(mp, K, b_opt, OMEGA).governing_tau)
+    assert tau_opt <= governing[i] * (
+        1 + TAU_AT_OPT_REL
+    )  # the minimum sits on a kink: the scan steps over it
+    # the nutation pair's own tau keeps falling past that b: its optimum is not the settling optimum
+    nutation = exact_modes(mp, np.full(scan.shape, K), scan, OMEGA).tau
+    j = int(np.nanargmin(np.where(nutation > 0, nutation, np.inf)))
+    if zeta >= 0.97:  # measured: 49.3 s against 29.6 s at zeta 0.97, 238 s against 77 s at 0.99
+        assert governing[j] > 1.5 * governing[i]
+
+
+def test_past_the_boundary_the_optima_are_not_defined_and_say_why() -> None:
+    mp, b, Omega = _big_boom()
+    pred = predict(mp, 5.0, b, Omega)
+    assert np.isnan(pred.b_opt_exact) and np.isnan(pred.b_opt_eq30)
+    doc = pred.as_dict()
+    assert doc["b_opt_exact"] is None and doc["status"]["b_opt_exact"].startswith(
+        "not defined: past the stability"
+    )
+    assert doc["status"]["b_opt_eq30"].startswith("not defined: past the stability")
+    assert pred.growth_time == pytest.approx(float(exact_modes(mp, 5.0, b, Omega).divergence_time))
+    undamped = predict(mp, 1e4, 0.0, Omega).as_dict()  # inside the boundary, b = 0: tau is infinite
+    assert undamped["status"]["tau_exact"] == "+infinite"
