@@ -390,11 +390,16 @@ class Monitor:
         return out
 
     def configure_bytes(self, payload: bytes, craft: str) -> Outputs:
-        """A config payload from the key nutmon/<craft>/config."""
+        """A config payload from the key nutmon/<craft>/config: accepted only for that craft (a config
+        naming another craft on this key would replace that craft's description)."""
         try:
             config = decode_as(payload, Config)
         except MessageError as exc:
             return self.bad_message(craft, 0.0, f"config not decodable: {exc}")
+        if config.craft != craft:
+            return self.bad_message(
+                craft, config.t, f"config names craft {config.craft!r} but came on {craft!r}'s key"
+            )
         return self.configure(config)
 
     def configure(self, config: Config | dict[str, Any]) -> Outputs:

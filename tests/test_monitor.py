@@ -272,3 +272,34 @@ def test_unusable_config_is_an_event_not_a_crash() -> None:
     (event,) = [e for _, e in out.events]
     assert event.name == "BAD_MESSAGE" and "unusable config" in event.text
     assert "x" not in monitor.crafts
+
+
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda d: d.update(t="abc"),
+        lambda d: d.update(t=None),
+        lambda d: d.update(t=[1]),
+        lambda d: d.update(spring="medium"),
+        lambda d: d.update(spacecraft=[]),
+        lambda d: d.update(sample_rate=0),
+        lambda d: d.pop("K"),
+    ],
+)
+def test_a_malformed_config_is_a_bad_message_and_the_monitor_goes_on(mutate) -> None:
+    monitor, sim = _configured()
+    doc = codec.to_builtins(config_message(sim, 1, "query"))
+    mutate(doc)
+    (event,) = [e for _, e in monitor.configure_bytes(codec.encode(doc), "galileo-like").events]
+    assert event.name == "BAD_MESSAGE" and "config" in event.text
+    good = monitor.telemetry(_good(1))  # the craft is still served with its description
+    assert [e.name for _, e in good.events] == ["ESTIMATOR_RESTARTED"]
+
+
+def test_a_config_is_accepted_only_on_its_own_craft_key() -> None:
+    monitor, sim = _configured()
+    before = monitor.crafts["galileo-like"]
+    spoof = codec.encode(config_message(sim, 1, "start"))  # names galileo-like
+    (event,) = [e for _, e in monitor.configure_bytes(spoof, "evil").events]
+    assert event.name == "BAD_MESSAGE" and "came on 'evil'" in event.text
+    assert monitor.crafts["galileo-like"] is before and "evil" not in monitor.crafts
