@@ -88,6 +88,8 @@ def state_matrix(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLik
 GOVERNING_SHARE = 0.1
 _CONTINUATION_STEPS = 48  # log-spaced steps of K from the rigid spacecraft to the K asked for
 _RIGID_K = 1e3  # the rigid reference: K this many times the gyroscopic, inertial and damping stiffness
+_PLAIN_SHARE = 0.9  # an oscillatory mode this rigid, at zeta below _PLAIN_ZETA, is the nutation root
+_PLAIN_ZETA = 0.8
 
 
 @dataclass(frozen=True)
@@ -205,8 +207,17 @@ def exact_modes(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike
     s_osc = np.take_along_axis(w, idx[..., None], axis=-1)[..., 0]
     s_osc = np.where(has_oscillation, s_osc, np.nan + 0j)
 
-    # the nutation root, by continuity from the rigid spacecraft; snapped to this point's eigenvalue
-    followed = _follow_nutation(mp, K, b, Omega)
+    # the nutation root, by continuity from the rigid spacecraft; snapped to this point's eigenvalue.
+    # Well inside the boundary, where the most rigid oscillatory mode is nearly all rigid-body motion,
+    # continuation lands on it (tested): the path is followed only where the answer could differ.
+    osc_share = np.take_along_axis(share, idx[..., None], axis=-1)[..., 0]
+    plain = (
+        has_oscillation & (osc_share >= _PLAIN_SHARE) & (theory.stability_zeta(mp, K, Omega) < _PLAIN_ZETA)
+    )
+    followed = np.where(plain, _upper(s_osc), 0j)
+    hard = ~plain
+    if np.any(hard):
+        followed[hard] = _follow_nutation(mp, K[hard], b[hard], Omega[hard])
     at = np.argmin(np.abs(_upper(w) - followed[..., None]), axis=-1)
     s_nut = _upper(np.take_along_axis(w, at[..., None], axis=-1)[..., 0])
     s_nut = np.where(np.abs(s_nut.imag) <= tol0, s_nut.real + 0j, s_nut)

@@ -141,3 +141,20 @@ def test_past_the_boundary_the_optima_are_not_defined_and_say_why() -> None:
     assert pred.growth_time == pytest.approx(float(exact_modes(mp, 5.0, b, Omega).divergence_time))
     undamped = predict(mp, 1e4, 0.0, Omega).as_dict()  # inside the boundary, b = 0: tau is infinite
     assert undamped["status"]["tau_exact"] == "+infinite"
+
+
+@pytest.mark.parametrize("name", list(CRAFT))
+def test_the_shortcut_well_inside_the_boundary_is_what_continuation_gives(name: str) -> None:
+    """`exact_modes` follows the path only near the boundary or where no oscillatory mode is nearly all
+    rigid-body motion; elsewhere it takes the most rigid oscillatory mode. Both agree there."""
+    from nutmon.sim.exact import _PLAIN_SHARE, _PLAIN_ZETA, _follow_nutation
+
+    mp, b, Omega = CRAFT[name]()
+    K = np.geomspace(1e3 * mp.J * Omega**2, 1e-3 * mp.J * Omega**2, 200)
+    for bb in (0.0, 0.1 * b, b, 10 * b):
+        modes = exact_modes(mp, K, bb, Omega)
+        best = np.max(np.where(modes.eigenvalues.imag > 0, modes.rigid_share, -1.0), axis=-1)
+        plain = (best >= _PLAIN_SHARE) & (theory.stability_zeta(mp, K, Omega) < _PLAIN_ZETA)
+        assert np.any(plain)
+        followed = _follow_nutation(mp, K[plain], np.full(K[plain].shape, bb), np.full(K[plain].shape, Omega))
+        np.testing.assert_allclose(followed, modes.nutation_eigenvalue[plain], rtol=1e-6, atol=1e-12)
