@@ -128,7 +128,18 @@ _STRUCT = {"forbid_unknown_fields": True, "frozen": True}
 # --- simulator -> bus --------------------------------------------------------------------------------
 
 
-class Telemetry(msgspec.Struct, **_STRUCT):
+RunId = Annotated[
+    str,
+    Meta(
+        pattern=CRAFT_ID_PATTERN,
+        max_length=64,
+        description="Identity of the run (one start of the simulator or flight software): a new run id "
+        "restarts sequence tracking and the estimators at once. Absent in the reference recordings.",
+    ),
+]
+
+
+class Telemetry(msgspec.Struct, omit_defaults=True, **_STRUCT):
     """One sensor sample from the spacecraft bus, key nutmon/<craft>/telemetry.
     Published per sample by the simulator (or a flight computer)."""
 
@@ -149,6 +160,7 @@ class Telemetry(msgspec.Struct, **_STRUCT):
     ]
     spring: Annotated[Spring, Meta(description="Selected position of the two-position spring.")]
     locked: Annotated[bool, Meta(description="Damper lockout engaged (hinge held rigidly).")]
+    run: RunId | None = None
 
 
 class Truth(msgspec.Struct, **_STRUCT):
@@ -192,7 +204,7 @@ class Truth(msgspec.Struct, **_STRUCT):
 ConfigReason = Literal["start", "spring", "lockout", "query"]
 
 
-class Config(msgspec.Struct, **_STRUCT):
+class Config(msgspec.Struct, omit_defaults=True, **_STRUCT):
     """The spacecraft description and run configuration, key
     nutmon/<craft>/config; published on start and on every change, and answered to queries on the same
     key (late joiners)."""
@@ -218,6 +230,7 @@ class Config(msgspec.Struct, **_STRUCT):
     stiction_torque: Annotated[NonNegative, Meta(description="Hinge stiction torque, N m.")]
     sample_rate: Annotated[float, Meta(gt=0.0, description="Telemetry rate, Hz.")]
     model: Model
+    run: RunId | None = None
 
 
 # --- operator <-> simulator --------------------------------------------------------------------------

@@ -102,6 +102,13 @@ class CraftValues(_Values):
     craft: str
 
 
+class ResyncValues(_Values):
+    reason: str
+    seq: int
+    last_seq: int | None
+    run: str | None
+
+
 class ConfigurationValues(_Values):
     spring: str | UnsetType = UNSET
     locked: bool | UnsetType = UNSET
@@ -231,6 +238,14 @@ EVENTS: dict[str, EventType] = {
             Severity.WARNING_LO,
             "telemetry for a spacecraft without a configuration; held until one arrives",
             CraftValues,
+        ),
+        EventType(
+            0x206,
+            "SEQUENCE_RESYNCED",
+            Severity.ACTIVITY_HI,
+            "the telemetry sequence started again (a new run id, or consistent samples after repeated or "
+            "backward ones): tracking resynchronised and the estimators restarted",
+            ResyncValues,
         ),
         EventType(
             0x300,

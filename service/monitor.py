@@ -138,9 +138,17 @@ class CraftMonitor:
 
     def ingest(self, msg: Telemetry) -> tuple[list[Estimate], list[Event]]:
         """One validated telemetry message; returns (estimates, events)."""
-        accepted, events = self.input.accept(msg)
+        accepted, events, resynced = self.input.accept(msg)
         if not accepted:
             return [], events
+        if resynced and self.baseline is not None:  # a new run: what came before says nothing now
+            self._spin_sum, self._spin_count = 0.0, 0
+            self.drift = DriftTracker()
+            events += self._restart(msg.t, "telemetry sequence resynchronised")
+            self._next_estimate = (
+                math.floor(msg.t / self.settings.estimate_period) + 1
+            ) * self.settings.estimate_period
+            self._next_housekeeping = msg.t + self.settings.housekeeping_period
         t, (w_x, w_y, w_z) = msg.t, msg.rates
         hinge = HingeState(msg.spring, msg.locked)
         if self.baseline is None:

@@ -12,7 +12,7 @@ from typing import Any
 
 from nutmon.schemas.codec import MessageError, convert_as, decode_as
 from nutmon.schemas.messages import Counters, Telemetry
-from nutmon.service.events import BackwardsValues, Event, GapValues, RepeatedValues, report
+from nutmon.service.events import BackwardsValues, Event, GapValues, RepeatedValues, ResyncValues, report
 
 __all__ = ["InputCounters", "SequenceTracker", "decode_telemetry", "parse_telemetry"]
 
@@ -51,47 +51,47 @@ class InputCounters:
         return Counters(**self.__dict__)
 
 
+RESYNC_AFTER = 3  # consecutive samples, each +1 in seq and later in t, that start a new sequence
+
+
 @dataclass
 class SequenceTracker:
-    """Sequence and time checks of one spacecraft's telemetry, and its measured rate (Hz)."""
+    """Sequence and time checks of one spacecraft's telemetry, and its measured rate (Hz).
+
+    A sample that repeats or goes back in seq or t is dropped; it never moves the tracking. A new run id
+    starts a new sequence at once; without one, `RESYNC_AFTER` consecutive dropped samples that are
+    consistent among themselves do (a restarted source, or one wild seq that moved the tracking): no
+    single message can blind a spacecraft."""
 
     counters: InputCounters = field(default_factory=InputCounters)
     sample_rate: float | None = None  # Hz: configured until measured from consecutive samples
     last_seq: int | None = None
     last_t: float | None = None
+    run: str | None = None
+    _candidate: tuple[int, float] | None = None  # the last dropped sample (seq, t)
+    _streak: int = 0  # dropped samples so far that follow each other
+    _dropped_ahead: set[int] = field(default_factory=set)  # dropped seqs beyond last_seq (came, not missing)
 
-    def accept(self, msg: Telemetry) -> tuple[bool, list[Event]]:
-        """Count the sample; (False, [why]) if it must be dropped, else (True, [a gap report, if any])."""
+    def accept(self, msg: Telemetry) -> tuple[bool, list[Event], bool]:
+        """Count the sample: (accepted, events, resynchronised). Dropped samples come with the reason; an
+        accepted one with a gap report, if any; a resynchronisation with SEQUENCE_RESYNCED."""
         events: list[Event] = []
         t, seq = msg.t, msg.seq
         c = self.counters
         c.received += 1
+        if (
+            msg.run is not None
+            and msg.run != self.run
+            and (self.run is not None or self.last_seq is not None)
+        ):
+            return True, [self._resync(msg, f"new run {msg.run!r}")], True
+        self.run = msg.run if msg.run is not None else self.run
         if self.last_seq is not None:
-            if seq <= self.last_seq:
-                c.repeated += 1
-                c.rejected += 1
-                return False, [
-                    report(
-                        t,
-                        "SEQUENCE_REPEATED",
-                        f"sample {seq} after {self.last_seq}: dropped",
-                        RepeatedValues(seq, self.last_seq),
-                    )
-                ]
-            if self.last_t is not None and t <= self.last_t:
-                c.backwards += 1
-                c.rejected += 1
-                self.last_seq = seq  # the sequence moved on; only its time stamp is bad
-                return False, [
-                    report(
-                        t,
-                        "TIME_BACKWARDS",
-                        f"t = {t} after {self.last_t}: dropped",
-                        BackwardsValues(t, self.last_t),
-                    )
-                ]
-            if seq > self.last_seq + 1:
-                missing = seq - self.last_seq - 1
+            if seq <= self.last_seq or (self.last_t is not None and t <= self.last_t):
+                return self._dropped(msg)
+            came = sum(1 for d in self._dropped_ahead if self.last_seq < d < seq)
+            if seq > self.last_seq + 1 + came:
+                missing = seq - self.last_seq - 1 - came
                 c.gaps += 1
                 c.missing_samples += missing
                 events.append(
@@ -105,4 +105,39 @@ class SequenceTracker:
         if self.last_t is not None and seq == (self.last_seq or 0) + 1 and t > self.last_t:
             self.sample_rate = 1.0 / (t - self.last_t)
         self.last_seq, self.last_t = seq, t
-        return True, events
+        self._candidate, self._streak = None, 0
+        self._dropped_ahead.clear()
+        return True, events, False
+
+    def _dropped(self, msg: Telemetry) -> tuple[bool, list[Event], bool]:
+        t, seq, c = msg.t, msg.seq, self.counters
+        cand = self._candidate
+        follows = cand is not None and seq == cand[0] + 1 and t > cand[1]
+        self._streak = self._streak + 1 if follows else 1
+        self._candidate = (seq, t)
+        if self._streak >= RESYNC_AFTER:
+            return (
+                True,
+                [self._resync(msg, f"{RESYNC_AFTER} consistent samples after the sequence broke")],
+                True,
+            )
+        c.rejected += 1
+        assert self.last_seq is not None
+        if seq <= self.last_seq:
+            c.repeated += 1
+            text, values = f"sample {seq} after {self.last_seq}: dropped", RepeatedValues(seq, self.last_seq)
+            return False, [report(t, "SEQUENCE_REPEATED", text, values)], False
+        c.backwards += 1
+        if len(self._dropped_ahead) < 64:  # bounded; beyond it a gap may count a dropped sample again
+            self._dropped_ahead.add(seq)
+        assert self.last_t is not None
+        text = f"t = {t} after {self.last_t}: dropped"
+        return False, [report(t, "TIME_BACKWARDS", text, BackwardsValues(t, self.last_t))], False
+
+    def _resync(self, msg: Telemetry, reason: str) -> Event:
+        values = ResyncValues(reason, msg.seq, self.last_seq, msg.run)
+        text = f"telemetry sequence resynchronised at sample {msg.seq} ({reason}): estimators restarted"
+        self.last_seq, self.last_t, self.run = msg.seq, msg.t, msg.run if msg.run is not None else self.run
+        self._candidate, self._streak = None, 0
+        self._dropped_ahead.clear()
+        return report(msg.t, "SEQUENCE_RESYNCED", text, values)

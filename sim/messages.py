@@ -27,8 +27,8 @@ def _spring(high: bool) -> Spring:
     return Spring.HIGH if high else Spring.LOW
 
 
-def telemetry_messages(craft: str, block: Block) -> Iterator[Telemetry]:
-    """One telemetry message per sample (measured values)."""
+def telemetry_messages(craft: str, block: Block, run: str | None = None) -> Iterator[Telemetry]:
+    """One telemetry message per sample (measured values); run: the run id (None: left out)."""
     for i in range(len(block)):
         yield Telemetry(
             craft=craft,
@@ -38,6 +38,7 @@ def telemetry_messages(craft: str, block: Block) -> Iterator[Telemetry]:
             beta=float(block.beta_meas[i]),
             spring=_spring(block.spring_high[i]),
             locked=bool(block.locked[i]),
+            run=run,
         )
 
 
@@ -69,7 +70,7 @@ def truth_messages(craft: str, block: Block, model: str, first_seq: int) -> Iter
         seq += 1
 
 
-def config_message(sim: Simulation, seq: int, reason: str) -> Config:
+def config_message(sim: Simulation, seq: int, reason: str, run: str | None = None) -> Config:
     """The configuration now in effect (spacecraft description, scenario, spring and lockout state)."""
     sc = sim.scenario
     craft = sc.spacecraft
@@ -87,6 +88,7 @@ def config_message(sim: Simulation, seq: int, reason: str) -> Config:
         stiction_torque=craft.hinge.stiction_torque,
         sample_rate=sc.sensors.rate_hz,
         model=sc.model,  # type: ignore[arg-type]
+        run=run,
     )
 
 

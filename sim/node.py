@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -73,6 +74,8 @@ class SimNode:
         self._config_seq = 0
         self._published_state = (self.sim.spring, self.sim.locked)
         self._ack_seq: dict[str, int] = {}  # per ack key, as the contract says
+        # this run's identity: a monitor recognises a restarted simulator by it on the first sample
+        self.run_id = uuid.uuid4().hex[:16]
 
     def stop(self) -> None:
         self._stop.set()
@@ -113,7 +116,7 @@ class SimNode:
                         wait = wall0 + next_t / self.speed - time.monotonic()
                         self._stop.wait(min(max(wait, 0.0), _POLL_S))
                         continue
-                for msg in telemetry_messages(self.craft, block):
+                for msg in telemetry_messages(self.craft, block, self.run_id):
                     _put(telemetry, msg)
                     self.stats.telemetry += 1
                 if (self.sim.spring, self.sim.locked) != self._published_state:  # a timeline event
@@ -134,13 +137,13 @@ class SimNode:
 
     def _publish_config(self, publisher: zenoh.Publisher, reason: str) -> None:
         self._published_state = (self.sim.spring, self.sim.locked)
-        _put(publisher, config_message(self.sim, self._config_seq, reason))
+        _put(publisher, config_message(self.sim, self._config_seq, reason, self.run_id))
         self._config_seq += 1
         self.stats.configs += 1
 
     def _serve_queries(self, queries: zenoh.Queryable) -> None:
         while (query := queries.try_recv()) is not None:
-            doc = config_message(self.sim, max(self._config_seq - 1, 0), "query")
+            doc = config_message(self.sim, max(self._config_seq - 1, 0), "query", self.run_id)
             query.reply(codec.config_key(self.craft), codec.encode(doc))
 
     def _handle_commands(self, commands: zenoh.Subscriber, acks: dict, config: zenoh.Publisher) -> None:

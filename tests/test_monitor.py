@@ -303,3 +303,47 @@ def test_a_config_is_accepted_only_on_its_own_craft_key() -> None:
     (event,) = [e for _, e in monitor.configure_bytes(spoof, "evil").events]
     assert event.name == "BAD_MESSAGE" and "came on 'evil'" in event.text
     assert monitor.crafts["galileo-like"] is before and "evil" not in monitor.crafts
+
+
+def _names_of(out) -> list[str]:
+    return [e.name for _, e in out.events]
+
+
+def test_a_restarted_simulator_is_recognised_by_its_run_id_on_the_first_sample() -> None:
+    monitor, _ = _configured()
+    for i in range(1, 201):
+        monitor.telemetry({**_good(i), "run": "run-a"})
+    first = monitor.telemetry({**_good(0, t=0.0), "run": "run-b"})  # seq and t start again
+    assert _names_of(first)[:2] == ["SEQUENCE_RESYNCED", "ESTIMATOR_RESTARTED"]
+    later = [n for i in range(1, 50) for n in _names_of(monitor.telemetry({**_good(i), "run": "run-b"}))]
+    assert "SEQUENCE_REPEATED" not in later and "TIME_BACKWARDS" not in later
+    assert monitor.crafts["galileo-like"].counters.rejected == 0
+
+
+def test_without_a_run_id_a_restart_costs_at_most_two_dropped_samples() -> None:
+    monitor, _ = _configured()
+    for i in range(1, 201):
+        monitor.telemetry(_good(i))
+    names = [n for i in range(0, 20) for n in _names_of(monitor.telemetry(_good(i)))]
+    assert names.count("SEQUENCE_REPEATED") == 2 and names.count("SEQUENCE_RESYNCED") == 1
+    assert monitor.crafts["galileo-like"].counters.rejected == 2
+
+
+def test_one_wild_sequence_number_does_not_blind_the_spacecraft() -> None:
+    monitor, _ = _configured()
+    for i in range(1, 101):
+        monitor.telemetry(_good(i))
+    assert "SEQUENCE_GAP" in _names_of(monitor.telemetry(_good(101 + 10**9, t=10.11)))
+    names = [n for i in range(102, 130) for n in _names_of(monitor.telemetry(_good(i, t=i * 0.1 + 0.02)))]
+    assert names.count("SEQUENCE_RESYNCED") == 1 and names.count("SEQUENCE_REPEATED") == 2
+    tracker = monitor.crafts["galileo-like"].input
+    assert tracker.last_seq == 129  # tracking follows the real sequence again
+
+
+def test_a_sample_whose_time_goes_back_does_not_move_the_sequence() -> None:
+    monitor, _ = _configured()
+    for i in range(1, 11):
+        monitor.telemetry(_good(i))
+    assert _names_of(monitor.telemetry(_good(10**6, t=0.5))) == ["TIME_BACKWARDS"]
+    assert monitor.crafts["galileo-like"].input.last_seq == 10
+    assert _names_of(monitor.telemetry(_good(11))) == []  # neither repeated nor a gap

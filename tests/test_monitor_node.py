@@ -60,3 +60,34 @@ def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
     stale = [e for e in events if e["name"] == "TELEMETRY_STALE"]
     assert stale and stale[0]["state"] == "raised" and stale[0]["severity"] == "WARNING_HI"
     assert not mon_thread.is_alive()
+
+
+def test_a_restarted_simulator_is_followed_from_its_first_sample() -> None:
+    """Finding 1 of the robustness review: the new run's seq starts at 0 again. Its run id tells."""
+    port = free_port()
+    scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=60.0)
+    with (
+        zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub,
+        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as mon_session,
+        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as client,
+    ):
+        out = client.declare_subscriber(f"nutmon/{CRAFT}/monitor/event", zenoh.handlers.FifoChannel(100_000))
+        monitor = MonitorNode(mon_session, MonitorSettings())
+        mon_thread = threading.Thread(target=monitor.run, daemon=True)
+        mon_thread.start()
+        time.sleep(0.5)
+        for _ in range(2):  # the same spacecraft twice: a restart
+            SimNode(hub, scenario, speed=None).run()
+            time.sleep(1.0)
+        monitor.stop()
+        mon_thread.join(timeout=10)
+        events = []
+        while (s := out.try_recv()) is not None:
+            events.append(codec.decode(s.payload.to_bytes()))
+    names = [e["name"] for e in events]
+    assert names.count("SEQUENCE_RESYNCED") == 1 and "new run" in next(
+        e["text"] for e in events if e["name"] == "SEQUENCE_RESYNCED"
+    )
+    assert "SEQUENCE_REPEATED" not in names and "TIME_BACKWARDS" not in names
+    assert monitor.monitor.crafts[CRAFT].counters.rejected == 0
+    assert monitor.monitor.crafts[CRAFT].counters.received == 2 * 600
