@@ -15,8 +15,10 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import signal
 import socket
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -26,6 +28,7 @@ from typing import Any, Protocol
 import zenoh
 
 from nutmon.schemas.codec import ROOT
+from nutmon.schemas.errors import UsageError
 
 __all__ = [
     "HUB",
@@ -117,17 +120,67 @@ def on_stop_signals(callback: Callable[[], None]) -> Iterator[None]:
             signal.signal(sig, handler)
 
 
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
+_LOOPBACK = re.compile(r"^[a-z-]+/(127\.\d+\.\d+\.\d+|\[::1\]|localhost)(:\d+)?$")
+
+
+def _endpoints(value: str | None) -> list[str]:
+    """The endpoints of a listen/connect JSON value (a list, or a per-mode dict of lists)."""
+    doc = json.loads(value) if value else []
+    if isinstance(doc, dict):
+        return [e for v in doc.values() for e in (v if isinstance(v, list) else [])]
+    return [e for e in doc if isinstance(e, str)] if isinstance(doc, list) else []
+
+
+def _zenoh_reason(exc: Exception) -> str:
+    """A zenoh error on one line, without the Rust source location."""
+    text = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", " ".join(str(exc).split()))
+    return text or type(exc).__name__
+
+
+def _check_endpoints(endpoints: list[str], option: str) -> None:
+    bad = [e for e in endpoints if not _ENDPOINT.match(e)]
+    if bad:
+        raise UsageError(
+            [
+                f"{option}: not a Zenoh endpoint (PROTOCOL/ADDRESS:PORT, e.g. tcp/127.0.0.1:7447): {e!r}"
+                for e in bad
+            ]
+        )
+
+
 def session_config(
-    zenoh_config: Path | None = None, connect: list[str] | None = None, listen: list[str] | None = None
+    zenoh_config: Path | None = None,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> zenoh.Config:
-    """A zenoh.Config from a file, explicit endpoints, or the loopback hub default."""
+    """A zenoh.Config from a file, explicit endpoints, or the loopback hub default.
+
+    Safe defaults whatever the file says or leaves out: a file that does not set listen endpoints
+    listens on loopback only, and one that does not enable multicast scouting has it off (zenoh's own
+    defaults would open TCP on every interface and UDP multicast on 224.0.0.224:7446). Anything wider
+    must be asked for explicitly; `warn` is told when the node listens beyond loopback.
+    Raises UsageError on a missing or malformed file or endpoint."""
+    connect, listen = list(connect or []), list(listen or [])
+    _check_endpoints(connect, "--connect")
+    _check_endpoints(listen, "--listen")
+    defaults = zenoh.Config()
     if zenoh_config is not None:
-        cfg = zenoh.Config.from_file(str(zenoh_config))
+        try:
+            cfg = zenoh.Config.from_file(str(zenoh_config))
+        except Exception as exc:  # zenoh raises ZError for a missing, unreadable or malformed file
+            raise UsageError(
+                [f"--zenoh-config: cannot use {zenoh_config}: {_zenoh_reason(exc)}"], "bus options"
+            ) from None
+        if cfg.get_json("scouting/multicast/enabled") in ("null", ""):  # not set: off, not zenoh's on
+            cfg.insert_json5("scouting/multicast/enabled", "false")
+        if cfg.get_json("listen/endpoints") == defaults.get_json("listen/endpoints") and not listen:
+            listen = ["tcp/127.0.0.1:0"]  # not set: loopback, not zenoh's every interface
     else:
         cfg = zenoh.Config()
         cfg.insert_json5("mode", '"peer"')
         cfg.insert_json5("scouting/multicast/enabled", "false")
-    connect, listen = list(connect or []), list(listen or [])
     if zenoh_config is None and not connect and not listen:
         if port_free(HUB_PORT):
             listen = [HUB]
@@ -137,11 +190,17 @@ def session_config(
         cfg.insert_json5("connect/endpoints", json.dumps(connect))
     if listen or zenoh_config is None:
         cfg.insert_json5("listen/endpoints", json.dumps(listen or ["tcp/127.0.0.1:0"]))
+    wide = [e for e in _endpoints(cfg.get_json("listen/endpoints")) if not _LOOPBACK.match(e)]
+    if wide and warn is not None:
+        warn(f"warning: listening beyond loopback: {', '.join(wide)}")
     return cfg
 
 
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    return session_config(args.zenoh_config, args.connect, args.listen)
+    """The session configuration of a node's bus options (warnings to stderr)."""
+    return session_config(
+        args.zenoh_config, args.connect, args.listen, warn=lambda m: print(f"nutmon: {m}", file=sys.stderr)
+    )
 
 
 class _Node(Protocol):
@@ -163,7 +222,11 @@ def run_node_until_signal(session_config: zenoh.Config, make_node: Callable[[zen
         if nodes:
             nodes[0].stop()
 
-    with on_stop_signals(on_signal), zenoh.open(session_config) as session:
+    try:
+        session = zenoh.open(session_config)
+    except Exception as exc:  # e.g. a client whose endpoint nothing listens on, a port in use
+        raise UsageError([f"cannot open the Zenoh session: {_zenoh_reason(exc)}"], "bus options") from None
+    with on_stop_signals(on_signal), session:
         node = make_node(session)
         nodes.append(node)
         if stop.is_set():

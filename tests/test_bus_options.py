@@ -1,0 +1,65 @@
+"""Bus options: safe defaults whatever a zenoh config file leaves out, clear errors (exit 2) for bad
+files and endpoints, a warning when a node listens beyond loopback."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from nutmon.schemas.bus import session_config
+from nutmon.schemas.errors import UsageError
+from nutmon.service.cli import main
+
+
+def _write(path: Path, doc: dict) -> Path:
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_a_file_that_says_nothing_about_listen_or_scouting_keeps_loopback_and_no_multicast(
+    tmp_path: Path,
+) -> None:
+    cfg = session_config(_write(tmp_path / "c.json5", {"connect": {"endpoints": ["tcp/127.0.0.1:7447"]}}))
+    assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+
+
+def test_anything_wider_only_when_asked_for_and_then_with_a_warning(tmp_path: Path) -> None:
+    doc = {"listen": {"endpoints": ["tcp/0.0.0.0:7450"]}, "scouting": {"multicast": {"enabled": True}}}
+    warnings: list[str] = []
+    cfg = session_config(_write(tmp_path / "w.json5", doc), warn=warnings.append)
+    assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/0.0.0.0:7450"]
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is True
+    assert warnings == ["warning: listening beyond loopback: tcp/0.0.0.0:7450"]
+    quiet: list[str] = []
+    session_config(listen=["tcp/127.0.0.1:0"], warn=quiet.append)
+    assert quiet == []
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--zenoh-config", "/nonexistent/zenoh.json5"], "No such file or directory"),
+        (["--zenoh-config", "BAD"], "expected"),
+        (["--connect", "garbage"], "not a Zenoh endpoint"),
+        (["--listen", "127.0.0.1:7447"], "not a Zenoh endpoint"),
+    ],
+)
+def test_bad_bus_options_are_a_clear_error_and_exit_2(
+    args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    args = [str(bad) if a == "BAD" else a for a in args]
+    assert main(["monitor", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and ".rs:" not in err
+    with pytest.raises(UsageError):
+        session_config(
+            Path(args[1]) if args[0] == "--zenoh-config" else None,
+            connect=[args[1]] if args[0] == "--connect" else None,
+            listen=[args[1]] if args[0] == "--listen" else None,
+        )

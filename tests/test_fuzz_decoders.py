@@ -1,0 +1,98 @@
+"""Fuzz: every decoder of the contract against hostile payloads, through the monitor and the viewer.
+
+Generated documents mix the contract's own field names (so many get deep into validation) with wrong
+types, huge and non-finite numbers, deep nesting and random bytes. Nothing may raise: a bad payload is
+a BAD_MESSAGE (monitor) or a MessageError (the codec). The default run generates a few thousand; set
+NUTMON_FUZZ_EXAMPLES (e.g. 100000) for a campaign.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import msgspec
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from nutmon.schemas import codec
+from nutmon.schemas.messages import MESSAGE_TYPES, Telemetry
+from nutmon.service.monitor import Monitor
+from nutmon.service.viewer import ViewState
+from nutmon.sim.messages import config_message
+from nutmon.sim.runner import Simulation
+from nutmon.sim.scenario import load_scenario
+
+EXAMPLES = int(os.environ.get("NUTMON_FUZZ_EXAMPLES", "500"))
+FIELDS = sorted(
+    {
+        f.encode_name
+        for t in (Telemetry, *[v for v in MESSAGE_TYPES.values() if isinstance(v, type)])
+        for f in msgspec.structs.fields(t)
+    }
+    | {"setting", "locked", "id", "body1", "body2", "hinge", "phases", "mass", "inertia"}
+)
+scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**80), max_value=2**80),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([1e308, -1e308, 5e-324, 0.0, -0.0, 10.0, 3.15]),
+    st.text(max_size=12),
+    st.sampled_from(["low", "high", "medium", "nonlinear", "galileo-like", "slip"]),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=5),
+        st.dictionaries(st.sampled_from(FIELDS) | st.text(max_size=6), inner, max_size=6),
+    ),
+    max_leaves=20,
+)
+documents = st.dictionaries(st.sampled_from(FIELDS), values, max_size=12)
+KEYS = [
+    "nutmon/galileo-like/telemetry",
+    "nutmon/galileo-like/config",
+    "nutmon/galileo-like/truth",
+    "nutmon/galileo-like/monitor/estimate",
+    "nutmon/galileo-like/monitor/event",
+    "nutmon/galileo-like/monitor/housekeeping",
+    "nutmon/galileo-like/cmd/spring",
+    "nutmon/galileo-like/cmd/lockout",
+    "nutmon/galileo-like/cmd/spring/ack",
+]
+
+
+def _payload(doc: dict, raw: bytes, kind: int) -> bytes:
+    if kind == 0:
+        return raw
+    if kind == 1:
+        return ("[" * 5000 + "]" * 5000).encode()  # deep nesting
+    return json.dumps(doc, allow_nan=True, default=str).encode()
+
+
+_SIM = Simulation(load_scenario("galileo_low_spin"))
+_CONFIG = codec.encode(config_message(_SIM, 0, "start"))
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    doc=documents,
+    raw=st.binary(max_size=64),
+    kind=st.sampled_from([0, 1, 2, 2, 2, 2]),
+    key=st.sampled_from(KEYS),
+)
+def test_no_payload_crashes_a_decoder(doc: dict, raw: bytes, kind: int, key: str) -> None:
+    payload = _payload(doc, raw, kind)
+    monitor = Monitor()
+    monitor.configure_bytes(_CONFIG, "galileo-like")
+    if key.endswith("/telemetry"):
+        out = monitor.telemetry_bytes(payload, "galileo-like")
+        assert all(e.name in ("BAD_MESSAGE", "ESTIMATOR_RESTARTED") for _, e in out.events)
+    elif key.endswith("/config"):
+        monitor.configure_bytes(payload, "galileo-like")
+    try:
+        msg = codec.decode_for_key(key, payload)
+    except codec.MessageError:
+        return
+    ViewState().add(key, msg)  # a valid message of the contract: the viewer draws it
