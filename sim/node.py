@@ -24,7 +24,7 @@ import msgspec
 import zenoh
 
 from nutmon.schemas import codec
-from nutmon.schemas.bus import run_node_until_signal
+from nutmon.schemas.bus import node_alive_key, run_node_until_signal
 from nutmon.schemas.messages import COMMANDS, SpringCommand
 from nutmon.sim.messages import ack_message, config_message, telemetry_messages, truth_messages
 from nutmon.sim.runner import CommandResult, Simulation
@@ -100,6 +100,7 @@ class SimNode:
         queries = s.declare_queryable(codec.config_key(self.craft), zenoh.handlers.FifoChannel(64))
         commands = s.declare_subscriber(codec.key(self.craft, "cmd", "*"), zenoh.handlers.FifoChannel(1024))
         token = s.liveliness().declare_token(codec.alive_key(self.craft, "sim"))
+        node_token = s.liveliness().declare_token(node_alive_key("sim"))
         try:
             self._publish_config(config, "start")
             wall0 = time.monotonic()
@@ -130,6 +131,7 @@ class SimNode:
             self.stats.wall_time = time.monotonic() - wall0
             self._serve_queries(queries)
         finally:
+            node_token.undeclare()
             token.undeclare()
             commands.undeclare()
             queries.undeclare()
