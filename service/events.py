@@ -87,11 +87,13 @@ class GapValues(_Values):
 class RepeatedValues(_Values):
     seq: int
     last_seq: int
+    suppressed: int = 0  # like reports held back since the last one (throttle)
 
 
 class BackwardsValues(_Values):
     t: float  # s
     last_t: float
+    suppressed: int = 0
 
 
 class ReasonValues(_Values):

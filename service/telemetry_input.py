@@ -7,6 +7,7 @@ sample, a time stamp that went backwards), reports gaps, and measures the teleme
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,6 +53,8 @@ class InputCounters:
 
 
 RESYNC_AFTER = 3  # consecutive samples, each +1 in seq and later in t, that start a new sequence
+THROTTLE_S = 10.0  # s of message time: at most one SEQUENCE_REPEATED (or TIME_BACKWARDS) report per
+# period, carrying the count of those held back (F Prime's event throttle), never one per sample
 
 
 @dataclass
@@ -71,6 +74,8 @@ class SequenceTracker:
     _candidate: tuple[int, float] | None = None  # the last dropped sample (seq, t)
     _streak: int = 0  # dropped samples so far that follow each other
     _dropped_ahead: set[int] = field(default_factory=set)  # dropped seqs beyond last_seq (came, not missing)
+    _last_report: dict[str, float] = field(default_factory=dict)  # event name -> message time reported
+    _held: dict[str, int] = field(default_factory=dict)  # event name -> reports held back since
 
     def accept(self, msg: Telemetry) -> tuple[bool, list[Event], bool]:
         """Count the sample: (accepted, events, resynchronised). Dropped samples come with the reason; an
@@ -122,17 +127,30 @@ class SequenceTracker:
                 True,
             )
         c.rejected += 1
-        assert self.last_seq is not None
-        if seq <= self.last_seq:
+        last_seq, last_t = self.last_seq, self.last_t
+        assert last_seq is not None and last_t is not None
+        if seq <= last_seq:
             c.repeated += 1
-            text, values = f"sample {seq} after {self.last_seq}: dropped", RepeatedValues(seq, self.last_seq)
-            return False, [report(t, "SEQUENCE_REPEATED", text, values)], False
+            text = f"sample {seq} after {last_seq}: dropped"
+            events = self._throttled(t, "SEQUENCE_REPEATED", text, lambda n: RepeatedValues(seq, last_seq, n))
+            return False, events, False
         c.backwards += 1
         if len(self._dropped_ahead) < 64:  # bounded; beyond it a gap may count a dropped sample again
             self._dropped_ahead.add(seq)
-        assert self.last_t is not None
-        text = f"t = {t} after {self.last_t}: dropped"
-        return False, [report(t, "TIME_BACKWARDS", text, BackwardsValues(t, self.last_t))], False
+        text = f"t = {t} after {last_t}: dropped"
+        events = self._throttled(t, "TIME_BACKWARDS", text, lambda n: BackwardsValues(t, last_t, n))
+        return False, events, False
+
+    def _throttled(self, t: float, name: str, text: str, values: Callable[[int], Any]) -> list[Event]:
+        """The report, unless one of its kind went out less than THROTTLE_S ago (then it is counted)."""
+        last = self._last_report.get(name)
+        if last is not None and abs(t - last) < THROTTLE_S:
+            self._held[name] = self._held.get(name, 0) + 1
+            return []
+        held = self._held.pop(name, 0)
+        self._last_report[name] = t
+        suffix = f" ({held} more since the last report)" if held else ""
+        return [report(t, name, text + suffix, values(held))]
 
     def _resync(self, msg: Telemetry, reason: str) -> Event:
         values = ResyncValues(reason, msg.seq, self.last_seq, msg.run)

@@ -248,7 +248,7 @@ def test_sequence_gaps_repeats_and_time_going_backwards() -> None:
     for doc in (_good(1), _good(2), _good(5), _good(5), _good(4), _good(6, t=0.3), _good(7)):
         names += [e.name for _, e in monitor.telemetry(doc).events]
     assert names.count("SEQUENCE_GAP") == 1  # 3 and 4 missing before 5 (4 came later: repeated)
-    assert names.count("SEQUENCE_REPEATED") == 2
+    assert names.count("SEQUENCE_REPEATED") == 1  # two dropped, one report (throttled)
     assert names.count("TIME_BACKWARDS") == 1
     counters = monitor.crafts["galileo-like"].counters
     assert counters.missing_samples == 2 and counters.repeated == 2 and counters.backwards == 1
@@ -325,7 +325,9 @@ def test_without_a_run_id_a_restart_costs_at_most_two_dropped_samples() -> None:
     for i in range(1, 201):
         monitor.telemetry(_good(i))
     names = [n for i in range(0, 20) for n in _names_of(monitor.telemetry(_good(i)))]
-    assert names.count("SEQUENCE_REPEATED") == 2 and names.count("SEQUENCE_RESYNCED") == 1
+    assert (
+        names.count("SEQUENCE_REPEATED") == 1 and names.count("SEQUENCE_RESYNCED") == 1
+    )  # 2 dropped, 1 report
     assert monitor.crafts["galileo-like"].counters.rejected == 2
 
 
@@ -335,7 +337,7 @@ def test_one_wild_sequence_number_does_not_blind_the_spacecraft() -> None:
         monitor.telemetry(_good(i))
     assert "SEQUENCE_GAP" in _names_of(monitor.telemetry(_good(101 + 10**9, t=10.11)))
     names = [n for i in range(102, 130) for n in _names_of(monitor.telemetry(_good(i, t=i * 0.1 + 0.02)))]
-    assert names.count("SEQUENCE_RESYNCED") == 1 and names.count("SEQUENCE_REPEATED") == 2
+    assert names.count("SEQUENCE_RESYNCED") == 1 and names.count("SEQUENCE_REPEATED") == 1
     tracker = monitor.crafts["galileo-like"].input
     assert tracker.last_seq == 129  # tracking follows the real sequence again
 
@@ -347,3 +349,17 @@ def test_a_sample_whose_time_goes_back_does_not_move_the_sequence() -> None:
     assert _names_of(monitor.telemetry(_good(10**6, t=0.5))) == ["TIME_BACKWARDS"]
     assert monitor.crafts["galileo-like"].input.last_seq == 10
     assert _names_of(monitor.telemetry(_good(11))) == []  # neither repeated nor a gap
+
+
+def test_a_second_source_on_the_same_key_is_one_report_with_a_count_not_a_flood() -> None:
+    """A replay onto a running monitor: every replayed sample is older than the live ones."""
+    monitor, _ = _configured()
+    names, held = [], []
+    for i in range(1, 301):  # 30 s of live telemetry, a replayed sample after each live one
+        names += _names_of(monitor.telemetry(_good(1000 + i, t=100.0 + 0.1 * i)))
+        out = monitor.telemetry(_good(i, t=0.1 * i))
+        names += _names_of(out)
+        held += [e.values["suppressed"] for _, e in out.events if e.name == "SEQUENCE_REPEATED"]
+    assert names.count("SEQUENCE_REPEATED") == 3  # one per 10 s of message time, not 300
+    assert held[1:] == [99, 99] and "SEQUENCE_RESYNCED" not in names  # the live source keeps the tracking
+    assert monitor.crafts["galileo-like"].counters.repeated == 300
