@@ -40,6 +40,7 @@ __all__ = [
 ]
 
 SCHEMA_NAMES = tuple(MESSAGE_TYPES)
+_TOO_DEEP = "not a message: nested too deeply"
 ROOT = "nutmon"
 T = TypeVar("T")
 
@@ -97,6 +98,8 @@ def decode_as(payload: bytes | bytearray | memoryview | str, cls: type[T]) -> T:
         raise MessageError(f"not a {cls.__name__.lower()} message: {_readable(exc)}") from None
     except msgspec.DecodeError as exc:
         raise MessageError(f"not JSON: {exc}") from None
+    except RecursionError:
+        raise MessageError(_TOO_DEEP) from None
 
 
 def decode_for_key(key_expr: str, payload: bytes | bytearray | memoryview | str) -> Any:
@@ -124,7 +127,7 @@ def command_id_of(payload: bytes | bytearray | memoryview | str) -> str | None:
     ack, so that the operator can match the rejection to the command)."""
     try:
         found = _decoder(_CommandId).decode(payload).id
-    except (msgspec.ValidationError, msgspec.DecodeError):
+    except (msgspec.ValidationError, msgspec.DecodeError, RecursionError):
         return None
     return found if isinstance(found, str) and found else None
 
@@ -135,6 +138,8 @@ def convert_as(doc: Any, cls: type[T]) -> T:
         return msgspec.convert(doc, cls, strict=True)
     except msgspec.ValidationError as exc:
         raise MessageError(f"not a {cls.__name__.lower()} message: {_readable(exc)}") from None
+    except RecursionError:
+        raise MessageError(_TOO_DEEP) from None
 
 
 def decode(payload: bytes | bytearray | memoryview | str) -> dict[str, Any]:
@@ -146,6 +151,8 @@ def decode(payload: bytes | bytearray | memoryview | str) -> dict[str, Any]:
         raise
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise MessageError(f"not JSON: {exc}") from None
+    except RecursionError:
+        raise MessageError(_TOO_DEEP) from None
     if not isinstance(doc, dict):
         raise MessageError(f"a message must be a JSON object, got {type(doc).__name__}")
     return doc

@@ -11,7 +11,9 @@ sequence = its seq. Chunks are zstd-compressed, small, and flushed to disk at le
 
 from __future__ import annotations
 
+import io
 import time
+import zlib
 from collections import Counter, defaultdict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -19,8 +21,12 @@ from pathlib import Path
 from typing import IO, Any
 
 import msgspec
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from nutmon.schemas import codec
@@ -73,7 +79,7 @@ class RecordingWriter:
         """Record one message; False (counted in `invalid`) if it is not a JSON object with t and seq."""
         try:
             stamp = _STAMP.decode(payload)
-        except (msgspec.ValidationError, msgspec.DecodeError):
+        except (msgspec.ValidationError, msgspec.DecodeError, RecursionError):
             self.invalid += 1
             return False
         log_time = time.time_ns() if log_time_ns is None else log_time_ns
@@ -129,9 +135,45 @@ class ReadReport:
     unknown_schema_channels: list[str] = field(default_factory=list)
 
 
+MAX_CHUNK_BYTES = 64 * 1024 * 1024  # uncompressed; nutmon writes 64 KiB (live) to 512 KiB (reference) chunks
+MAX_RECORD_BYTES = 64 * 1024 * 1024  # any one record as stored
+
+
+def _chunk_records(chunk: Chunk) -> Iterator[object]:
+    """The records inside a chunk, decompressed within its declared size (a zstd bomb is refused, not
+    expanded) and checked against its CRC."""
+    if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+        size = chunk.uncompressed_size
+        raise RecordingError(f"a chunk declares {size} bytes uncompressed (limit {MAX_CHUNK_BYTES}): refused")
+    if chunk.compression == "zstd":
+        data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+    if len(data) != chunk.uncompressed_size:
+        raise McapError(f"chunk size {len(data)} bytes, declared {chunk.uncompressed_size}")
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise McapError("chunk CRC mismatch: the chunk is damaged")
+    stream = ReadDataStream(io.BytesIO(data))
+    while stream.count < len(data):
+        opcode, length = stream.read1(), stream.read8()
+        if length > len(data) - stream.count:
+            raise McapError(f"a record of {length} bytes overruns its chunk")
+        if opcode == Opcode.CHANNEL:
+            yield Channel.read(stream)
+        elif opcode == Opcode.MESSAGE:
+            yield Message.read(stream, length)
+        elif opcode == Opcode.SCHEMA:
+            yield Schema.read(stream)
+        else:
+            stream.read(length)
+
+
 def read_messages(path: str | Path, report: ReadReport | None = None) -> Iterator[RecordedMessage]:
-    """Every message in file order (the recorder writes in arrival order); reads truncated files as far
-    as their last complete chunk. Raises RecordingError if it is not an MCAP file at all."""
+    """Every message in file order (the recorder writes in arrival order); reads truncated or damaged
+    files as far as their last good chunk (CRCs checked). Raises RecordingError if it is not an MCAP file
+    at all, or when a chunk would expand beyond MAX_CHUNK_BYTES."""
     report = report if report is not None else ReadReport()
     path = Path(path)
     try:
@@ -141,31 +183,42 @@ def read_messages(path: str | Path, report: ReadReport | None = None) -> Iterato
         raise RecordingError(f"{path}: cannot read: {exc}") from None
     if head != b"\x89MCAP0\r\n":
         raise RecordingError(f"{path}: not an MCAP file (bad magic)")
-    seen_channels: set[int] = set()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
     with open(path, "rb") as f:
-        reader = NonSeekingReader(f, validate_crcs=False)
+        reader = StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=MAX_RECORD_BYTES)
         try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                name = schema.name.removeprefix("nutmon.") if schema is not None else None
-                if channel.id not in seen_channels:
-                    seen_channels.add(channel.id)
-                    if schema is not None and (
-                        schema.encoding != "jsonschema" or name not in codec.SCHEMA_NAMES
-                    ):
-                        report.unknown_schema_channels.append(channel.topic)
-                report.messages += 1
-                yield RecordedMessage(
-                    channel.topic,
-                    name if name in codec.SCHEMA_NAMES else None,
-                    message.log_time,
-                    message.publish_time,
-                    message.sequence,
-                    message.data,
-                )
-        except (McapError, EOFError, ValueError, OSError, KeyError) as exc:
-            report.truncated = True
-            report.error = f"{type(exc).__name__}: {exc}"
-        except Exception as exc:  # the mcap reader raises plain errors on a cut record
+            for outer in reader.records:
+                for record in _chunk_records(outer) if isinstance(outer, Chunk) else (outer,):
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        if record.id not in channels:
+                            schema = schemas.get(record.schema_id)
+                            name = schema.name.removeprefix("nutmon.") if schema is not None else None
+                            if schema is not None and (
+                                schema.encoding != "jsonschema" or name not in codec.SCHEMA_NAMES
+                            ):
+                                report.unknown_schema_channels.append(record.topic)
+                        channels[record.id] = record
+                    elif isinstance(record, Message):
+                        channel = channels.get(record.channel_id)
+                        if channel is None:
+                            raise McapError(f"message on unknown channel {record.channel_id}")
+                        schema = schemas.get(channel.schema_id)
+                        name = schema.name.removeprefix("nutmon.") if schema is not None else None
+                        report.messages += 1
+                        yield RecordedMessage(
+                            channel.topic,
+                            name if name in codec.SCHEMA_NAMES else None,
+                            record.log_time,
+                            record.publish_time,
+                            record.sequence,
+                            record.data,
+                        )
+        except RecordingError as exc:
+            raise RecordingError(f"{path}: {exc}") from None
+        except Exception as exc:  # a cut or damaged record: what came before it is good
             report.truncated = True
             report.error = f"{type(exc).__name__}: {exc}"
 

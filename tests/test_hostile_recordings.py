@@ -1,0 +1,123 @@
+"""Hostile recordings and payloads: a zstd bomb, damaged chunks, deep nesting, and a mutation fuzz of
+damaged files through every reader. Each gives a clear outcome (an error with exit 2, or the good part
+read and the damage reported), never a traceback or a hang, with memory and time bounded."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import struct
+import time
+from pathlib import Path
+
+import pytest
+
+from nutmon.schemas import codec
+from nutmon.schemas.errors import RecordingError
+from nutmon.service.cli import main
+from nutmon.service.monitor import Monitor, MonitorSettings
+from nutmon.service.offline import monitor_recording
+from nutmon.service.recording import read_messages, recording_info
+from nutmon.service.viewer import SHOWN, ViewState
+
+RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
+SMALL = RECORDINGS / "unstable_appendage.mcap"  # 6601 messages, 600 s
+MUTANTS = int(os.environ.get("NUTMON_MUTANTS", "60"))  # damaged copies (a campaign: NUTMON_MUTANTS=1000)
+MUTANT_SECONDS = 5.0  # s: the most one damaged file may take through all readers
+
+
+def _first_chunk(data: bytes) -> int:
+    """Offset of the first Chunk record (opcode 0x06) after the magic and the header."""
+    pos = 8
+    while pos < len(data):
+        opcode, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        if opcode == 0x06:
+            return pos
+        pos += 9 + length
+    raise AssertionError("no chunk")
+
+
+def test_a_zstd_bomb_is_refused_without_expanding_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = bytearray(SMALL.read_bytes())
+    chunk = _first_chunk(data)
+    struct.pack_into("<Q", data, chunk + 9 + 16, 2**30)  # uncompressed_size: 1 GiB
+    bomb = tmp_path / "bomb.mcap"
+    bomb.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match="declares 1073741824 bytes uncompressed"):
+        list(read_messages(bomb))
+    for args in (["recording", "info", str(bomb)], ["monitor", "--input", str(bomb)]):
+        t0 = time.perf_counter()
+        assert main(args) == 2
+        assert time.perf_counter() - t0 < 5.0
+        assert "refused" in capsys.readouterr().err
+
+
+def test_a_damaged_chunk_is_detected_by_its_crc_and_the_good_part_is_kept(tmp_path: Path) -> None:
+    data = bytearray(SMALL.read_bytes())
+    chunk = _first_chunk(data)
+    # past the first chunk: damage the second one's compressed bytes
+    second = chunk + 9 + struct.unpack_from("<Q", data, chunk + 1)[0]
+    while data[second] != 0x06:
+        second += 9 + struct.unpack_from("<Q", data, second + 1)[0]
+    data[second + 200] ^= 0xFF
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    info = recording_info(damaged)
+    assert info.report.truncated and info.report.error  # "complete" no longer
+    assert 0 < sum(info.channels.values()) < 6601
+
+
+def test_a_deeply_nested_payload_is_a_bad_message_not_a_recursion_error() -> None:
+    deep = b'{"craft":"x","spacecraft":' + b'{"a":' * 200_000 + b"1" + b"}" * 200_000 + b"}"
+    monitor = Monitor()
+    (event,) = [e for _, e in monitor.configure_bytes(deep, "x").events]
+    assert event.name == "BAD_MESSAGE" and "nested too deeply" in event.text
+    with pytest.raises(codec.MessageError):
+        codec.decode(b"[" * 200_000 + b"]" * 200_000)
+    (event,) = [e for _, e in monitor.telemetry_bytes(deep, "x").events]
+    assert event.name == "BAD_MESSAGE"
+
+
+def _mutate(data: bytes, rng: random.Random) -> bytes:
+    out = bytearray(data)
+    kind = rng.randrange(4)
+    if kind == 0:  # flip bytes
+        for _ in range(rng.randint(1, 20)):
+            out[rng.randrange(8, len(out))] ^= 1 << rng.randrange(8)
+    elif kind == 1:  # cut
+        del out[rng.randrange(9, len(out)) :]
+    elif kind == 2:  # insert garbage
+        at = rng.randrange(8, len(out))
+        out[at:at] = rng.randbytes(rng.randint(1, 64))
+    else:  # overwrite a length field with a large value
+        at = rng.randrange(8, len(out) - 8)
+        struct.pack_into("<Q", out, at, rng.choice([2**31, 2**40, 2**63 - 1, rng.randrange(2**32)]))
+    return bytes(out)
+
+
+def _through_every_reader(path: Path) -> None:
+    try:
+        recording_info(path)
+        for _ in monitor_recording(path, MonitorSettings()):
+            pass
+        state = ViewState()
+        for m in read_messages(path):
+            if m.schema in SHOWN:
+                with contextlib.suppress(codec.MessageError):
+                    state.add(m.key, codec.decode_for_key(m.key, m.data))
+    except RecordingError:
+        pass  # a clear refusal: the CLI says it and exits 2
+
+
+def test_mutated_recordings_never_crash_or_hang_a_reader(tmp_path: Path) -> None:
+    data = SMALL.read_bytes()
+    rng = random.Random(20261216)
+    for i in range(MUTANTS):
+        path = tmp_path / f"m{i}.mcap"
+        path.write_bytes(_mutate(data, rng))
+        t0 = time.perf_counter()
+        _through_every_reader(path)
+        assert time.perf_counter() - t0 < MUTANT_SECONDS, i
