@@ -145,18 +145,13 @@ class CraftMonitor:
             self._spin_sum, self._spin_count = 0.0, 0
             self.drift = DriftTracker()
             events += self._restart(msg.t, "telemetry sequence resynchronised")
-            self._next_estimate = (
-                math.floor(msg.t / self.settings.estimate_period) + 1
-            ) * self.settings.estimate_period
-            self._next_housekeeping = msg.t + self.settings.housekeeping_period
+            self._schedule(msg.t)
         t, (w_x, w_y, w_z) = msg.t, msg.rates
         hinge = HingeState(msg.spring, msg.locked)
         if self.baseline is None:
             self._repredict(abs(w_z))
             events += self._restart(t, "first telemetry")
-            p = self.settings.estimate_period
-            self._next_estimate = (math.floor(t / p) + 1) * p
-            self._next_housekeeping = t + self.settings.housekeeping_period
+            self._schedule(t)
         if hinge != self.hinge:
             old = self.hinge
             self.hinge = hinge
@@ -185,6 +180,12 @@ class CraftMonitor:
             self._next_estimate += p * max(1, math.floor((t - self._next_estimate) / p) + 1)
         self.counters.events += len(events)
         return estimates, events
+
+    def _schedule(self, t: float) -> None:
+        """The next estimate on the estimate-period grid after t, housekeeping a period after t."""
+        p = self.settings.estimate_period
+        self._next_estimate = (math.floor(t / p) + 1) * p
+        self._next_housekeeping = t + self.settings.housekeeping_period
 
     def housekeeping_due(self, t: float) -> bool:
         if self.baseline is not None and t >= self._next_housekeeping:
