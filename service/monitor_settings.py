@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Z95", "MonitorSettings"]
+from nutmon.service.estimators import Z95  # the checks' 95 % quantile, re-exported with the settings
 
-from nutmon.service.estimators import Z95
+__all__ = ["Z95", "MonitorSettings"]
 
 
 @dataclass(frozen=True)
