@@ -25,7 +25,6 @@ __all__ = [
     "Config",
     "Counters",
     "Estimate",
-    "EstimatorState",
     "EventMessage",
     "EventState",
     "FitState",
@@ -101,9 +100,6 @@ class FitState(StrEnum):
     CONVERGED = "converged"
     GROWING = "growing"
     STALLED = "stalled"
-
-
-EstimatorState = FitState  # the name the estimate's schema uses for the same thing
 
 
 class Severity(StrEnum):

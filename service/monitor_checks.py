@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -161,15 +161,12 @@ class DriftTracker:
     """Block means of beta and w_y over `block_len` s, kept across restarts (a divergence is slow)."""
 
     block_len: float = 10.0
-    blocks: deque = None  # type: ignore[assignment]
+    blocks: deque = field(default_factory=lambda: deque(maxlen=16))  # (t, beta, w_y) means
     _t0: float = 0.0
     _n: int = 0
     _sum_t: float = 0.0
     _sum_beta: float = 0.0
     _sum_wy: float = 0.0
-
-    def __post_init__(self) -> None:
-        self.blocks = deque(maxlen=16)
 
     def add(self, t: float, beta: float, w_y: float) -> None:
         if self._n == 0:

@@ -3,9 +3,11 @@ bad payloads become events and the node keeps running."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
 import time
+from collections.abc import Iterator
 
 import jsonschema
 import zenoh
@@ -21,14 +23,21 @@ from support import free_port
 CRAFT = "galileo-like"
 
 
-def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
-    port = free_port()
-    scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=240.0)
+@contextlib.contextmanager
+def _bus() -> Iterator[tuple[zenoh.Session, zenoh.Session, zenoh.Session]]:
+    """A loopback bus of three sessions: the hub (the simulator's), the monitor's and a client."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     with (
-        zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub,
-        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as mon_session,
-        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as client,
+        zenoh.open(session_config(listen=[endpoint])) as hub,
+        zenoh.open(session_config(connect=[endpoint])) as mon_session,
+        zenoh.open(session_config(connect=[endpoint])) as client,
     ):
+        yield hub, mon_session, client
+
+
+def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
+    scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=240.0)
+    with _bus() as (hub, mon_session, client):
         out = client.declare_subscriber(f"nutmon/{CRAFT}/monitor/**", zenoh.handlers.FifoChannel(100_000))
         sim = SimNode(hub, scenario, speed=60.0)
         sim_thread = threading.Thread(target=sim.run, daemon=True)
@@ -64,13 +73,8 @@ def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
 
 def test_a_restarted_simulator_is_followed_from_its_first_sample() -> None:
     """Finding 1 of the robustness review: the new run's seq starts at 0 again. Its run id tells."""
-    port = free_port()
     scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=60.0)
-    with (
-        zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub,
-        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as mon_session,
-        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as client,
-    ):
+    with _bus() as (hub, mon_session, client):
         out = client.declare_subscriber(f"nutmon/{CRAFT}/monitor/event", zenoh.handlers.FifoChannel(100_000))
         monitor = MonitorNode(mon_session, MonitorSettings())
         mon_thread = threading.Thread(target=monitor.run, daemon=True)

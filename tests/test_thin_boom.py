@@ -41,9 +41,16 @@ def test_only_the_composite_inertia_must_be_positive_definite() -> None:
 def test_predict_and_design_take_the_thin_boom(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["predict", "thin-boom", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out  # every phase predicted
+    craft = load_spacecraft("thin-boom")
+    assert [p["name"] for p in out["phases"]] == [p.name for p in craft.phases]
+    for phase, doc in zip(craft.phases, out["phases"], strict=True):
+        pred = doc["prediction"]
+        h, mp = craft.hinge, craft.mass_properties
+        exact = exact_modes(mp, h.spring(phase.spring), h.damping, phase.spin_rate)
+        assert pred["regime"] == "NOMINAL" and pred["tau_exact"] == pytest.approx(float(exact.tau), rel=1e-12)
     assert main(["design", "thin-boom", "--json", "--no-plots", "--points", "60"]) == 0
-    assert json.loads(capsys.readouterr().out)
+    design = json.loads(capsys.readouterr().out)
+    assert design["spacecraft"] == "thin-boom" and len(design["phases"]) == len(craft.phases)
 
 
 def test_simulator_and_monitor_on_a_thin_boom() -> None:
