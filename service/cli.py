@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from nutmon.schemas.errors import NutmonError
 from nutmon.service import (
     cmd_design,
+    cmd_evaluate,
     cmd_monitor,
     cmd_predict,
     cmd_presets,
@@ -24,6 +25,7 @@ VERBS = (
     cmd_up,
     cmd_predict,
     cmd_design,
+    cmd_evaluate,
     cmd_presets,
     cmd_sim,
     cmd_monitor,
