@@ -100,6 +100,7 @@ class FitState(StrEnum):
     CONVERGED = "converged"
     GROWING = "growing"
     STALLED = "stalled"
+    MODEL_MISMATCH = "model_mismatch"
 
 
 class Severity(StrEnum):
@@ -303,7 +304,13 @@ class Predicted(msgspec.Struct, **_STRUCT):
     zeta: Annotated[OptFloat, Meta(description="Eq. 40.")]
     stability_margin: Annotated[OptFloat, Meta(description="1 - zeta - J0/(C-B), Eq. 39.")]
     wobble_amplification: Annotated[OptFloat, Meta(description="A_w11, Eq. 38 (null past the boundary).")]
-    residual_nutation: Annotated[OptFloat, Meta(description="Eq. 44, rad.")]
+    residual_nutation: Annotated[
+        OptFloat,
+        Meta(
+            description="Nutation left by stiction, as a cone half-angle (the estimate's definition): Eq. "
+            "44's theta_xnR times the cone's axis ratio sqrt(A (C - B)/(B (C - A))), rad."
+        ),
+    ]
     regime: Annotated[
         Literal[
             "NOMINAL",
@@ -317,6 +324,17 @@ class Predicted(msgspec.Struct, **_STRUCT):
     ]
     K: Annotated[float, Meta(description="N m/rad.")]
     b: Annotated[float, Meta(description="N m s/rad (0 when locked).")]
+    slow_real_tau: Annotated[
+        OptFloat,
+        Meta(description="Time constant of the slowest non-oscillating mode (exact), s; null if none."),
+    ] = None
+    tau_governing: Annotated[
+        OptFloat,
+        Meta(
+            description="Time constant of the slowest mode that moves the spin axis (exact), s: what "
+            "governs settling; the nutation's tau or a slow real mode's."
+        ),
+    ] = None
 
 
 class Estimate(msgspec.Struct, **_STRUCT):
@@ -332,8 +350,9 @@ class Estimate(msgspec.Struct, **_STRUCT):
         FitState,
         Meta(
             description="Estimator state: not enough data (under 1.5 nutation periods), converging, "
-            "converged (tau 1-sigma < 3 %), growing (negative damping, significant), stalled (damper not "
-            "moving; tau frozen)."
+            "converged (tau 1-sigma < 3 %, noise and model error), growing (negative damping, significant), "
+            "stalled (damper not moving; tau held), model_mismatch (one damped mode does not explain the "
+            "data: a second mode, a decay that is not exponential; the interval says so by its width)."
         ),
     ]
     spin_rate: Annotated[float, Meta(description="Mean w_z since the previous estimate, rad/s.")]
@@ -354,8 +373,8 @@ class Estimate(msgspec.Struct, **_STRUCT):
     tau_95: Annotated[
         tuple[OptFloat, OptFloat],
         Meta(
-            description="95 % interval of tau [low, high], s; high null = unbounded (decay too slow to "
-            "resolve)."
+            description="95 % interval of tau [low, high], s, noise and model error; high null = unbounded "
+            "(decay too slow to resolve)."
         ),
     ]
     decay_rate: Annotated[OptFloat, Meta(description="alpha = 1/tau, 1/s; negative = growing.")]
@@ -376,10 +395,40 @@ class Estimate(msgspec.Struct, **_STRUCT):
     ]
     residual_nutation: Annotated[
         OptFloat,
-        Meta(description="Nutation left while stalled, rad (Eq. 42 definition, compare with Eq. 44)."),
+        Meta(
+            description="Nutation left while stalled, rad: the nutation_angle measured then (compare with "
+            "Eq. 44's prediction)."
+        ),
     ]
     window: Window
     predicted: Predicted
+    tau_sigma_model: Annotated[
+        OptFloat,
+        Meta(
+            description="The model-error part of tau_sigma, s: the fit's sensitivity to the window start "
+            "beyond noise, and the linear model's own accuracy (tau_sigma^2 = noise^2 + model^2)."
+        ),
+    ] = None
+    tau_held: Annotated[
+        bool,
+        Meta(
+            description="tau and its interval are held from earlier data (damper stalled, or the estimators "
+            "restarted and have not converged again), not measured from the current window."
+        ),
+    ] = False
+    tau_age: Annotated[
+        OptFloat, Meta(description="s since the tau shown was measured (0: from this estimate's data).")
+    ] = None
+    slow_tau: Annotated[
+        OptFloat,
+        Meta(
+            description="Time constant of a slow non-oscillating mode measured beside the nutation (fitted "
+            "where the prediction has one comparable with tau: near the stability boundary), s."
+        ),
+    ] = None
+    slow_tau_95: Annotated[
+        tuple[OptFloat, OptFloat], Meta(description="95 % interval of slow_tau [low, high], s.")
+    ] = (None, None)
 
 
 class EventMessage(msgspec.Struct, **_STRUCT):

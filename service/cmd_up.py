@@ -94,13 +94,26 @@ def _start(
         )
 
 
+def _tau_text(e) -> str:
+    """tau with its interval beside the prediction, the governing mode first: a slow real mode when one
+    is measured slower than the nutation; "held" with its age when the value is not from current data."""
+    p = e.predicted
+    lo, hi = e.tau_95
+    nutation = f"tau {_num(e.tau)} [{_num(lo)}, {_num(hi)}] vs predicted {_num(p.tau_exact)}"
+    if e.tau_held:
+        nutation += f" (held, {_num(e.tau_age)} s old)"
+    if e.slow_tau is None:
+        return nutation
+    slo, shi = e.slow_tau_95
+    slow = f"slow mode {_num(e.slow_tau)} [{_num(slo)}, {_num(shi)}] vs predicted {_num(p.slow_real_tau)}"
+    return f"{slow}; nutation {nutation}" if e.slow_tau > (e.tau or 0.0) else f"{nutation}; {slow}"
+
+
 def _status(e, n_events: int) -> str:
     """The live status line from the newest estimate."""
     p = e.predicted
-    lo, hi = e.tau_95
     return (
-        f"t={e.t:8.1f} s  nutation {_deg(e.nutation_angle)}  tau {_num(e.tau)} "
-        f"[{_num(lo)}, {_num(hi)}] vs predicted {_num(p.tau_exact)} "
+        f"t={e.t:8.1f} s  nutation {_deg(e.nutation_angle)}  {_tau_text(e)} "
         f"(Eq. 30: {_num(p.tau_eq30_lambda0)}/{_num(p.tau_eq30_improved)})  "
         f"{e.state}  events {n_events}"
     )
@@ -186,11 +199,9 @@ def _summary(output: Path, seen: _Watch) -> None:
     estimate = seen.estimate
     if estimate is not None:
         p = estimate.predicted
-        lo, hi = estimate.tau_95
         margin = "-" if p.stability_margin is None else f"{p.stability_margin:.3g}"
         print(
-            f"  last estimate (t = {estimate.t:.1f} s): {estimate.state}, tau {_num(estimate.tau)} "
-            f"(95 % {_num(lo)} .. {_num(hi)}) vs exact {_num(p.tau_exact)}; "
+            f"  last estimate (t = {estimate.t:.1f} s): {estimate.state}, {_tau_text(estimate)}; "
             f"nutation {_deg(estimate.nutation_angle)}; margin {margin}"
         )
     raised = [e for e in seen.events if e.state == EventState.RAISED]

@@ -18,6 +18,7 @@ reads as an interval open to infinity, and growth as alpha < 0, never as a negat
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -27,17 +28,23 @@ import numpy as np
 __all__ = [
     "BlockAverager",
     "FitResult",
+    "RealModeFit",
     "TauInterval",
     "fit_damped_mode",
+    "fit_real_mode",
     "harmonic_fit",
     "profile_scan",
     "tau_interval",
+    "with_model_error",
 ]
 
 Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
 
 MAX_BLOCKS = 4096  # default window cap (MonitorSettings.max_blocks): the oldest blocks drop out beyond it
 _GN_ITERATIONS = 30
+# the real-mode fit is warm-started from the last block's rate, so a few steps a block suffice; a cold or
+# mis-specified start that has not converged in this many goes on from there at the next block
+_REAL_ITERATIONS = 12
 
 
 @dataclass(frozen=True)
@@ -56,6 +63,18 @@ class FitResult:
     t_span: float
     n: int
     converged: bool
+    # alpha's model-error variance (1/s^2) from the sensitivity to the window start; None: not assessed
+    model_var: float | None = None
+    # the non-oscillating mode fitted beside it (rate0 given): its rate (1/s, < 0 decays), the rate's
+    # variance and the amplitudes per channel at t_ref
+    real_rate: float | None = None
+    real_var: float | None = None
+    real_amp: np.ndarray | None = None
+
+    @property
+    def var_alpha(self) -> float:
+        """alpha's total variance (1/s^2): the noise part (Cramer-Rao) plus the model-error part."""
+        return max(self.cov[0, 0], 0.0) + (self.model_var or 0.0)
 
 
 @dataclass(frozen=True)
@@ -74,7 +93,7 @@ class TauInterval:
 
 
 def tau_interval(fit: FitResult) -> TauInterval:
-    alpha, sigma_alpha = fit.alpha, math.sqrt(max(fit.cov[0, 0], 0.0))
+    alpha, sigma_alpha = fit.alpha, math.sqrt(fit.var_alpha)
     lo_a, hi_a = alpha - Z95 * sigma_alpha, alpha + Z95 * sigma_alpha
     tau = sigma_tau = growth = None
     if alpha > 0:
@@ -110,30 +129,42 @@ def _basis(t: np.ndarray, alpha: float, lam: float) -> tuple[np.ndarray, np.ndar
 
 
 def _jacobian(
-    tt: np.ndarray,
-    ec: np.ndarray,
-    es: np.ndarray,
-    ar: np.ndarray,
-    ai: np.ndarray,
-    B: np.ndarray,
-    sw: np.ndarray,
-    R: np.ndarray,
+    derivs: list[np.ndarray], B: np.ndarray, sw: np.ndarray, R: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The weighted Jacobian of the model over (alpha, lam, then d, Re a, Im a per channel), (n m, 2 + 3 m),
-    and the weighted residuals (n m,), channel after channel."""
+    """The weighted Jacobian over (the nonlinear parameters, then the linear ones channel by channel),
+    (n m, k + p m), and the weighted residuals (n m,). derivs: k arrays (n, m), the model's derivative
+    with respect to each nonlinear parameter; B (n, p): the linear basis."""
     n, m = R.shape
-    # derivatives of the model with respect to alpha and lam, per channel (n, m)
-    dalpha = -tt[:, None] * (ec[:, None] * ar - es[:, None] * ai)
-    dlam = -tt[:, None] * (es[:, None] * ar + ec[:, None] * ai)
-    J = np.zeros((n * m, 2 + 3 * m))
+    k, p = len(derivs), B.shape[1]
+    J = np.zeros((n * m, k + p * m))
     r = np.empty(n * m)
     for c in range(m):
         rows = slice(c * n, (c + 1) * n)
-        J[rows, 0] = dalpha[:, c] * sw[c]
-        J[rows, 1] = dlam[:, c] * sw[c]
-        J[rows, 2 + 3 * c : 5 + 3 * c] = B * sw[c]
+        for j, d in enumerate(derivs):
+            J[rows, j] = d[:, c] * sw[c]
+        J[rows, k + p * c : k + p * (c + 1)] = B * sw[c]
         r[rows] = R[:, c] * sw[c]
     return J, r
+
+
+def _model(tt: np.ndarray, Y: np.ndarray, alpha: float, lam: float, rate: float | None):
+    """Basis, linear solution, residuals and nonlinear derivatives at (alpha, lam[, rate]): the basis is
+    [1, e cos, -e sin(, e^(rate t))], e = e^(-alpha t)."""
+    _, ec, es = _basis(tt, alpha, lam)
+    cols = [np.ones(len(tt)), ec, -es]
+    if rate is not None:
+        er = np.exp(rate * tt)
+        cols.append(er)
+    B = np.column_stack(cols)
+    lin, *_ = np.linalg.lstsq(B, Y, rcond=None)
+    ar, ai = lin[1], lin[2]
+    derivs = [
+        -tt[:, None] * (ec[:, None] * ar - es[:, None] * ai),  # d/d alpha
+        -tt[:, None] * (es[:, None] * ar + ec[:, None] * ai),  # d/d lam
+    ]
+    if rate is not None:
+        derivs.append((tt * er)[:, None] * lin[3][None, :])  # d/d rate
+    return B, lin, Y - B @ lin, derivs
 
 
 def fit_damped_mode(
@@ -143,79 +174,87 @@ def fit_damped_mode(
     alpha0: float,
     lam0: float,
     t_ref: float | None = None,
+    rate0: float | None = None,
 ) -> FitResult | None:
-    """Weighted ML fit of y_c = d_c + Re(a_c e^{(-alpha + i lam)(t - t_ref)}) to Y (n, m).
+    """Weighted ML fit of y_c = d_c + Re(a_c e^{(-alpha + i lam)(t - t_ref)}) to Y (n, m), and with
+    rate0 given, also + r_c e^{rate (t - t_ref)}: a non-oscillating mode (a slow real root near the
+    stability boundary) with the same rate in every channel.
 
-    weights (m,): 1/sigma_c^2 up to a common factor. Gauss-Newton from (alpha0, lam0) with the
-    linear parameters solved exactly at each step (so only the two nonlinear ones need a start).
+    weights (m,): 1/sigma_c^2 up to a common factor. Gauss-Newton from (alpha0, lam0[, rate0]) with the
+    linear parameters solved exactly at each step (so only the nonlinear ones need a start).
     Returns None if the data cannot support a fit."""
     n, m = Y.shape
-    if n < 8:
+    k = 2 if rate0 is None else 3
+    if n < 8 + (k - 2) * 4:
         return None
     t_ref = float(t[-1]) if t_ref is None else t_ref
     tt = t - t_ref  # reference at the newest sample: amplitudes are "now"
     sw = np.sqrt(weights)
-    alpha, lam = float(alpha0), float(lam0)
+    theta = np.array([alpha0, lam0] + ([rate0] if rate0 is not None else []), dtype=float)
     converged = False
-    lin = None
     span = max(float(t[-1] - t[0]), 1e-9)
-    alpha_limit = 30.0 / span  # e^30 over the window: beyond it the basis is numerically meaningless
+    limit_rate = 30.0 / span  # e^30 over the window: beyond it the basis is numerically meaningless
+    lin = None
+
+    def rates(theta: np.ndarray) -> tuple[float, float, float | None]:
+        return float(theta[0]), float(theta[1]), (float(theta[2]) if k == 3 else None)
+
+    def sane(theta: np.ndarray) -> bool:
+        return (
+            bool(np.all(np.isfinite(theta)))
+            and abs(theta[0]) <= limit_rate
+            and (k == 2 or abs(theta[2]) <= limit_rate)
+        )
+
     for _ in range(_GN_ITERATIONS):
-        if not (math.isfinite(alpha) and math.isfinite(lam)) or abs(alpha) > alpha_limit:
+        if not sane(theta):
             return None
-        _, ec, es = _basis(tt, alpha, lam)
-        B = np.column_stack([np.ones(n), ec, -es])  # d + ar e cos - ai e sin
         try:
-            lin, *_ = np.linalg.lstsq(B, Y, rcond=None)  # (3, m): d, ar, ai per channel
-        except np.linalg.LinAlgError:
-            return None
-        d, ar, ai = lin
-        R = Y - B @ lin
-        J, r = _jacobian(tt, ec, es, ar, ai, B, sw, R)
-        JTJ = J.T @ J
-        try:
+            B, lin, R, derivs = _model(tt, Y, *rates(theta))
+            J, r = _jacobian(derivs, B, sw, R)
+            JTJ = J.T @ J
             step = np.linalg.solve(JTJ, J.T @ r)
-            scale2 = np.diag(np.linalg.inv(JTJ))[:2] * float(r @ r) / max(len(r) - J.shape[1], 1)
+            scale2 = np.diag(np.linalg.inv(JTJ))[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
         except np.linalg.LinAlgError:
-            step, *_ = np.linalg.lstsq(J, r, rcond=None)
-            scale2 = np.full(2, np.inf)
-        d_alpha, d_lam = step[0], step[1]
-        # keep the frequency step within a fraction of lam (no jumping to another mode)
-        limit = 0.2 * max(abs(lam), 1e-6)
-        if abs(d_lam) > limit:
-            scale = limit / abs(d_lam)
-            d_alpha, d_lam = d_alpha * scale, d_lam * scale
-        alpha += d_alpha
-        lam += d_lam
+            return None
+        step = step[:k]
+        # keep the frequency step within a fraction of lam (no jumping to another mode), and the real
+        # rate's within one e-fold over the window
+        limit = 0.2 * max(abs(theta[1]), 1e-6)
+        shrink = min(1.0, limit / abs(step[1]) if step[1] else 1.0)
+        if k == 3 and step[2]:
+            shrink = min(shrink, (1.0 / span) / abs(step[2]))
+        step = step * shrink
+        theta = theta + step
         # converged when the step is far inside the parameters' own uncertainty (or at machine precision)
-        tiny = abs(d_alpha) < 1e-12 * max(abs(alpha), 1e-9) + 1e-15 and abs(d_lam) < 1e-13 * abs(lam)
-        if tiny or (d_alpha**2 < 1e-6 * scale2[0] and d_lam**2 < 1e-6 * scale2[1]):
+        tiny = abs(step[0]) < 1e-12 * max(abs(theta[0]), 1e-9) + 1e-15 and abs(step[1]) < 1e-13 * abs(
+            theta[1]
+        )
+        if tiny or bool(np.all(step**2 < 1e-6 * scale2)):
             converged = True
             break
-    if lin is None or not (math.isfinite(alpha) and math.isfinite(lam)) or abs(alpha) > alpha_limit:
+    if lin is None or not sane(theta):
         return None
-    _, ec, es = _basis(tt, alpha, lam)
-    B = np.column_stack([np.ones(n), ec, -es])
     try:
-        lin, *_ = np.linalg.lstsq(B, Y, rcond=None)
+        B, lin, R, derivs = _model(tt, Y, *rates(theta))
     except np.linalg.LinAlgError:
         return None
-    d, ar, ai = lin
-    R = Y - B @ lin
-    dof = max(n * m - (2 + 3 * m), 1)
+    dof = max(n * m - (k + B.shape[1] * m), 1)
     # common noise scale from the weighted residuals; per-channel rms for reporting
     s2 = float(np.sum((R**2) * weights)) / dof
-    J, _ = _jacobian(tt, ec, es, ar, ai, B, sw, R)
+    J, _ = _jacobian(derivs, B, sw, R)
     try:
         cov_all = s2 * np.linalg.inv(J.T @ J) * _correlation_inflation(R)
     except np.linalg.LinAlgError:
         return None
-    cov_dc = np.array([cov_all[2 + 3 * c, 2 + 3 * c] for c in range(m)])
+    p = B.shape[1]
+    cov_dc = np.array([cov_all[k + p * c, k + p * c] for c in range(m)])
+    alpha, lam, rate = rates(theta)
     return FitResult(
         alpha=alpha,
         lam=abs(lam),
-        dc=d.copy(),
-        amp=ar + 1j * ai,
+        dc=lin[0].copy(),
+        amp=lin[1] + 1j * lin[2],
         cov=cov_all[:2, :2],
         cov_dc=cov_dc,
         sigma=np.sqrt(np.mean(R**2, axis=0)),
@@ -223,7 +262,123 @@ def fit_damped_mode(
         t_span=float(t[-1] - t[0]),
         n=n,
         converged=converged,
+        real_rate=rate,
+        real_var=float(cov_all[2, 2]) if k == 3 else None,
+        real_amp=lin[3].copy() if k == 3 else None,
     )
+
+
+def with_model_error(
+    t: np.ndarray, Y: np.ndarray, weights: np.ndarray, fit: FitResult, share: float, linearisation: float
+) -> FitResult:
+    """The fit with alpha's model-error variance from its sensitivity to the window start.
+
+    The fit is repeated without the oldest `share` of the span. For white noise and the right model the
+    two estimates differ only by noise, with variance var_late - var_full (the full window's estimate is
+    the efficient one, so the difference is independent of it: the Hausman form). What the difference
+    has beyond that is model error (a decay that changes with amplitude, a second mode, stiction):
+    model_var = max(d_alpha^2 - (var_late - var_full), 0). Added to it: the linear model's own accuracy,
+    `linearisation` = eps^2 relative (eps the largest small quantity Eqs. 3-9 neglect the square of, e.g.
+    w_t/Omega or beta): a constant bias of that order is in every sub-window alike, so the comparison
+    cannot see it. Without the repeated fit (too little data) model_var is None: not assessed."""
+    keep = t >= t[0] + share * (t[-1] - t[0])
+    late = fit_damped_mode(t[keep], Y[keep], weights, fit.alpha, fit.lam, fit.t_ref, fit.real_rate)
+    if late is None:
+        return fit
+    noise_part = max(late.cov[0, 0] - fit.cov[0, 0], 0.0)
+    model_var = max((late.alpha - fit.alpha) ** 2 - noise_part, 0.0) + (linearisation * fit.alpha) ** 2
+    return dataclasses.replace(fit, model_var=model_var)
+
+
+@dataclass(frozen=True)
+class RealModeFit:
+    """y_c(t) = d_c + a_c exp(rate (t - t_ref)) fitted to every channel with one real rate (1/s; > 0
+    grows, < 0 decays). var_rate: its variance (1/s^2); a (m,) amplitudes at t_ref (the newest time);
+    d (m,) the constants; sigma (m,) residual rms per channel."""
+
+    rate: float
+    var_rate: float
+    a: np.ndarray
+    d: np.ndarray
+    sigma: np.ndarray
+    t_ref: float
+
+
+def fit_real_mode(
+    t: np.ndarray,
+    Y: np.ndarray,
+    rate0: float | None = None,
+    oscillation: tuple[float, float] | None = None,
+) -> RealModeFit | None:
+    """Least squares of a constant plus one real exponential, common to the channels of Y (n, m), by
+    variable projection (the linear d, a solved at each step; Gauss-Newton on the rate from rate0, or
+    from one e-fold over the window either way when None: a rate of 0 makes the exponential a constant).
+    oscillation: (alpha 1/s, lambda rad/s) of a damped oscillation also present (the nutation), fitted
+    as a nuisance with free amplitude and phase per channel. Channels should be scaled to comparable
+    noise. None if the data cannot support a fit."""
+    n = Y.shape[0]
+    if n < 5 + (2 if oscillation else 0):
+        return None
+    span = max(float(t[-1] - t[0]), 1e-9)
+    if rate0 is None or abs(rate0) < 0.1 / span:
+        starts = (1.0 / span, -1.0 / span)
+        fits = [f for f in (_real_mode(t, Y, r, oscillation) for r in starts) if f is not None]
+        return min(fits, key=lambda f: float(np.sum(f.sigma**2)), default=None)
+    return _real_mode(t, Y, rate0, oscillation)
+
+
+def _real_basis(tt: np.ndarray, rate: float, oscillation: tuple[float, float] | None) -> np.ndarray:
+    cols = [np.ones(len(tt)), np.exp(rate * tt)]
+    if oscillation is not None:
+        _, ec, es = _basis(tt, *oscillation)
+        cols += [ec, es]
+    return np.column_stack(cols)
+
+
+def _real_mode(
+    t: np.ndarray, Y: np.ndarray, rate0: float, oscillation: tuple[float, float] | None
+) -> RealModeFit | None:
+    n, m = Y.shape
+    t_ref = float(t[-1])
+    tt = t - t_ref
+    span = max(float(t[-1] - t[0]), 1e-9)
+    rate = float(rate0)
+
+    def projected(rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(linear coefficients, residuals, d(model)/d(rate) projected off the linear basis)."""
+        B = _real_basis(tt, rate, oscillation)
+        try:
+            lin, *_ = np.linalg.lstsq(B, Y, rcond=None)
+            q, _ = np.linalg.qr(B)
+        except np.linalg.LinAlgError:
+            return None
+        g = (tt * B[:, 1])[:, None] * lin[1][None, :]
+        return lin, Y - B @ lin, g - q @ (q.T @ g)  # Kaufman's variable projection
+
+    for _ in range(_REAL_ITERATIONS):
+        p = projected(rate)
+        if p is None:
+            return None
+        _, R, g = p
+        den = float(np.sum(g * g))
+        if den <= 0:
+            return None
+        step = max(min(float(np.sum(g * R)) / den, 1.0 / span), -1.0 / span)  # <= one e-fold per step
+        rate += step
+        # converged when the step is far inside the rate's own uncertainty
+        s2 = float(np.sum(R * R)) / max(R.size - 1, 1)
+        if step * step < 1e-6 * s2 / den or abs(step) < 1e-12 / span:
+            break
+    if not math.isfinite(rate) or abs(rate) > 30.0 / span:
+        return None
+    p = projected(rate)
+    if p is None:
+        return None
+    lin, R, g = p
+    den = float(np.sum(g * g))
+    s2 = float(np.sum(R * R)) / max(n * m - (1 + lin.shape[0] * m), 1)
+    var = s2 / den * _correlation_inflation(R) if den > 0 else math.inf
+    return RealModeFit(rate, var, lin[1].copy(), lin[0].copy(), np.sqrt(np.mean(R**2, axis=0)), t_ref)
 
 
 class BlockAverager:
@@ -238,6 +393,7 @@ class BlockAverager:
         self.y: deque[tuple[float, ...]] = deque(maxlen=max_blocks)
         self._sum = [0.0] * (channels + 1)
         self._count = 0
+        self.added = 0  # blocks made so far (the deque keeps the newest max_blocks)
 
     def add(self, t: float, y: tuple[float, ...]) -> None:
         acc = self._sum
@@ -249,6 +405,7 @@ class BlockAverager:
             n = self._count
             self.t.append(acc[0] / n)
             self.y.append(tuple(v / n for v in acc[1:]))
+            self.added += 1
             self._sum = [0.0] * (self.channels + 1)
             self._count = 0
 

@@ -64,7 +64,7 @@ class MarginValues(_Values):
 
 class DamperStalledValues(_Values):
     reason: str  # "lockout" | "stiction"
-    nutation_angle: Opt  # rad, Eq. 42 form
+    nutation_angle: Opt  # rad, the nutation angle measured (the estimate's definition)
     beta_ratio: Opt  # hinge motion / Eq. 11's forced response
 
 
@@ -313,8 +313,12 @@ class Condition:
     def name(self) -> str:
         return self.type.name
 
-    def update(self, t: float, condition: bool, message: str, values: _Values) -> Event | None:
-        """Feed one evaluation; returns the event when the state changes."""
+    def update(self, t: float, condition: bool | None, message: str, values: _Values) -> Event | None:
+        """Feed one evaluation; returns the event when the state changes. None: unknown (the evidence is
+        too weak either way): it neither raises nor clears, and leaves both counts as they are, so a
+        condition clears only on evidence that it ended, never because the evidence got weaker."""
+        if condition is None:
+            return None
         if condition:
             self._true_run += 1
             self._false_run = 0

@@ -14,7 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from nutmon.schemas.messages import FitState
-from nutmon.service.estimators import BlockAverager, FitResult, fit_damped_mode, harmonic_fit, profile_scan
+from nutmon.service.estimators import (
+    BlockAverager,
+    FitResult,
+    fit_damped_mode,
+    harmonic_fit,
+    profile_scan,
+    with_model_error,
+)
 from nutmon.service.monitor_settings import Z95, MonitorSettings
 from nutmon.sim import theory
 from nutmon.sim.exact import exact_modes
@@ -32,7 +39,8 @@ class Baseline:
     prediction: Prediction
     lam_pred: float  # rad/s: the frequency the gyros see oscillate (the rigid body's if there is none)
     alpha_seen: float  # 1/s: that oscillation's decay rate (0 if it does not decay): the fit's first guess
-    settle: float  # s to wait after a restart for the other modes to die out
+    settle: float  # s to wait after a restart for the fast modes to die out
+    slow_rate: float | None  # 1/s (< 0): a slow real mode to fit beside the oscillation, None if none
 
     @property
     def period(self) -> float:
@@ -49,16 +57,21 @@ def make_baseline(
     # the fit follows what the gyros see oscillate: the oscillatory mode with the most rigid-body energy
     # (past the boundary the nutation root itself is real; the oscillation left is this mode)
     seen = complex(modes.oscillatory_eigenvalue)
+    alpha = -seen.real if math.isfinite(seen.real) and seen.real < 0 else 0.0
+    tau_seen = 1.0 / alpha if alpha > 0 else math.inf
     others = [
-        -1.0 / z.real
+        z
         for z in modes.eigenvalues
         if z.real < 0 and abs(z - seen) > 1e-12 and abs(z - np.conj(seen)) > 1e-12
     ]
-    # let the fast appendage mode die out before the fit starts
-    settle = min(settings.settle_time_constants * max(others, default=0.0), settings.settle_cap)
+    # modes much faster than the oscillation are waited out; a slower real one is fitted beside it
+    # (waiting it out would wait out the signal)
+    fast = [-1.0 / z.real for z in others if -1.0 / z.real < settings.fast_mode_share * tau_seen]
+    slow = [z.real for z in others if z.imag == 0 and -1.0 / z.real >= settings.fast_mode_share * tau_seen]
+    settle = min(settings.settle_time_constants * max(fast, default=0.0), settings.settle_cap)
     lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
-    alpha = -seen.real if math.isfinite(seen.real) and seen.real < 0 else 0.0
-    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle)
+    slow_rate = max(slow) if slow and math.isfinite(tau_seen) else None  # the slowest
+    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle, slow_rate)
 
 
 class RecentCycles:
@@ -85,14 +98,14 @@ class Recent:
     dc: np.ndarray  # (3,) w_x, w_y rad/s, beta rad
     dc_sigma: np.ndarray  # (3,)
     nutation_angle: float | None  # rad, Eq. 19 semi-major axis form
-    residual_eq42: float | None  # rad, theta = B w_yn/(C Omega)
     beta_ratio: float | None  # hinge motion / Eq. 11's forced response
+    beta_ratio_sigma: float  # its 1-sigma (hinge and gyro noise)
     a_y: float  # rad/s, w_y nutation amplitude
     noise_y: float  # rad/s, its noise
 
     @staticmethod
     def none() -> Recent:
-        return Recent(np.full(3, np.nan), np.full(3, np.inf), None, None, None, 0.0, 0.0)
+        return Recent(np.full(3, np.nan), np.full(3, np.inf), None, None, math.inf, 0.0, 0.0)
 
 
 class FitWindow:
@@ -111,9 +124,16 @@ class FitWindow:
         self.fit: FitResult | None = None
         self.fit_lam = baseline.lam_pred
         self.fit_alpha: float | None = None
+        self.fit_t = t  # s: when the last fit was made
+        self.fit_rate: float | None = baseline.slow_rate
         self.snr = 0.0
         self.next_rescan = t
         self.stalled = False
+        # the last converged fit and when it was made (s): what is shown, held, during a stall; a restart
+        # that leaves the dynamics alone hands it to the next window as `held`
+        self.last_converged: tuple[FitResult, float] | None = None
+        self.held: tuple[FitResult, float] | None = None
+        self._last: tuple[tuple[int, bool], tuple[FitState, FitResult | None]] | None = None
         # recent wobble estimates, to compare the newest with that of a window earlier (a wobble step)
         self.dc_history: deque = deque(
             maxlen=4 * int(settings.recent_periods * period / settings.estimate_period) + 8
@@ -124,8 +144,14 @@ class FitWindow:
         if t - self.start >= self.settle:
             self.blocks.add(t, (w_x, w_y, beta))
 
-    def keep(self, fit: FitResult) -> None:
-        self.fit, self.fit_lam, self.fit_alpha = fit, fit.lam, fit.alpha
+    def keep(self, fit: FitResult, t: float) -> None:
+        self.fit, self.fit_lam, self.fit_alpha, self.fit_t = fit, fit.lam, fit.alpha, t
+        if fit.real_rate is not None:
+            self.fit_rate = fit.real_rate
+
+    def best_held(self) -> tuple[FitResult, float] | None:
+        """The converged fit to hand on (at a restart) or to show held (in a stall), with its time (s)."""
+        return self.last_converged or self.held
 
     def recent_cycles(self, mp: MassProperties, locked: bool, spin: float) -> Recent:
         """A harmonic fit of the recent cycles at the fit's frequency and decay (the prediction's until
@@ -137,6 +163,8 @@ class FitWindow:
             return Recent.none()
         lam_h = self.fit.lam if self.fit is not None else base.lam_pred
         alpha_h = self.fit.alpha if self.fit is not None else base.alpha_seen
+        if self.stalled:
+            alpha_h = 0.0  # a stalled damper no longer damps: the nutation left stays as it is
         dc4, amp4, resid4 = harmonic_fit(tw, Yw, lam_h, alpha_h)
         a_x, a_y_c, a_b = amp4[0], amp4[1], amp4[2]
         a_y = abs(a_y_c)
@@ -149,13 +177,18 @@ class FitWindow:
         expected = abs(pred.g) / math.hypot(pred.u_improved, pred.v_improved) if not locked else 0
         noise_y = resid4[1] / math.sqrt(len(tw))
         self.snr = a_y / max(noise_y, 1e-15)
-        beta_ratio = (abs(a_b) / a_y) / expected if a_y > s.snr_min * noise_y and expected > 0 else None
+        beta_ratio = ratio_sigma = None
+        if a_y > s.snr_min * noise_y and expected > 0:
+            beta_ratio = (abs(a_b) / a_y) / expected
+            # amplitude 1-sigmas ~ rms sqrt(2/N) (a sinusoid's amplitude from N points)
+            sigma_b, sigma_y = resid4[2] * math.sqrt(2.0 / len(tw)), resid4[1] * math.sqrt(2.0 / len(tw))
+            ratio_sigma = math.hypot(sigma_b / (a_y * expected), beta_ratio * sigma_y / a_y)
         return Recent(
             dc=dc4[:3],
             dc_sigma=resid4[:3] * math.sqrt(2.0 / len(tw)),  # ~ rms / sqrt(N/2) for a mean beside a sinusoid
             nutation_angle=math.atan2(semi_major, mp.C * spin),
-            residual_eq42=math.atan2(mp.B * a_y, mp.C * spin),  # Eq. 42: theta = B w_yn/(C Omega)
             beta_ratio=beta_ratio,
+            beta_ratio_sigma=ratio_sigma if ratio_sigma is not None else math.inf,
             a_y=a_y,
             noise_y=noise_y,
         )
@@ -175,12 +208,47 @@ class FitWindow:
         size = s.step_share * (np.abs(dc[:2]) + recent.a_y) + 1e-12
         return bool(np.any((shift / scale > s.step_sigmas) & (shift > size)))
 
+    def _fit(self, tb: np.ndarray, gyro: np.ndarray, alpha0: float, lam0: float) -> FitResult | None:
+        """The damped-mode fit, with the slow real mode beside it where the baseline has one (and
+        without it if the data cannot support that: a slow mode not excited)."""
+        fit = None
+        if self.fit_rate is not None:
+            fit = fit_damped_mode(tb, gyro, np.ones(2), alpha0, lam0, rate0=self.fit_rate)
+            if fit is not None and not (fit.real_rate is not None and fit.real_rate < 0):
+                fit = None  # a "slow mode" that grows or vanished: not this model
+        return fit or fit_damped_mode(tb, gyro, np.ones(2), alpha0, lam0)
+
+    def _linearisation(self, tb: np.ndarray, Yb: np.ndarray, fit: FitResult) -> float:
+        """eps^2, the relative accuracy of the linear model over the window: eps the largest of the
+        transverse rate over the spin rate (the nutation at the window start, and the wobble) and the
+        hinge angle (rad)."""
+        spin = max(self.baseline.spin, 1e-9)
+        growth = math.exp(min(fit.alpha * (tb[-1] - tb[0]), 50.0))
+        rates = float(np.max(np.abs(fit.amp[:2]))) * growth + float(np.max(np.abs(fit.dc[:2])))
+        eps = max(rates / spin, float(np.max(np.abs(Yb[:, 2]))))
+        return eps**2
+
     def advance_fit(self, t: float) -> tuple[FitState, FitResult | None]:
-        """Advance the damped-mode fit over the window: (its state, the fit or None)."""
-        s, base = self.settings, self.baseline
-        period = base.period
+        """Advance the damped-mode fit over the window: (its state, the fit or None). Without a new block
+        since the last call the data are the same, and so is the answer."""
         if self.stalled:
             return FitState.STALLED, self.fit
+        # refit when the window has grown by 1/refit_divisor of itself (at least a block): new data
+        # worth that little information cannot move the answer, and the cost per block stays bounded
+        # however long the window (O(window) per refit, a refit per window/refit_divisor blocks)
+        due = max(1, len(self.blocks) // self.settings.refit_divisor)
+        snr_ok = self.snr >= self.settings.snr_min
+        if self._last is not None:
+            (added, was_ok), result = self._last
+            if self.blocks.added - added < due and was_ok == snr_ok:
+                return result
+        result = self._advance_fit(t)
+        self._last = ((self.blocks.added, snr_ok), result)
+        return result
+
+    def _advance_fit(self, t: float) -> tuple[FitState, FitResult | None]:
+        s, base = self.settings, self.baseline
+        period = base.period
         if self.fit is None and self.snr < s.snr_min:
             return FitState.NOT_ENOUGH_DATA, None  # no nutation above the noise: nothing to fit yet
         tb, Yb = self.blocks.arrays()
@@ -188,7 +256,7 @@ class FitWindow:
             return FitState.NOT_ENOUGH_DATA, None
         gyro = Yb[:, :2]
         alpha0 = self.fit_alpha if self.fit_alpha is not None else base.alpha_seen
-        fit = fit_damped_mode(tb, gyro, np.ones(2), alpha0, self.fit_lam)
+        fit = self._fit(tb, gyro, alpha0, self.fit_lam)
         if (
             fit is None or abs(fit.lam / self.fit_lam - 1) > s.rescan_lambda_change
         ) and t >= self.next_rescan:
@@ -198,22 +266,38 @@ class FitWindow:
             lams = np.arange(lo * base.lam_pred, hi * base.lam_pred, math.pi / (4.0 * span))[
                 : s.rescan_max_points
             ]
-            fit = fit_damped_mode(
-                tb, gyro, np.ones(2), alpha0, profile_scan(tb, gyro, alpha0, lams, base.lam_pred)
-            )
+            fit = self._fit(tb, gyro, alpha0, profile_scan(tb, gyro, alpha0, lams, base.lam_pred))
         if fit is None:
             return FitState.NOT_ENOUGH_DATA, None
-        self.keep(fit)
-        sigma_alpha = math.sqrt(max(fit.cov[0, 0], 0.0))
-        quality = float(np.mean(fit.sigma / np.maximum(np.abs(fit.amp[:2]), 1e-15)))
+        fit = with_model_error(
+            tb, gyro, np.ones(2), fit, s.model_check_share, self._linearisation(tb, Yb, fit)
+        )
+        self.keep(fit, t)
+        state = self._state(tb, fit)
+        if state == FitState.CONVERGED:
+            self.last_converged = (fit, t)
+        return state, fit
+
+    def _state(self, tb: np.ndarray, fit: FitResult) -> FitState:
+        s = self.settings
+        sigma_alpha = math.sqrt(fit.var_alpha)
+        # does the mode explain the data? residual against the mode's rms over the window (not against
+        # its newest amplitude, which the decay makes small while the fit stays good)
+        tt = tb - fit.t_ref
+        mode_rms = np.abs(fit.amp[:2]) * math.sqrt(float(np.mean(np.exp(-2.0 * fit.alpha * tt))) / 2.0)
+        quality = float(np.mean(fit.sigma / np.maximum(mode_rms, 1e-15)))
         if quality > s.fit_quality_limit:  # the model does not explain the data (yet): no verdict on tau
-            return FitState.CONVERGING, fit
+            return FitState.CONVERGING
         if (
             fit.alpha < 0
             and fit.alpha + Z95 * sigma_alpha < 0
             and sigma_alpha < s.growing_max_rel_sigma * abs(fit.alpha)
         ):
-            return FitState.GROWING, fit
+            return FitState.GROWING
+        if fit.model_var is None:
+            return FitState.CONVERGING  # the model check has not been possible yet
+        if math.sqrt(fit.model_var) > s.converged_rel_sigma * abs(fit.alpha):
+            return FitState.MODEL_MISMATCH  # model error alone keeps tau from converging
         if fit.alpha > 0 and sigma_alpha / fit.alpha < s.converged_rel_sigma:
-            return FitState.CONVERGED, fit
-        return FitState.CONVERGING, fit
+            return FitState.CONVERGED
+        return FitState.CONVERGING

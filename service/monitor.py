@@ -57,7 +57,7 @@ from nutmon.service.monitor_checks import (
     margin_checks,
     stall_checks,
 )
-from nutmon.service.monitor_settings import MonitorSettings
+from nutmon.service.monitor_settings import Z95, MonitorSettings
 from nutmon.service.telemetry_input import SequenceTracker, decode_telemetry, parse_telemetry
 from nutmon.sim import theory
 from nutmon.sim.exact import Regime
@@ -124,14 +124,19 @@ class CraftMonitor:
     def _repredict(self, spin: float) -> None:
         self.baseline = make_baseline(self.craft, self.K, self.hinge.locked, spin, self.settings)
 
-    def _restart(self, t: float, reason: str) -> list[Event]:
+    def _restart(self, t: float, reason: str, same_dynamics: bool = False) -> list[Event]:
+        """A new fit window. same_dynamics: the spacecraft's modes did not change (a new constant torque,
+        a damper moving again), so the last converged tau is handed on, held, until the new fit converges;
+        a converged tau is never thrown away for that."""
         assert self.baseline is not None
         self.counters.restarts += 1
         period = self.baseline.period
+        held = self.window.best_held() if same_dynamics and self.window is not None else None
         self.window = FitWindow(t, self.baseline, self.input.sample_rate or _DEFAULT_RATE, self.settings)
+        self.window.held = held
         lo, hi = self.settings.drift_block_range
         self.drift.block_len = min(max(period * self.settings.drift_block_periods, lo), hi)
-        self.conditions.restart(period, self.settings)
+        self.conditions.restart(period, self.settings, self.drift.block_len)
         return [report(t, "ESTIMATOR_RESTARTED", f"estimators restarted: {reason}", ReasonValues(reason))]
 
     # --- input -----------------------------------------------------------------------------------
@@ -216,16 +221,22 @@ class CraftMonitor:
     def _estimate(self, t: float) -> tuple[Estimate, list[Event]]:
         spin, events = self._spin_change(t)
         assert self.window is not None and self.baseline is not None
+        base = self.baseline
         recent = self.window.recent_cycles(self.mp, self.hinge.locked, spin)
         if recent.nutation_angle is not None:
             events += self._stall(t, recent)
         w = self.window
         if not w.stalled and np.all(np.isfinite(recent.dc)) and w.wobble_stepped(t, recent):
-            events += self._restart(t, "wobble step (a new constant torque)")
+            events += self._restart(t, "wobble step (a new constant torque)", same_dynamics=True)
         fit_state, fit = self.window.advance_fit(t)
-        interval = tau_interval(fit) if fit is not None else None
-        if interval is not None:
-            i = interval
+        fresh = fit_state in (FitState.CONVERGED, FitState.GROWING)
+        shown, held_at = fit, (self.window.fit_t if fit_state == FitState.STALLED else t)
+        if not fresh and (best := self.window.best_held()) is not None:
+            shown, held_at = best  # a stall, or a restart not converged again: the last good tau, held
+        interval = tau_interval(shown) if shown is not None else None
+        held = shown is not fit or fit_state == FitState.STALLED
+        if fit is not None and not held:
+            i = tau_interval(fit)
             events += fit_checks(
                 self.conditions,
                 t,
@@ -237,12 +248,15 @@ class CraftMonitor:
                 fit_state,
                 self.settings,
             )
-        events += divergence_check(self.conditions, t, self.drift, self.settings)
+        w = self.window
+        oscillation = (w.fit.alpha, w.fit.lam) if w.fit is not None else (base.alpha_seen, base.lam_pred)
+        events += divergence_check(self.conditions, t, self.drift, self.settings, oscillation)
         events += margin_checks(
             self.conditions, t, self.baseline.prediction, self.baseline.spin, self.K, self.settings
         )
         self.counters.estimates += 1
-        return self._message(t, spin, fit_state, fit, interval, recent), events
+        age = t - held_at if held else 0.0
+        return self._message(t, spin, fit_state, shown, interval, recent, held, age), events
 
     def _stall(self, t: float, recent: Recent) -> list[Event]:
         """The stall checks; a damper moving again restarts the fit."""
@@ -253,7 +267,8 @@ class CraftMonitor:
             self.hinge.locked,
             self.window.stalled,
             recent.beta_ratio,
-            recent.residual_eq42,
+            recent.beta_ratio_sigma,
+            recent.nutation_angle,
             recent.a_y,
             recent.noise_y,
             self.craft.requirements.max_residual_nutation,
@@ -262,7 +277,7 @@ class CraftMonitor:
         if stalled != self.window.stalled:
             self.window.stalled = stalled
             if not stalled:
-                events += self._restart(t, "damper moving again")
+                events += self._restart(t, "damper moving again", same_dynamics=True)
         return events
 
     def _message(
@@ -273,6 +288,8 @@ class CraftMonitor:
         fit: FitResult | None,
         i: TauInterval | None,
         recent: Recent,
+        held: bool,
+        age: float,
     ) -> Estimate:
         """The estimate message (craft and seq are set by `Monitor`)."""
         assert self.window is not None
@@ -289,6 +306,7 @@ class CraftMonitor:
         wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if np.all(np.isfinite(dc)) else None
         stalled = self.window.stalled
         hi = i.hi if i is not None else None
+        slow = _slow_mode(fit)
         return Estimate(
             craft="",
             seq=0,
@@ -311,13 +329,18 @@ class CraftMonitor:
             wobble=Wobble(json_float(dc[0]), json_float(dc[1]), json_float(dc[2]), json_float(wobble_angle)),
             zeta_from_wobble=json_float(zeta_w),
             damper_stalled=stalled,
-            residual_nutation=json_float(recent.residual_eq42) if stalled else None,
+            residual_nutation=json_float(recent.nutation_angle) if stalled else None,
             window=Window(
                 self.window.start,
                 len(self.window.blocks),
                 json_float(fit.t_span if fit is not None else None),
             ),
             predicted=self._predicted(),
+            tau_sigma_model=json_float(_model_sigma_tau(fit) if fit is not None and i is not None else None),
+            tau_held=held and i is not None and i.tau is not None,
+            tau_age=json_float(age) if i is not None and i.tau is not None else None,
+            slow_tau=json_float(slow[0]),
+            slow_tau_95=(json_float(slow[1]), json_float(slow[2])),
         )
 
     def _predicted(self) -> Predicted:
@@ -331,10 +354,14 @@ class CraftMonitor:
             zeta=json_float(p.zeta),
             stability_margin=json_float(p.stability_margin),
             wobble_amplification=json_float(p.wobble_amplification_eq38),
-            residual_nutation=json_float(p.residual_nutation),
+            # Eq. 44's theta_xnR is one axis of the nutation cone; the monitor's nutation angle is the
+            # cone's half-angle (semi-major axis): the same definition on both sides
+            residual_nutation=json_float(p.residual_nutation * float(theory.nutation_axis_ratio(self.mp))),
             regime=Regime(p.regime).name,  # type: ignore[arg-type]
             K=self.K,
             b=0.0 if self.hinge.locked else self.craft.hinge.damping,
+            slow_real_tau=json_float(p.slow_real_tau),
+            tau_governing=json_float(p.tau_governing),
         )
 
     def housekeeping(self, t: float) -> Housekeeping:
@@ -500,6 +527,23 @@ class Monitor:
             hk = monitor.housekeeping(t)
             out.housekeeping.append((craft_id, _numbered(hk, craft_id, self._hk_seq(craft_id))))
         return out
+
+
+def _slow_mode(fit: FitResult | None) -> tuple[float | None, float | None, float | None]:
+    """(tau, 95 % low, high) s of the slow real mode fitted beside the nutation; None where absent, high
+    None when its rate's interval reaches zero."""
+    if fit is None or fit.real_rate is None or fit.real_rate >= 0 or fit.real_var is None:
+        return None, None, None
+    decay, sd = -fit.real_rate, math.sqrt(max(fit.real_var, 0.0))
+    lo_rate, hi_rate = decay - Z95 * sd, decay + Z95 * sd
+    return 1.0 / decay, 1.0 / hi_rate, (1.0 / lo_rate if lo_rate > 0 else None)
+
+
+def _model_sigma_tau(fit: FitResult) -> float | None:
+    """The model-error part of tau's 1-sigma, s (sigma_alpha_model / alpha^2); None if not assessed."""
+    if fit.model_var is None or fit.alpha <= 0:
+        return None
+    return math.sqrt(fit.model_var) / fit.alpha**2
 
 
 def _numbered(msg: Any, craft: str, seq: int) -> Any:

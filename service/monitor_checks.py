@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from nutmon.service.estimators import fit_real_mode
 from nutmon.service.events import (
     EVENTS,
     Condition,
@@ -56,10 +57,16 @@ class Conditions(dict[str, Condition]):
     def __init__(self) -> None:
         super().__init__((name, Condition(name)) for name in CONDITIONS)
 
-    def restart(self, period: float, settings: MonitorSettings) -> None:
-        """After an estimator restart: forget the fit-based evidence; growth must persist a period."""
+    def restart(self, period: float, settings: MonitorSettings, drift_block: float) -> None:
+        """After an estimator restart: forget the fit-based evidence; growth must persist a period, a
+        divergence (evaluated once per drift block of `drift_block` s) half a period: the first
+        half-cycle of a torque's forced response rises like one."""
         self["NUTATION_GROWING"].raise_after = max(
             settings.growing_min_estimates, math.ceil(period / settings.estimate_period)
+        )
+        self["WOBBLE_DIVERGING"].raise_after = max(
+            EVENTS["WOBBLE_DIVERGING"].persistence.raise_after,  # type: ignore[union-attr]
+            math.ceil(settings.divergence_persist_periods * period / drift_block),
         )
         for name, c in self.items():
             if name not in _KEPT_ACROSS_RESTARTS:
@@ -80,14 +87,23 @@ def fit_checks(
     state: str,
     settings: MonitorSettings,
 ) -> list[Event]:
-    """TAU_INCONSISTENT (the converged tau against the exact prediction) and NUTATION_GROWING."""
+    """TAU_INCONSISTENT (the converged tau against the exact prediction) and NUTATION_GROWING.
+
+    Each is evaluated only where the fit can say: tau's consistency only when converged (a wider interval
+    is weaker evidence, "unknown", not "consistent"), growth is ended only by a decay significant at
+    95 %."""
     out = []
     exact = prediction.tau_exact if prediction is not None else math.nan
-    inconsistent = False
+    inconsistent: bool | None = None
     if state == "converged" and math.isfinite(exact) and exact > 0 and alpha > 0:
         sigma_tau = sigma_alpha / alpha**2
         allowed = Z95 * math.hypot(sigma_tau, settings.prediction_tolerance * exact)
         inconsistent = abs(1.0 / alpha - exact) > allowed
+    growing: bool | None = None
+    if state == "growing":
+        growing = True
+    elif alpha - Z95 * sigma_alpha > 0:
+        growing = False
     e = conditions["TAU_INCONSISTENT"].update(
         t,
         inconsistent,
@@ -104,7 +120,7 @@ def fit_checks(
         out.append(e)
     e = conditions["NUTATION_GROWING"].update(
         t,
-        state == "growing",
+        growing,
         f"nutation grows, e-folding time {(-1 / alpha) if alpha < 0 else math.inf:.4g} s",
         NutationGrowingValues(json_float(-1 / alpha if alpha < 0 else None), alpha),
     )
@@ -119,37 +135,48 @@ def stall_checks(
     locked: bool,
     stalled_before: bool,
     beta_ratio: float | None,
-    residual: float | None,
+    beta_ratio_sigma: float,
+    nutation: float | None,
     a_y: float,
     noise_y: float,
     requirement: float,
     settings: MonitorSettings,
 ) -> tuple[list[Event], bool]:
-    """Damper stall (the hinge not moving while nutation remains) and the residual it leaves (Eq. 42
-    form, to compare with Eq. 44). beta_ratio: the hinge's motion at the nutation frequency relative to
-    Eq. 11's forced response. Returns (events, stalled now)."""
+    """Damper stall (the hinge not moving while nutation remains) and the nutation it leaves (the
+    nutation angle measured, to compare with Eq. 44). beta_ratio: the hinge's motion at the nutation
+    frequency relative to Eq. 11's forced response, with its 1-sigma from the sensor noise. Evidence
+    either way must stand `stall_sigmas` clear of the thresholds: a hinge motion lost in the hinge
+    sensor's noise is unknown, neither stalled nor moving. Returns (events, stalled now)."""
     out = []
     stalled = stalled_before
+    k = settings.stall_sigmas
     nutating = a_y > settings.snr_min * noise_y and a_y > settings.nutating_min_rate
-    stalling = nutating and (locked or (beta_ratio is not None and beta_ratio < settings.stall_ratio))
-    moving = (not locked) and beta_ratio is not None and beta_ratio > settings.moving_ratio
+    known = beta_ratio is not None and math.isfinite(beta_ratio_sigma)
+    stalling = nutating and (
+        locked or (known and beta_ratio + k * beta_ratio_sigma < settings.stall_ratio)  # type: ignore[operator]
+    )
+    moving = (not locked) and known and beta_ratio - k * beta_ratio_sigma > settings.moving_ratio  # type: ignore[operator]
     cond = conditions["DAMPER_STALLED"]
     why = "lockout" if locked else "stiction"
+    if cond.active:
+        evaluation: bool | None = False if moving else (True if stalling else None)
+    else:
+        evaluation = True if stalling else (False if moving or not nutating else None)
     e = cond.update(
         t,
-        stalling if not cond.active else not moving,
-        f"damper stalled ({why}) with {math.degrees(residual or 0):.3g} deg of nutation",
-        DamperStalledValues(why, json_float(residual), json_float(beta_ratio)),
+        evaluation,
+        f"damper stalled ({why}) with {math.degrees(nutation or 0):.3g} deg of nutation",
+        DamperStalledValues(why, json_float(nutation), json_float(beta_ratio)),
     )
     if e:
         out.append(e)
         stalled = e.state == "raised"
     e = conditions["RESIDUAL_NUTATION_HIGH"].update(
         t,
-        stalled and residual is not None and residual > requirement,
-        f"residual nutation {math.degrees(residual or 0):.3g} deg > requirement "
+        (nutation is not None and nutation > requirement) if stalled else False,
+        f"residual nutation {math.degrees(nutation or 0):.3g} deg > requirement "
         f"{math.degrees(requirement):.3g} deg",
-        ResidualNutationValues(json_float(residual), requirement),
+        ResidualNutationValues(json_float(nutation), requirement),
     )
     if e:
         out.append(e)
@@ -167,6 +194,9 @@ class DriftTracker:
     _sum_t: float = 0.0
     _sum_beta: float = 0.0
     _sum_wy: float = 0.0
+    added: int = 0  # blocks made so far
+    evaluated: int = 0  # blocks seen by the last divergence evaluation
+    rate: float | None = None  # the last fitted real rate, 1/s: the next fit's start
 
     def add(self, t: float, beta: float, w_y: float) -> None:
         if self._n == 0:
@@ -178,40 +208,77 @@ class DriftTracker:
         if t - self._t0 >= self.block_len:
             n = self._n
             self.blocks.append((self._sum_t / n, self._sum_beta / n, self._sum_wy / n))
+            self.added += 1
             self._n, self._sum_t, self._sum_beta, self._sum_wy = 0, 0.0, 0.0, 0.0
 
 
 def divergence_check(
-    conditions: Conditions, t: float, drift: DriftTracker, settings: MonitorSettings
+    conditions: Conditions,
+    t: float,
+    drift: DriftTracker,
+    settings: MonitorSettings,
+    oscillation: tuple[float, float] | None = None,
 ) -> list[Event]:
-    """Static divergence: the means of beta and w_y drift away one way, each step larger than the last
-    (an exponential, not an oscillation), over the last `drift_blocks` blocks."""
-    diverging = False
+    """Static divergence: a constant plus one real exponential fitted to the block means of beta and w_y
+    (`fit_real_mode`, with the nutation's damped oscillation, `oscillation` = (alpha, lambda), as a
+    nuisance), growing at a rate `drift_sigmas` clear of zero, by more than `drift_min_beta` of hinge
+    angle, and better explained so than by a step to a new constant (a new torque's wobble). Evaluated
+    once per new block. Latched: once raised it clears only on evidence that the growth ended (a rate
+    that many sigmas below zero: the hinge settling at a new angle), not because a fit is unsure."""
+    cond = conditions["WOBBLE_DIVERGING"]
+    blocks = drift.blocks
+    if drift.added == drift.evaluated:
+        return []  # nothing new to judge
+    drift.evaluated = drift.added
     values = WobbleDivergingValues()
-    blocks = list(drift.blocks)[-settings.drift_blocks :]
-    if len(blocks) == settings.drift_blocks:
-        arr = np.array(blocks)
-        d_beta, d_wy = np.diff(arr[:, 1]), np.diff(arr[:, 2])
-        one_way = np.all(np.sign(d_beta) == np.sign(d_beta[0])) and np.all(np.sign(d_wy) == np.sign(d_wy[0]))
-        growing = np.all(np.abs(d_beta[1:]) > settings.drift_acceleration * np.abs(d_beta[:-1]))
-        big = abs(arr[-1, 1] - arr[0, 1]) > settings.drift_min_beta
-        diverging = bool(one_way and growing and big)
-        if diverging:
-            ratio = float(np.mean(np.abs(d_beta[1:] / d_beta[:-1])))
-            dt = float(np.mean(np.diff(arr[:, 0])))
-            values = WobbleDivergingValues(
-                float(arr[-1, 1]), float(arr[-1, 2]), json_float(dt / math.log(ratio))
-            )
-    e = conditions["WOBBLE_DIVERGING"].update(
+    evaluation: bool | None = False
+    arr = np.array(blocks) if blocks else np.empty((0, 3))
+    # a hinge mean that moved less than drift_min_beta over the blocks is steady: nothing to fit, and
+    # the evidence that a divergence ended
+    if len(blocks) >= settings.drift_blocks and np.ptp(arr[:, 1]) >= settings.drift_min_beta:
+        Y = arr[:, 1:3]
+        scale = np.ptp(Y, axis=0) + 1e-15  # each channel to unit range: comparable weights
+        Yn = Y / scale
+        fit = fit_real_mode(arr[:, 0], Yn, drift.rate, oscillation)
+        drift.rate = fit.rate if fit is not None else None
+        if fit is not None:
+            k, sd = settings.drift_sigmas, math.sqrt(fit.var_rate)
+            a_beta = abs(fit.a[0]) * scale[0]
+            explained = fit.sigma[0] < settings.drift_fit_share * abs(fit.a[0])
+            growing = fit.rate - k * sd > 0 and a_beta > settings.drift_min_beta and explained
+            rss = float(np.sum(fit.sigma**2))
+            diverging = growing and rss < _step_rss(arr[:, 0], Yn, oscillation) / len(arr)
+            ended = fit.rate + k * sd < 0
+            if diverging:
+                beta_now, w_y_now = (fit.d + fit.a) * scale
+                values = WobbleDivergingValues(float(beta_now), float(w_y_now), 1.0 / fit.rate)
+            evaluation = True if diverging else (False if ended or not cond.active else None)
+    e = cond.update(
         t,
-        diverging,
+        evaluation,
         f"wobble diverging: beta mean {math.degrees(values.beta_mean):.3g} deg, e-folding "  # type: ignore[arg-type]
         f"{values.growth_time or 0:.3g} s (static divergence)"
-        if diverging
-        else "wobble no longer diverging",
+        if evaluation
+        else "wobble no longer diverging (the hinge angle settles)",
         values,
     )
     return [e] if e else []
+
+
+def _step_rss(t: np.ndarray, Y: np.ndarray, oscillation: tuple[float, float] | None) -> float:
+    """The least residual sum of squares of a step between two constants (at any block), plus the
+    damped oscillation: the other explanation of a wobble that moved (a torque switched on)."""
+    tt = t - t[-1]
+    cols = [np.ones(len(t))]
+    if oscillation is not None:
+        env = np.exp(-oscillation[0] * tt)
+        cols += [env * np.cos(oscillation[1] * tt), env * np.sin(oscillation[1] * tt)]
+    best = math.inf
+    for k in range(1, len(t)):
+        B = np.column_stack([*cols, (np.arange(len(t)) >= k).astype(float)])
+        coef, *_ = np.linalg.lstsq(B, Y, rcond=None)
+        best = min(best, float(np.sum((Y - B @ coef) ** 2)))
+    return best
 
 
 def margin_checks(

@@ -32,6 +32,9 @@ class MonitorSettings:
     # the fit starts after the other (appendage) modes have died out: this many of their time constants
     # (e^-3 = 5 % left), but never later than settle_cap after a restart
     settle_time_constants: float = 3.0
+    # a mode faster than this share of the nutation's tau is waited out; a slower real one is fitted
+    # beside the nutation instead (3 of its time constants then stay under one nutation tau)
+    fast_mode_share: float = 1.0 / 3.0
     settle_cap: float = 120.0
     # lower bound of the predicted nutation frequency used to size windows, rad/s (a period of 17 h)
     min_lambda: float = 1e-4
@@ -41,8 +44,14 @@ class MonitorSettings:
     blocks_per_period: int = 16
     # window cap in blocks: 256 nutation periods, enough for a 0.1 % tau at 1e-4 rad/s noise
     max_blocks: int = 4096
+    # the fit is repeated when the window has grown by this fraction of itself (or a block): 1/64 of the
+    # information moves tau by ~1/128 of its sigma, and a 4096-block window costs a refit per 64 blocks
+    refit_divisor: int = 64
     # data span, in nutation periods, before a fit is attempted: fewer cannot separate decay from phase
     min_cycles: float = 1.5
+    # the model-error check repeats the fit without this share of the oldest data (the window-start
+    # sensitivity): a third leaves two thirds of the information, so the noise part stays small
+    model_check_share: float = 1.0 / 3.0
     # tau's relative 1-sigma below which the estimate is "converged"
     converged_rel_sigma: float = 0.03
     # relative residual per gyro axis above which the model does not explain the data: no verdict
@@ -71,6 +80,9 @@ class MonitorSettings:
     # stall_ratio the damper is stalled, above moving_ratio it moves again (hysteresis between them)
     stall_ratio: float = 0.15
     moving_ratio: float = 0.4
+    # ... and the ratio's noise (hinge sensor, gyro) must leave it this many sigmas beyond the threshold:
+    # a stall claimed at 3 sigma, with 3 estimates in a row, is not made of noise
+    stall_sigmas: float = 3.0
     # a wobble step (a new constant torque): the recent mean moved by more than step_sigmas of both
     # uncertainties and more than step_share of the wobble plus nutation amplitude
     step_sigmas: float = 10.0
@@ -83,6 +95,12 @@ class MonitorSettings:
     # nutation out, fast enough for a divergence of tens of seconds
     drift_block_periods: float = 1.0 / 8.0
     drift_block_range: tuple[float, float] = (2.0, 30.0)
-    drift_blocks: int = 5  # blocks compared: four steps, each larger than the last
-    drift_acceleration: float = 1.05  # each step this much larger than the one before (exponential)
-    drift_min_beta: float = 1e-3  # rad of beta drift over the blocks: far above sensor noise on a mean
+    drift_blocks: int = 5  # blocks needed before the real-exponential fit is tried
+    drift_min_beta: float = 1e-3  # rad of exponential hinge motion: far above sensor noise on a mean
+    # a divergence must persist this many nutation periods of drift blocks before it is raised: a torque's
+    # forced response rises for half a cycle, then turns
+    divergence_persist_periods: float = 0.5
+    # the growth rate must stand this many sigmas clear of zero to raise, and below zero to clear
+    drift_sigmas: float = 3.0
+    # the exponential must explain the hinge means: residual rms below this share of its amplitude
+    drift_fit_share: float = 0.1

@@ -20,13 +20,14 @@ import tomllib
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from nutmon.schemas.messages import Estimate, EventState, FitState
 from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim import theory
-from nutmon.sim.exact import exact_modes
+from nutmon.sim.exact import Regime, exact_modes
 from nutmon.sim.messages import config_message, telemetry_messages
 from nutmon.sim.runner import Block, Simulation
 from nutmon.sim.scenario import InitialState, Scenario, load_scenario, transverse_rates_for_nutation
@@ -314,7 +315,6 @@ CLASSES: tuple[CaseClass, ...] = (
 def _phase_class(craft: Spacecraft, phase_name: str) -> CaseClass:
     """A class for one phase of an operator's spacecraft: its spin, spring, dashpot and stiction."""
     phase = craft.phase(phase_name)
-    stiction = craft.hinge.stiction_torque > 0
 
     def build(noise: float, seed: int) -> Scenario:
         spin = phase.spin_rate_rpm * RPM
@@ -342,18 +342,29 @@ def _phase_class(craft: Spacecraft, phase_name: str) -> CaseClass:
         f"{craft.id}/{phase.name}",
         f"{craft.name}, phase {phase.name} ({phase.spin_rate_rpm:g} rpm, {phase.spring} spring)",
         build,
-        stable=bool(
-            exact_modes(
-                craft.mass_properties,
-                craft.hinge.spring(phase.spring),
-                craft.hinge.damping,
-                phase.spin_rate_rpm * RPM,
-            ).stable
-        ),
-        true_alarms=("DAMPER_STALLED",) if stiction else (),
-        allowed=("TAU_INCONSISTENT", "RESIDUAL_NUTATION_HIGH") if stiction else (),
-        linear_decay=not stiction,
+        **_expectations(craft, craft.hinge.spring(phase.spring), phase.spin_rate_rpm * RPM),
     )
+
+
+def _expectations(craft: Spacecraft, K: float, spin: float) -> dict[str, Any]:
+    """What is true for a spacecraft at (K, spin), from the exact analysis and its hinge: which alarms
+    are true alarms, which are neither true nor false, whether the decay is the linear mode's."""
+    modes = exact_modes(craft.mass_properties, K, craft.hinge.damping, spin)
+    regime = Regime(int(modes.regime))
+    stiction = craft.hinge.stiction_torque > 0
+    true_alarms: tuple[str, ...] = ()
+    if regime == Regime.STATIC_DIVERGENCE:
+        true_alarms = ("WOBBLE_DIVERGING",)
+    elif regime == Regime.OSCILLATORY_INSTABILITY:
+        true_alarms = ("NUTATION_GROWING",)
+    elif stiction:
+        true_alarms = ("DAMPER_STALLED",)
+    return {
+        "stable": bool(modes.stable),
+        "true_alarms": true_alarms,
+        "allowed": ("TAU_INCONSISTENT", "RESIDUAL_NUTATION_HIGH") if stiction else (),
+        "linear_decay": not stiction,
+    }
 
 
 def _is_spacecraft(spec: str) -> bool:
@@ -384,18 +395,9 @@ def classes_for(names: Sequence[str] | None) -> list[CaseClass]:
             out.extend(_phase_class(craft, p.name) for p in craft.phases)
         else:
             sc = load_scenario(n)  # raises a clear ScenarioFileError for a bad name or file
-            stiction = sc.spacecraft.hinge.stiction_torque > 0
-            out.append(
-                _shipped_class(
-                    sc.name,
-                    sc.description,
-                    n,
-                    sc.duration,
-                    true_alarms=("DAMPER_STALLED",) if stiction else (),
-                    allowed=("TAU_INCONSISTENT", "RESIDUAL_NUTATION_HIGH") if stiction else (),
-                    linear_decay=not stiction,
-                )
-            )
+            K = sc.spacecraft.hinge.spring(sc.initial.spring)
+            expect = _expectations(sc.spacecraft, K, sc.initial.spin_rate)
+            out.append(_shipped_class(sc.name, sc.description, n, sc.duration, **expect))
     return out
 
 
@@ -411,7 +413,7 @@ def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
     tau = -1.0 / osc.real if osc.real < 0 else math.inf
     period = 2 * math.pi / max(abs(osc.imag), 1e-6)
     onset = math.nan
-    if "WOBBLE_DIVERGING" in cls.true_alarms:
+    if "WOBBLE_DIVERGING" in cls.true_alarms or "NUTATION_GROWING" in cls.true_alarms:
         onset = 0.0  # unstable from the start
     if "DAMPER_STALLED" in cls.true_alarms:
         onset = _stall_onset(block, period, tau)
@@ -448,14 +450,15 @@ def _stall_onset(block: Block, period: float, tau: float, share: float = 0.2) ->
 
 
 def _hinge_growing(block: Block, t: float, window: float) -> bool:
-    """Whether |beta| (truth, mean over `window` s) is larger now than a window before t."""
+    """Whether |beta| (truth, mean over `window` s) is larger now than a window before t by more than
+    1 % (an e-folding time of 100 windows: a hinge settling at a new angle is not diverging)."""
     i1 = np.searchsorted(block.t, t)
     n = max(1, int(window * RATE_HZ))
     if i1 < 2 * n:
         return True
     now = np.mean(block.beta[i1 - n : i1])
     before = np.mean(block.beta[i1 - 2 * n : i1 - n])
-    return bool(abs(now) > abs(before) * 1.001)
+    return bool(abs(now) > abs(before) * 1.01)
 
 
 # --- one run ----------------------------------------------------------------------------------------
@@ -529,12 +532,11 @@ def _score(cls, noise, seed, truth: Truth, estimates, events, block: Block) -> C
         if with_tau and math.isfinite(truth.tau) and cls.linear_decay
         else None
     )
-    # after a stall a tau may be shown only as held
-    held_unlabelled = (
-        sum(1 for e in with_tau if e.t > truth.onset and getattr(e, "held_since", None) is None)
-        if "DAMPER_STALLED" in cls.true_alarms and math.isfinite(truth.onset)
-        else 0
+    # after the monitor says the damper stalled, a tau may be shown only as held
+    stall_raised = next(
+        (ev.t for ev in events if ev.name == "DAMPER_STALLED" and ev.state == EventState.RAISED), math.inf
     )
+    held_unlabelled = sum(1 for e in with_tau if e.t >= stall_raised and e.damper_stalled and not e.tau_held)
     slow = [e for e in estimates if getattr(e, "slow_tau", None) is not None]
     slow_error = (
         slow[-1].slow_tau / truth.slow_tau - 1 if slow and math.isfinite(truth.slow_tau) else None  # type: ignore[attr-defined]

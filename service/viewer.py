@@ -97,6 +97,8 @@ def _styles(rec: rr.RecordingStream) -> None:
         "tau/hi95": "95 % high",
         "tau/predicted_exact": "predicted (exact)",
         "tau/predicted_eq30": "predicted (Eq. 30, lambda0)",
+        "tau/slow_estimate": "slow real mode, estimate",
+        "tau/predicted_slow": "slow real mode, predicted (exact)",
         "margin/predicted": "predicted (Eq. 39)",
         "margin/measured": "from the wobble (Eq. 46)",
     }
@@ -173,6 +175,8 @@ class ViewState:
         self._add("tau/hi95", t, hi)
         self._add("tau/predicted_exact", t, p.tau_exact)
         self._add("tau/predicted_eq30", t, p.tau_eq30_lambda0)
+        self._add("tau/slow_estimate", t, e.slow_tau)
+        self._add("tau/predicted_slow", t, p.slow_real_tau)
         w = e.wobble
         self._add("wobble/w_x", t, w.w_x)
         self._add("wobble/w_y", t, w.w_y)

@@ -277,6 +277,15 @@ def residual_nutation_stiction(mp: MassProperties, Omega: ArrayLike, stiction_to
     return mp.B / (mp.C * Omega) * _f(stiction_torque) / np.abs(coupling_g(mp, Omega))
 
 
+def nutation_axis_ratio(mp: MassProperties) -> Array:
+    """Semi-major over semi-minor axis of the nutation cone of the spacecraft with the hinge stuck,
+    theta_yn/theta_xn = A w_xn/(B w_yn) = sqrt(A (C - B)/(B (C - A))) (the rigid-body solution of
+    Eqs. 3-4 with beta fixed: A w_x' = (B - C) Omega w_y, B w_y' = (C - A) Omega w_x). Converts Eq. 44's
+    theta_xnR (the axis the paper uses) into the cone's half-angle, the nutation angle the monitor
+    reports. 1 for an axisymmetric spacecraft; > 1 when A > B."""
+    return np.sqrt(mp.A * (mp.C - mp.B) / (mp.B * (mp.C - mp.A)))
+
+
 def stiction_torque_spec(mp: MassProperties, Omega: ArrayLike, max_residual_nutation: ArrayLike) -> Array:
     """Largest stiction torque meeting a residual-nutation requirement, T_ST < |g| C Omega theta/B, N m
     (Sec. VI.A)."""

@@ -23,11 +23,12 @@ TAU_NOISE_FREE_REL = 0.01  # converged tau vs exact, noise-free telemetry, by 3 
 LAMBDA_REL = 0.01  # fitted nutation frequency vs exact
 NUTATION_ANGLE_REL = 0.01  # the monitor's half-cone angle vs the simulated truth's over a cycle
 TAU_SIGMA_REL_MAX = 0.05  # a noisy run's reported relative 1-sigma of tau at 2-4 tau
-GROWTH_TIME_REL = 0.25  # divergence e-folding time from the wobble drift vs the exact real root
-WOBBLE_REL = 0.02  # measured wobble (beta_w, w_yw) vs Eqs. 46-48, and zeta from it vs Eq. 40
-RESIDUAL_TRUTH_REL = (
-    0.15  # stalled residual (Eq. 42 form) vs the simulation's w_y amplitude (it reads 9 % low)
+GROWTH_TIME_REL = (
+    0.1  # divergence e-folding time from the real-mode fit of the wobble drift vs the exact root
 )
+WOBBLE_REL = 0.02  # measured wobble (beta_w, w_yw) vs Eqs. 46-48, and zeta from it vs Eq. 40
+RESIDUAL_TRUTH_REL = 0.02  # stalled nutation angle vs the simulation's largest Z-to-H angle
+SPIN_MEASURED_REL = 1e-6  # a prediction at the measured spin rate vs at the scenario's
 SWITCH_TIME_S = 0.11  # s: the spring switch is seen within a sample (10 Hz) of its commanded time
 
 
@@ -127,14 +128,22 @@ def test_stiction_stalls_the_damper_at_the_eq44_residual() -> None:
     eq44 = float(
         theory.residual_nutation_stiction(mp, sc.initial.spin_rate, sc.spacecraft.hinge.stiction_torque)
     )
-    assert last["damper_stalled"] and last["state"] == "stalled"
-    assert 0.5 * eq44 < last["residual_nutation"] < 2.0 * eq44  # the paper's residual, roughly
-    # the truth: the simulated w_y nutation amplitude over the last two cycles, in the Eq. 42 form
+    cone = eq44 * float(theory.nutation_axis_ratio(mp))  # Eq. 44's axis as the cone's half-angle
+    assert last["damper_stalled"] and last["state"] == "stalled" and last["tau_held"]
+    # the monitor predicts at the spin rate it measures, within 1e-7 of the scenario's
+    assert last["predicted"]["residual_nutation"] == pytest.approx(cone, rel=SPIN_MEASURED_REL)
+    assert 0.5 * cone < last["residual_nutation"] < 2.0 * cone  # the paper's residual, roughly
+    # the truth: the largest angle between body Z and H in the simulation over the last two cycles (the
+    # cone's half-angle, the one definition of the nutation angle)
     block = Simulation(sc).advance(10**7)
     recent = block.t > block.t[-1] - 2 * (2 * math.pi / last["nutation_frequency"])
-    w_y = block.rates[recent, 1]
-    truth = math.atan2(mp.B * (w_y.max() - w_y.min()) / 2, mp.C * abs(block.rates[-1, 2]))
+    truth = float(block.nutation_angle[recent].max())
     assert last["residual_nutation"] == pytest.approx(truth, rel=RESIDUAL_TRUTH_REL)
+    assert last["nutation_angle"] == last["residual_nutation"]
+    # the stall events report the same number as the estimates
+    stall = next(e for e in events if e["name"] == "DAMPER_STALLED" and e["state"] == "raised")
+    at_stall = _at(estimates, stall["t"])
+    assert stall["values"]["nutation_angle"] == pytest.approx(at_stall["nutation_angle"], rel=0.05)
 
 
 def test_spring_switch_rebaselines_the_predictions() -> None:

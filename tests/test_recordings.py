@@ -111,9 +111,12 @@ def test_galileo_low_spin() -> None:
 def test_galileo_high_spin() -> None:
     estimates, events = offline("galileo_high_spin")
     e = estimates[-1]
-    assert e["state"] == "converged" and e["predicted"]["wobble_amplification"] < 1.1
-    # the preset's stiction adds dissipation where the dashpot is far below its optimum: faster than linear
-    # over the fit window (the last 256 nutation periods) friction makes the decay faster than linear: 0.70
+    assert e["predicted"]["wobble_amplification"] < 1.1
+    # the preset's stiction (0.02 N m) adds Coulomb friction where the dashpot is far below its optimum:
+    # the decay is faster than linear and speeds up as the amplitude falls (the truth's envelope: tau
+    # 4600 s over the first 900 s, 3500 s over the last): one exponential does not explain it, and the
+    # monitor says so instead of converging on a drifting value
+    assert e["state"] == "model_mismatch" and e["tau_sigma_model"] > 0.5 * e["tau_sigma"]
     assert 0.6 < e["tau"] / e["predicted"]["tau_exact"] < 0.9
     assert set(raised(events)) <= {"TAU_INCONSISTENT"}
 
