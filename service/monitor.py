@@ -112,6 +112,7 @@ class CraftMonitor:
         self._next_estimate = 0.0
         self._next_housekeeping = 0.0
         self._spin_sum, self._spin_count = 0.0, 0
+        self._last_repredict = -math.inf  # s: the last re-prediction for a spin change
 
     @property
     def K(self) -> float:
@@ -206,7 +207,19 @@ class CraftMonitor:
         spin_now = self._spin_sum / self._spin_count if self._spin_count else (self.baseline.spin or 0.0)
         self._spin_sum, self._spin_count = 0.0, 0
         if self.baseline.spin and abs(spin_now / self.baseline.spin - 1) > self.settings.spin_restart:
+            if self.conditions["WOBBLE_DIVERGING"].active:
+                # the spin falls because the boom swings out: re-predict, at most once a nutation period,
+                # without restarting estimators that have nothing steady to fit
+                if t - self._last_repredict < self.baseline.period:
+                    return spin_now, []
+                self._repredict(spin_now)
+                self._last_repredict = t
+                text = f"spin rate now {spin_now:.5g} rad/s (diverging): re-predicted"
+                return spin_now, [
+                    report(t, "CONFIGURATION_CHANGED", text, ConfigurationValues(spin_rate=spin_now))
+                ]
             self._repredict(spin_now)
+            self._last_repredict = t
             return spin_now, [
                 report(
                     t,
@@ -226,7 +239,8 @@ class CraftMonitor:
         if recent.nutation_angle is not None:
             events += self._stall(t, recent)
         w = self.window
-        if not w.stalled and np.all(np.isfinite(recent.dc)) and w.wobble_stepped(t, recent):
+        diverging = self.conditions["WOBBLE_DIVERGING"].active  # a drifting wobble, not a step
+        if not (w.stalled or diverging) and np.all(np.isfinite(recent.dc)) and w.wobble_stepped(t, recent):
             events += self._restart(t, "wobble step (a new constant torque)", same_dynamics=True)
         fit_state, fit = self.window.advance_fit(t)
         fresh = fit_state in (FitState.CONVERGED, FitState.GROWING)
