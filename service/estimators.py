@@ -268,26 +268,53 @@ def fit_damped_mode(
     )
 
 
-def with_model_error(
-    t: np.ndarray, Y: np.ndarray, weights: np.ndarray, fit: FitResult, share: float, linearisation: float
-) -> FitResult:
-    """The fit with alpha's model-error variance from its sensitivity to the window start.
+# a sub-window fit whose decay rate is less certain than this (relative 1-sigma) is outside the Gaussian
+# regime its covariance assumes (the signal there is near the noise): it cannot judge the model
+_SUBWINDOW_MAX_REL_SIGMA = 0.3
+_MODEL_SIGNIFICANCE = 3.0  # sigmas of the sub-window difference's noise before it counts as model error
 
-    The fit is repeated without the oldest `share` of the span. For white noise and the right model the
-    two estimates differ only by noise, with variance var_late - var_full (the full window's estimate is
-    the efficient one, so the difference is independent of it: the Hausman form). What the difference
-    has beyond that is model error (a decay that changes with amplitude, a second mode, stiction):
-    model_var = max(d_alpha^2 - (var_late - var_full), 0). Added to it: the linear model's own accuracy,
-    `linearisation` = eps^2 relative (eps the largest small quantity Eqs. 3-9 neglect the square of, e.g.
-    w_t/Omega or beta): a constant bias of that order is in every sub-window alike, so the comparison
-    cannot see it. Without the repeated fit (too little data) model_var is None: not assessed."""
-    keep = t >= t[0] + share * (t[-1] - t[0])
-    late = fit_damped_mode(t[keep], Y[keep], weights, fit.alpha, fit.lam, fit.t_ref, fit.real_rate)
-    if late is None:
+
+def with_model_error(
+    t: np.ndarray,
+    Y: np.ndarray,
+    weights: np.ndarray,
+    fit: FitResult,
+    share: float,
+    linearisation: float,
+    fallback_rel: float | None = None,
+    judge: bool = True,
+) -> FitResult:
+    """The fit with alpha's model-error variance from its sensitivity to the window's ends.
+
+    The fit is repeated without the oldest `share` of the span (the window start: a decay that changes
+    with amplitude, a second mode, friction show there). For white noise and the right model the two
+    estimates differ only by noise, with variance var_sub - var_full (the full window's estimate is the
+    efficient one, so the difference is independent of it: the Hausman form); what the difference has
+    beyond that is model error: model_var = d_alpha^2 - (var_sub - var_full) when d_alpha is beyond 3
+    sigmas of that noise, else 0. Once the nutation
+    has decayed into the noise the newest part carries no signal: then the sub-window without the newest
+    `share` is used instead, and when neither can judge, the last judgement `fallback_rel` (model 1-sigma
+    over alpha). Added to it: the linear model's own accuracy, `linearisation` = eps^2 relative (eps the
+    largest small quantity Eqs. 3-9 neglect the square of, e.g. w_t/Omega or beta), a bias every
+    sub-window shares. judge False (the newest data are in the noise: they cannot change the verdict)
+    keeps the last judgement. Without any judgement model_var is None: not assessed."""
+    span = t[-1] - t[0]
+    for keep in (t >= t[0] + share * span, t <= t[-1] - share * span) if judge else ():
+        sub = fit_damped_mode(t[keep], Y[keep], weights, fit.alpha, fit.lam, fit.t_ref, fit.real_rate)
+        if sub is None or not sub.alpha:
+            continue
+        if math.sqrt(max(sub.cov[0, 0], 0.0)) > _SUBWINDOW_MAX_REL_SIGMA * abs(sub.alpha):
+            continue
+        noise_part = max(sub.cov[0, 0] - fit.cov[0, 0], 0.0)
+        d2 = (sub.alpha - fit.alpha) ** 2
+        # only a difference beyond noise at 3 sigma is model error: the check is repeated on overlapping
+        # data every estimate, and a 2-sigma fluctuation of the sub-window would otherwise persist as a
+        # spurious model error for the rest of the run
+        excess = d2 - noise_part if d2 > _MODEL_SIGNIFICANCE**2 * noise_part else 0.0
+        return dataclasses.replace(fit, model_var=excess + (linearisation * fit.alpha) ** 2)
+    if fallback_rel is None:
         return fit
-    noise_part = max(late.cov[0, 0] - fit.cov[0, 0], 0.0)
-    model_var = max((late.alpha - fit.alpha) ** 2 - noise_part, 0.0) + (linearisation * fit.alpha) ** 2
-    return dataclasses.replace(fit, model_var=model_var)
+    return dataclasses.replace(fit, model_var=(fallback_rel**2 + linearisation**2) * fit.alpha**2)
 
 
 @dataclass(frozen=True)

@@ -125,6 +125,7 @@ class FitWindow:
         self.fit_lam = baseline.lam_pred
         self.fit_alpha: float | None = None
         self.fit_t = t  # s: when the last fit was made
+        self._model_rel: float | None = None  # the last model-error judgement, 1-sigma over alpha
         self.fit_rate: float | None = baseline.slow_rate
         self.snr = 0.0
         self.next_rescan = t
@@ -269,9 +270,13 @@ class FitWindow:
             fit = self._fit(tb, gyro, alpha0, profile_scan(tb, gyro, alpha0, lams, base.lam_pred))
         if fit is None:
             return FitState.NOT_ENOUGH_DATA, None
-        fit = with_model_error(
-            tb, gyro, np.ones(2), fit, s.model_check_share, self._linearisation(tb, Yb, fit)
-        )
+        eps2 = self._linearisation(tb, Yb, fit)
+        # once the recent cycles are in the noise, new data cannot change the model verdict: it is held
+        judge = self._model_rel is None or self.snr >= s.snr_min
+        fit = with_model_error(tb, gyro, np.ones(2), fit, s.model_check_share, eps2, self._model_rel, judge)
+        if fit.model_var is not None and fit.alpha:
+            # the part beyond the linearisation term: what the next fit falls back on
+            self._model_rel = math.sqrt(max(fit.model_var / fit.alpha**2 - eps2**2, 0.0))
         self.keep(fit, t)
         state = self._state(tb, fit)
         if state == FitState.CONVERGED:

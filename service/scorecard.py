@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from nutmon.schemas.messages import Estimate, EventState, FitState
+from nutmon.schemas.messages import Estimate, EventMessage, EventState, FitState
 from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim import theory
 from nutmon.sim.exact import Regime, exact_modes
@@ -479,7 +479,7 @@ def run_case(cls: CaseClass, noise: float, seed: int, settings: MonitorSettings 
     block = sim.advance(sim.total_samples)
     truth = _truth(sc, noise, block, cls)
     estimates: list[Estimate] = []
-    events = []
+    events: list[EventMessage] = []
     for msg in telemetry_messages(sc.craft_id, block):
         if msg.t > truth.end:
             break
@@ -489,7 +489,16 @@ def run_case(cls: CaseClass, noise: float, seed: int, settings: MonitorSettings 
     return _score(cls, noise, seed, truth, estimates, events, block)
 
 
-def _score(cls, noise, seed, truth: Truth, estimates, events, block: Block) -> CaseScore:
+def _score(
+    cls: CaseClass,
+    noise: float,
+    seed: int,
+    truth: Truth,
+    estimates: list[Estimate],
+    events: list[EventMessage],
+    block: Block,
+) -> CaseScore:
+    """Score one run's estimates and events against its truth (see `CaseScore`)."""
     covered = scored = 0
     converge_time = None
     for e in estimates:
@@ -537,10 +546,8 @@ def _score(cls, noise, seed, truth: Truth, estimates, events, block: Block) -> C
         (ev.t for ev in events if ev.name == "DAMPER_STALLED" and ev.state == EventState.RAISED), math.inf
     )
     held_unlabelled = sum(1 for e in with_tau if e.t >= stall_raised and e.damper_stalled and not e.tau_held)
-    slow = [e for e in estimates if getattr(e, "slow_tau", None) is not None]
-    slow_error = (
-        slow[-1].slow_tau / truth.slow_tau - 1 if slow and math.isfinite(truth.slow_tau) else None  # type: ignore[attr-defined]
-    )
+    slow = [e.slow_tau for e in estimates if e.slow_tau is not None]
+    slow_error = slow[-1] / truth.slow_tau - 1 if slow and math.isfinite(truth.slow_tau) else None
     return CaseScore(
         cls.name,
         noise,
