@@ -120,14 +120,17 @@ class FitWindow:
         self.start = t  # s: the restart
         self.settle = baseline.settle
         self.blocks = BlockAverager(length, 3, settings.max_blocks)
-        self.recent = RecentCycles(settings.recent_periods * period, length)
+        recent_span = settings.recent_periods * period
+        if baseline.alpha_seen > 0:  # a nutation that dies within two periods: its own life is enough
+            recent_span = min(recent_span, settings.min_decay_times / baseline.alpha_seen)
+        self.recent = RecentCycles(recent_span, length)
         self.fit: FitResult | None = None
         self.fit_lam = baseline.lam_pred
         self.fit_alpha: float | None = None
         self.fit_t = t  # s: when the last fit was made
         self._model_rel: float | None = None  # the last model-error judgement, 1-sigma over alpha
         self.fit_rate: float | None = baseline.slow_rate
-        self.snr = 0.0
+        self.snr: float | None = None  # the recent cycles' nutation over noise; None until they fill
         self.next_rescan = t
         self.stalled = False
         # the last converged fit and when it was made (s): what is shown, held, during a stall; a restart
@@ -238,7 +241,7 @@ class FitWindow:
         # worth that little information cannot move the answer, and the cost per block stays bounded
         # however long the window (O(window) per refit, a refit per window/refit_divisor blocks)
         due = max(1, len(self.blocks) // self.settings.refit_divisor)
-        snr_ok = self.snr >= self.settings.snr_min
+        snr_ok = self.snr is None or self.snr >= self.settings.snr_min
         if self._last is not None:
             (added, was_ok), result = self._last
             if self.blocks.added - added < due and was_ok == snr_ok:
@@ -250,10 +253,15 @@ class FitWindow:
     def _advance_fit(self, t: float) -> tuple[FitState, FitResult | None]:
         s, base = self.settings, self.baseline
         period = base.period
-        if self.fit is None and self.snr < s.snr_min:
+        if self.fit is None and self.snr is not None and self.snr < s.snr_min:
             return FitState.NOT_ENOUGH_DATA, None  # no nutation above the noise: nothing to fit yet
         tb, Yb = self.blocks.arrays()
-        if len(tb) < 8 or tb[-1] - tb[0] < s.min_cycles * period:
+        # 1.5 periods, or 3 predicted decay times if the nutation dies sooner (the two gyro axes are in
+        # quadrature, so a fraction of a cycle still shows the phase; waiting longer waits out the signal)
+        span_needed = s.min_cycles * period
+        if base.alpha_seen > 0:
+            span_needed = min(span_needed, s.min_decay_times / base.alpha_seen)
+        if len(tb) < 8 or tb[-1] - tb[0] < span_needed:
             return FitState.NOT_ENOUGH_DATA, None
         gyro = Yb[:, :2]
         alpha0 = self.fit_alpha if self.fit_alpha is not None else base.alpha_seen
@@ -272,7 +280,7 @@ class FitWindow:
             return FitState.NOT_ENOUGH_DATA, None
         eps2 = self._linearisation(tb, Yb, fit)
         # once the recent cycles are in the noise, new data cannot change the model verdict: it is held
-        judge = self._model_rel is None or self.snr >= s.snr_min
+        judge = self._model_rel is None or self.snr is None or self.snr >= s.snr_min
         fit = with_model_error(tb, gyro, np.ones(2), fit, s.model_check_share, eps2, self._model_rel, judge)
         if fit.model_var is not None and fit.alpha:
             # the part beyond the linearisation term: what the next fit falls back on

@@ -263,7 +263,9 @@ class CraftMonitor:
                 self.settings,
             )
         w = self.window
-        oscillation = (w.fit.alpha, w.fit.lam) if w.fit is not None else (base.alpha_seen, base.lam_pred)
+        # the nutation as the divergence fit's nuisance: as measured once converged, else as predicted
+        good = w.last_converged[0] if w.last_converged is not None else None
+        oscillation = (good.alpha, good.lam) if good is not None else (base.alpha_seen, base.lam_pred)
         events += divergence_check(self.conditions, t, self.drift, self.settings, oscillation)
         events += margin_checks(
             self.conditions, t, self.baseline.prediction, self.baseline.spin, self.K, self.settings

@@ -49,6 +49,8 @@ class MonitorSettings:
     refit_divisor: int = 64
     # data span, in nutation periods, before a fit is attempted: fewer cannot separate decay from phase
     min_cycles: float = 1.5
+    # ... or this many predicted decay times when the nutation dies faster than that (e^-3: 5 % left)
+    min_decay_times: float = 3.0
     # the model-error check repeats the fit without this share of the oldest data (the window-start
     # sensitivity): a third leaves two thirds of the information, so the noise part stays small
     model_check_share: float = 1.0 / 3.0

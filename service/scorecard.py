@@ -284,6 +284,16 @@ CLASSES: tuple[CaseClass, ...] = (
         1200.0,
     ),
     _linear_class(
+        "fast-decay",
+        "20 m boom at 6 rpm, zeta 0.92, b = 0.5 b0: the nutation (tau 26 s) dies in less than its period "
+        "(68 s) beside a 22-s real mode",
+        _big_boom,
+        6.0,
+        0.92,
+        0.5,
+        300.0,
+    ),
+    _linear_class(
         "static-divergence",
         "a lighter 20 m boom (x0.7) at 3 rpm, zeta 1.05, b = 3000 N m s: the wobble diverges statically",
         lambda: _reshaped(_big_boom(), boom_mass_factor=0.7),
