@@ -24,13 +24,20 @@ from typing import Any
 
 import numpy as np
 
+from nutmon.schemas.errors import UsageError
 from nutmon.schemas.messages import Estimate, EventMessage, EventState, FitState
 from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim import theory
 from nutmon.sim.exact import Regime, exact_modes
 from nutmon.sim.messages import config_message, telemetry_messages
 from nutmon.sim.runner import Block, Simulation
-from nutmon.sim.scenario import InitialState, Scenario, load_scenario, transverse_rates_for_nutation
+from nutmon.sim.scenario import (
+    InitialState,
+    Scenario,
+    load_scenario,
+    shipped_scenarios,
+    transverse_rates_for_nutation,
+)
 from nutmon.sim.sensors import SensorSpec
 from nutmon.sim.spacecraft import RPM, Spacecraft
 from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft, spacecraft_from_dict, spacecraft_to_dict
@@ -404,7 +411,16 @@ def classes_for(names: Sequence[str] | None) -> list[CaseClass]:
             craft = load_spacecraft(n)
             out.extend(_phase_class(craft, p.name) for p in craft.phases)
         else:
-            sc = load_scenario(n)  # raises a clear ScenarioFileError for a bad name or file
+            if not Path(n).exists() and n not in shipped_scenarios():
+                raise UsageError(
+                    [
+                        f"{n!r} is not a built-in class ({', '.join(by_name)}), a spacecraft preset "
+                        f"({', '.join(PRESETS)}), a shipped scenario ({', '.join(shipped_scenarios())}) "
+                        "or a file"
+                    ],
+                    "nutmon evaluate",
+                )
+            sc = load_scenario(n)  # a bad file: a ScenarioFileError naming each problem
             K = sc.spacecraft.hinge.spring(sc.initial.spring)
             expect = _expectations(sc.spacecraft, K, sc.initial.spin_rate)
             out.append(_shipped_class(sc.name, sc.description, n, sc.duration, **expect))

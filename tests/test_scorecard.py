@@ -6,11 +6,13 @@ scorecard (all classes x 3 noise levels x 50 seeds) is tests/benchmarks/bench_sc
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
 
 from nutmon.service import scorecard
+from nutmon.service.cli import main
 from nutmon.service.monitor import MonitorSettings
 from nutmon.service.scorecard import classes_for, run_case, summarise, verdict
 
@@ -69,3 +71,23 @@ def test_a_spacecraft_gives_one_class_per_phase() -> None:
     classes = classes_for(["galileo-like"])
     assert [c.name for c in classes] == ["galileo-like/science", "galileo-like/orbit-insertion"]
     assert all(c.true_alarms == ("DAMPER_STALLED",) for c in classes)  # the preset's hinge is sticky
+
+
+def test_evaluate_command_prints_the_card_and_writes_the_runs(tmp_path, capsys) -> None:
+    out = tmp_path / "runs.json"
+    code = main(["evaluate", "fast-decay", "--seeds", "1", "--noise", "1e-4", "--jobs", "1", "--strict"])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "| fast-decay | 0.0001 | 1 |" in text and "FAIL" not in text
+    assert (
+        main(["evaluate", "fast-decay", "--seeds", "1", "--noise", "0", "--jobs", "1", "--json", str(out)])
+        == 0
+    )
+    runs = json.loads(out.read_text())
+    assert len(runs) == 1 and runs[0]["cls"] == "fast-decay" and runs[0]["noise"] == 0.0
+
+
+def test_evaluate_names_what_it_can_run_when_given_nonsense(capsys) -> None:
+    assert main(["evaluate", "no-such-class"]) == 2
+    err = capsys.readouterr().err
+    assert "not a built-in class (medium-boom" in err and "galileo-like" in err and "stiction" in err
