@@ -291,6 +291,15 @@ class FitWindow:
             self.last_converged = (fit, t)
         return state, fit
 
+    def _converged_span(self) -> float:
+        """s of data before a fit may be called converged: `converged_min_cycles` periods, or twice the
+        decay times the fit may start after when the nutation dies sooner."""
+        s, base = self.settings, self.baseline
+        span = s.converged_min_cycles * base.period
+        if base.alpha_seen > 0:
+            span = min(span, 2.0 * s.min_decay_times / base.alpha_seen)
+        return span
+
     def _state(self, tb: np.ndarray, fit: FitResult) -> FitState:
         s = self.settings
         sigma_alpha = math.sqrt(fit.var_alpha)
@@ -311,6 +320,8 @@ class FitWindow:
             return FitState.CONVERGING  # the model check has not been possible yet
         if math.sqrt(fit.model_var) > s.converged_rel_sigma * abs(fit.alpha):
             return FitState.MODEL_MISMATCH  # model error alone keeps tau from converging
+        if fit.t_span < self._converged_span():
+            return FitState.CONVERGING  # too few cycles for the covariance to be the whole story
         if fit.alpha > 0 and sigma_alpha / fit.alpha < s.converged_rel_sigma:
             return FitState.CONVERGED
         return FitState.CONVERGING

@@ -54,6 +54,9 @@ class MonitorSettings:
     # the model-error check repeats the fit without this share of the oldest data (the window-start
     # sensitivity): a third leaves two thirds of the information, so the noise part stays small
     model_check_share: float = 1.0 / 3.0
+    # ... and this many periods before one is called converged: over fewer the estimate is outside the
+    # asymptotic regime its covariance describes (at 1e-4 rad/s, 1.5 cycles gave 3-sigma outliers)
+    converged_min_cycles: float = 3.0
     # tau's relative 1-sigma below which the estimate is "converged"
     converged_rel_sigma: float = 0.03
     # relative residual per gyro axis above which the model does not explain the data: no verdict

@@ -564,7 +564,7 @@ def _score(
     with_tau = [e for e in estimates if e.tau is not None]
     final = (
         with_tau[-1].tau / truth.tau - 1
-        if with_tau and math.isfinite(truth.tau) and cls.linear_decay
+        if with_tau and math.isfinite(truth.tau) and cls.linear_decay and cls.stable
         else None
     )
     # after the monitor says the damper stalled, a tau may be shown only as held
