@@ -41,6 +41,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seeds", type=int, default=10, help="runs per class and noise level (default 10)")
     p.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="seeds run are FIRST .. FIRST+SEEDS-1 (default 0): extends a card",
+    )
+    p.add_argument(
         "--noise",
         type=float,
         nargs="+",
@@ -60,7 +66,12 @@ def run(args: argparse.Namespace) -> int:
     # each class travels to the worker as (the spec it came from, its name): classes hold closures
     specs = args.what or [c.name for c in CLASSES]
     named = [(spec, c.name) for spec in specs for c in classes_for([spec])]
-    work = [(spec, name, n, s) for spec, name in named for n in args.noise for s in range(args.seeds)]
+    work = [
+        (spec, name, n, s)
+        for spec, name in named
+        for n in args.noise
+        for s in range(args.first_seed, args.first_seed + args.seeds)
+    ]
     scores = []
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for i, score in enumerate(pool.map(_job, work), 1):
@@ -108,6 +119,10 @@ def table(rows: list[ClassSummary]) -> str:
             if r.final_error_median is not None
             else "-"
         )
+        if r.slow_coverage is not None:
+            cov += f"; slow mode {r.slow_coverage:.1%} of {r.slow_scored}"
+        if r.slow_error_max is not None:
+            err += f"; slow mode max {r.slow_error_max:.1%}"
         lines.append(
             f"| {r.cls} | {r.noise:g} | {r.runs} | {cov} | {fa} | {lat} | {err} | "
             f"{_fmt(r.converge_median, '.0f')} ({r.never_converged}) |"

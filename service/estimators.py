@@ -70,6 +70,7 @@ class FitResult:
     real_rate: float | None = None
     real_var: float | None = None
     real_amp: np.ndarray | None = None
+    real_model_var: float | None = None  # the real rate's model-error variance, as model_var for alpha
 
     @property
     def var_alpha(self) -> float:
@@ -274,6 +275,13 @@ _SUBWINDOW_MAX_REL_SIGMA = 0.3
 _MODEL_SIGNIFICANCE = 3.0  # sigmas of the sub-window difference's noise before it counts as model error
 
 
+def _excess(difference: float, noise_var: float, sigmas: float = _MODEL_SIGNIFICANCE) -> float:
+    """The variance a sub-window difference has beyond its noise, counted only beyond `sigmas` of it."""
+    noise_var = max(noise_var, 0.0)
+    d2 = difference**2
+    return max(d2 - noise_var, 0.0) if d2 > sigmas**2 * noise_var else 0.0
+
+
 def with_model_error(
     t: np.ndarray,
     Y: np.ndarray,
@@ -305,13 +313,19 @@ def with_model_error(
             continue
         if math.sqrt(max(sub.cov[0, 0], 0.0)) > _SUBWINDOW_MAX_REL_SIGMA * abs(sub.alpha):
             continue
-        noise_part = max(sub.cov[0, 0] - fit.cov[0, 0], 0.0)
-        d2 = (sub.alpha - fit.alpha) ** 2
         # only a difference beyond noise at 3 sigma is model error: the check is repeated on overlapping
         # data every estimate, and a 2-sigma fluctuation of the sub-window would otherwise persist as a
         # spurious model error for the rest of the run
-        excess = d2 - noise_part if d2 > _MODEL_SIGNIFICANCE**2 * noise_part else 0.0
-        return dataclasses.replace(fit, model_var=excess + (linearisation * fit.alpha) ** 2)
+        excess = _excess(sub.alpha - fit.alpha, sub.cov[0, 0] - fit.cov[0, 0])
+        real_model_var = None
+        if fit.real_rate is not None and sub.real_rate is not None and fit.real_var is not None:
+            d_rate = sub.real_rate - fit.real_rate
+            # the slow mode is a small signal beside the nutation: any excess counts (no 3-sigma gate)
+            noise_r = (sub.real_var or 0.0) - fit.real_var
+            real_model_var = _excess(d_rate, noise_r, 0.0) + (linearisation * fit.real_rate) ** 2
+        return dataclasses.replace(
+            fit, model_var=excess + (linearisation * fit.alpha) ** 2, real_model_var=real_model_var
+        )
     if fallback_rel is None:
         return fit
     return dataclasses.replace(fit, model_var=(fallback_rel**2 + linearisation**2) * fit.alpha**2)

@@ -550,7 +550,7 @@ def _slow_mode(fit: FitResult | None) -> tuple[float | None, float | None, float
     None when its rate's interval reaches zero."""
     if fit is None or fit.real_rate is None or fit.real_rate >= 0 or fit.real_var is None:
         return None, None, None
-    decay, sd = -fit.real_rate, math.sqrt(max(fit.real_var, 0.0))
+    decay, sd = -fit.real_rate, math.sqrt(max(fit.real_var, 0.0) + (fit.real_model_var or 0.0))
     lo_rate, hi_rate = decay - Z95 * sd, decay + Z95 * sd
     return 1.0 / decay, 1.0 / hi_rate, (1.0 / lo_rate if lo_rate > 0 else None)
 

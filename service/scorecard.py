@@ -100,7 +100,7 @@ class CaseClass:
 
 @dataclass(frozen=True)
 class CaseScore:
-    """The score of one run. coverage: (estimates whose 95 % tau interval holds the truth, converged
+    """The score of one run. coverage (slow_coverage: the same for the slow mode): (estimates whose 95 % tau interval holds the truth, converged
     estimates scored). false_alarms: raises per alarm name. latency: s from onset to the first raise of
     each true alarm (None: missed). false_clears: true alarms cleared while their condition still held.
     raises: raises per true alarm (one per episode is right). growth_error: relative error of the
@@ -113,6 +113,7 @@ class CaseScore:
     seed: int
     truth: Truth
     coverage: tuple[int, int]
+    slow_coverage: tuple[int, int]
     false_alarms: dict[str, int]
     latency: dict[str, float | None]
     false_clears: int
@@ -515,6 +516,11 @@ def run_case(cls: CaseClass, noise: float, seed: int, settings: MonitorSettings 
     return _score(cls, noise, seed, truth, estimates, events, block)
 
 
+def _inside(x: float, lo: float | None, hi: float | None) -> bool:
+    """x within [lo, hi], a missing bound being open."""
+    return (lo if lo is not None else 0.0) <= x <= (hi if hi is not None else math.inf)
+
+
 def _score(
     cls: CaseClass,
     noise: float,
@@ -525,7 +531,7 @@ def _score(
     block: Block,
 ) -> CaseScore:
     """Score one run's estimates and events against its truth (see `CaseScore`)."""
-    covered = scored = 0
+    covered = scored = slow_covered = slow_scored = 0
     converge_time = None
     for e in estimates:
         if e.state != FitState.CONVERGED or e.tau is None:
@@ -536,7 +542,10 @@ def _score(
             continue
         scored += 1
         lo, hi = e.tau_95
-        covered += (lo if lo is not None else 0.0) <= truth.tau <= (hi if hi is not None else math.inf)
+        covered += _inside(truth.tau, lo, hi)
+        if e.slow_tau is not None and math.isfinite(truth.slow_tau):
+            slow_scored += 1
+            slow_covered += _inside(truth.slow_tau, *e.slow_tau_95)
     false_alarms = {a: 0 for a in ALARMS if a not in cls.true_alarms and a not in cls.allowed}
     raises = {a: 0 for a in cls.true_alarms}
     latency: dict[str, float | None] = {a: None for a in cls.true_alarms}
@@ -580,6 +589,7 @@ def _score(
         seed,
         truth,
         (covered, scored),
+        (slow_covered, slow_scored),
         false_alarms,
         latency,
         false_clears,
@@ -607,6 +617,8 @@ class ClassSummary:
     runs: int
     covered: int
     scored: int
+    slow_covered: int
+    slow_scored: int
     false_alarms: dict[str, int]
     latency_median: float | None
     missed: int
@@ -625,6 +637,11 @@ class ClassSummary:
     @property
     def coverage(self) -> float | None:
         return self.covered / self.scored if self.scored else None
+
+    @property
+    def slow_coverage(self) -> float | None:
+        """The same for the slow real mode's interval (converged estimates that report one)."""
+        return self.slow_covered / self.slow_scored if self.slow_scored else None
 
 
 def _median(xs: Iterable[float]) -> float | None:
@@ -654,6 +671,8 @@ def summarise(scores: Iterable[CaseScore]) -> list[ClassSummary]:
                 runs=len(runs),
                 covered=sum(r.coverage[0] for r in runs),
                 scored=sum(r.coverage[1] for r in runs),
+                slow_covered=sum(r.slow_coverage[0] for r in runs),
+                slow_scored=sum(r.slow_coverage[1] for r in runs),
                 false_alarms=fa,
                 latency_median=_median(lat),
                 missed=missed,
@@ -677,6 +696,8 @@ def verdict(row: ClassSummary) -> list[str]:
     why = []
     if row.coverage is not None and row.coverage < COVERAGE_BAR:
         why.append(f"coverage {row.coverage:.1%} < {COVERAGE_BAR:.0%}")
+    if row.slow_coverage is not None and row.slow_coverage < COVERAGE_BAR:
+        why.append(f"slow-mode coverage {row.slow_coverage:.1%} < {COVERAGE_BAR:.0%}")
     for name, n in row.false_alarms.items():
         if n:
             why.append(f"{n} false {name}")
