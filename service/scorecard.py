@@ -101,12 +101,12 @@ class CaseClass:
 @dataclass(frozen=True)
 class CaseScore:
     """The score of one run. coverage: (estimates whose 95 % tau interval holds the truth, converged
-    estimates scored); slow_coverage: the same for the slow real mode. false_alarms: raises per alarm name. latency: s from onset to the first raise of
-    each true alarm (None: missed). false_clears: true alarms cleared while their condition still held.
-    raises: raises per true alarm (one per episode is right). growth_error: relative error of the
-    divergence's reported growth time. final_tau_error: relative error of the last tau reported.
-    converge_time: s from the start to the first converged estimate. held_unlabelled: estimates showing
-    a tau during a stall without the held label."""
+    estimates scored); slow_coverage: the same for the slow real mode. false_alarms: raises per alarm
+    name. latency: s from onset to the first raise of each true alarm (None: missed). false_clears: true
+    alarms cleared while their condition still held. raises: raises per true alarm (one per episode is
+    right). growth_error: relative error of the divergence's reported growth time. final_tau_error:
+    relative error of the last tau reported. converge_time: s from the start to the first converged
+    estimate. held_unlabelled: estimates showing a tau during a stall without the held label."""
 
     cls: str
     noise: float
