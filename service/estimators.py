@@ -291,6 +291,7 @@ def with_model_error(
     linearisation: float,
     fallback_rel: float | None = None,
     judge: bool = True,
+    fallback_real_rel: float | None = None,
 ) -> FitResult:
     """The fit with alpha's model-error variance from its sensitivity to the window's ends.
 
@@ -299,13 +300,14 @@ def with_model_error(
     estimates differ only by noise, with variance var_sub - var_full (the full window's estimate is the
     efficient one, so the difference is independent of it: the Hausman form); what the difference has
     beyond that is model error: model_var = d_alpha^2 - (var_sub - var_full) when d_alpha is beyond 3
-    sigmas of that noise, else 0. Once the nutation
-    has decayed into the noise the newest part carries no signal: then the sub-window without the newest
-    `share` is used instead, and when neither can judge, the last judgement `fallback_rel` (model 1-sigma
-    over alpha). Added to it: the linear model's own accuracy, `linearisation` = eps^2 relative (eps the
-    largest small quantity Eqs. 3-9 neglect the square of, e.g. w_t/Omega or beta), a bias every
-    sub-window shares. judge False (the newest data are in the noise: they cannot change the verdict)
-    keeps the last judgement. Without any judgement model_var is None: not assessed."""
+    sigmas of that noise, else 0 (a slow real mode's rate, a small signal outside the Gaussian regime
+    sooner: the whole difference). Once the nutation has decayed into the noise the newest part carries
+    no signal: then the sub-window without the newest `share` is used instead, and when neither can
+    judge, the last judgement `fallback_rel` (model 1-sigma over alpha; `fallback_real_rel` the same for
+    the slow mode's rate). judge False (the newest data are in the noise: they cannot change the
+    verdict) keeps the last judgement. Added to it: the linear model's own accuracy, `linearisation` =
+    eps^2 relative (eps the largest small quantity Eqs. 3-9 neglect the square of, e.g. w_t/Omega or
+    beta), a bias every sub-window shares. Without any judgement model_var is None: not assessed."""
     span = t[-1] - t[0]
     for keep in (t >= t[0] + share * span, t <= t[-1] - share * span) if judge else ():
         sub = fit_damped_mode(t[keep], Y[keep], weights, fit.alpha, fit.lam, fit.t_ref, fit.real_rate)
@@ -320,15 +322,20 @@ def with_model_error(
         real_model_var = None
         if fit.real_rate is not None and sub.real_rate is not None and fit.real_var is not None:
             d_rate = sub.real_rate - fit.real_rate
-            # the slow mode is a small signal beside the nutation: any excess counts (no 3-sigma gate)
-            noise_r = (sub.real_var or 0.0) - fit.real_var
-            real_model_var = _excess(d_rate, noise_r, 0.0) + (linearisation * fit.real_rate) ** 2
+            # the slow mode is a small signal beside the nutation, its rate estimate outside the Gaussian
+            # regime well before tau's: the whole sub-window difference counts, nothing subtracted
+            real_model_var = d_rate**2 + (linearisation * fit.real_rate) ** 2
         return dataclasses.replace(
             fit, model_var=excess + (linearisation * fit.alpha) ** 2, real_model_var=real_model_var
         )
     if fallback_rel is None:
         return fit
-    return dataclasses.replace(fit, model_var=(fallback_rel**2 + linearisation**2) * fit.alpha**2)
+    real_model_var = None
+    if fit.real_rate is not None and fallback_real_rel is not None:
+        real_model_var = (fallback_real_rel**2 + linearisation**2) * fit.real_rate**2
+    return dataclasses.replace(
+        fit, model_var=(fallback_rel**2 + linearisation**2) * fit.alpha**2, real_model_var=real_model_var
+    )
 
 
 @dataclass(frozen=True)

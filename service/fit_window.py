@@ -129,6 +129,7 @@ class FitWindow:
         self.fit_alpha: float | None = None
         self.fit_t = t  # s: when the last fit was made
         self._model_rel: float | None = None  # the last model-error judgement, 1-sigma over alpha
+        self._real_model_rel: float | None = None  # the same for the slow real mode's rate
         self.fit_rate: float | None = baseline.slow_rate
         self.snr: float | None = None  # the recent cycles' nutation over noise; None until they fill
         self.next_rescan = t
@@ -281,10 +282,14 @@ class FitWindow:
         eps2 = self._linearisation(tb, Yb, fit)
         # once the recent cycles are in the noise, new data cannot change the model verdict: it is held
         judge = self._model_rel is None or self.snr is None or self.snr >= s.snr_min
-        fit = with_model_error(tb, gyro, np.ones(2), fit, s.model_check_share, eps2, self._model_rel, judge)
+        fit = with_model_error(
+            tb, gyro, np.ones(2), fit, s.model_check_share, eps2, self._model_rel, judge, self._real_model_rel
+        )
+        # the parts beyond the linearisation term: what the next fit falls back on
         if fit.model_var is not None and fit.alpha:
-            # the part beyond the linearisation term: what the next fit falls back on
             self._model_rel = math.sqrt(max(fit.model_var / fit.alpha**2 - eps2**2, 0.0))
+        if fit.real_model_var is not None and fit.real_rate:
+            self._real_model_rel = math.sqrt(max(fit.real_model_var / fit.real_rate**2 - eps2**2, 0.0))
         self.keep(fit, t)
         state = self._state(tb, fit)
         if state == FitState.CONVERGED:
