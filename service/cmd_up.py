@@ -101,7 +101,7 @@ def _tau_text(e) -> str:
     lo, hi = e.tau_95
     nutation = f"tau {_num(e.tau)} [{_num(lo)}, {_num(hi)}] vs predicted {_num(p.tau_exact)}"
     if e.tau_held:
-        nutation += f" (held, {_num(e.tau_age)} s old)"
+        nutation += f" (held, {_num(e.tau_age)} old)"
     if e.slow_tau is None:
         return nutation
     slo, shi = e.slow_tau_95

@@ -134,3 +134,20 @@ def test_console_entry_point_help_and_clean_error() -> None:
         [sys.executable, "-m", "nutmon.service.cli", "predict", "nope.toml"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and "does not exist" in bad.stderr
+
+
+def test_up_status_line_says_held_tau_and_its_age_once() -> None:
+    """The live status line of `nutmon up` on a stalled estimate: tau held, its age with one unit."""
+    from nutmon.service.cmd_up import _status
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.offline import monitor_recording
+
+    recording = Path(__file__).resolve().parents[1] / "recordings" / "stiction.mcap"
+    last = None
+    for key, msg in monitor_recording(recording, MonitorSettings()):
+        if key.endswith("/estimate"):
+            last = msg
+    assert last is not None and last.tau_held
+    line = _status(last, 3)
+    assert f"(held, {last.tau_age:.4g} s old)" in line and " s s " not in line
+    assert line.endswith("stalled  events 3")
