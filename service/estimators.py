@@ -245,7 +245,9 @@ def fit_damped_mode(
     s2 = float(np.sum((R**2) * weights)) / dof
     J, _ = _jacobian(derivs, B, sw, R)
     try:
-        cov_all = s2 * np.linalg.inv(J.T @ J) * _correlation_inflation(R)
+        # the residuals' correlation in the weighted (noise-normalised) channels: a channel on another
+        # scale (the hinge angle beside the rates) must not dominate it
+        cov_all = s2 * np.linalg.inv(J.T @ J) * _correlation_inflation(R * sw)
     except np.linalg.LinAlgError:
         return None
     p = B.shape[1]

@@ -131,6 +131,7 @@ class FitWindow:
         self._model_rel: float | None = None  # the last model-error judgement, 1-sigma over alpha
         self._real_model_rel: float | None = None  # the same for the slow real mode's rate
         self.fit_rate: float | None = baseline.slow_rate
+        self.channel_sigma: np.ndarray | None = None  # the last slow-mode fit's residual rms per channel
         self.snr: float | None = None  # the recent cycles' nutation over noise; None until they fill
         self.next_rescan = t
         self.stalled = False
@@ -213,15 +214,37 @@ class FitWindow:
         size = s.step_share * (np.abs(dc[:2]) + recent.a_y) + 1e-12
         return bool(np.any((shift / scale > s.step_sigmas) & (shift > size)))
 
-    def _fit(self, tb: np.ndarray, gyro: np.ndarray, alpha0: float, lam0: float) -> FitResult | None:
-        """The damped-mode fit, with the slow real mode beside it where the baseline has one (and
-        without it if the data cannot support that: a slow mode not excited)."""
-        fit = None
+    def _fit(
+        self, tb: np.ndarray, Yb: np.ndarray, alpha0: float, lam0: float
+    ) -> tuple[FitResult | None, np.ndarray, np.ndarray]:
+        """The damped-mode fit, with its data and channel weights: (fit, Y, weights).
+
+        Where the baseline has a slow real mode it is fitted beside the oscillation over the rates and
+        the hinge angle (the slow mode is mostly the boom's: beta carries it best), each channel weighted
+        by 1/sigma^2 of its last residuals. Without a slow mode, or when the data cannot support it (a
+        slow mode not excited, or one that grows), the oscillation alone over the two gyro axes."""
+        gyro = Yb[:, :2]
         if self.fit_rate is not None:
-            fit = fit_damped_mode(tb, gyro, np.ones(2), alpha0, lam0, rate0=self.fit_rate)
-            if fit is not None and not (fit.real_rate is not None and fit.real_rate < 0):
-                fit = None  # a "slow mode" that grows or vanished: not this model
-        return fit or fit_damped_mode(tb, gyro, np.ones(2), alpha0, lam0)
+            weights = self._channel_weights(tb, Yb, alpha0, lam0)
+            fit = fit_damped_mode(tb, Yb, weights, alpha0, lam0, rate0=self.fit_rate)
+            if fit is not None and fit.real_rate is not None and fit.real_rate < 0:
+                self.channel_sigma = fit.sigma
+                return fit, Yb, weights
+        return fit_damped_mode(tb, gyro, np.ones(2), alpha0, lam0), gyro, np.ones(2)
+
+    def _channel_weights(self, tb: np.ndarray, Yb: np.ndarray, alpha0: float, lam0: float) -> np.ndarray:
+        """1/sigma_c^2 for w_x, w_y, beta, normalised to the gyros' mean: from the last slow-mode fit's
+        residual rms per channel (iteratively reweighted, one step per refit); the first time, from a
+        fit weighted by each channel's own spread. A floor keeps a noise-free channel from taking all the
+        weight (its residual is then the linear model's error, not noise)."""
+        sigma = self.channel_sigma
+        if sigma is None or len(sigma) != Yb.shape[1]:
+            spread = np.std(Yb, axis=0) + 1e-15
+            first = fit_damped_mode(tb, Yb, 1.0 / spread**2, alpha0, lam0, rate0=self.fit_rate)
+            sigma = first.sigma if first is not None else spread
+        sigma = np.maximum(sigma, self.settings.channel_sigma_floor * (np.std(Yb, axis=0) + 1e-15))
+        w = 1.0 / sigma**2
+        return w / float(np.mean(w[:2]))
 
     def _linearisation(self, tb: np.ndarray, Yb: np.ndarray, fit: FitResult) -> float:
         """eps^2, the relative accuracy of the linear model over the window: eps the largest of the
@@ -264,9 +287,8 @@ class FitWindow:
             span_needed = min(span_needed, s.min_decay_times / base.alpha_seen)
         if len(tb) < 8 or tb[-1] - tb[0] < span_needed:
             return FitState.NOT_ENOUGH_DATA, None
-        gyro = Yb[:, :2]
         alpha0 = self.fit_alpha if self.fit_alpha is not None else base.alpha_seen
-        fit = self._fit(tb, gyro, alpha0, self.fit_lam)
+        fit, Y, weights = self._fit(tb, Yb, alpha0, self.fit_lam)
         if (
             fit is None or abs(fit.lam / self.fit_lam - 1) > s.rescan_lambda_change
         ) and t >= self.next_rescan:
@@ -276,14 +298,15 @@ class FitWindow:
             lams = np.arange(lo * base.lam_pred, hi * base.lam_pred, math.pi / (4.0 * span))[
                 : s.rescan_max_points
             ]
-            fit = self._fit(tb, gyro, alpha0, profile_scan(tb, gyro, alpha0, lams, base.lam_pred))
+            lam_scan = profile_scan(tb, Yb[:, :2], alpha0, lams, base.lam_pred)
+            fit, Y, weights = self._fit(tb, Yb, alpha0, lam_scan)
         if fit is None:
             return FitState.NOT_ENOUGH_DATA, None
         eps2 = self._linearisation(tb, Yb, fit)
         # once the recent cycles are in the noise, new data cannot change the model verdict: it is held
         judge = self._model_rel is None or self.snr is None or self.snr >= s.snr_min
         fit = with_model_error(
-            tb, gyro, np.ones(2), fit, s.model_check_share, eps2, self._model_rel, judge, self._real_model_rel
+            tb, Y, weights, fit, s.model_check_share, eps2, self._model_rel, judge, self._real_model_rel
         )
         # the parts beyond the linearisation term: what the next fit falls back on
         if fit.model_var is not None and fit.alpha:
@@ -312,7 +335,7 @@ class FitWindow:
         # its newest amplitude, which the decay makes small while the fit stays good)
         tt = tb - fit.t_ref
         mode_rms = np.abs(fit.amp[:2]) * math.sqrt(float(np.mean(np.exp(-2.0 * fit.alpha * tt))) / 2.0)
-        quality = float(np.mean(fit.sigma / np.maximum(mode_rms, 1e-15)))
+        quality = float(np.mean(fit.sigma[:2] / np.maximum(mode_rms, 1e-15)))
         if quality > s.fit_quality_limit:  # the model does not explain the data (yet): no verdict on tau
             return FitState.CONVERGING
         if (

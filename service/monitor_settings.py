@@ -36,6 +36,10 @@ class MonitorSettings:
     # beside the nutation instead (3 of its time constants then stay under one nutation tau)
     fast_mode_share: float = 1.0 / 3.0
     settle_cap: float = 120.0
+    # a channel's weight in the slow-mode fit uses at least this share of its own spread as its sigma:
+    # a noise-free channel's residual is the linear model's error (~eps^2), not noise, and must not take
+    # all the weight
+    channel_sigma_floor: float = 1e-4
     # lower bound of the predicted nutation frequency used to size windows, rad/s (a period of 17 h)
     min_lambda: float = 1e-4
 

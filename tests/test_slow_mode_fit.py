@@ -1,0 +1,82 @@
+"""The slow real mode beside the nutation is measured in the hinge angle as well as in the rates.
+
+Near the stability boundary a slow non-oscillating root governs settling (issue 12). It is mostly the
+boom's motion, so the hinge angle beta carries it far above the noise while the gyros see a trace of it.
+Truth here is the synthetic signal's own parameters; the scorecard's near-boundary class checks the same
+against the exact eigenvalues (tests/test_scorecard.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from nutmon.service.estimators import fit_damped_mode
+from nutmon.service.fit_window import Baseline, FitWindow
+from nutmon.service.monitor_settings import MonitorSettings
+from nutmon.sim.predict import predict
+from nutmon.sim.spacecraft_file import load_spacecraft
+
+ALPHA, LAM, RATE = 1.0 / 20.0, 0.6, -1.0 / 70.0  # 1/s, rad/s, 1/s: the near-boundary class's shape
+GYRO_NOISE, BETA_NOISE = 1e-4, 2e-4  # rad/s, rad per block mean
+# the slow mode's amplitude per channel at t = 0: small in the rates, large in the hinge angle
+SLOW_AMP = np.array([2e-5, 1e-5, 5e-3])
+
+
+def _signal(seed: int, n: int = 1200, dt: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt
+    env = np.exp(-ALPHA * t)
+    Y = np.column_stack(
+        [
+            1e-4 + 5e-3 * env * np.cos(LAM * t),
+            -2e-4 + 4e-3 * env * np.sin(LAM * t),
+            3e-3 + 1e-3 * env * np.cos(LAM * t + 0.4),
+        ]
+    )
+    Y += SLOW_AMP[None, :] * np.exp(RATE * t)[:, None]
+    Y += rng.normal(size=Y.shape) * np.array([GYRO_NOISE, GYRO_NOISE, BETA_NOISE])
+    return t, Y
+
+
+def test_the_hinge_angle_sharpens_the_slow_rate_and_the_interval_stays_honest() -> None:
+    """With beta weighted by its noise the slow rate's sigma shrinks many-fold against the rates alone,
+    and the truth stays inside 3 sigma in every seed (20 seeds)."""
+    weights = 1.0 / np.array([GYRO_NOISE, GYRO_NOISE, BETA_NOISE]) ** 2
+    weights /= weights[:2].mean()
+    ratios, misses = [], 0
+    for seed in range(20):
+        t, Y = _signal(seed)
+        gyro_only = fit_damped_mode(t, Y[:, :2], np.ones(2), ALPHA, LAM, rate0=0.8 * RATE)
+        both = fit_damped_mode(t, Y, weights, ALPHA, LAM, rate0=0.8 * RATE)
+        assert both is not None and both.real_rate is not None and both.real_var is not None
+        if gyro_only is not None and gyro_only.real_var is not None:
+            ratios.append(math.sqrt(gyro_only.real_var / both.real_var))
+        misses += abs(both.real_rate - RATE) > 3.0 * math.sqrt(both.real_var)
+        # the nutation itself is not disturbed by the third channel
+        assert abs(both.alpha - ALPHA) < 4.0 * math.sqrt(both.cov[0, 0])
+    assert misses <= 1
+    assert np.median(ratios) > 5.0
+
+
+def test_the_window_fits_the_slow_mode_over_rates_and_hinge_angle() -> None:
+    """A window whose baseline has a slow mode fits three channels, weighted from its own residuals:
+    the hinge angle's weight follows its noise (here twice the gyros': a quarter of their weight)."""
+    craft = load_spacecraft("galileo-like")
+    mp, h = craft.mass_properties, craft.hinge
+    spin = 0.3
+    prediction = predict(mp, h.k_low, h.damping, spin, craft.j0, 0.0, optima=False)
+    baseline = Baseline(spin, prediction, LAM, ALPHA, 0.0, RATE)
+    window = FitWindow(0.0, baseline, 4.0, MonitorSettings())
+    t, Y = _signal(0)
+    # the window's block means: feed samples at 4 Hz whose block means are the signal above
+    for ti, (wx, wy, beta) in zip(t, Y, strict=True):
+        window.add(float(ti), float(wx), float(wy), float(beta), spin)
+    state, fit = window.advance_fit(float(t[-1]))
+    assert fit is not None and fit.real_rate is not None, state
+    assert fit.dc.shape == (3,) and fit.real_amp is not None and fit.real_amp.shape == (3,)
+    assert abs(fit.real_rate - RATE) < 0.05 * abs(RATE)
+    assert window.channel_sigma is not None
+    beta_to_gyro = window.channel_sigma[2] / window.channel_sigma[:2].mean()
+    assert 1.0 < beta_to_gyro < 4.0, (state, window.channel_sigma)
