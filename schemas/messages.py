@@ -474,6 +474,13 @@ class ProcessStats(msgspec.Struct, **_STRUCT):
     uptime_s: Annotated[float, Meta(description="Wall seconds since the node started.")]
     decode_errors: int
     crafts: int
+    evicted_crafts: Annotated[
+        int,
+        Meta(
+            description="Spacecraft ids forgotten to keep the state bounded (configured ones beyond "
+            "max_crafts, unknown ones beyond max_unknown_crafts), least recently heard first."
+        ),
+    ] = 0
 
 
 class Housekeeping(msgspec.Struct, omit_defaults=True, **_STRUCT):

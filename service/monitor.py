@@ -18,6 +18,7 @@ parts, Eq. 6) is reported separately.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -405,15 +406,39 @@ class Outputs:
         return (("estimate", self.estimates), ("event", self.events), ("housekeeping", self.housekeeping))
 
 
-class _Numbering:
-    """Per-spacecraft sequence numbers of one output topic."""
+class BoundedDict(OrderedDict):
+    """A dict that keeps at most `limit` entries: inserting one more evicts the least recently inserted
+    or `touch`ed; `evicted` counts them. State per spacecraft id must not grow with the ids a hostile
+    or misconfigured publisher can invent."""
 
-    def __init__(self) -> None:
-        self._next: dict[str, int] = {}
+    def __init__(self, limit: int) -> None:
+        super().__init__()
+        self.limit = max(int(limit), 1)
+        self.evicted = 0
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        if key not in self:
+            while len(self) >= self.limit:
+                self.popitem(last=False)
+                self.evicted += 1
+        super().__setitem__(key, value)
+
+    def touch(self, key: Any) -> None:
+        """Mark `key` as just used (the last to be evicted)."""
+        if key in self:
+            self.move_to_end(key)
+
+
+class _Numbering:
+    """Per-spacecraft sequence numbers of one output topic (for at most `limit` ids)."""
+
+    def __init__(self, limit: int) -> None:
+        self._next: BoundedDict = BoundedDict(limit)
 
     def __call__(self, craft: str) -> int:
         seq = self._next.get(craft, 0)
         self._next[craft] = seq + 1
+        self._next.touch(craft)
         return seq
 
 
@@ -423,11 +448,19 @@ class Monitor:
     def __init__(self, settings: MonitorSettings | None = None, only: str | None = None) -> None:
         self.settings = settings or MonitorSettings()
         self.only = only  # a spacecraft id, or None for all
-        self.crafts: dict[str, CraftMonitor] = {}
-        self.descriptions: dict[str, Spacecraft] = {}
-        self.unknown: dict[str, int] = {}
+        s = self.settings
+        # every map keyed by spacecraft id is bounded: the least recently heard craft is evicted first
+        self.crafts: BoundedDict = BoundedDict(s.max_crafts)  # id -> CraftMonitor
+        self.descriptions: BoundedDict = BoundedDict(s.max_crafts)  # id -> Spacecraft
+        self.unknown: BoundedDict = BoundedDict(s.max_unknown_crafts)  # id -> messages before a config
         self.rejected = 0
-        self._event_seq, self._estimate_seq, self._hk_seq = _Numbering(), _Numbering(), _Numbering()
+        ids = s.max_crafts + s.max_unknown_crafts
+        self._event_seq, self._estimate_seq, self._hk_seq = _Numbering(ids), _Numbering(ids), _Numbering(ids)
+
+    @property
+    def evicted(self) -> int:
+        """Spacecraft (configured or unknown) forgotten to keep the state bounded."""
+        return self.crafts.evicted + self.unknown.evicted
 
     def emit(self, out: Outputs, craft: str, events: list[Event]) -> None:
         """Number and add events of `craft` to `out` (also for events made outside the core)."""
@@ -531,10 +564,13 @@ class Monitor:
         if monitor is None:
             n = self.unknown.get(craft_id, 0)
             self.unknown[craft_id] = n + 1
+            self.unknown.touch(craft_id)
             if n == 0:
                 text = f"telemetry for {craft_id!r} before its configuration"
                 self.emit(out, craft_id, [report(t, "UNKNOWN_SPACECRAFT", text, CraftValues(craft_id))])
             return out
+        self.crafts.touch(craft_id)
+        self.descriptions.touch(craft_id)
         estimates, events = monitor.ingest(msg)
         self.emit(out, craft_id, events)
         for est in estimates:

@@ -22,12 +22,17 @@ from nutmon.schemas import codec
 from nutmon.schemas.bus import node_alive_key, run_node_until_signal
 from nutmon.schemas.messages import EventMessage, Housekeeping, ProcessStats, Spring
 from nutmon.service.events import Condition, StaleValues, event_line
-from nutmon.service.monitor import HingeState, Monitor, MonitorSettings, Outputs
+from nutmon.service.monitor import BoundedDict, HingeState, Monitor, MonitorSettings, Outputs
 from nutmon.service.offline import StaticDescription
 
 _BATCH = 4096  # messages taken from the channel per loop turn
-_CHANNEL = 1 << 18  # FIFO depth: subscribers never drop while the loop catches up (publishers BLOCK)
+_CHANNEL = 1 << 15  # FIFO depth (~30 MB of samples): a full channel holds the sender back (bounded memory);
+# the simulator's samples held back are recovered from its cache (advanced pub/sub), never lost
 _CONFIG_QUERY_EVERY = 5.0  # wall s between config queries for a craft with no configuration
+_QUERY_TIMEOUT = 1.0  # wall s a config query may take; its replies are collected by the loop, never waited
+_MAX_PENDING_QUERIES = 16  # config queries in flight at once; more unknown craft wait for a free slot
+_STALE_CHECK_EVERY = 0.25  # wall s between staleness checks (a pass over every craft)
+_MAX_PUBLISHERS = 4 * 4096  # declared publishers kept (3 output keys per craft); the oldest undeclared
 
 
 @dataclass
@@ -52,12 +57,16 @@ class MonitorNode:
         self.counters = NodeCounters()
         self._stop = threading.Event()
         self._log = log or (lambda m: None)
-        self._pubs: dict[str, zenoh.Publisher] = {}
-        self._tokens: dict[str, zenoh.LivelinessToken] = {}
-        self._last_wall: dict[str, float] = {}
-        self._last_t: dict[str, float] = {}
-        self._stale: dict[str, Condition] = {}
-        self._queried: dict[str, float] = {}
+        limit = self.monitor.settings.max_crafts
+        self._pubs = BoundedDict(_MAX_PUBLISHERS)  # key -> zenoh.Publisher
+        self._tokens: dict[str, zenoh.LivelinessToken] = {}  # pruned with the monitor's crafts
+        self._last_wall = BoundedDict(limit)  # craft -> wall s of its last telemetry
+        self._last_t = BoundedDict(limit + self.monitor.settings.max_unknown_crafts)  # craft -> message s
+        self._stale: dict[str, Condition] = {}  # pruned with _last_wall
+        self._queried = BoundedDict(self.monitor.settings.max_unknown_crafts)  # craft -> wall s of query
+        self._pending: list[tuple[str, float, zenoh.Handler]] = []  # (craft, deadline, replies)
+        self._next_stale_check = 0.0
+        self._configs: zenoh.Subscriber | None = None  # the config channel, once `run` declared it
         self._static = static_descriptions or []
         self._start = time.monotonic()
         self._rejected_seen = 0  # the monitor's count of rejected messages already counted here
@@ -68,8 +77,12 @@ class MonitorNode:
     def _publisher(self, key: str) -> zenoh.Publisher:
         pub = self._pubs.get(key)
         if pub is None:
+            if len(self._pubs) >= self._pubs.limit:
+                _, oldest = self._pubs.popitem(last=False)
+                oldest.undeclare()
             pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._pubs[key] = pub
+        self._pubs.touch(key)
         return pub
 
     def _publish(self, out: Outputs) -> None:
@@ -77,7 +90,10 @@ class MonitorNode:
             for craft, msg in items:
                 if isinstance(msg, Housekeeping):
                     process = ProcessStats(
-                        time.monotonic() - self._start, self.counters.decode_errors, len(self.monitor.crafts)
+                        time.monotonic() - self._start,
+                        self.counters.decode_errors,
+                        len(self.monitor.crafts),
+                        self.monitor.evicted,
                     )
                     msg = msgspec.structs.replace(msg, process=process)
                 self._publisher(codec.monitor_key(craft, topic)).put(codec.encode(msg))
@@ -90,13 +106,37 @@ class MonitorNode:
             self._tokens[craft] = self.session.liveliness().declare_token(codec.alive_key(craft, "monitor"))
 
     def _query_config(self, craft: str) -> None:
+        """Ask the bus for the configuration of a craft seen without one. Asynchronous: the replies are
+        collected by `_collect_replies` in the loop, so a queryable that never answers costs nothing."""
         now = time.monotonic()
         if now - self._queried.get(craft, -1e9) < _CONFIG_QUERY_EVERY:
             return
+        if len(self._pending) >= _MAX_PENDING_QUERIES:
+            return  # asked again on a later sample, once a slot is free
         self._queried[craft] = now
-        for reply in self.session.get(codec.config_key(craft), timeout=1.0):
-            if reply.ok is not None:
-                self._handle_config(reply.ok.payload.to_bytes(), craft)
+        self._queried.touch(craft)
+        replies = self.session.get(
+            codec.config_key(craft), zenoh.handlers.FifoChannel(8), timeout=_QUERY_TIMEOUT
+        )
+        self._pending.append((craft, now + _QUERY_TIMEOUT + 0.5, replies))
+
+    def _collect_replies(self) -> None:
+        """Configs that arrived for pending queries; queries past their time are dropped."""
+        if not self._pending:
+            return
+        now = time.monotonic()
+        still = []
+        for craft, deadline, replies in self._pending:
+            done = False
+            try:
+                while (reply := replies.try_recv()) is not None:
+                    if reply.ok is not None:
+                        self._handle_config(reply.ok.payload.to_bytes(), craft)
+            except zenoh.ZError:  # "empty and closed": the query is over
+                done = True
+            if not done and now < deadline and craft not in self.monitor.crafts:
+                still.append((craft, deadline, replies))
+        self._pending = still
 
     def _count_rejected(self) -> None:
         """Add the messages the core rejected since the last look to the node's decode errors."""
@@ -119,6 +159,10 @@ class MonitorNode:
         if parts[-1] == "config":
             self._handle_config(payload, craft)
             return
+        if craft not in self.monitor.crafts:
+            # configs and telemetry come on two channels: a config that arrived before this sample (and
+            # is still waiting on its channel) must be taken first, or the sample is dropped as unknown
+            self._drain_configs()
         out = self.monitor.telemetry_bytes(payload, craft, self._last_t.get(craft, 0.0))
         self._count_rejected()
         self._publish(out)
@@ -127,10 +171,34 @@ class MonitorNode:
         else:
             self._serve(craft)
             self._last_wall[craft] = time.monotonic()
+            self._last_wall.touch(craft)
             self._last_t[craft] = self.monitor.crafts[craft].last_t or 0.0
+            self._last_t.touch(craft)
+
+    def _drain_configs(self) -> None:
+        """Handle every configuration waiting on its channel."""
+        if self._configs is None:
+            return
+        while (c := self._configs.try_recv()) is not None:
+            self._handle_config(c.payload.to_bytes(), str(c.key_expr).split("/")[1])
+
+    def _prune(self) -> None:
+        """Forget the node's state of craft the core has evicted (tokens undeclared)."""
+        crafts = self.monitor.crafts
+        for craft in [c for c in self._tokens if c not in crafts]:
+            self._tokens.pop(craft).undeclare()
+        for craft in [c for c in self._last_wall if c not in crafts]:
+            del self._last_wall[craft]
+        for craft in [c for c in self._stale if c not in self._last_wall]:
+            del self._stale[craft]
 
     def _check_stale(self) -> None:
         now = time.monotonic()
+        if now < self._next_stale_check:
+            return  # a pass over every craft: a few times a second, not every loop turn
+        self._next_stale_check = now + _STALE_CHECK_EVERY
+        if len(self._tokens) > len(self.monitor.crafts) or len(self._last_wall) > len(self.monitor.crafts):
+            self._prune()
         limit = self.monitor.settings.stale_after
         for craft, last in self._last_wall.items():
             cond = self._stale.setdefault(craft, Condition("TELEMETRY_STALE"))
@@ -151,6 +219,7 @@ class MonitorNode:
             codec.key(self.only or "*", "telemetry"), zenoh.handlers.FifoChannel(_CHANNEL)
         )
         cfg = s.declare_subscriber(codec.key(self.only or "*", "config"), zenoh.handlers.FifoChannel(1024))
+        self._configs = cfg
         node_token = s.liveliness().declare_token(node_alive_key("monitor"))
         for craft_id, craft in self._static:
             self._publish(self.monitor.describe(craft_id, craft, HingeState(Spring.LOW, False)))
@@ -158,14 +227,14 @@ class MonitorNode:
         try:
             while not self._stop.is_set():
                 busy = False
-                while (c := cfg.try_recv()) is not None:
-                    self._handle_config(c.payload.to_bytes(), str(c.key_expr).split("/")[1])
+                self._drain_configs()
                 for _ in range(_BATCH):
                     sample = sub.try_recv()
-                    if sample is None:
+                    if sample is None or self._stop.is_set():  # a stop is honoured within one message
                         break
                     busy = True
                     self.process(str(sample.key_expr), sample.payload.to_bytes())
+                self._collect_replies()
                 self._check_stale()
                 if not busy:
                     self._stop.wait(0.005)

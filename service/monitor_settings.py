@@ -22,6 +22,13 @@ class MonitorSettings:
     margin_warning: float = 0.1  # Eq. 39 margin below which STABILITY_MARGIN_LOW is raised
     stale_after: float = 5.0  # wall s without telemetry before TELEMETRY_STALE (the node only)
 
+    # --- bounded state ------------------------------------------------------------------------------
+    # spacecraft monitored at once: a config for one more evicts the one heard from least recently
+    # (each holds a window of at most max_blocks blocks: the memory per craft is fixed)
+    max_crafts: int = 4096
+    # spacecraft ids seen without a configuration, remembered (to report each once): the oldest go first
+    max_unknown_crafts: int = 1024
+
     # --- restarts ---------------------------------------------------------------------------------
     # relative spin change that re-predicts and restarts: 1 % moves lambda and tau by about 1 %, the
     # size of a converged interval

@@ -1,0 +1,194 @@
+"""Fault injection: the bus never stalls, the monitor never goes blind (issue 14).
+
+Each test injects one fault a hostile or broken process could cause on a loopback bus and checks what
+must happen instead: the loop keeps serving the real spacecraft, the state stays bounded, a stop is
+prompt. The long campaigns (fuzzing) are in test_fuzz_decoders.py and test_hostile_recordings.py.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+
+import zenoh
+
+from nutmon.schemas import codec
+from nutmon.schemas.bus import session_config, wait_for_node
+from nutmon.service.monitor import Monitor, MonitorSettings
+from nutmon.service.monitor_node import MonitorNode
+from nutmon.sim.messages import config_message, telemetry_messages
+from nutmon.sim.runner import Simulation
+from nutmon.sim.scenario import load_scenario
+from support import free_port
+
+CRAFT = "galileo-like"
+
+
+@contextlib.contextmanager
+def _bus(n: int = 3) -> Iterator[list[zenoh.Session]]:
+    """A loopback bus: the first session listens, the others connect to it."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with contextlib.ExitStack() as stack:
+        sessions = [stack.enter_context(zenoh.open(session_config(listen=[endpoint])))]
+        for _ in range(n - 1):
+            sessions.append(stack.enter_context(zenoh.open(session_config(connect=[endpoint]))))
+        yield sessions
+
+
+@contextlib.contextmanager
+def _running(node: MonitorNode) -> Iterator[threading.Thread]:
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    try:
+        yield thread
+    finally:
+        node.stop()
+        thread.join(timeout=10)
+
+
+def _ghost_telemetry(craft: str) -> bytes:
+    """A valid telemetry message of a spacecraft id the monitor has no configuration for."""
+    sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=1.0))
+    (msg,) = telemetry_messages(craft, sim.advance(1))
+    return codec.encode(msg)
+
+
+def _real_craft_messages(duration: float = 30.0) -> tuple[bytes, list[bytes]]:
+    sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=duration))
+    config = codec.encode(config_message(sim, 0, "start"))
+    block = sim.advance(10**9)
+    return config, [codec.encode(m) for m in telemetry_messages(CRAFT, block)]
+
+
+def test_unanswered_config_queries_and_thousands_of_unknown_ids_do_not_stall_the_loop() -> None:
+    """Finding 5: a queryable on nutmon/**/config that never replies cost 1 s of the single loop per
+    unknown craft, and 10,000 distinct ids took 391 s with unbounded state. Queries are asynchronous now
+    and the state per id is bounded: the real craft is served within a second or two."""
+    config, telemetry = _real_craft_messages()
+    with _bus() as (_hub, mon_session, client):
+        # a queryable that keeps every query and never answers (holding them keeps them open)
+        silent = client.declare_queryable("nutmon/**/config", zenoh.handlers.FifoChannel(1 << 16))
+        out = client.declare_subscriber(
+            f"nutmon/{CRAFT}/monitor/estimate", zenoh.handlers.FifoChannel(10_000)
+        )
+        settings = MonitorSettings(max_unknown_crafts=256)
+        node = MonitorNode(mon_session, settings)
+        with _running(node):
+            time.sleep(0.5)
+            ghost = _ghost_telemetry("ghost-0")
+            for i in range(2000):  # unknown spacecraft: telemetry without a configuration
+                craft = f"ghost-{i}"
+                client.put(codec.telemetry_key(craft), ghost.replace(b'"ghost-0"', f'"{craft}"'.encode()))
+            t0 = time.monotonic()
+            client.put(codec.config_key(CRAFT), config)
+            time.sleep(0.3)  # a configuration first: telemetry before it is rightly not estimated
+            for payload in telemetry:
+                client.put(codec.telemetry_key(CRAFT), payload)
+            first = None
+            while time.monotonic() < t0 + 20.0 and first is None:
+                if out.try_recv() is not None:
+                    first = time.monotonic() - t0
+                time.sleep(0.01)
+            held = silent.try_recv()  # the silent queryable did get queries: the fault was live
+        assert held is not None
+        assert first is not None and first < 3.0, first
+        assert len(node.monitor.unknown) <= 256 and node.monitor.unknown.evicted >= 2000 - 256
+        assert len(node._queried) <= 256 and len(node._pending) <= 16
+
+
+def test_state_per_spacecraft_id_is_bounded_and_the_least_recently_heard_goes_first() -> None:
+    """10,000 invented ids cost a bounded table; configured craft beyond max_crafts evict the one heard
+    from least recently, and the eviction is counted."""
+    monitor = Monitor(MonitorSettings(max_crafts=3, max_unknown_crafts=50))
+    ghost = _ghost_telemetry("x0")
+    t0 = time.perf_counter()
+    for i in range(10_000):
+        monitor.telemetry_bytes(ghost.replace(b'"x0"', f'"x{i}"'.encode()), f"x{i}")
+    assert time.perf_counter() - t0 < 10.0
+    assert len(monitor.unknown) == 50 and monitor.unknown.evicted == 10_000 - 50
+    assert len(monitor._event_seq._next) <= 3 + 50
+    sc = dataclasses.replace(load_scenario("galileo_low_spin"), duration=5.0)
+    configs = {}
+    for name in ("a", "b", "c", "d"):
+        doc = codec.decode(codec.encode(config_message(Simulation(sc), 0, "start")))
+        doc["craft"] = name
+        configs[name] = codec.encode(doc)
+    for name in ("a", "b", "c"):
+        monitor.configure_bytes(configs[name], name)
+    # "a" is heard from again: "b" is now the least recently heard
+    block = Simulation(sc).advance(3)
+    for msg in telemetry_messages("a", block):
+        monitor.telemetry(msg)
+    monitor.configure_bytes(configs["d"], "d")
+    assert set(monitor.crafts) == {"a", "c", "d"} and monitor.crafts.evicted == 1
+    assert monitor.evicted == monitor.crafts.evicted + monitor.unknown.evicted
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return 0.0
+
+
+def _flood(session: zenoh.Session, stop: threading.Event, payloads: list[bytes], counter: list[int]) -> None:
+    """Offer telemetry as fast as one Python publisher can (never blocking: a flood does not wait)."""
+    pub = session.declare_publisher(
+        codec.telemetry_key(CRAFT), congestion_control=zenoh.CongestionControl.DROP
+    )
+    i = 0
+    while not stop.is_set():
+        pub.put(payloads[i % len(payloads)])
+        i += 1
+    counter.append(i)
+
+
+def test_sigterm_while_flooded_stops_the_monitor_within_two_seconds_with_bounded_memory() -> None:
+    """Finding 5b and 7: SIGTERM under a flood took about 21 s, and the monitor's RSS reached 1.21 GB.
+    The loop honours a stop within one message, and the memory stays bounded."""
+    config, telemetry = _real_craft_messages(600.0)
+    port = free_port()
+    with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub:
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "nutmon.service.cli",
+                "monitor",
+                "--quiet",
+                "--connect",
+                f"tcp/127.0.0.1:{port}",
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        stop, sent = threading.Event(), []
+        try:
+            assert wait_for_node(hub, "monitor", 30.0, lambda: proc.poll() is None)
+            hub.put(codec.config_key(CRAFT), config)
+            flooder = threading.Thread(target=_flood, args=(hub, stop, telemetry, sent), daemon=True)
+            flooder.start()
+            peak = 0.0
+            for _ in range(40):  # 4 s of flood
+                time.sleep(0.1)
+                peak = max(peak, _rss_mb(proc.pid))
+            t0 = time.monotonic()
+            proc.send_signal(signal.SIGTERM)
+            _, err = proc.communicate(timeout=20)  # still flooded while it stops
+            took = time.monotonic() - t0
+        finally:
+            stop.set()
+            if proc.poll() is None:
+                proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    assert took < 2.0, took
+    assert peak < 300.0, peak
+    assert sent and sent[0] > 10_000  # it was a flood
