@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import zenoh
+import zenoh.ext as zext
 
 from nutmon.schemas.codec import ROOT
 from nutmon.schemas.errors import UsageError
@@ -39,13 +40,21 @@ __all__ = [
     "node_alive_key",
     "on_stop_signals",
     "port_free",
+    "reliable_publisher",
+    "reliable_subscriber",
     "run_node_until_signal",
     "session_config",
     "wait_for_node",
+    "wait_for_peers",
 ]
 
 HUB_PORT = 7447
 HUB = f"tcp/127.0.0.1:{HUB_PORT}"
+# wall s of history a late joiner (a restarted monitor or recorder) takes from the publishers' caches
+HISTORY_AGE = 60.0
+# batches in a link's data queue: 16 (zenoh's most) absorbs a simulator's burst of 2,000 samples, where
+# the default 2 dropped 6 % of a 20,000-sample burst on loopback here
+_DATA_QUEUE = 16
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
@@ -190,6 +199,12 @@ def session_config(
         cfg.insert_json5("connect/endpoints", json.dumps(connect))
     if listen or zenoh_config is None:
         cfg.insert_json5("listen/endpoints", json.dumps(listen or ["tcp/127.0.0.1:0"]))
+    # advanced pub/sub (caches, miss detection) needs timestamps; a deeper data queue takes bursts
+    if cfg.get_json("timestamping/enabled") in ("null", "", defaults.get_json("timestamping/enabled")):
+        cfg.insert_json5("timestamping/enabled", "true")
+    queue = "transport/link/tx/queue/size/data"
+    if cfg.get_json(queue) == defaults.get_json(queue):
+        cfg.insert_json5(queue, str(_DATA_QUEUE))
     wide = [e for e in _endpoints(cfg.get_json("listen/endpoints")) if not _LOOPBACK.match(e)]
     if wide and warn is not None:
         warn(f"warning: listening beyond loopback: {', '.join(wide)}")
@@ -201,6 +216,64 @@ def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     return session_config(
         args.zenoh_config, args.connect, args.listen, warn=lambda m: print(f"nutmon: {m}", file=sys.stderr)
     )
+
+
+def reliable_publisher(
+    session: zenoh.Session, key: str, cache_samples: int, heartbeat: float | None = 0.5
+) -> Any:
+    """A publisher that never waits for a slow or stopped subscriber (congestion control DROP) and loses
+    nothing for the subscribers that can recover: it keeps its last `cache_samples` samples, numbers them
+    (miss detection; `heartbeat` s between announcements of the last one, None for none: a gap is then
+    seen at the next sample) and announces itself to late joiners. See `reliable_subscriber`."""
+    detection = zext.MissDetectionConfig(heartbeat=heartbeat) if heartbeat else zext.MissDetectionConfig()
+    return zext.declare_advanced_publisher(
+        session,
+        key,
+        # replies (history, recovery) wait for room rather than drop: a burst of a few thousand cached
+        # samples overflows the link's queue, and a dropped reply is not asked for again
+        cache=zext.CacheConfig(
+            max_samples=max(int(cache_samples), 1),
+            replies_config=zext.RepliesConfig(congestion_control=zenoh.CongestionControl.BLOCK),
+        ),
+        sample_miss_detection=detection,
+        publisher_detection=True,
+        congestion_control=zenoh.CongestionControl.DROP,
+    )
+
+
+def reliable_subscriber(
+    session: zenoh.Session, key: str, depth: int, history_age: float | None = HISTORY_AGE
+) -> Any:
+    """A subscriber (FIFO channel of `depth` samples) that recovers what it missed from the publishers'
+    caches, in order per publisher: samples dropped while it was paused or its channel was full, and,
+    with `history_age` s, the recent past when it joins late (a restarted monitor resumes its window)."""
+    history = zext.HistoryConfig(detect_late_publishers=True, max_age=history_age) if history_age else None
+    return zext.declare_advanced_subscriber(
+        session,
+        key,
+        zenoh.handlers.FifoChannel(depth),
+        history=history,
+        recovery=zext.RecoveryConfig(heartbeat=True),
+        subscriber_detection=True,
+    )
+
+
+def wait_for_peers(session: zenoh.Session, timeout: float) -> bool:
+    """Wait until the session has a peer or router (True) or `timeout` s passed (False). Subscribers
+    declared before then would ask their history of nobody."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if session.info.peers_zid() or session.info.routers_zid():
+            # connected; the peers' declarations (publishers, caches, tokens) follow the link by a few
+            # ms: a history query sent before them finds no cache to ask (seen here 1 run in 4)
+            time.sleep(_DECLARATIONS_SETTLE)
+            return True
+        time.sleep(0.02)
+    return False
+
+
+_DECLARATIONS_SETTLE = 0.3  # wall s
+_CONNECT_WARN_AFTER = 3.0  # wall s without any peer before a node with --connect endpoints says so
 
 
 class _Node(Protocol):
@@ -227,6 +300,13 @@ def run_node_until_signal(session_config: zenoh.Config, make_node: Callable[[zen
     except Exception as exc:  # e.g. a client whose endpoint nothing listens on, a port in use
         raise UsageError([f"cannot open the Zenoh session: {_zenoh_reason(exc)}"], "bus options") from None
     with on_stop_signals(on_signal), session:
+        connect = _endpoints(session_config.get_json("connect/endpoints"))
+        if connect and not wait_for_peers(session, _CONNECT_WARN_AFTER):
+            print(
+                f"nutmon: warning: nothing reachable at {', '.join(connect)} after "
+                f"{_CONNECT_WARN_AFTER:.0f} s; still trying (the node runs and connects when it can)",
+                file=sys.stderr,
+            )
         node = make_node(session)
         nodes.append(node)
         if stop.is_set():

@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     total = sum(writer.counts.values())
     print(
         f"nutmon record: {args.output}: {total} messages on {len(writer.counts)} keys, "
-        f"{writer.invalid} invalid payloads skipped",
+        f"{sum(writer.invalid.values())} invalid payloads kept apart (channels invalid/<key>)",
         file=sys.stderr,
     )
     return 0

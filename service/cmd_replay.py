@@ -38,7 +38,8 @@ def replay(
 
     from nutmon.schemas import codec
 
-    total = sum(1 for _ in read_messages(path))
+    # what was on the bus, the payloads the recorder kept apart as invalid included
+    total = sum(1 for _ in read_messages(path, include_invalid=True))
     report = ReadReport()
     pubs: dict[str, zenoh.Publisher] = {}
     latest_config: dict[str, bytes] = {}
@@ -46,7 +47,7 @@ def replay(
     t_first = None
     wall0 = time.monotonic()
     sent = 0
-    for m in read_messages(path, report):
+    for m in read_messages(path, report, include_invalid=True):
         if stop.is_set():
             break
         if only and only not in m.key:
@@ -57,7 +58,7 @@ def replay(
             due = wall0 + (m.log_time - t_first) * 1e-9 / speed
             while (wait := due - time.monotonic()) > 0 and not stop.is_set():
                 stop.wait(min(wait, 0.05))
-        if m.schema == "config":
+        if m.schema == "config" and not m.invalid:
             craft = m.key.split("/")[1]
             latest_config[craft] = m.data
             if craft not in queryables:

@@ -12,14 +12,22 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import msgspec
 import zenoh
 
 from nutmon.schemas import codec
-from nutmon.schemas.bus import node_alive_key, run_node_until_signal
+from nutmon.schemas.bus import (
+    HISTORY_AGE,
+    node_alive_key,
+    reliable_publisher,
+    reliable_subscriber,
+    run_node_until_signal,
+)
 from nutmon.schemas.messages import EventMessage, Housekeeping, ProcessStats, Spring
 from nutmon.service.events import Condition, StaleValues, event_line
 from nutmon.service.monitor import BoundedDict, HingeState, Monitor, MonitorSettings, Outputs
@@ -30,8 +38,11 @@ _CHANNEL = 1 << 15  # FIFO depth (~30 MB of samples): a full channel holds the s
 # the simulator's samples held back are recovered from its cache (advanced pub/sub), never lost
 _CONFIG_QUERY_EVERY = 5.0  # wall s between config queries for a craft with no configuration
 _QUERY_TIMEOUT = 1.0  # wall s a config query may take; its replies are collected by the loop, never waited
+_HOLD_SAMPLES = 8192  # telemetry samples held per craft while its config is asked for (~3 MB)
 _MAX_PENDING_QUERIES = 16  # config queries in flight at once; more unknown craft wait for a free slot
 _STALE_CHECK_EVERY = 0.25  # wall s between staleness checks (a pass over every craft)
+_OUTPUT_CACHE = 256  # outputs kept per output key for recovery (a paused recorder, 256 estimate periods)
+_CONFIG_HISTORY_AGE = 1e9  # wall s: any cached configuration
 _MAX_PUBLISHERS = 4 * 4096  # declared publishers kept (3 output keys per craft); the oldest undeclared
 
 
@@ -50,11 +61,15 @@ class MonitorNode:
         only: str | None = None,
         static_descriptions: list[StaticDescription] | None = None,
         log: Callable[[str], None] | None = None,
+        output_cache: int = _OUTPUT_CACHE,
+        history_age: float | None = HISTORY_AGE,
     ) -> None:
         self.session = session
         self.monitor = Monitor(settings, only)
         self.only = only
         self.counters = NodeCounters()
+        self.output_cache = output_cache  # samples each output publisher keeps for recovery
+        self.history_age = history_age  # wall s of the past taken from the simulators' caches at start
         self._stop = threading.Event()
         self._log = log or (lambda m: None)
         limit = self.monitor.settings.max_crafts
@@ -65,8 +80,9 @@ class MonitorNode:
         self._stale: dict[str, Condition] = {}  # pruned with _last_wall
         self._queried = BoundedDict(self.monitor.settings.max_unknown_crafts)  # craft -> wall s of query
         self._pending: list[tuple[str, float, zenoh.Handler]] = []  # (craft, deadline, replies)
+        self._held: dict[str, deque[bytes]] = {}  # telemetry waiting for its craft's config (pending only)
         self._next_stale_check = 0.0
-        self._configs: zenoh.Subscriber | None = None  # the config channel, once `run` declared it
+        self._configs: Any = None  # the config channel, once `run` declared it
         self._static = static_descriptions or []
         self._start = time.monotonic()
         self._rejected_seen = 0  # the monitor's count of rejected messages already counted here
@@ -80,7 +96,9 @@ class MonitorNode:
             if len(self._pubs) >= self._pubs.limit:
                 _, oldest = self._pubs.popitem(last=False)
                 oldest.undeclare()
-            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            # never wait for a stopped subscriber; a recorder or viewer that was paused recovers from the
+            # cache (no heartbeat: a gap is seen at the next output, which comes every estimate period)
+            pub = reliable_publisher(self.session, key, self.output_cache, heartbeat=None)
             self._pubs[key] = pub
         self._pubs.touch(key)
         return pub
@@ -125,7 +143,7 @@ class MonitorNode:
         if not self._pending:
             return
         now = time.monotonic()
-        still = []
+        still, over = [], []
         for craft, deadline, replies in self._pending:
             done = False
             try:
@@ -136,7 +154,11 @@ class MonitorNode:
                 done = True
             if not done and now < deadline and craft not in self.monitor.crafts:
                 still.append((craft, deadline, replies))
+            elif craft not in self.monitor.crafts:
+                over.append(craft)
         self._pending = still
+        for craft in over:
+            self._release(craft)
 
     def _count_rejected(self) -> None:
         """Add the messages the core rejected since the last look to the node's decode errors."""
@@ -148,6 +170,28 @@ class MonitorNode:
         self._count_rejected()
         self._publish(out)
         self._serve(craft_hint)
+        if craft_hint in self.monitor.crafts:
+            self._release(craft_hint)
+
+    def _hold(self, craft: str, payload: bytes) -> bool:
+        """Keep telemetry of a craft whose configuration is being asked for (True), to be estimated
+        when it comes: a restarted monitor's history from the simulator's cache arrives on the telemetry
+        channel before the configuration on its own. Bounded: `_HOLD_SAMPLES` per craft (the newest),
+        and only for the craft with a query in flight."""
+        self._query_config(craft)
+        if not any(c == craft for c, _, _ in self._pending):
+            return False
+        held = self._held.get(craft)
+        if held is None:
+            held = self._held[craft] = deque(maxlen=_HOLD_SAMPLES)
+        held.append(payload)
+        return True
+
+    def _release(self, craft: str) -> None:
+        """The held telemetry of `craft`, in order: estimated now that it has a configuration, or
+        handed to the core (an unknown spacecraft, reported once) when the question went unanswered."""
+        for payload in self._held.pop(craft, ()):
+            self._telemetry(craft, payload)
 
     def process(self, key: str, payload: bytes) -> None:
         """One message from the bus (or a test)."""
@@ -163,12 +207,15 @@ class MonitorNode:
             # configs and telemetry come on two channels: a config that arrived before this sample (and
             # is still waiting on its channel) must be taken first, or the sample is dropped as unknown
             self._drain_configs()
+            if craft not in self.monitor.crafts and self._hold(craft, payload):
+                return
+        self._telemetry(craft, payload)
+
+    def _telemetry(self, craft: str, payload: bytes) -> None:
         out = self.monitor.telemetry_bytes(payload, craft, self._last_t.get(craft, 0.0))
         self._count_rejected()
         self._publish(out)
-        if craft not in self.monitor.crafts:
-            self._query_config(craft)
-        else:
+        if craft in self.monitor.crafts:
             self._serve(craft)
             self._last_wall[craft] = time.monotonic()
             self._last_wall.touch(craft)
@@ -215,10 +262,11 @@ class MonitorNode:
 
     def run(self) -> NodeCounters:
         s = self.session
-        sub = s.declare_subscriber(
-            codec.key(self.only or "*", "telemetry"), zenoh.handlers.FifoChannel(_CHANNEL)
-        )
-        cfg = s.declare_subscriber(codec.key(self.only or "*", "config"), zenoh.handlers.FifoChannel(1024))
+        # what a pause or a full channel made us miss comes back from the publishers' caches, and at a
+        # (re)start the recent past too: the window resumes instead of a fresh convergence
+        sub = reliable_subscriber(s, codec.key(self.only or "*", "telemetry"), _CHANNEL, self.history_age)
+        # the configuration in effect, however old (its cache holds only the last few)
+        cfg = reliable_subscriber(s, codec.key(self.only or "*", "config"), 1024, _CONFIG_HISTORY_AGE)
         self._configs = cfg
         node_token = s.liveliness().declare_token(node_alive_key("monitor"))
         for craft_id, craft in self._static:

@@ -38,9 +38,11 @@ def monitor_recording(
     monitor = Monitor(settings, only)
     for craft_id, craft in static or []:
         yield from output_items(monitor.describe(craft_id, craft, HingeState(Spring.LOW, False)))
-    for m in read_messages(path):
+    # the payloads the recorder kept apart as invalid too: the live monitor saw them (and said so)
+    for m in read_messages(path, include_invalid=True):
         craft = m.key.split("/")[1] if m.key.count("/") >= 2 else "unknown"
-        if m.schema == "config" and not static:
+        kind = codec.schema_for_key(m.key)
+        if kind == "config" and not static:
             yield from output_items(monitor.configure_bytes(m.data, craft))
-        elif m.schema == "telemetry":
+        elif kind == "telemetry":
             yield from output_items(monitor.telemetry_bytes(m.data, craft))

@@ -1,7 +1,8 @@
 """The recorder node: every nutmon message on the bus (or the given key expressions) into an MCAP file.
 
-Subscribers are FIFO channels deep enough that, with publishers using congestion control BLOCK, nothing
-is dropped while the recorder runs; the loop drains them and writes; SIGINT/SIGTERM finish the file.
+Subscribers recover what they miss (a pause, a full channel) from the publishers' caches (advanced
+pub/sub), and a recorder started late takes the recent past from them; the channels are bounded, so the
+memory is too. The loop drains them and writes; SIGINT/SIGTERM finish the file.
 """
 
 from __future__ import annotations
@@ -12,10 +13,10 @@ from pathlib import Path
 
 import zenoh
 
-from nutmon.schemas.bus import node_alive_key, run_node_until_signal
+from nutmon.schemas.bus import node_alive_key, reliable_subscriber, run_node_until_signal
 from nutmon.service.recording import RecordingWriter
 
-_CHANNEL = 1 << 18
+_CHANNEL = 1 << 15  # samples per channel (~30 MB): a full one holds the sender back, who caches
 _BATCH = 8192
 
 
@@ -31,7 +32,7 @@ class RecorderNode:
         self._stop.set()
 
     def run(self) -> RecordingWriter:
-        subs = [self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(_CHANNEL)) for k in self.keys]
+        subs = [reliable_subscriber(self.session, k, _CHANNEL) for k in self.keys]
         token = self.session.liveliness().declare_token(node_alive_key("record"))
         self.ready.set()
         try:

@@ -3,7 +3,15 @@ and a summary. A thin adapter over the `mcap` package.
 
 Every key is its own channel (topic = the Zenoh key), with the JSON Schema of its message type from
 `schemas/` as the channel schema (encoding `jsonschema`, message encoding `json`), so the file opens in
-Foxglove or any MCAP reader without this project. log_time = receive time (ns, wall clock; for
+Foxglove or any MCAP reader without this project.
+
+One rule for bad payloads, on every key: a payload that is not a valid message of its key's type (the
+contract's keys; any other key: a JSON object) is kept apart, not dropped and not mixed in: it goes to
+the channel `invalid/<key>` (no schema, encoding `application/octet-stream`, metadata
+`{"nutmon.invalid_for": key, "nutmon.reason": ...}` of its first), is counted per key, and `info`
+shows the counts. The readers skip those channels unless asked (`include_invalid`).
+
+log_time = receive time (ns, wall clock; for
 generated reference recordings, message time), publish_time = the message's own time stamp t (ns),
 sequence = its seq. Chunks are zstd-compressed, small, and flushed to disk at least every
 `flush_interval` seconds, so a recorder killed with SIGKILL loses at most that much.
@@ -41,8 +49,27 @@ LIBRARY = "nutmon"
 _STAMP = msgspec.json.Decoder(Stamp)
 
 
+INVALID_PREFIX = "invalid/"  # the quarantine channel of key K is INVALID_PREFIX + K
+
+
+def payload_problem(key: str, payload: bytes) -> str | None:
+    """Why `payload` is not a valid message for `key` (its contract type, or a JSON object for a key
+    outside the contract); None if it is one."""
+    if codec.schema_for_key(key) is None:
+        try:
+            _STAMP.decode(payload)
+        except (msgspec.ValidationError, msgspec.DecodeError, RecursionError) as exc:
+            return f"not a JSON object with numeric t and seq: {exc}"
+        return None
+    try:
+        codec.decode_for_key(key, payload)
+    except codec.MessageError as exc:
+        return str(exc)
+    return None
+
+
 class RecordingWriter:
-    """Write messages to an MCAP file; `add` drops (and counts) payloads that are not JSON objects."""
+    """Write messages to an MCAP file; `add` keeps invalid payloads apart (see the module docstring)."""
 
     def __init__(
         self, path: str | Path, flush_interval: float = FLUSH_INTERVAL, chunk_size: int = CHUNK_SIZE
@@ -56,7 +83,8 @@ class RecordingWriter:
         self.flush_interval = flush_interval
         self._last_flush = time.monotonic()
         self.counts: Counter[str] = Counter()
-        self.invalid = 0
+        self.invalid: Counter[str] = Counter()  # key -> payloads kept apart as invalid
+        self._quarantine: dict[str, int] = {}
         self._finished = False
 
     def _channel(self, key: str) -> int:
@@ -75,14 +103,35 @@ class RecordingWriter:
             self._channels[key] = cid
         return cid
 
+    def _quarantine_channel(self, key: str, reason: str) -> int:
+        cid = self._quarantine.get(key)
+        if cid is None:
+            cid = self._writer.register_channel(
+                topic=INVALID_PREFIX + key,
+                message_encoding="application/octet-stream",
+                schema_id=0,
+                metadata={"nutmon.invalid_for": key, "nutmon.reason": reason[:500]},
+            )
+            self._quarantine[key] = cid
+        return cid
+
     def add(self, key: str, payload: bytes, log_time_ns: int | None = None) -> bool:
-        """Record one message; False (counted in `invalid`) if it is not a JSON object with t and seq."""
-        try:
-            stamp = _STAMP.decode(payload)
-        except (msgspec.ValidationError, msgspec.DecodeError, RecursionError):
-            self.invalid += 1
-            return False
+        """Record one message; False if it is not a valid message for its key: then it is kept apart on
+        `invalid/<key>` and counted in `invalid`."""
         log_time = time.time_ns() if log_time_ns is None else log_time_ns
+        problem = payload_problem(key, payload)
+        if problem is not None:
+            self.invalid[key] += 1
+            self._writer.add_message(
+                channel_id=self._quarantine_channel(key, problem),
+                log_time=log_time,
+                data=bytes(payload),
+                publish_time=log_time,
+                sequence=self.invalid[key] & 0xFFFFFFFF,
+            )
+            self.flush_if_due()
+            return False
+        stamp = _STAMP.decode(payload)
         self._writer.add_message(
             channel_id=self._channel(key),
             log_time=log_time,
@@ -123,6 +172,7 @@ class RecordedMessage:
     publish_time: int  # ns
     sequence: int
     data: bytes
+    invalid: bool = False  # kept apart by the recorder as not a valid message for `key`
 
 
 @dataclass
@@ -133,6 +183,7 @@ class ReadReport:
     truncated: bool = False
     error: str = ""
     unknown_schema_channels: list[str] = field(default_factory=list)
+    invalid: dict[str, int] = field(default_factory=dict)  # key -> payloads kept apart as invalid
 
 
 MAX_CHUNK_BYTES = 64 * 1024 * 1024  # uncompressed; nutmon writes 64 KiB (live) to 512 KiB (reference) chunks
@@ -170,10 +221,14 @@ def _chunk_records(chunk: Chunk) -> Iterator[object]:
             stream.read(length)
 
 
-def read_messages(path: str | Path, report: ReadReport | None = None) -> Iterator[RecordedMessage]:
+def read_messages(
+    path: str | Path, report: ReadReport | None = None, include_invalid: bool = False
+) -> Iterator[RecordedMessage]:
     """Every message in file order (the recorder writes in arrival order); reads truncated or damaged
-    files as far as their last good chunk (CRCs checked). Raises RecordingError if it is not an MCAP file
-    at all, or when a chunk would expand beyond MAX_CHUNK_BYTES."""
+    files as far as their last good chunk (CRCs checked). The payloads kept apart as invalid (channels
+    `invalid/<key>`) are counted in `report.invalid` and skipped, unless `include_invalid`. Raises
+    RecordingError if it is not an MCAP file at all, or when a chunk would expand beyond
+    MAX_CHUNK_BYTES."""
     report = report if report is not None else ReadReport()
     path = Path(path)
     try:
@@ -205,6 +260,14 @@ def read_messages(path: str | Path, report: ReadReport | None = None) -> Iterato
                         channel = channels.get(record.channel_id)
                         if channel is None:
                             raise McapError(f"message on unknown channel {record.channel_id}")
+                        if channel.topic.startswith(INVALID_PREFIX):
+                            key = channel.topic.removeprefix(INVALID_PREFIX)
+                            report.invalid[key] = report.invalid.get(key, 0) + 1
+                            if include_invalid:
+                                yield RecordedMessage(
+                                    key, None, record.log_time, record.publish_time, 0, record.data, True
+                                )
+                            continue
                         schema = schemas.get(channel.schema_id)
                         name = schema.name.removeprefix("nutmon.") if schema is not None else None
                         report.messages += 1
@@ -228,8 +291,8 @@ def repair(src: str | Path, dst: str | Path) -> ReadReport:
     report = ReadReport()
     writer = RecordingWriter(dst, flush_interval=3600.0, chunk_size=1024 * 1024)
     try:
-        for m in read_messages(src, report):
-            writer.add(m.key, m.data, m.log_time)
+        for m in read_messages(src, report, include_invalid=True):
+            writer.add(m.key, m.data, m.log_time)  # one kept apart is judged again, and kept apart again
     finally:
         writer.finish()
     return report
@@ -244,7 +307,7 @@ class RecordingInfo:
     end_t: float | None
     channels: dict[str, int]
     gaps: dict[str, int]  # key -> samples missing by sequence
-    invalid: dict[str, int]  # key -> payloads that are not JSON
+    invalid: dict[str, int]  # key -> payloads kept apart as invalid, and configs that do not decode
     report: ReadReport
 
     def as_dict(self) -> dict[str, Any]:
@@ -290,6 +353,8 @@ def recording_info(path: str | Path) -> RecordingInfo:
             else:  # the scenario document as run: its [scenario] table's name
                 table = config.scenario.get("scenario")
                 scenario = table.get("name") if isinstance(table, dict) else None
+    for key, n in report.invalid.items():
+        invalid[key] += n
     return RecordingInfo(
         str(path), sorted(crafts), scenario, t0, t1, dict(counts), dict(gaps), dict(invalid), report
     )

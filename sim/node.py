@@ -19,12 +19,13 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import msgspec
 import zenoh
 
 from nutmon.schemas import codec
-from nutmon.schemas.bus import node_alive_key, run_node_until_signal
+from nutmon.schemas.bus import node_alive_key, reliable_publisher, run_node_until_signal
 from nutmon.schemas.messages import COMMANDS, SpringCommand
 from nutmon.sim.messages import ack_message, config_message, telemetry_messages, truth_messages
 from nutmon.sim.runner import CommandResult, Simulation
@@ -32,6 +33,11 @@ from nutmon.sim.scenario import Scenario
 
 _MAX_BLOCK_SAMPLES = 2000  # samples computed and published per loop turn when running flat out
 _POLL_S = 0.02  # longest sleep between looks at commands and queries, wall seconds
+# the publishers' caches: a subscriber paused this long (wall s) recovers everything it missed
+_CACHE_WALL_S = 60.0
+_CACHE_MIN, _CACHE_MAX = 4096, 1 << 17  # samples (~300 bytes each: at most ~40 MB per key)
+_CONFIG_CACHE = 4  # the last configurations: a late joiner's history gets the one in effect
+_ACK_CACHE = 64
 
 
 class NodeError(RuntimeError):
@@ -49,7 +55,7 @@ class NodeStats:
     wall_time: float = 0.0
 
 
-def _put(publisher: zenoh.Publisher, msg: msgspec.Struct) -> None:
+def _put(publisher: Any, msg: msgspec.Struct) -> None:
     publisher.put(codec.encode(msg))
 
 
@@ -80,6 +86,14 @@ class SimNode:
     def stop(self) -> None:
         self._stop.set()
 
+    def cache_samples(self) -> int:
+        """Telemetry samples kept for recovery: `_CACHE_WALL_S` wall seconds at the publication rate
+        (flat out: the most), within [_CACHE_MIN, _CACHE_MAX]."""
+        if self.speed is None:
+            return _CACHE_MAX
+        rate = self.speed / self.sim.sample_period
+        return int(min(max(rate * _CACHE_WALL_S, _CACHE_MIN), _CACHE_MAX))
+
     def _refuse_duplicate(self) -> None:
         alive = codec.alive_key(self.craft, "sim")
         for reply in self.session.liveliness().get(alive, timeout=1.0):
@@ -89,14 +103,13 @@ class SimNode:
     def run(self) -> NodeStats:
         self._refuse_duplicate()
         s = self.session
-        block_pub = zenoh.CongestionControl.BLOCK  # never drop a sample: wait for slow subscribers
-        telemetry = s.declare_publisher(codec.telemetry_key(self.craft), congestion_control=block_pub)
-        truth = s.declare_publisher(codec.truth_key(self.craft), congestion_control=block_pub)
-        config = s.declare_publisher(codec.config_key(self.craft), congestion_control=block_pub)
-        acks = {
-            name: s.declare_publisher(codec.ack_key(self.craft, name), congestion_control=block_pub)
-            for name in COMMANDS
-        }
+        # never wait for a slow or stopped subscriber (the spacecraft does not wait for its ground
+        # segment): publishers drop instead, and keep a cache subscribers recover the dropped from
+        cache = self.cache_samples()
+        telemetry = reliable_publisher(s, codec.telemetry_key(self.craft), cache)
+        truth = reliable_publisher(s, codec.truth_key(self.craft), cache)
+        config = reliable_publisher(s, codec.config_key(self.craft), _CONFIG_CACHE)
+        acks = {name: reliable_publisher(s, codec.ack_key(self.craft, name), _ACK_CACHE) for name in COMMANDS}
         queries = s.declare_queryable(codec.config_key(self.craft), zenoh.handlers.FifoChannel(64))
         commands = s.declare_subscriber(codec.key(self.craft, "cmd", "*"), zenoh.handlers.FifoChannel(1024))
         token = s.liveliness().declare_token(codec.alive_key(self.craft, "sim"))
@@ -137,7 +150,7 @@ class SimNode:
             queries.undeclare()
         return self.stats
 
-    def _publish_config(self, publisher: zenoh.Publisher, reason: str) -> None:
+    def _publish_config(self, publisher: Any, reason: str) -> None:
         self._published_state = (self.sim.spring, self.sim.locked)
         _put(publisher, config_message(self.sim, self._config_seq, reason, self.run_id))
         self._config_seq += 1
@@ -148,7 +161,7 @@ class SimNode:
             doc = config_message(self.sim, max(self._config_seq - 1, 0), "query", self.run_id)
             query.reply(codec.config_key(self.craft), codec.encode(doc))
 
-    def _handle_commands(self, commands: zenoh.Subscriber, acks: dict, config: zenoh.Publisher) -> None:
+    def _handle_commands(self, commands: zenoh.Subscriber, acks: dict, config: Any) -> None:
         while (sample := commands.try_recv()) is not None:
             name = str(sample.key_expr).rsplit("/", 1)[-1]
             if name not in COMMANDS:

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import signal
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import zenoh
 
@@ -22,7 +24,9 @@ from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config, wait_for_node
 from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
+from nutmon.service.recording import RecordingWriter, read_messages, recording_info, repair
 from nutmon.sim.messages import config_message, telemetry_messages
+from nutmon.sim.node import SimNode
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
 from support import free_port
@@ -187,8 +191,165 @@ def test_sigterm_while_flooded_stops_the_monitor_within_two_seconds_with_bounded
             stop.set()
             if proc.poll() is None:
                 proc.kill()
+        flooder.join(timeout=10)
     assert proc.returncode == 0, err
     assert "Traceback" not in err
     assert took < 2.0, took
     assert peak < 300.0, peak
     assert sent and sent[0] > 10_000  # it was a flood
+
+
+def _start_monitor(port: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "nutmon.service.cli", "monitor", "--connect", f"tcp/127.0.0.1:{port}", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _stop(proc: subprocess.Popen) -> str:
+    """SIGTERM, then its stderr."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+    return err
+
+
+def measure_paused_monitor(pause: float, speed: float = 10.0, duration: float = 250.0) -> dict[str, float]:
+    """A monitor SIGSTOPped for `pause` wall s while a simulator publishes 10 x `speed` samples/s:
+    what the simulator published, its wall time, and what the monitor received."""
+    scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=duration)
+    port = free_port()
+    with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub:
+        monitor = _start_monitor(port, "--quiet")
+        try:
+            assert wait_for_node(hub, "monitor", 30.0, lambda: monitor.poll() is None)
+            sim = SimNode(hub, scenario, speed=speed)
+            thread = threading.Thread(target=sim.run, daemon=True)
+            thread.start()
+            time.sleep(4.0)
+            monitor.send_signal(signal.SIGSTOP)
+            time.sleep(pause)
+            monitor.send_signal(signal.SIGCONT)
+            thread.join(timeout=duration / speed + 60)
+            time.sleep(3.0)  # recovery
+        finally:
+            if monitor.poll() is None:
+                monitor.send_signal(signal.SIGCONT)
+            err = _stop(monitor)
+    received = int(err.split("stopped: ")[1].split(" messages in")[0])
+    return {
+        "published": sim.stats.telemetry,
+        "received": received,
+        "sim_wall_s": sim.stats.wall_time,
+        "expected_wall_s": duration / speed,
+    }
+
+
+def test_a_paused_monitor_loses_nothing_and_does_not_slow_the_simulator() -> None:
+    """Finding 6: with publishers on BLOCK, SIGSTOP of the monitor stopped the whole bus, and a 10-s pause
+    at 100 msg/s lost 1,002 samples (the paused peer outlived zenoh's 10-s lease). Publishers drop now
+    and keep a cache; the monitor recovers from it. 12 s here; tests/benchmarks/bench_faults.py: 30 s."""
+    m = measure_paused_monitor(12.0)
+    assert m["published"] == 2500
+    assert m["sim_wall_s"] < 1.1 * m["expected_wall_s"], m  # the simulator kept its pace
+    assert m["received"] == m["published"], m
+
+
+def measure_restarted_monitor(tmp_path: Path, run_before: float = 20.0) -> float | None:
+    """Wall s from a (re)started monitor node being up to its first converged estimate, `run_before`
+    wall s into a simulator run at x20 (None: none within 30 s).
+
+    The monitor connects and does not listen (a zenoh config file). Where two peers can dial each
+    other, zenoh 1.10 settles the duplicate link after the history query went out on the losing one:
+    the history then never arrives (2 runs in 5 here); see the README's fault table."""
+    scenario = load_scenario("galileo_low_spin")
+    port = free_port()
+    cfg_file = tmp_path / "connect_only.json5"
+    cfg_file.write_text(
+        json.dumps({"connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]}, "listen": {"endpoints": []}})
+    )
+    with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub:
+        out = hub.declare_subscriber(f"nutmon/{CRAFT}/monitor/estimate", zenoh.handlers.FifoChannel(100_000))
+        sim = SimNode(hub, scenario, speed=20.0)
+        thread = threading.Thread(target=sim.run, daemon=True)
+        thread.start()
+        time.sleep(run_before)
+        monitor = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "nutmon.service.cli",
+                "monitor",
+                "--quiet",
+                "--zenoh-config",
+                str(cfg_file),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        first_converged = None
+        try:
+            # from when the restarted node is up (its subscribers declared): the process start itself
+            # (imports, about 2 s here) is not the monitor's to shorten
+            assert wait_for_node(hub, "monitor", 30.0, lambda: monitor.poll() is None)
+            t0 = time.monotonic()
+            while time.monotonic() < t0 + 30.0 and first_converged is None:
+                sample = out.try_recv()
+                if sample is None:
+                    time.sleep(0.005)
+                    continue
+                if codec.decode(sample.payload.to_bytes())["state"] == "converged":
+                    first_converged = time.monotonic() - t0
+        finally:
+            sim.stop()
+            thread.join(timeout=10)
+            _stop(monitor)
+    return first_converged
+
+
+def test_a_restarted_monitor_resumes_from_the_simulators_cache_within_two_seconds(tmp_path: Path) -> None:
+    """Finding 6, last part: a restarted monitor takes the recent past from the simulator's cache (the
+    advanced subscriber's history) and gives a converged estimate at once, not after a fresh
+    convergence of several nutation periods (400 s of message time here)."""
+    first = measure_restarted_monitor(tmp_path)
+    assert first is not None and first < 2.0, first
+
+
+def test_the_recorder_keeps_invalid_payloads_apart_on_every_key_and_info_counts_them(tmp_path: Path) -> None:
+    """Finding 12: the recorder dropped non-JSON but recorded a schema-invalid command ("medium") on a
+    channel whose schema forbids it, while `info` said "invalid": {}. One rule now, on every key."""
+    path = tmp_path / "mixed.mcap"
+    writer = RecordingWriter(path)
+    config, telemetry = _real_craft_messages(2.0)
+    assert writer.add(codec.config_key(CRAFT), config)
+    for payload in telemetry:
+        assert writer.add(codec.telemetry_key(CRAFT), payload)
+    spring = codec.command_key(CRAFT, "spring")
+    assert writer.add(spring, codec.encode({"id": "c1", "setting": "high"}))
+    assert not writer.add(spring, codec.encode({"id": "c2", "setting": "medium"}))  # schema-invalid
+    assert not writer.add(codec.telemetry_key(CRAFT), b"{broken")  # not JSON
+    assert not writer.add("nutmon/x/other", b"[1, 2]")  # outside the contract, not a JSON object
+    writer.finish()
+    assert writer.invalid == {spring: 1, codec.telemetry_key(CRAFT): 1, "nutmon/x/other": 1}
+    info = recording_info(path)
+    assert info.invalid == {spring: 1, codec.telemetry_key(CRAFT): 1, "nutmon/x/other": 1}
+    assert info.channels[spring] == 1  # the valid command only
+    plain = list(read_messages(path))
+    assert not any(m.invalid for m in plain) and len(plain) == 1 + len(telemetry) + 1
+    kept = [m for m in read_messages(path, include_invalid=True) if m.invalid]
+    assert [(m.key, m.data) for m in kept] == [
+        (spring, codec.encode({"id": "c2", "setting": "medium"})),
+        (codec.telemetry_key(CRAFT), b"{broken"),
+        ("nutmon/x/other", b"[1, 2]"),
+    ]
+    # a repaired copy keeps them apart too
+    fixed = tmp_path / "fixed.mcap"
+    repair(path, fixed)
+    assert recording_info(fixed).invalid == info.invalid
