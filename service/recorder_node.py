@@ -37,15 +37,18 @@ class RecorderNode:
         self.ready.set()
         try:
             while True:
+                stopping = self._stop.is_set()
                 busy = False
                 for sub in subs:
-                    for _ in range(_BATCH):
+                    # once stopping, what the channel holds now (at most its depth), then no more: a
+                    # flood must not keep the recorder from finishing its file
+                    for _ in range(_CHANNEL if stopping else _BATCH):
                         sample = sub.try_recv()
                         if sample is None:
                             break
                         busy = True
                         self.writer.add(str(sample.key_expr), sample.payload.to_bytes())
-                if self._stop.is_set() and not busy:
+                if stopping:
                     break
                 if not busy:
                     self.writer.flush_if_due()

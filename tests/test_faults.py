@@ -154,49 +154,50 @@ def _flood(session: zenoh.Session, stop: threading.Event, payloads: list[bytes],
     counter.append(i)
 
 
-def test_sigterm_while_flooded_stops_the_monitor_within_two_seconds_with_bounded_memory() -> None:
-    """Finding 5b and 7: SIGTERM under a flood took about 21 s, and the monitor's RSS reached 1.21 GB.
-    The loop honours a stop within one message, and the memory stays bounded."""
+def measure_flooded(role: str, args: list[str], seconds: float = 4.0) -> dict[str, float | int | str]:
+    """A node (`nutmon <args> --connect ...`) flooded with telemetry for `seconds`, then SIGTERM while
+    still flooded: its peak RSS (MB), the time it took to stop (s), what was offered, its exit."""
     config, telemetry = _real_craft_messages(600.0)
     port = free_port()
     with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub:
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "nutmon.service.cli",
-                "monitor",
-                "--quiet",
-                "--connect",
-                f"tcp/127.0.0.1:{port}",
-            ],
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        argv = [sys.executable, "-m", "nutmon.service.cli", *args, "--connect", f"tcp/127.0.0.1:{port}"]
+        proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
         stop, sent = threading.Event(), []
+        flooder = threading.Thread(target=_flood, args=(hub, stop, telemetry, sent), daemon=True)
         try:
-            assert wait_for_node(hub, "monitor", 30.0, lambda: proc.poll() is None)
+            assert wait_for_node(hub, role, 30.0, lambda: proc.poll() is None)
             hub.put(codec.config_key(CRAFT), config)
-            flooder = threading.Thread(target=_flood, args=(hub, stop, telemetry, sent), daemon=True)
             flooder.start()
             peak = 0.0
-            for _ in range(40):  # 4 s of flood
+            for _ in range(int(seconds * 10)):
                 time.sleep(0.1)
                 peak = max(peak, _rss_mb(proc.pid))
             t0 = time.monotonic()
             proc.send_signal(signal.SIGTERM)
-            _, err = proc.communicate(timeout=20)  # still flooded while it stops
+            _, err = proc.communicate(timeout=30)  # still flooded while it stops
             took = time.monotonic() - t0
         finally:
             stop.set()
             if proc.poll() is None:
                 proc.kill()
         flooder.join(timeout=10)
-    assert proc.returncode == 0, err
-    assert "Traceback" not in err
-    assert took < 2.0, took
-    assert peak < 300.0, peak
-    assert sent and sent[0] > 10_000  # it was a flood
+    return {
+        "peak_mb": peak,
+        "stop_s": took,
+        "offered_per_s": sent[0] / seconds,
+        "rc": proc.returncode,
+        "err": err,
+    }
+
+
+def test_sigterm_while_flooded_stops_the_monitor_within_two_seconds_with_bounded_memory() -> None:
+    """Finding 5b and 7: SIGTERM under a flood took about 21 s, and the monitor's RSS reached 1.21 GB.
+    The loop honours a stop within one message, and the memory stays bounded."""
+    m = measure_flooded("monitor", ["monitor", "--quiet"])
+    assert m["rc"] == 0 and "Traceback" not in str(m["err"]), m["err"]
+    assert m["stop_s"] < 2.0, m
+    assert m["peak_mb"] < 300.0, m
+    assert m["offered_per_s"] > 2_500, m  # it was a flood
 
 
 def _start_monitor(port: int, *extra: str) -> subprocess.Popen:
@@ -353,3 +354,16 @@ def test_the_recorder_keeps_invalid_payloads_apart_on_every_key_and_info_counts_
     fixed = tmp_path / "fixed.mcap"
     repair(path, fixed)
     assert recording_info(fixed).invalid == info.invalid
+
+
+def test_a_flooded_recorder_stays_within_its_memory_and_stops_promptly(tmp_path: Path) -> None:
+    """Finding 7: at 50k msg/s offered the recorder reached 1.32 GB RSS (its 262,144-message FIFOs). The
+    channels are bounded now (what a full one holds back stays with the sender), and a stop under a
+    flood finishes the file with what the channels hold instead of draining the flood for ever."""
+    out = tmp_path / "flood.mcap"
+    m = measure_flooded("record", ["record", "-o", str(out)], seconds=5.0)
+    assert m["rc"] == 0, m["err"]
+    assert m["peak_mb"] < 300.0, m
+    assert m["stop_s"] < 5.0, m
+    assert m["offered_per_s"] > 10_000, m
+    assert sum(recording_info(out).channels.values()) > 10_000

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -26,8 +25,6 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         runs = [measure_restarted_monitor(Path(tmp)) for _ in range(5)]
     print("monitor restart: first converged estimate after", [f"{r:.2f} s" if r else None for r in runs])
-    t0 = time.monotonic()
-    print(f"({time.monotonic() - t0:.0f} s)")
 
 
 if __name__ == "__main__":
