@@ -4,6 +4,10 @@ files and endpoints, a warning when a node listens beyond loopback."""
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -11,6 +15,7 @@ import pytest
 from nutmon.schemas.bus import session_config
 from nutmon.schemas.errors import UsageError
 from nutmon.service.cli import main
+from support import free_port
 
 
 def _write(path: Path, doc: dict) -> Path:
@@ -63,3 +68,27 @@ def test_bad_bus_options_are_a_clear_error_and_exit_2(
             connect=[args[1]] if args[0] == "--connect" else None,
             listen=[args[1]] if args[0] == "--listen" else None,
         )
+
+
+def test_an_unreachable_connect_endpoint_is_reported_within_a_few_seconds() -> None:
+    """Finding 10 of the robustness review: an unreachable --connect was silent. The node says so on
+    stderr after 3 s, and keeps running (it connects when the other side comes)."""
+    port = free_port()  # nothing listens there
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "nutmon.service.cli", "monitor", "--connect", f"tcp/127.0.0.1:{port}"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stderr is not None
+        t0 = time.monotonic()
+        line = ""
+        while "nothing reachable" not in line and time.monotonic() < t0 + 20:
+            line = proc.stderr.readline()
+        took = time.monotonic() - t0
+        assert "nothing reachable" in line and f"127.0.0.1:{port}" in line, line
+        assert took < 10.0
+        assert proc.poll() is None  # still running
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=20)

@@ -367,3 +367,55 @@ def test_a_flooded_recorder_stays_within_its_memory_and_stops_promptly(tmp_path:
     assert m["stop_s"] < 5.0, m
     assert m["offered_per_s"] > 10_000, m
     assert sum(recording_info(out).channels.values()) > 10_000
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(p) for p in f.read().split()]
+    except FileNotFoundError:
+        return []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_nutmon_up_killed_with_sigkill_takes_its_children_with_it(tmp_path: Path) -> None:
+    """Finding 9: `nutmon up` killed with SIGKILL left its three children running."""
+    out = tmp_path / "run.mcap"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "nutmon.service.cli",
+            "up",
+            "--speed",
+            "5",
+            "-o",
+            str(out),
+            "--port",
+            str(free_port()),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while len(_children(proc.pid)) < 3 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        children = _children(proc.pid)
+        assert len(children) >= 3, children
+        proc.kill()
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 5
+        while any(_alive(c) for c in children) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not any(_alive(c) for c in children)
+    finally:
+        if proc.poll() is None:
+            proc.kill()

@@ -11,20 +11,35 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from test_faults import measure_paused_monitor, measure_restarted_monitor
+from test_faults import (
+    measure_flooded,
+    measure_paused_monitor,
+    measure_restarted_monitor,
+)
 
 
 def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        for role, args in (
+            ("monitor", ["monitor", "--quiet"]),
+            ("record", ["record", "-o", f"{tmp}/f.mcap"]),
+        ):
+            m = measure_flooded(role, args, seconds=10.0)
+            print(
+                f"{role} flooded 10 s ({m['offered_per_s']:.0f} msg/s offered): "
+                f"peak RSS {m['peak_mb']:.0f} MB, SIGTERM to exit {m['stop_s']:.2f} s, rc {m['rc']}",
+                flush=True,
+            )
+        runs = [measure_restarted_monitor(Path(tmp)) for _ in range(5)]
+    print("monitor restart: first converged estimate after", [f"{r:.2f} s" if r else None for r in runs])
     for pause in (10.0, 30.0):
         m = measure_paused_monitor(pause, speed=10.0, duration=600.0)
         lost = m["published"] - m["received"]
         print(
             f"monitor paused {pause:.0f} s at 100 msg/s: published {m['published']}, lost {lost}, "
-            f"sim wall {m['sim_wall_s']:.1f} s for {m['expected_wall_s']:.1f} s"
+            f"sim wall {m['sim_wall_s']:.1f} s for {m['expected_wall_s']:.1f} s",
+            flush=True,
         )
-    with tempfile.TemporaryDirectory() as tmp:
-        runs = [measure_restarted_monitor(Path(tmp)) for _ in range(5)]
-    print("monitor restart: first converged estimate after", [f"{r:.2f} s" if r else None for r in runs])
 
 
 if __name__ == "__main__":
