@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 from typing import Any, TypeVar
@@ -203,6 +205,33 @@ def monitor_key(craft: str, topic: str) -> str:
 
 def alive_key(craft: str, node: str) -> str:
     return key(craft, "alive", node)
+
+
+@dataclass(frozen=True)
+class CraftPattern:
+    """The spacecraft a node serves: an id, or a glob with `*` (any run of id characters), e.g.
+    `fleet-a-*`: the shard of a fleet one monitor process takes. `chunk` is the Zenoh key chunk that
+    selects the same ids (`*` alone, else `$*` for the sub-chunk wildcard), so Zenoh does the routing."""
+
+    text: str
+
+    def __post_init__(self) -> None:
+        if not self.text or not re.fullmatch(r"[A-Za-z0-9_*-]+", self.text) or len(self.text) > 64:
+            raise MessageError(
+                f"not a spacecraft id or pattern (letters, digits, '_', '-', and '*' as a wildcard): "
+                f"{self.text!r}"
+            )
+
+    @property
+    def is_id(self) -> bool:
+        return "*" not in self.text
+
+    @property
+    def chunk(self) -> str:
+        return "*" if set(self.text) == {"*"} else self.text.replace("*", "$*")
+
+    def matches(self, craft: str) -> bool:
+        return re.fullmatch(re.escape(self.text).replace(r"\*", "[A-Za-z0-9_-]*"), craft) is not None
 
 
 def schema_for_key(key_expr: str) -> str | None:

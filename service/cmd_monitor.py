@@ -21,7 +21,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "predictions, and publishes nutmon/<craft>/monitor/{estimate,event,housekeeping}.",
     )
     p.add_argument(
-        "--spacecraft", default="all", metavar="ID|all", help="serve one spacecraft id or all (default)"
+        "--spacecraft",
+        default="all",
+        metavar="ID|PATTERN|all",
+        help="serve one spacecraft id, the ids a pattern matches ('fleet-a-*': a shard of a fleet, "
+        "routed by Zenoh), or all (default)",
     )
     p.add_argument(
         "--spacecraft-file",
@@ -50,14 +54,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from nutmon.schemas.codec import CraftPattern, MessageError
     from nutmon.service.monitor import MonitorSettings
 
-    only = None if args.spacecraft == "all" else args.spacecraft
+    try:
+        only = None if args.spacecraft == "all" else CraftPattern(args.spacecraft)
+    except MessageError as exc:
+        raise UsageError([f"--spacecraft: {exc}"], "nutmon monitor") from None
     static = []
     if args.spacecraft_file:
-        if only is None:
-            raise UsageError(["--spacecraft-file: also give --spacecraft ID"], "nutmon monitor")
-        static.append((only, load_spacecraft(args.spacecraft_file)))
+        if only is None or not only.is_id:
+            raise UsageError(["--spacecraft-file: also give --spacecraft ID (one id)"], "nutmon monitor")
+        static.append((only.text, load_spacecraft(args.spacecraft_file)))
     if not args.estimate_period > 0:
         raise UsageError(
             [f"--estimate-period: must be positive, got {args.estimate_period}"], "nutmon monitor"

@@ -25,7 +25,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from nutmon.schemas.codec import MessageError, convert_as, decode_as
+from nutmon.schemas.codec import CraftPattern, MessageError, convert_as, decode_as
 from nutmon.schemas.errors import InputFileError
 from nutmon.schemas.messages import (
     Config,
@@ -445,9 +445,12 @@ class _Numbering:
 class Monitor:
     """Many spacecraft: routes messages to per-craft monitors; reports bad input; never raises on it."""
 
-    def __init__(self, settings: MonitorSettings | None = None, only: str | None = None) -> None:
+    def __init__(
+        self, settings: MonitorSettings | None = None, only: str | CraftPattern | None = None
+    ) -> None:
         self.settings = settings or MonitorSettings()
-        self.only = only  # a spacecraft id, or None for all
+        # the spacecraft served: an id or a pattern (a shard of a fleet), or None for all
+        self.only = CraftPattern(only) if isinstance(only, str) else only
         s = self.settings
         # every map keyed by spacecraft id is bounded: the least recently heard craft is evicted first
         self.crafts: BoundedDict = BoundedDict(s.max_crafts)  # id -> CraftMonitor
@@ -497,7 +500,7 @@ class Monitor:
                 return self.bad_message(
                     craft if isinstance(craft, str) else "unknown", 0.0, f"unusable config: {exc}"
                 )
-        if self.only and config.craft != self.only:
+        if self.only and not self.only.matches(config.craft):
             return Outputs()
         try:
             craft = spacecraft_from_dict(config.spacecraft, f"config of {config.craft}")
@@ -554,7 +557,7 @@ class Monitor:
 
     def _telemetry(self, msg: Telemetry | None, problem: str | None, craft_id: str, t: float) -> Outputs:
         out = Outputs()
-        if self.only and craft_id != self.only:
+        if self.only and not self.only.matches(craft_id):
             return out
         if msg is None:
             if craft_id in self.crafts:

@@ -28,6 +28,7 @@ from nutmon.schemas.bus import (
     reliable_subscriber,
     run_node_until_signal,
 )
+from nutmon.schemas.codec import CraftPattern
 from nutmon.schemas.messages import EventMessage, Housekeeping, ProcessStats, Spring
 from nutmon.service.events import Condition, StaleValues, event_line
 from nutmon.service.monitor import BoundedDict, HingeState, Monitor, MonitorSettings, Outputs
@@ -58,7 +59,7 @@ class MonitorNode:
         self,
         session: zenoh.Session,
         settings: MonitorSettings | None = None,
-        only: str | None = None,
+        only: str | CraftPattern | None = None,
         static_descriptions: list[StaticDescription] | None = None,
         log: Callable[[str], None] | None = None,
         output_cache: int = _OUTPUT_CACHE,
@@ -66,7 +67,7 @@ class MonitorNode:
     ) -> None:
         self.session = session
         self.monitor = Monitor(settings, only)
-        self.only = only
+        self.only = self.monitor.only
         self.counters = NodeCounters()
         self.output_cache = output_cache  # samples each output publisher keeps for recovery
         self.history_age = history_age  # wall s of the past taken from the simulators' caches at start
@@ -198,7 +199,7 @@ class MonitorNode:
         self.counters.received += 1
         parts = key.split("/")
         craft = parts[1] if len(parts) > 2 else "unknown"
-        if self.only and craft != self.only:
+        if self.only and not self.only.matches(craft):
             return
         if parts[-1] == "config":
             self._handle_config(payload, craft)
@@ -264,9 +265,11 @@ class MonitorNode:
         s = self.session
         # what a pause or a full channel made us miss comes back from the publishers' caches, and at a
         # (re)start the recent past too: the window resumes instead of a fresh convergence
-        sub = reliable_subscriber(s, codec.key(self.only or "*", "telemetry"), _CHANNEL, self.history_age)
+        # only the shard's keys come: Zenoh routes by the pattern (nutmon/fleet-a-$*/telemetry)
+        chunk = self.only.chunk if self.only else "*"
+        sub = reliable_subscriber(s, codec.key(chunk, "telemetry"), _CHANNEL, self.history_age)
         # the configuration in effect, however old (its cache holds only the last few)
-        cfg = reliable_subscriber(s, codec.key(self.only or "*", "config"), 1024, _CONFIG_HISTORY_AGE)
+        cfg = reliable_subscriber(s, codec.key(chunk, "config"), 1024, _CONFIG_HISTORY_AGE)
         self._configs = cfg
         node_token = s.liveliness().declare_token(node_alive_key("monitor"))
         for craft_id, craft in self._static:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from nutmon.schemas import codec
+from nutmon.schemas.codec import CraftPattern
 from nutmon.schemas.messages import Spring
 from nutmon.service.monitor import HingeState, Monitor, MonitorSettings, Outputs
 from nutmon.service.recording import read_messages
@@ -30,7 +31,7 @@ def output_items(out: Outputs) -> Iterator[tuple[str, Any]]:
 def monitor_recording(
     path: Path,
     settings: MonitorSettings,
-    only: str | None = None,
+    only: str | CraftPattern | None = None,
     static: list[StaticDescription] | None = None,
 ) -> Iterator[tuple[str, Any]]:
     """Run the monitor core over a recording in recorded order; yields (key, message struct) outputs.

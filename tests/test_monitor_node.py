@@ -16,7 +16,9 @@ from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
 from nutmon.service.monitor import MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
+from nutmon.sim.messages import config_message, telemetry_messages
 from nutmon.sim.node import SimNode
+from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
 from support import free_port
 
@@ -95,3 +97,41 @@ def test_a_restarted_simulator_is_followed_from_its_first_sample() -> None:
     assert "SEQUENCE_REPEATED" not in names and "TIME_BACKWARDS" not in names
     assert monitor.monitor.crafts[CRAFT].counters.rejected == 0
     assert monitor.monitor.crafts[CRAFT].counters.received == 2 * 600
+
+
+def test_shards_by_pattern_each_monitor_gets_only_its_craft_from_zenoh() -> None:
+    """Issue 13: spacecraft sharded across monitor processes by key expression; Zenoh does the routing,
+    so a shard's node never even receives the others' telemetry."""
+    sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=3.0))
+    config_doc = codec.decode(codec.encode(config_message(sim, 0, "start")))
+    block = sim.advance(10**9)
+    crafts = ["fleet-a-1", "fleet-a-22", "fleet-b-1", "other"]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        zenoh.open(session_config(listen=[endpoint])) as client,
+        zenoh.open(session_config(connect=[endpoint])) as session_a,
+        zenoh.open(session_config(connect=[endpoint])) as session_b,
+    ):
+        nodes = {
+            "fleet-a-*": MonitorNode(session_a, only="fleet-a-*"),
+            "fleet-b-*": MonitorNode(session_b, only="fleet-b-*"),
+        }
+        threads = [threading.Thread(target=n.run, daemon=True) for n in nodes.values()]
+        for t in threads:
+            t.start()
+        time.sleep(1.0)
+        for craft in crafts:
+            client.put(codec.config_key(craft), codec.encode({**config_doc, "craft": craft}))
+        time.sleep(0.3)
+        for craft in crafts:
+            for msg in telemetry_messages(craft, block):
+                client.put(codec.telemetry_key(craft), codec.encode(msg))
+        time.sleep(2.0)
+        for n in nodes.values():
+            n.stop()
+        for t in threads:
+            t.join(timeout=10)
+    assert set(nodes["fleet-a-*"].monitor.crafts) == {"fleet-a-1", "fleet-a-22"}
+    assert set(nodes["fleet-b-*"].monitor.crafts) == {"fleet-b-1"}
+    assert nodes["fleet-a-*"].counters.received == 2 * len(block)  # nothing of the others arrived
+    assert nodes["fleet-b-*"].counters.received == len(block)
