@@ -115,7 +115,11 @@ class MonitorNode:
                         self.monitor.evicted,
                     )
                     msg = msgspec.structs.replace(msg, process=process)
-                self._publisher(codec.monitor_key(craft, topic)).put(codec.encode(msg))
+                key = codec.monitor_key(craft, topic)
+                if craft in self.monitor.crafts:
+                    self._publisher(key).put(codec.encode(msg))
+                else:  # an id without a configuration (a report, once): no publisher, no cache for it
+                    self.session.put(key, codec.encode(msg), congestion_control=zenoh.CongestionControl.DROP)
                 self.counters.published += 1
                 if isinstance(msg, EventMessage):
                     self._log(event_line(msg))

@@ -70,10 +70,9 @@ def _real_craft_messages(duration: float = 30.0) -> tuple[bytes, list[bytes]]:
     return config, [codec.encode(m) for m in telemetry_messages(CRAFT, block)]
 
 
-def test_unanswered_config_queries_and_thousands_of_unknown_ids_do_not_stall_the_loop() -> None:
-    """Finding 5: a queryable on nutmon/**/config that never replies cost 1 s of the single loop per
-    unknown craft, and 10,000 distinct ids took 391 s with unbounded state. Queries are asynchronous now
-    and the state per id is bounded: the real craft is served within a second or two."""
+def measure_silent_queryable(ghosts: int = 2000) -> dict[str, float | int | None]:
+    """A queryable on nutmon/**/config that never answers, `ghosts` unknown spacecraft ids, then a real
+    craft: wall s from its config to its first estimate, and the node's bounded tables."""
     config, telemetry = _real_craft_messages()
     with _bus() as (_hub, mon_session, client):
         # a queryable that keeps every query and never answers (holding them keeps them open)
@@ -81,12 +80,11 @@ def test_unanswered_config_queries_and_thousands_of_unknown_ids_do_not_stall_the
         out = client.declare_subscriber(
             f"nutmon/{CRAFT}/monitor/estimate", zenoh.handlers.FifoChannel(10_000)
         )
-        settings = MonitorSettings(max_unknown_crafts=256)
-        node = MonitorNode(mon_session, settings)
+        node = MonitorNode(mon_session, MonitorSettings(max_unknown_crafts=256))
         with _running(node):
             time.sleep(0.5)
             ghost = _ghost_telemetry("ghost-0")
-            for i in range(2000):  # unknown spacecraft: telemetry without a configuration
+            for i in range(ghosts):  # unknown spacecraft: telemetry without a configuration
                 craft = f"ghost-{i}"
                 client.put(codec.telemetry_key(craft), ghost.replace(b'"ghost-0"', f'"{craft}"'.encode()))
             t0 = time.monotonic()
@@ -99,11 +97,28 @@ def test_unanswered_config_queries_and_thousands_of_unknown_ids_do_not_stall_the
                 if out.try_recv() is not None:
                     first = time.monotonic() - t0
                 time.sleep(0.01)
-            held = silent.try_recv()  # the silent queryable did get queries: the fault was live
-        assert held is not None
-        assert first is not None and first < 3.0, first
-        assert len(node.monitor.unknown) <= 256 and node.monitor.unknown.evicted >= 2000 - 256
-        assert len(node._queried) <= 256 and len(node._pending) <= 16
+            queried = (
+                silent.try_recv() is not None
+            )  # the silent queryable did get queries: the fault was live
+    return {
+        "first_estimate_s": first,
+        "queried": int(queried),
+        "unknown": len(node.monitor.unknown),
+        "evicted": node.monitor.unknown.evicted,
+        "queried_table": len(node._queried),
+        "pending": len(node._pending),
+    }
+
+
+def test_unanswered_config_queries_and_thousands_of_unknown_ids_do_not_stall_the_loop() -> None:
+    """Finding 5: a queryable on nutmon/**/config that never replies cost 1 s of the single loop per
+    unknown craft, and 10,000 distinct ids took 391 s with unbounded state. Queries are asynchronous now
+    and the state per id is bounded: the real craft is served within a second or two."""
+    m = measure_silent_queryable()
+    assert m["queried"]
+    assert m["first_estimate_s"] is not None and m["first_estimate_s"] < 3.0, m
+    assert m["unknown"] <= 256 and m["evicted"] >= 2000 - 256, m
+    assert m["queried_table"] <= 256 and m["pending"] <= 16, m
 
 
 def test_state_per_spacecraft_id_is_bounded_and_the_least_recently_heard_goes_first() -> None:

@@ -15,10 +15,19 @@ from test_faults import (
     measure_flooded,
     measure_paused_monitor,
     measure_restarted_monitor,
+    measure_silent_queryable,
 )
 
 
 def main() -> None:
+    for ghosts in (2000, 10_000):
+        m = measure_silent_queryable(ghosts)
+        print(
+            f"silent config queryable, {ghosts} unknown ids: the real craft's first estimate "
+            f"{m['first_estimate_s']:.2f} s after its config; tables: {m['unknown']} unknown kept, "
+            f"{m['evicted']} evicted, {m['pending']} queries in flight",
+            flush=True,
+        )
     with tempfile.TemporaryDirectory() as tmp:
         for role, args in (
             ("monitor", ["monitor", "--quiet"]),

@@ -2,7 +2,8 @@
 one monitor process over Zenoh on loopback, (3) latency from a telemetry message to the first estimate
 that includes it.
 
-Run: .venv/bin/python tests/benchmarks/bench_monitor.py [crb|throughput|latency] (default: all)
+Run: .venv/bin/python tests/benchmarks/bench_monitor.py [crb|throughput|shards|latency] (default: all but
+shards; `shards` runs the throughput with one process and then with two shards by key expression)
 """
 
 from __future__ import annotations
@@ -122,7 +123,7 @@ def crb(runs: int = 200) -> None:
 # --- (2) and (3): one monitor process on loopback ------------------------------------------------------
 
 
-def _monitor_process(port: int) -> subprocess.Popen:
+def _monitor_process(port: int, spacecraft: str = "all", listen: bool = True) -> subprocess.Popen:
     return subprocess.Popen(
         [
             sys.executable,
@@ -130,7 +131,9 @@ def _monitor_process(port: int) -> subprocess.Popen:
             "nutmon.service.cli",
             "monitor",
             "--quiet",
-            "--listen",
+            "--spacecraft",
+            spacecraft,
+            "--listen" if listen else "--connect",
             f"tcp/127.0.0.1:{port}",
         ],
         stderr=subprocess.PIPE,
@@ -146,17 +149,19 @@ def _telemetry_100hz(duration: float) -> tuple[dict, list[dict]]:
     return cfg, list(telemetry_messages(sc.craft_id, sim.advance(10**9)))
 
 
-def throughput(n_craft: int = 50, duration: float = 61.0) -> None:
+def throughput(n_craft: int = 50, duration: float = 61.0, shards: int = 1) -> None:
+    """n_craft at 100 Hz into `shards` monitor processes (each --spacecraft 'shard-<k>-*')."""
     cfg, msgs = _telemetry_100hz(duration)
-    crafts = [f"craft-{i:03d}" for i in range(n_craft)]
+    crafts = [f"shard-{i % shards}-{i:03d}" for i in range(n_craft)]
     payloads = []
     for m in msgs:  # interleaved: every craft's sample k, then k + 1, ...
         for c in crafts:
             payloads.append((c, codec.encode({**m, "craft": c})))
     port = free_port()
-    proc = _monitor_process(port)
+    procs = [_monitor_process(port, "shard-0-*")]
+    procs += [_monitor_process(port, f"shard-{k}-*", listen=False) for k in range(1, shards)]
     try:
-        time.sleep(2.0)
+        time.sleep(3.0)
         with zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
             received: list[tuple[float, str, bytes]] = []
             sub = s.declare_subscriber(
@@ -195,7 +200,8 @@ def throughput(n_craft: int = 50, duration: float = 61.0) -> None:
         missing = sum(d["counters"]["missing_samples"] for _, d in last.values())
         sent = n_craft * sum(1 for m in msgs if m["t"] <= min(d["t"] for _, d in last.values()))
         print(
-            f"(2) throughput: {n_craft} spacecraft at 100 Hz, {len(payloads)} messages, one monitor process:"
+            f"(2) throughput: {n_craft} spacecraft at 100 Hz, {len(payloads)} messages, "
+            f"{shards} monitor process(es) (shards by key expression):"
         )
         print(
             f"    published in {t_pub:.2f} s; processed (last housekeeping) after {t_end - t0:.2f} s -> "
@@ -206,8 +212,14 @@ def throughput(n_craft: int = 50, duration: float = 61.0) -> None:
             f"{sent - counted} lost, {missing} missing by sequence"
         )
     finally:
-        proc.terminate()
-        proc.wait(timeout=20)
+        for proc in procs:
+            proc.terminate()
+            proc.wait(timeout=20)
+
+
+def throughput_two_shards() -> None:
+    throughput(shards=1)
+    throughput(shards=2)
 
 
 def latency(duration: float = 90.0, load_craft: int = 0) -> None:
@@ -260,5 +272,5 @@ def latency(duration: float = 90.0, load_craft: int = 0) -> None:
 if __name__ == "__main__":
     which = sys.argv[1:] or ["crb", "throughput", "latency"]
     for name in which:
-        {"crb": crb, "throughput": throughput, "latency": latency}[name]()
+        {"crb": crb, "throughput": throughput, "shards": throughput_two_shards, "latency": latency}[name]()
         print()
