@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -434,16 +433,20 @@ def _real_mode(
 class BlockAverager:
     """Averages consecutive samples into blocks of `length` samples (the last partial block waits).
 
-    Keeps at most `max_blocks` blocks (the oldest drop out). Per-sample work is a few float additions."""
+    Keeps at most `max_blocks` blocks (the oldest drop out) in fixed numpy ring buffers: the memory is
+    (channels + 1) x max_blocks floats from the start, whatever the run length (4096 blocks of 3
+    channels: 131 KB, where a deque of tuples took 0.9 MB). Per-sample work is a few float additions."""
 
     def __init__(self, length: int, channels: int = 3, max_blocks: int = MAX_BLOCKS) -> None:
         self.length = length
         self.channels = channels
-        self.t: deque[float] = deque(maxlen=max_blocks)
-        self.y: deque[tuple[float, ...]] = deque(maxlen=max_blocks)
+        self._t = np.empty(max_blocks)
+        self._y = np.empty((max_blocks, channels))
+        self._first = 0  # ring index of the oldest block
+        self._n = 0  # blocks held
         self._sum = [0.0] * (channels + 1)
         self._count = 0
-        self.added = 0  # blocks made so far (the deque keeps the newest max_blocks)
+        self.added = 0  # blocks made so far (the ring keeps the newest max_blocks)
 
     def add(self, t: float, y: tuple[float, ...]) -> None:
         acc = self._sum
@@ -453,19 +456,39 @@ class BlockAverager:
         self._count += 1
         if self._count >= self.length:
             n = self._count
-            self.t.append(acc[0] / n)
-            self.y.append(tuple(v / n for v in acc[1:]))
+            cap = len(self._t)
+            i = (self._first + self._n) % cap
+            if self._n < cap:
+                self._n += 1
+            else:
+                self._first = (self._first + 1) % cap
+            self._t[i] = acc[0] / n
+            self._y[i] = [v / n for v in acc[1:]]
             self.added += 1
             self._sum = [0.0] * (self.channels + 1)
             self._count = 0
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        if not self.t:
-            return np.empty(0), np.empty((0, self.channels))
-        return np.fromiter(self.t, float, len(self.t)), np.array(self.y, dtype=float)
+        """(t (n,), y (n, channels)) of the blocks held, oldest first (copies)."""
+        end = self._first + self._n
+        if end <= len(self._t):
+            return self._t[self._first : end].copy(), self._y[self._first : end].copy()
+        idx = np.arange(self._first, end) % len(self._t)
+        return self._t[idx], self._y[idx]
+
+    def oldest_t(self) -> float:
+        return float(self._t[self._first])
+
+    def newest_t(self) -> float:
+        return float(self._t[(self._first + self._n - 1) % len(self._t)])
+
+    def drop_oldest(self) -> None:
+        if self._n:
+            self._first = (self._first + 1) % len(self._t)
+            self._n -= 1
 
     def __len__(self) -> int:
-        return len(self.t)
+        return self._n
 
 
 def harmonic_fit(

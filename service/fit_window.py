@@ -77,15 +77,14 @@ def make_baseline(
 class RecentCycles:
     """Block means (4 channels: w_x, w_y, beta, w_z) of the last `span` seconds: the recent cycles."""
 
-    def __init__(self, span: float, length: int) -> None:
+    def __init__(self, span: float, length: int, max_blocks: int) -> None:
         self.span = span
-        self.blocks = BlockAverager(length, channels=4)
+        self.blocks = BlockAverager(length, channels=4, max_blocks=max_blocks)
 
     def add(self, t: float, y: tuple[float, ...]) -> None:
         self.blocks.add(t, y)
-        while len(self.blocks.t) > 2 and self.blocks.t[0] < self.blocks.t[-1] - self.span:
-            self.blocks.t.popleft()
-            self.blocks.y.popleft()
+        while len(self.blocks) > 2 and self.blocks.oldest_t() < self.blocks.newest_t() - self.span:
+            self.blocks.drop_oldest()
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return self.blocks.arrays()
@@ -123,7 +122,9 @@ class FitWindow:
         recent_span = settings.recent_periods * period
         if baseline.alpha_seen > 0:  # a nutation that dies within two periods: its own life is enough
             recent_span = min(recent_span, settings.min_decay_times / baseline.alpha_seen)
-        self.recent = RecentCycles(recent_span, length)
+        # the span holds recent_periods x blocks_per_period blocks at most; twice that bounds the ring
+        recent_blocks = 2 * math.ceil(settings.recent_periods * settings.blocks_per_period) + 16
+        self.recent = RecentCycles(recent_span, length, recent_blocks)
         self.fit: FitResult | None = None
         self.fit_lam = baseline.lam_pred
         self.fit_alpha: float | None = None

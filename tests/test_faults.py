@@ -15,9 +15,11 @@ import subprocess
 import sys
 import threading
 import time
+import tracemalloc
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import zenoh
 
 from nutmon.schemas import codec
@@ -30,6 +32,8 @@ from nutmon.sim.node import SimNode
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
 from support import free_port
+
+RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 
 CRAFT = "galileo-like"
 
@@ -434,3 +438,40 @@ def test_nutmon_up_killed_with_sigkill_takes_its_children_with_it(tmp_path: Path
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_per_craft_state_has_a_fixed_size_whatever_the_run_length() -> None:
+    """Issue 13: memory bounded by design. The block window is a fixed ring: 10 x its capacity of blocks
+    leaves it the same size, oldest first. A craft whose window is full holds what the ring and the
+    recent cycles take, nothing that grows: here a 1024-block window (galileo_high_spin's first 3000 s)
+    in under 150 KB (a deque of tuples held about 300 KB; at the default 4096 blocks, 230 KB against
+    850 KB)."""
+    from nutmon.service.estimators import BlockAverager
+
+    blocks = BlockAverager(length=2, channels=3, max_blocks=64)
+    for i in range(2 * 640):
+        blocks.add(float(i), (float(i), 2.0 * i, 3.0 * i))
+    t, y = blocks.arrays()
+    assert len(blocks) == 64 and blocks.added == 640 and t.shape == (64,) and y.shape == (64, 3)
+    assert t[0] == 2 * (640 - 64) + 0.5 and np.all(np.diff(t) == 2.0) and np.all(y[:, 1] == 2.0 * t)
+    msgs = [
+        (m.key, m.data)
+        for m in read_messages(RECORDINGS / "galileo_high_spin.mcap")
+        if m.schema in ("config", "telemetry")
+    ]
+    settings = MonitorSettings(max_blocks=1024)
+    monitor = Monitor(settings)
+    tracemalloc.start()
+    try:
+        for key, data in msgs[: int(len(msgs) * 3000 / 7200)]:
+            craft = key.split("/")[1]
+            if key.endswith("config"):
+                monitor.configure_bytes(data, craft)
+            else:
+                monitor.telemetry_bytes(data, craft)
+        held, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    (craft,) = monitor.crafts.values()
+    assert len(craft.window.blocks) == settings.max_blocks  # the window is full
+    assert held < 150_000, held
