@@ -145,8 +145,9 @@ def _telemetry_100hz(duration: float) -> tuple[dict, list[dict]]:
     sc = load_scenario("noisy_sensors")
     sc = dataclasses.replace(sc, duration=duration, sensors=dataclasses.replace(sc.sensors, rate_hz=100.0))
     sim = Simulation(sc)
-    cfg = config_message(sim, 0, "start")
-    return cfg, list(telemetry_messages(sc.craft_id, sim.advance(10**9)))
+    # plain documents (the structs as JSON types): the benchmarks rename the craft and read t and seq
+    cfg = codec.to_builtins(config_message(sim, 0, "start"))
+    return cfg, [codec.to_builtins(m) for m in telemetry_messages(sc.craft_id, sim.advance(10**9))]
 
 
 def throughput(n_craft: int = 50, duration: float = 61.0, shards: int = 1) -> None:
