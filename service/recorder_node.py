@@ -16,7 +16,7 @@ import zenoh
 from nutmon.schemas.bus import node_alive_key, reliable_subscriber, run_node_until_signal
 from nutmon.service.recording import RecordingWriter
 
-_CHANNEL = 1 << 15  # samples per channel (~30 MB): a full one holds the sender back, who caches
+_CHANNEL = 1 << 13  # samples per channel (~4 MB): a full one holds the sender back, who caches
 _BATCH = 8192
 
 

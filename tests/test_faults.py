@@ -300,7 +300,10 @@ def measure_restarted_monitor(tmp_path: Path, run_before: float = 20.0) -> float
         sim = SimNode(hub, scenario, speed=20.0)
         thread = threading.Thread(target=sim.run, daemon=True)
         thread.start()
-        time.sleep(run_before)
+        # run_before wall s of publication (a cold numba cache delays the simulator's start by ~30 s)
+        deadline = time.monotonic() + run_before + 120.0
+        while sim.sim.time < 20.0 * run_before and time.monotonic() < deadline:
+            time.sleep(0.1)
         monitor = subprocess.Popen(
             [
                 sys.executable,
