@@ -1,11 +1,14 @@
 """The monitor node: subscribes to telemetry and configuration on Zenoh, publishes estimates, events and
 housekeeping. A thin shell over `nutmon.service.monitor.Monitor` (decode -> core -> encode).
 
-Keys: in  nutmon/*/telemetry, nutmon/*/config (and a query of nutmon/<craft>/config for a craft seen
-          without one);
-      out nutmon/<craft>/monitor/estimate, .../event, .../housekeeping;
+Keys: in  nutmon/<pattern>/telemetry, nutmon/<pattern>/config (advanced subscribers: what is missed is
+          recovered from the publishers' caches, and the recent past taken at start), and an
+          asynchronous query of nutmon/<craft>/config for a craft seen without one;
+      out nutmon/<craft>/monitor/estimate, .../event, .../housekeeping (advanced publishers, DROP:
+          a stopped subscriber never stalls the monitor);
           liveliness nutmon/<craft>/alive/monitor for every craft served.
-The only wall-clock logic is TELEMETRY_STALE (no telemetry for `stale_after` wall seconds).
+The only wall-clock logic is TELEMETRY_STALE (no telemetry for `stale_after` wall seconds) and the
+deadlines of config queries. Every table keyed by craft id is bounded (`BoundedDict`).
 """
 
 from __future__ import annotations

@@ -8,6 +8,8 @@ Keys (craft = the spacecraft id):
   nutmon/<craft>/cmd/lockout        {"id", "locked": true | false}     -> .../cmd/lockout/ack
   nutmon/<craft>/alive/sim          liveliness token; a second node with the same craft id is refused
 
+Publishers never wait for a subscriber (congestion control DROP): they are zenoh-ext advanced publishers
+whose caches (60 wall s of telemetry and truth) let a paused, slow or restarted subscriber recover.
 Time is message time: the scenario clock; --speed only paces publication against the wall clock.
 All zenoh calls happen in the main loop (handlers are FIFO channels), never in callbacks.
 """
