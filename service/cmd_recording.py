@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from nutmon.schemas.errors import InputFileError
-from nutmon.service.recording import RecordingError, RecordingWriter, recording_info, repair
+from nutmon.service.recording import RecordingError, RecordingInfo, RecordingWriter, recording_info, repair
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -50,11 +50,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
+    """The summary; exit 2 (after it) when the file is truncated or damaged: what it shows is the good
+    part only."""
     info = recording_info(args.file)
+    status = _damaged(info)
     if args.json:
         json.dump(info.as_dict(), sys.stdout, indent=2)
         print()
-        return 0
+        return status
     d = info.as_dict()
     print(f"{info.path}")
     print(f"  spacecraft: {', '.join(info.spacecraft) or '-'}; scenario: {info.scenario or '-'}")
@@ -66,7 +69,21 @@ def _info(args: argparse.Namespace) -> int:
     for key, n in sorted(info.channels.items()):
         gap = info.gaps.get(key, 0)
         print(f"  {key:45s} {n:8d}" + (f"   {gap} missing by sequence" if gap else ""))
-    return 0
+    for key, n in sorted(info.invalid.items()):
+        print(f"  invalid on {key}: {n} (kept apart on channel invalid/{key})")
+    return status
+
+
+def _damaged(info: RecordingInfo) -> int:
+    """2, with the reason on stderr, for a truncated or damaged file; 0 for a complete one."""
+    if not info.report.truncated:
+        return 0
+    print(
+        f"nutmon recording info: {info.path}: truncated or damaged ({info.report.error}); the summary is "
+        f"of the good part before it (`nutmon recording repair` rewrites that part whole)",
+        file=sys.stderr,
+    )
+    return 2
 
 
 def _make_reference(args: argparse.Namespace) -> int:

@@ -55,7 +55,9 @@ def test_a_zstd_bomb_is_refused_without_expanding_it(
         assert "refused" in capsys.readouterr().err
 
 
-def test_a_damaged_chunk_is_detected_by_its_crc_and_the_good_part_is_kept(tmp_path: Path) -> None:
+def test_a_damaged_chunk_is_detected_by_its_crc_and_the_good_part_is_kept(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     data = bytearray(SMALL.read_bytes())
     chunk = _first_chunk(data)
     # past the first chunk: damage the second one's compressed bytes
@@ -68,6 +70,11 @@ def test_a_damaged_chunk_is_detected_by_its_crc_and_the_good_part_is_kept(tmp_pa
     info = recording_info(damaged)
     assert info.report.truncated and info.report.error  # "complete" no longer
     assert 0 < sum(info.channels.values()) < 6601
+    # the command shows the good part and exits 2, saying why
+    assert main(["recording", "info", str(damaged)]) == 2
+    out, err = capsys.readouterr()
+    assert "truncated: " in out and "truncated or damaged" in err and "repair" in err
+    assert main(["recording", "info", str(SMALL)]) == 0
 
 
 def test_a_deeply_nested_payload_is_a_bad_message_not_a_recursion_error() -> None:
