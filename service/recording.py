@@ -197,7 +197,14 @@ def _chunk_records(chunk: Chunk) -> Iterator[object]:
         size = chunk.uncompressed_size
         raise RecordingError(f"a chunk declares {size} bytes uncompressed (limit {MAX_CHUNK_BYTES}): refused")
     if chunk.compression == "zstd":
-        data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        try:
+            data = zstandard.ZstdDecompressor().decompress(
+                chunk.data, max_output_size=chunk.uncompressed_size
+            )
+        except zstandard.ZstdError as exc:  # e.g. more data than declared (a bomb): not expanded
+            raise McapError(
+                f"a chunk does not decompress within its declared {chunk.uncompressed_size} bytes: {exc}"
+            ) from None
     elif chunk.compression == "":
         data = chunk.data
     else:

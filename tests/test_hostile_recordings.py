@@ -5,13 +5,16 @@ read and the damage reported), never a traceback or a hang, with memory and time
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import random
+import resource
 import struct
 import time
 from pathlib import Path
 
 import pytest
+import zstandard
 
 from nutmon.schemas import codec
 from nutmon.schemas.errors import RecordingError
@@ -128,3 +131,41 @@ def test_mutated_recordings_never_crash_or_hang_a_reader(tmp_path: Path) -> None
         t0 = time.perf_counter()
         _through_every_reader(path)
         assert time.perf_counter() - t0 < MUTANT_SECONDS, i
+
+
+def _zstd_bomb(expanded: int) -> bytes:
+    """A zstd frame of `expanded` zero bytes without a content size in its header (~32 KB per GiB)."""
+    compressor = zstandard.ZstdCompressor(level=3, write_content_size=False)
+    out = io.BytesIO()
+    block = bytes(1 << 24)
+    with compressor.stream_writer(out, closefd=False) as writer:
+        for _ in range(expanded // len(block)):
+            writer.write(block)
+    return out.getvalue()
+
+
+def test_a_real_zstd_bomb_in_a_chunk_that_lies_about_its_size_is_not_expanded(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Finding 8: a small file holding a 1 GiB zstd bomb hung every reader at 1.1 GB RSS. Here the bomb
+    is real (1 GiB of zeros in 32 KB), inside a chunk that declares 64 KiB: the reader decompresses
+    at most the declared size, calls the chunk damaged and keeps what came before it."""
+    data = SMALL.read_bytes()
+    at = _first_chunk(data)
+    length = struct.unpack_from("<Q", data, at + 1)[0]
+    bomb = _zstd_bomb(1 << 30)
+    body = struct.pack("<QQQI", 0, 10**9, 64 * 1024, 0) + struct.pack("<I", 4) + b"zstd"
+    body += struct.pack("<Q", len(bomb)) + bomb
+    lying = data[:at] + bytes([0x06]) + struct.pack("<Q", len(body)) + body + data[at + 9 + length :]
+    path = tmp_path / "real_bomb.mcap"
+    path.write_bytes(lying)
+    assert len(lying) < 1_000_000
+    t0 = time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    info = recording_info(path)
+    grew_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    assert time.perf_counter() - t0 < 5.0
+    assert grew_mb < 200, grew_mb  # not the 1 GiB
+    assert info.report.truncated and "chunk" in info.report.error
+    assert main(["recording", "info", str(path)]) == 2
+    assert "truncated or damaged" in capsys.readouterr().err
