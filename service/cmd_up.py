@@ -172,12 +172,6 @@ def _watch(
             print()
 
 
-def _router_config(cfg: Any) -> Any:
-    """The session configuration as a Zenoh router's (routes between the peers connected to it)."""
-    cfg.insert_json5("mode", '"router"')
-    return cfg
-
-
 def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
     """SIGINT to each node in order (sim, monitor, view, recorder), SIGKILL after 20 s."""
     for key in ("sim", "monitor", "view", "record"):
@@ -237,12 +231,9 @@ def run(args: argparse.Namespace) -> int:
     procs: dict[str, subprocess.Popen] = {}
     seen = _Watch()
     try:
-        # `up` itself holds the hub, as a Zenoh router: every node connects to it (and to each other),
-        # so no node's death can cut the others apart (a peer does not route for other peers; a
-        # router does), and the hub dies only with `up`, whose children die with it
-        with on_stop_signals(stop.set), zenoh.open(_router_config(session_config(listen=[hub]))) as session:
+        with on_stop_signals(stop.set), zenoh.open(session_config(connect=[hub])) as session:
             # start-up in order, each node ready (its liveliness token declared) before the next
-            _start(procs, session, "record", ["record", "-o", str(output), *peer], stop)
+            _start(procs, session, "record", ["record", "-o", str(output), "--listen", hub], stop)
             _start(procs, session, "monitor", ["monitor", "--quiet", *peer], stop)
             if args.view:
                 procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *peer])

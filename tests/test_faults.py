@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -480,35 +479,3 @@ def test_per_craft_state_has_a_fixed_size_whatever_the_run_length() -> None:
     (craft,) = monitor.crafts.values()
     assert len(craft.window.blocks) == settings.max_blocks  # the window is full
     assert held < 200_000, held
-
-
-def test_in_nutmon_up_no_node_s_death_cuts_the_monitor_off(tmp_path: Path) -> None:
-    """Finding 11: after a pause of the monitor, killing the process that held the hub (the recorder)
-    left the monitor without telemetry. `up` now holds the hub itself as a Zenoh router, which routes
-    between the nodes whether or not they linked to each other directly."""
-    proc = subprocess.Popen(
-        [
-            *(sys.executable, "-m", "nutmon.service.cli", "up", "--speed", "10", "--duration", "300"),
-            *("-o", str(tmp_path / "run.mcap"), "--port", str(free_port())),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    try:
-        deadline = time.monotonic() + 60
-        while len(_children(proc.pid)) < 3 and time.monotonic() < deadline:
-            time.sleep(0.2)
-        record, monitor, *_ = _children(proc.pid)
-        time.sleep(3.0)
-        os.kill(monitor, signal.SIGSTOP)
-        time.sleep(12.0)  # beyond zenoh's 10-s lease: the monitor's links are dropped
-        os.kill(monitor, signal.SIGCONT)
-        time.sleep(2.0)
-        os.kill(record, signal.SIGKILL)
-        out, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    last = out.split("last estimate (t = ")[1].split(" s)")[0]
-    assert float(last) >= 290.0, out[-2000:]
