@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -407,20 +408,26 @@ class Outputs:
 
 
 class BoundedDict(OrderedDict):
-    """A dict that keeps at most `limit` entries: inserting one more evicts the least recently inserted
-    or `touch`ed; `evicted` counts them. State per spacecraft id must not grow with the ids a hostile
-    or misconfigured publisher can invent."""
+    """A dict that keeps at most `limit` entries, least recently used first out: setting or `touch`ing a
+    key makes it the newest; inserting one more evicts the oldest (handed to `on_evict(key, value)`,
+    e.g. to undeclare a publisher) and `evicted` counts them. State per spacecraft id must not grow with
+    the ids a hostile or misconfigured publisher can invent."""
 
-    def __init__(self, limit: int) -> None:
+    def __init__(self, limit: int, on_evict: Callable[[Any, Any], None] | None = None) -> None:
         super().__init__()
         self.limit = max(int(limit), 1)
         self.evicted = 0
+        self._on_evict = on_evict
 
     def __setitem__(self, key: Any, value: Any) -> None:
-        if key not in self:
+        if key in self:
+            self.move_to_end(key)
+        else:
             while len(self) >= self.limit:
-                self.popitem(last=False)
+                old_key, old_value = self.popitem(last=False)
                 self.evicted += 1
+                if self._on_evict is not None:
+                    self._on_evict(old_key, old_value)
         super().__setitem__(key, value)
 
     def touch(self, key: Any) -> None:
@@ -438,7 +445,6 @@ class _Numbering:
     def __call__(self, craft: str) -> int:
         seq = self._next.get(craft, 0)
         self._next[craft] = seq + 1
-        self._next.touch(craft)
         return seq
 
 
@@ -567,7 +573,6 @@ class Monitor:
         if monitor is None:
             n = self.unknown.get(craft_id, 0)
             self.unknown[craft_id] = n + 1
-            self.unknown.touch(craft_id)
             if n == 0:
                 text = f"telemetry for {craft_id!r} before its configuration"
                 self.emit(out, craft_id, [report(t, "UNKNOWN_SPACECRAFT", text, CraftValues(craft_id))])

@@ -77,7 +77,8 @@ class MonitorNode:
         self._stop = threading.Event()
         self._log = log or (lambda m: None)
         limit = self.monitor.settings.max_crafts
-        self._pubs = BoundedDict(_MAX_PUBLISHERS)  # key -> zenoh.Publisher
+        # key -> publisher; the least recently used is undeclared when one more is needed
+        self._pubs = BoundedDict(_MAX_PUBLISHERS, on_evict=lambda _key, pub: pub.undeclare())
         self._tokens: dict[str, zenoh.LivelinessToken] = {}  # pruned with the monitor's crafts
         self._last_wall = BoundedDict(limit)  # craft -> wall s of its last telemetry
         self._last_t = BoundedDict(limit + self.monitor.settings.max_unknown_crafts)  # craft -> message s
@@ -97,14 +98,12 @@ class MonitorNode:
     def _publisher(self, key: str) -> zenoh.Publisher:
         pub = self._pubs.get(key)
         if pub is None:
-            if len(self._pubs) >= self._pubs.limit:
-                _, oldest = self._pubs.popitem(last=False)
-                oldest.undeclare()
             # never wait for a stopped subscriber; a recorder or viewer that was paused recovers from the
             # cache (no heartbeat: a gap is seen at the next output, which comes every estimate period)
             pub = reliable_publisher(self.session, key, self.output_cache, heartbeat=None)
             self._pubs[key] = pub
-        self._pubs.touch(key)
+        else:
+            self._pubs.touch(key)
         return pub
 
     def _publish(self, out: Outputs) -> None:
@@ -140,7 +139,6 @@ class MonitorNode:
         if len(self._pending) >= _MAX_PENDING_QUERIES:
             return  # asked again on a later sample, once a slot is free
         self._queried[craft] = now
-        self._queried.touch(craft)
         replies = self.session.get(
             codec.config_key(craft), zenoh.handlers.FifoChannel(8), timeout=_QUERY_TIMEOUT
         )
@@ -226,9 +224,7 @@ class MonitorNode:
         if craft in self.monitor.crafts:
             self._serve(craft)
             self._last_wall[craft] = time.monotonic()
-            self._last_wall.touch(craft)
             self._last_t[craft] = self.monitor.crafts[craft].last_t or 0.0
-            self._last_t.touch(craft)
 
     def _drain_configs(self) -> None:
         """Handle every configuration waiting on its channel."""

@@ -24,7 +24,7 @@ import zenoh
 
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config, wait_for_node
-from nutmon.service.monitor import Monitor, MonitorSettings
+from nutmon.service.monitor import BoundedDict, Monitor, MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
 from nutmon.service.recording import RecordingWriter, read_messages, recording_info, repair
 from nutmon.sim.messages import config_message, telemetry_messages
@@ -152,6 +152,13 @@ def test_state_per_spacecraft_id_is_bounded_and_the_least_recently_heard_goes_fi
     monitor.configure_bytes(configs["d"], "d")
     assert set(monitor.crafts) == {"a", "c", "d"} and monitor.crafts.evicted == 1
     assert monitor.evicted == monitor.crafts.evicted + monitor.unknown.evicted
+    # the mechanism itself: least recently used out, handed to on_evict (the node undeclares publishers)
+    gone: list[str] = []
+    table = BoundedDict(2, on_evict=lambda key, _value: gone.append(key))
+    table["p"], table["q"] = 1, 2
+    table["p"] = 3  # set again: now the newest
+    table["r"] = 4
+    assert list(table) == ["p", "r"] and gone == ["q"] and table.evicted == 1
 
 
 def _rss_mb(pid: int) -> float:
