@@ -267,7 +267,7 @@ class Ack(msgspec.Struct, **_STRUCT):
         float,
         Meta(ge=0.0, le=T_MAX, description="Message time at which the command was applied or rejected, s."),
     ]
-    seq: Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Ack number, +1 per ack from this node.")]
+    seq: Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Ack number, +1 per ack on this ack key.")]
     command: Annotated[str, Meta(description="Command name (the last key segment before /ack).")]
     id: Annotated[str | None, Meta(description="The command's id; null when the command was unreadable.")]
     accepted: bool
@@ -296,11 +296,19 @@ class Predicted(msgspec.Struct, **_STRUCT):
     """The predictions for the current spin rate and spring."""
 
     tau_exact: Annotated[
-        OptFloat, Meta(description="Exact nutation tau of Eqs. 7-9 at the current spin and spring, s.")
+        OptFloat,
+        Meta(
+            description="Exact nutation tau of Eqs. 7-9 at the current spin and spring, s; negative where "
+            "the nutation mode grows (past the stability boundary, split in two real roots): -tau is its "
+            "e-folding time."
+        ),
     ]
     tau_eq30_lambda0: Annotated[OptFloat, Meta(description="Eq. 30 with lambda0, s.")]
     tau_eq30_improved: Annotated[OptFloat, Meta(description="Eq. 30 with the improved lambda, s.")]
-    nutation_frequency: Annotated[OptFloat, Meta(description="Exact lambda, rad/s.")]
+    nutation_frequency: Annotated[
+        OptFloat,
+        Meta(description="Exact lambda, rad/s; null where the nutation has split in two real roots."),
+    ]
     zeta: Annotated[OptFloat, Meta(description="Eq. 40.")]
     stability_margin: Annotated[OptFloat, Meta(description="1 - zeta - J0/(C-B), Eq. 39.")]
     wobble_amplification: Annotated[OptFloat, Meta(description="A_w11, Eq. 38 (null past the boundary).")]

@@ -98,14 +98,17 @@ class ExactModes:
 
     eigenvalues: (..., 4) complex, 1/s; rigid_share: (..., 4) their share of rigid-body energy.
     nutation_eigenvalue: (...) the nutation root, followed by continuity from the rigid spacecraft
-        (K large) down to the K asked for; represented with Im >= 0. Past the stability boundary it is
-        real: the statically diverging root (Re > 0).
+        (K large) down to the K asked for; represented with Im >= 0. Where the pair has split in two
+        real roots (near and past the stability boundary, light damping) it is the lower of the two.
     nutation_share: (...) its rigid-body share.
+    nutation_partner: (...) 1/s, where the nutation pair has split in two real roots, the other one (the
+        upper); nan where the nutation oscillates or that root has since met another one.
     oscillatory_eigenvalue: (...) the oscillatory mode (Im > 0) with the most rigid-body energy: what a
         gyro sees oscillate at the nutation frequency; nan where there is none.
-    tau: (...) s, the nutation root's time constant -1/Re(s); inf when undamped; negative when it grows
-        (then -tau is its e-folding time).
-    frequency: (...) rad/s, its body-frame frequency Im(s) (0 for a real root).
+    tau: (...) s, the nutation mode's time constant -1/Re(s), of the slower of the two roots where it has
+        split (past the boundary: the diverging one); inf when undamped; negative when it grows (then
+        -tau is its e-folding time).
+    frequency: (...) rad/s, its body-frame frequency Im(s) (0 where it has split).
     governing_tau: (...) s, the time constant of the slowest of the nutation root and the modes with at
         least GOVERNING_SHARE of rigid-body energy: what governs settling (inf if undamped, nan if
         unstable).
@@ -119,6 +122,7 @@ class ExactModes:
     rigid_share: np.ndarray
     nutation_eigenvalue: np.ndarray
     nutation_share: np.ndarray
+    nutation_partner: np.ndarray
     oscillatory_eigenvalue: np.ndarray
     tau: np.ndarray
     frequency: np.ndarray
@@ -156,14 +160,80 @@ def _upper(w: np.ndarray) -> np.ndarray:
     return w.real + 1j * np.abs(w.imag)
 
 
-def _follow_nutation(mp: MassProperties, K: np.ndarray, b: np.ndarray, Omega: np.ndarray) -> np.ndarray:
-    """The nutation root at (K, b, Omega), followed from the rigid spacecraft.
+def _spectrum(w: np.ndarray, tol: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The real roots sorted in descending order (padded with nan to 4), how many there are, and the
+    complex roots with Im > 0 (padded with nan to 2)."""
+    is_real = np.abs(w.imag) <= tol
+    n = np.sum(is_real, axis=-1)
+    reals = -np.sort(np.where(is_real, -w.real, np.inf), axis=-1)
+    reals = np.where(np.isfinite(reals), reals, np.nan)
+    upper = np.where(~is_real & (w.imag > 0), w, np.nan + 0j)
+    order = np.argsort(np.isnan(upper), axis=-1, kind="stable")
+    return reals, n, np.take_along_axis(upper, order, axis=-1)[..., :2]
+
+
+def _inserted_at(big: np.ndarray, small: np.ndarray, n_small: np.ndarray) -> np.ndarray:
+    """Where two adjacent entries were inserted into the sorted list `small` to give `big` (n_small + 2
+    roots): the index p in `big` of the first of the two. Real roots cannot pass each other without
+    meeting, so the order of the others is kept."""
+    costs = np.stack(
+        [
+            np.abs(big[..., 2] - small[..., 0]) + np.abs(big[..., 3] - small[..., 1]),
+            np.abs(big[..., 0] - small[..., 0]) + np.abs(big[..., 3] - small[..., 1]),
+            np.abs(big[..., 0] - small[..., 0]) + np.abs(big[..., 1] - small[..., 1]),
+        ],
+        axis=-1,
+    )
+    return np.where(n_small == 2, np.argmin(_inf_if_nan(costs), axis=-1), 0)
+
+
+def _inf_if_nan(x: np.ndarray) -> np.ndarray:
+    return np.where(np.isnan(x), np.inf, x)
+
+
+def _pick(a: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """a[..., i] per row (i clipped to the last axis)."""
+    return np.take_along_axis(a, np.clip(i, 0, a.shape[-1] - 1)[..., None], axis=-1)[..., 0]
+
+
+def _nearest(candidates: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The candidate (nan-padded, last axis) nearest z."""
+    return _pick(candidates, np.argmin(_inf_if_nan(np.abs(candidates - z[..., None])), axis=-1))
+
+
+def _away_from(candidates: np.ndarray, formed_at: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Where two real roots just merged into a pair near `formed_at`, the other complex root (the one
+    followed); if there is only one, the one nearest z."""
+    two = ~np.isnan(candidates[..., 1])
+    new_one = np.argmin(_inf_if_nan(np.abs(candidates - formed_at[..., None])), axis=-1)
+    kept = _pick(candidates, 1 - new_one)
+    return np.where(two, kept, _nearest(candidates, z))
+
+
+def _moved(
+    rank: np.ndarray, grew: np.ndarray, p: np.ndarray, shrank: np.ndarray, q: np.ndarray
+) -> np.ndarray:
+    """A real root's rank after two roots were inserted at p (a split) or removed at q (a merge)."""
+    rank = np.where(grew & (rank >= p), rank + 2, rank)
+    return np.where(shrank & (rank > q + 1), rank - 2, rank)
+
+
+def _follow_nutation(
+    mp: MassProperties, K: np.ndarray, b: np.ndarray, Omega: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The nutation root at (K, b, Omega), followed from the rigid spacecraft, and the partner it split
+    from when it is real (nan otherwise).
 
     At K_ref (K large against J Omega^2, J* Omega^2 and b Omega) the nutation is the oscillatory mode
-    that is almost all rigid-body motion. K then steps down (log-spaced) to the K asked for, each step
-    taking the eigenvalue nearest the last. Where the pair meets the real axis and splits in two real
-    roots, the root with the larger real part (the slower one, which past the boundary crosses zero) is
-    followed. Returns eigenvalues with Im >= 0."""
+    that is almost all rigid-body motion. K then steps down (log-spaced) to the K asked for. A complex
+    root is followed to the nearest complex root. Real roots cannot pass each other without meeting, so
+    a real root is followed by its rank among the real roots, updated where a pair splits (two roots
+    inserted next to each other) or two real roots merge into a pair.
+
+    Where the nutation pair splits in two real roots the lower one is followed, the partner above it is
+    kept: the lower one is the root that meets a boom root and oscillates again where the boom is
+    heavily damped, so this choice is the only one continuous in K, b and the spin together (with the
+    upper one, b sweeps past the boundary jump where the nutation re-forms)."""
     scale = mp.J * Omega**2 + mp.Js * Omega**2 + np.abs(b * Omega)
     K_ref = np.maximum(_RIGID_K * scale, K)
     floor = 1e-6 * scale + 1e-12  # K = 0 is allowed: step in log(K + floor)
@@ -171,21 +241,62 @@ def _follow_nutation(mp: MassProperties, K: np.ndarray, b: np.ndarray, Omega: np
     share = _rigid_share(mp, K_ref, Omega, V)
     start = np.argmax(np.where(w.imag > 0, share, -np.inf), axis=-1)
     z = _upper(np.take_along_axis(w, start[..., None], axis=-1)[..., 0])
+    rank = np.full(K.shape, -1)  # the nutation's rank among the real roots; -1: it is complex
+    partner = np.full(K.shape, -1)  # the rank of the real root it split from; -1: none
+    tol = _REL_TOL * np.max(np.abs(w), axis=-1, keepdims=True)
+    reals, n, cplx = _spectrum(w, tol)
     log_a, log_b = np.log(K_ref + floor), np.log(K + floor)
     for s in np.linspace(0.0, 1.0, _CONTINUATION_STEPS + 1)[1:]:
         K_s = np.where(s < 1.0, np.exp(log_a + (log_b - log_a) * s) - floor, K)
-        w = _upper(np.linalg.eigvals(state_matrix(mp, K_s, b, Omega)))
+        w = np.linalg.eigvals(state_matrix(mp, K_s, b, Omega))
         tol = _REL_TOL * np.max(np.abs(w), axis=-1, keepdims=True)
-        d = np.abs(w - z[..., None])
-        nearest = np.argmin(d, axis=-1)
-        picked = np.take_along_axis(w, nearest[..., None], axis=-1)[..., 0]
-        # a split: the tracked pair turns into two real roots about equally near; follow the slower
-        is_real = np.abs(w.imag) <= tol
-        close = is_real & (d <= 2.0 * np.min(d, axis=-1, keepdims=True) + tol)
-        split = (z.imag > tol[..., 0]) & (np.abs(picked.imag) <= tol[..., 0]) & (np.sum(close, axis=-1) >= 2)
-        slower = np.argmax(np.where(close, w.real, -np.inf), axis=-1)
-        z = np.where(split, np.take_along_axis(w, slower[..., None], axis=-1)[..., 0], picked)
-    return z
+        new_reals, new_n, new_cplx = _spectrum(w, tol)
+        if np.all(new_n == n):  # no root met the real axis or left it anywhere: nothing changes rank
+            z = np.where(rank >= 0, _pick(new_reals, rank) + 0j, _nearest(new_cplx, z))
+            reals, cplx = new_reals, new_cplx
+            continue
+        grew, shrank = new_n == n + 2, new_n == n - 2
+        p = _inserted_at(new_reals, reals, n)  # where a split put its two roots
+        q = _inserted_at(reals, new_reals, new_n)  # which two real roots merged
+        complex_now = rank < 0
+        # a complex nutation splits when it is the pair that disappeared
+        other = np.where(np.abs(cplx[..., 0] - z) <= np.abs(cplx[..., 1] - z), cplx[..., 1], cplx[..., 0])
+        survivor = new_cplx[..., 0]
+        ours_split = (
+            complex_now
+            & grew
+            & (np.isnan(survivor) | (np.abs(survivor - z) > _inf_if_nan(np.abs(survivor - other))))
+        )
+        both_split = complex_now & (new_n == n + 4)  # two pairs in one step: ours is the one nearer in Re
+        p = np.where(both_split, np.where(np.isnan(other.real) | (z.real >= other.real), 0, 2), p)
+        ours_split |= both_split
+        # a real nutation merges when it is one of the two roots that met
+        q = np.where(new_n == n - 4, np.where(rank >= 2, 2, 0), q)
+        shrank |= new_n == n - 4
+        merged = ~complex_now & shrank & ((rank == q) | (rank == q + 1))
+        partner_merged = (partner >= 0) & shrank & ((partner == q) | (partner == q + 1))
+
+        new_rank = np.where(
+            ours_split, p + 1, np.where(complex_now | merged, -1, _moved(rank, grew, p, shrank, q))
+        )
+        new_partner = np.where(
+            ours_split,
+            p,
+            np.where(merged | partner_merged | (partner < 0), -1, _moved(partner, grew, p, shrank, q)),
+        )
+        merge_point = 0.5 * (_pick(reals, q) + _pick(reals, q + 1))
+        meet = _pick(reals, rank)
+        z = np.where(
+            new_rank >= 0,
+            _pick(new_reals, new_rank) + 0j,
+            np.where(
+                merged | ~(complex_now & shrank),
+                _nearest(new_cplx, np.where(merged, meet + 0j, z)),
+                _away_from(new_cplx, np.where(np.isnan(merge_point), 0.0, merge_point) + 0j, z),
+            ),
+        )
+        rank, partner, reals, n, cplx = new_rank, new_partner, new_reals, new_n, new_cplx
+    return z, np.where(partner >= 0, _pick(reals, partner), np.nan)
 
 
 def exact_modes(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike) -> ExactModes:
@@ -215,16 +326,18 @@ def exact_modes(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike
         has_oscillation & (osc_share >= _PLAIN_SHARE) & (theory.stability_zeta(mp, K, Omega) < _PLAIN_ZETA)
     )
     followed = np.where(plain, _upper(s_osc), 0j)
+    partner = np.full(K.shape, np.nan)
     hard = ~plain
     if np.any(hard):
-        followed[hard] = _follow_nutation(mp, K[hard], b[hard], Omega[hard])
+        followed[hard], partner[hard] = _follow_nutation(mp, K[hard], b[hard], Omega[hard])
     at = np.argmin(np.abs(_upper(w) - followed[..., None]), axis=-1)
     s_nut = _upper(np.take_along_axis(w, at[..., None], axis=-1)[..., 0])
     s_nut = np.where(np.abs(s_nut.imag) <= tol0, s_nut.real + 0j, s_nut)
     nut_share = np.take_along_axis(share, at[..., None], axis=-1)[..., 0]
     has_nutation = np.abs(s_nut.imag) > tol0  # an oscillatory nutation
 
-    re_nut = s_nut.real
+    # a nutation split in two real roots grows or decays with the slower of the two
+    re_nut = np.where(has_nutation, s_nut.real, np.fmax(s_nut.real, partner))
     with np.errstate(divide="ignore", invalid="ignore"):
         tau = np.where(np.abs(re_nut) <= tol0, np.inf, -1.0 / re_nut)
     frequency = s_nut.imag
@@ -266,6 +379,7 @@ def exact_modes(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike
         rigid_share=share,
         nutation_eigenvalue=s_nut,
         nutation_share=nut_share,
+        nutation_partner=np.where(has_nutation, np.nan, partner),
         oscillatory_eigenvalue=s_osc,
         tau=tau,
         frequency=frequency,
@@ -303,6 +417,8 @@ def exact_optimal_damping(
 
     diverges = theory.stability_zeta(mp, K, Omega) >= 1.0  # Eq. 40: no b helps past the boundary
     ok = np.isfinite(b0) & (b0 > 0) & ~diverges
+    if not np.any(ok):
+        return np.full(K.shape, np.nan)
     b0_safe = np.where(ok, b0, 1.0)
     b_opt = golden_minimize_log(objective, b0_safe / span, b0_safe * span)
     return np.where(ok, b_opt, np.nan)

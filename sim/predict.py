@@ -195,6 +195,14 @@ def predict(
         b_opt_exact = math.nan
         reasons += [("b_opt_exact", "not searched (optima=False)"), ("tau_exact_at_b_opt", "not searched")]
     tau_nut = _x(modes.tau)
+    split = "the nutation pair has split in two real roots: it does not oscillate"
+    lambda_exact, lambda_undamped = _x(modes.frequency), _x(undamped.frequency)
+    if lambda_exact == 0.0:
+        lambda_exact = math.nan
+        reasons.append(("lambda_exact", split))
+    if lambda_undamped == 0.0:
+        lambda_undamped = math.nan
+        reasons.append(("lambda_exact_undamped", split + " at b = 0"))
     Tx, Ty = transverse_torque
     bft = theory.bft_wobble(mp, K, Omega, Tx, Ty)
     tal = theory.tal_wobble(mp, K, Omega, axial_acceleration)
@@ -220,8 +228,8 @@ def predict(
         b_opt_eq30=_x(b_opt),
         tau_eq30_at_b_opt=_x(theory.tau_closed_form(mp, K, b_opt, Omega, lam1)),
         tau_exact=_x(modes.tau),
-        lambda_exact=_x(modes.frequency),
-        lambda_exact_undamped=_x(undamped.frequency),
+        lambda_exact=lambda_exact,
+        lambda_exact_undamped=lambda_undamped,
         b_opt_exact=_x(b_opt_exact),
         tau_exact_at_b_opt=_exact_tau_or_nan(mp, K, _x(b_opt_exact), Omega),
         tau_exact_at_b0=_exact_tau_or_nan(mp, K, _x(b0), Omega),

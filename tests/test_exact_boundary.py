@@ -100,10 +100,11 @@ def test_prediction_past_the_boundary_fails_and_says_static_divergence(big) -> N
     assert "Divergence e-folding time" in prediction_text(_phase(1e9), pred, checks)
 
 
-def test_with_moderate_damping_the_nutation_root_itself_diverges_past_the_boundary() -> None:
+def test_with_moderate_damping_past_the_boundary_the_nutation_decays_and_the_boom_creeps_away() -> None:
     """The unstable_appendage spacecraft (b = 3000): followed down in K from the rigid spacecraft, the
-    nutation pair meets the real axis just above the boundary, and its slower root crosses zero: the
-    nutation root is the diverging real root (the gyros still see a decaying oscillation, another mode)."""
+    nutation pair splits just above the boundary, and its lower root meets a boom root and oscillates
+    again: the nutation is the decaying oscillation the gyros see (89 % rigid-body). What diverges is
+    the other real root, the boom's creep against its weak spring (51 %)."""
     from importlib import resources
 
     from nutmon.sim.spacecraft_file import parse_spacecraft_toml
@@ -114,9 +115,12 @@ def test_with_moderate_damping_the_nutation_root_itself_diverges_past_the_bounda
     modes = exact_modes(mp, h.k_low, h.damping, spin)
     growing = modes.eigenvalues[modes.eigenvalues.real > 0]
     assert int(modes.regime) == Regime.STATIC_DIVERGENCE and growing.size == 1
-    assert complex(modes.nutation_eigenvalue) == pytest.approx(complex(growing[0]), rel=IDENTITY_REL)
-    assert float(modes.frequency) == 0.0 and float(modes.tau) == pytest.approx(-float(modes.divergence_time))
-    assert float(modes.oscillatory_eigenvalue.real) < 0 and float(modes.oscillatory_eigenvalue.imag) > 0
+    assert complex(modes.nutation_eigenvalue) == pytest.approx(
+        complex(modes.oscillatory_eigenvalue), rel=IDENTITY_REL
+    )
+    assert float(modes.tau) > 0 and float(modes.frequency) > 0
+    assert float(modes.nutation_share) > np.max(modes.rigid_share[modes.eigenvalues.real > 0])
+    assert float(modes.divergence_time) == pytest.approx(1.0 / float(growing[0].real))
     assert math.isnan(float(modes.governing_tau))  # nothing settles
     undamped = exact_modes(mp, h.k_low, 0.0, spin)  # b = 0: the nutation is the real divergent pair
     assert float(undamped.frequency) == 0.0 and float(undamped.tau) < 0

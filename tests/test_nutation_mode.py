@@ -59,18 +59,74 @@ def test_the_nutation_root_is_continuous_across_a_K_sweep_through_the_boundary(n
     _assert_continuous(mp, K, np.full(K.shape, b), np.full(K.shape, Omega))
 
 
-@pytest.mark.parametrize("name", ["big_boom", "heavy_boom"])
-def test_the_nutation_root_is_continuous_in_b_and_in_spin(name: str) -> None:
-    """Spin sweeps cross the boundary (zeta rises with the spin). b sweeps are continuous well inside
-    it; near and past it a b sweep crosses the branch cut of the exceptional point where the nutation
-    pair meets the real axis (paths from the rigid spacecraft on one side split the pair, on the other
-    they go round it), and there the label jumps between the pair's two descendants: a known limit."""
-    mp, b, Omega = CRAFT[name]()
+def _kc(mp, Omega: float) -> float:
+    """K at zeta = 1 (Eq. 40), or a stand-in where no K is that weak (J < C - B)."""
     kc = mp.J * Omega**2 * (mp.J / (mp.C - mp.B) - 1.0)
-    bs = np.geomspace(b / 100, b * 30, 500)
-    _assert_continuous(mp, np.full(bs.shape, 3 * kc), bs, np.full(bs.shape, Omega))
-    spins = np.linspace(0.5 * Omega, 2.0 * Omega, 500)  # zeta rises with the spin: crosses the boundary
-    _assert_continuous(mp, np.full(spins.shape, 1.5 * kc), np.full(spins.shape, b), spins)
+    return kc if kc > 0 else 0.5 * mp.J * Omega**2
+
+
+@pytest.mark.parametrize("name", list(CRAFT))
+@pytest.mark.parametrize("k_over_kc", [0.05, 0.5, 1.1, 3.0])
+def test_the_nutation_root_is_continuous_in_b_inside_and_past_the_boundary(
+    name: str, k_over_kc: float
+) -> None:
+    """b does not move the boundary (Eq. 40 has no b), but past it a b sweep goes from a split nutation
+    (light damping) through four real roots to an oscillating one (heavy damping)."""
+    mp, b, Omega = CRAFT[name]()
+    bs = np.geomspace(b / 300, b * 100, 400)
+    _assert_continuous(mp, np.full(bs.shape, k_over_kc * _kc(mp, Omega)), bs, np.full(bs.shape, Omega))
+
+
+@pytest.mark.parametrize("name", list(CRAFT))
+@pytest.mark.parametrize(("k_over_kc", "b_over_b0"), [(0.05, 0.3), (0.05, 1.0), (0.5, 3.0), (1.5, 1.0)])
+def test_the_nutation_root_is_continuous_in_spin_through_the_boundary(
+    name: str, k_over_kc: float, b_over_b0: float
+) -> None:
+    """zeta rises with the spin (Eq. 40): these sweeps cross the boundary (where K is below kc)."""
+    mp, b, Omega = CRAFT[name]()
+    spins = np.linspace(0.3 * Omega, 3.0 * Omega, 400)
+    K = np.full(spins.shape, k_over_kc * _kc(mp, Omega))
+    _assert_continuous(mp, K, np.full(spins.shape, b_over_b0 * b), spins)
+
+
+def test_only_the_lower_root_of_the_split_nutation_can_be_followed_continuously() -> None:
+    """Past the boundary (K = 5 < kc = 46.6 on big_boom) the diverging real root is continuous in b from
+    light to heavy damping, and with heavy damping it is the boom creeping against its weak spring (25 %
+    rigid-body) beside a 100 %-rigid oscillating nutation. A label that took it at light damping would
+    have to jump somewhere in b; the lower root, taken instead, becomes that oscillation."""
+    mp, _, Omega = _big_boom()
+    bs = np.geomspace(10.0, 1e5, 400)
+    modes = exact_modes(mp, 5.0, bs, Omega)
+    growing = np.max(modes.eigenvalues.real, axis=-1)
+    assert np.all(growing > 0) and np.max(np.abs(np.diff(growing))) < 0.02 * growing[0]  # one smooth root
+    assert modes.frequency[0] == 0.0 and modes.nutation_partner[0] == pytest.approx(growing[0])
+    assert modes.tau[0] == pytest.approx(-1.0 / growing[0])  # light damping: the nutation mode grows
+    assert modes.frequency[-1] > 0 and modes.nutation_share[-1] > 0.99 and modes.tau[-1] > 0
+    creep = np.argmax(modes.eigenvalues[-1].real)
+    assert modes.rigid_share[-1, creep] < 0.3
+    _assert_continuous(mp, np.full(bs.shape, 5.0), bs, np.full(bs.shape, Omega))
+
+
+@pytest.mark.parametrize("name", list(CRAFT))
+def test_the_nutation_is_the_most_rigid_of_the_modes_that_outlast_it(name: str) -> None:
+    """Rigid-body share decides among the modes that decay no faster than the nutation root: none of them
+    carries more. (Faster modes may: just inside the boundary a strongly damped boom root carries up to
+    75 % against the nearly split pair's 54 %.) Measured on 324,000 points of three spacecraft: no
+    exception; the smallest margin is 5e-4, between the two roots of a split nutation at light damping."""
+    mp, b0, Omega0 = CRAFT[name]()
+    kc = _kc(mp, Omega0)
+    K = np.geomspace(kc / 100, kc * 1000, 24)[:, None, None]
+    b = np.geomspace(b0 / 300, b0 * 100, 24)[None, :, None]
+    Omega = np.linspace(0.3 * Omega0, 3 * Omega0, 12)[None, None, :]
+    modes = exact_modes(mp, K, b, Omega)
+    w, share = modes.eigenvalues, modes.rigid_share
+    tol = 1e-9 * np.max(np.abs(w), axis=-1, keepdims=True)
+    one_per_mode = (w.imag > tol) | (np.abs(w.imag) <= tol)
+    nutation = np.isclose(_upper(w), modes.nutation_eigenvalue[..., None], rtol=1e-9, atol=1e-14)
+    assert np.all(np.sum(nutation & one_per_mode, axis=-1) == 1)
+    outlasting = one_per_mode & ~nutation & (w.real >= modes.nutation_eigenvalue.real[..., None] - tol)
+    rival = np.max(np.where(outlasting, share, -1.0), axis=-1)
+    assert np.all(modes.nutation_share > rival)
 
 
 @pytest.mark.parametrize("name", list(CRAFT))
@@ -95,8 +151,12 @@ def test_past_the_boundary_at_b_0_the_nutation_is_the_real_divergent_pair() -> N
     mp, _, Omega = _big_boom()
     modes = exact_modes(mp, 5.0, 0.0, Omega)
     w = modes.eigenvalues
-    assert float(modes.frequency) == 0.0 and float(modes.nutation_eigenvalue.real) > 0
-    assert np.any(np.isclose(w, -modes.nutation_eigenvalue))  # the pair +-sigma of a conservative system
+    sigma = float(modes.nutation_partner)
+    assert float(modes.frequency) == 0.0 and sigma > 0
+    # the pair +-sigma of a conservative system: the mode grows with +sigma
+    assert float(modes.nutation_eigenvalue.real) == pytest.approx(-sigma, rel=1e-9)
+    assert float(modes.tau) == pytest.approx(-1.0 / sigma)
+    assert float(modes.divergence_time) == pytest.approx(1 / sigma)
     others = w[np.abs(w.imag) > 0]  # the boom modes, which a choice by position would have called nutation
     shares = modes.rigid_share[np.abs(w.imag) > 0]
     assert np.all(shares < float(modes.nutation_share)) and others.size == 2
@@ -138,7 +198,11 @@ def test_past_the_boundary_the_optima_are_not_defined_and_say_why() -> None:
         "not defined: past the stability"
     )
     assert doc["status"]["b_opt_eq30"].startswith("not defined: past the stability")
-    assert pred.growth_time == pytest.approx(float(exact_modes(mp, 5.0, b, Omega).divergence_time))
+    # b = 3000: the nutation oscillates and decays; what diverges is the boom's creep, another root
+    assert np.isnan(pred.growth_time) and pred.divergence_time == pytest.approx(96.554, rel=1e-4)
+    light = predict(mp, 5.0, 30.0, Omega)  # light damping: the nutation itself has split and grows
+    assert light.growth_time == pytest.approx(float(exact_modes(mp, 5.0, 30.0, Omega).divergence_time))
+    assert light.as_dict()["status"]["lambda_exact"].startswith("not defined")
     undamped = predict(mp, 1e4, 0.0, Omega).as_dict()  # inside the boundary, b = 0: tau is infinite
     assert undamped["status"]["tau_exact"] == "+infinite"
 
@@ -156,5 +220,7 @@ def test_the_shortcut_well_inside_the_boundary_is_what_continuation_gives(name: 
         best = np.max(np.where(modes.eigenvalues.imag > 0, modes.rigid_share, -1.0), axis=-1)
         plain = (best >= _PLAIN_SHARE) & (theory.stability_zeta(mp, K, Omega) < _PLAIN_ZETA)
         assert np.any(plain)
-        followed = _follow_nutation(mp, K[plain], np.full(K[plain].shape, bb), np.full(K[plain].shape, Omega))
+        followed, _ = _follow_nutation(
+            mp, K[plain], np.full(K[plain].shape, bb), np.full(K[plain].shape, Omega)
+        )
         np.testing.assert_allclose(followed, modes.nutation_eigenvalue[plain], rtol=1e-6, atol=1e-12)

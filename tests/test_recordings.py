@@ -175,15 +175,17 @@ def test_axial_burn_tal_and_bft_wobble() -> None:
 def test_unstable_appendage_diverges() -> None:
     estimates, events = offline("unstable_appendage")
     r = raised(events)
-    # past the boundary the nutation root is real: predicted frequency 0, the growth its e-folding time
-    assert (
-        estimates[0]["predicted"]["nutation_frequency"] == 0.0 and estimates[0]["predicted"]["tau_exact"] < 0
-    )
     sc = load_scenario("unstable_appendage")
     h = sc.spacecraft.hinge
     seen = exact_modes(
         sc.spacecraft.mass_properties, h.spring(sc.initial.spring), h.damping, sc.initial.spin_rate
     )
+    # heavy damping past the boundary: the nutation is the decaying oscillation the gyros see; what
+    # diverges is the boom's creep (another root), and the monitor says the model does not hold
+    predicted = estimates[0]["predicted"]
+    assert predicted["nutation_frequency"] == pytest.approx(float(seen.oscillatory_eigenvalue.imag), rel=1e-6)
+    assert predicted["tau_exact"] == pytest.approx(float(seen.tau), rel=1e-6) and predicted["tau_exact"] > 0
+    assert "TAU_INCONSISTENT" not in r and estimates[-1]["state"] == "model_mismatch"
     period = 2 * math.pi / float(seen.oscillatory_eigenvalue.imag)  # the oscillation the gyros see
     assert r["STABILITY_MARGIN_GONE"]["t"] < 5 and r["WOBBLE_DIVERGING"]["t"] < 2 * period
     assert "NUTATION_GROWING" not in r
