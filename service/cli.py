@@ -7,7 +7,9 @@ import sys
 from collections.abc import Sequence
 
 from nutmon.schemas.errors import NutmonError
+from nutmon.schemas.version import nutmon_version
 from nutmon.service import (
+    cmd_cmd,
     cmd_design,
     cmd_evaluate,
     cmd_monitor,
@@ -16,6 +18,7 @@ from nutmon.service import (
     cmd_record,
     cmd_recording,
     cmd_replay,
+    cmd_report,
     cmd_sim,
     cmd_up,
     cmd_view,
@@ -33,6 +36,8 @@ VERBS = (
     cmd_replay,
     cmd_recording,
     cmd_view,
+    cmd_report,
+    cmd_cmd,
 )
 
 
@@ -42,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Passive nutation damping with a large hinged appendage: design analysis "
         "(after Bernard's Galileo damper paper), simulation and monitoring.",
     )
+    parser.add_argument("--version", action="version", version=f"nutmon {nutmon_version()}")
     sub = parser.add_subparsers(dest="verb", metavar="COMMAND", required=True)
     for verb in VERBS:
         verb.add_parser(sub)

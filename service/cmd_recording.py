@@ -64,11 +64,15 @@ def _info(args: argparse.Namespace) -> int:
     if info.start_t is not None:
         print(f"  message time {info.start_t:.3f} .. {info.end_t:.3f} s ({d['duration_s']:.3f} s)")
     print(f"  {'truncated: ' + info.report.error if info.report.truncated else 'complete'}")
+    for name, data in info.report.metadata:
+        print(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in data.items()))
     for key in info.report.unknown_schema_channels:
         print(f"  note: {key} has a schema that is not nutmon's: replayed as is, not interpreted")
     for key, n in sorted(info.channels.items()):
         gap = info.gaps.get(key, 0)
         print(f"  {key:45s} {n:8d}" + (f"   {gap} missing by sequence" if gap else ""))
+    for topic, n in sorted(info.report.derived.items()):
+        print(f"  {topic:45s} {n:8d}   (foxglove.FrameTransform, derived from truth for Foxglove's 3D panel)")
     for key, n in sorted(info.invalid.items()):
         print(f"  invalid on {key}: {n} (kept apart on channel invalid/{key})")
     return status
@@ -86,6 +90,9 @@ def _damaged(info: RecordingInfo) -> int:
     return 2
 
 
+REFERENCE_EPOCH_NS = 1_767_225_600 * 1_000_000_000  # 2026-01-01T00:00:00Z: a reference run's t = 0
+
+
 def _make_reference(args: argparse.Namespace) -> int:
     from nutmon.schemas import codec
     from nutmon.sim.messages import scenario_traffic
@@ -96,9 +103,12 @@ def _make_reference(args: argparse.Namespace) -> int:
     for name in args.scenarios or shipped_scenarios():
         sc = load_scenario(name)
         path = args.output / f"{name}.mcap"
-        writer = RecordingWriter(path, flush_interval=1e9, chunk_size=512 * 1024)
+        writer = RecordingWriter(
+            path, 1e9, 512 * 1024, "nutmon recording make-reference", start_wall_ns=REFERENCE_EPOCH_NS
+        )
         for key, msg in scenario_traffic(Simulation(sc)):
-            writer.add(key, codec.encode(msg), log_time_ns=round(msg.t * 1e9))  # deterministic: message time
+            # deterministic and a real date (Foxglove shows 0 as 1970): a fixed epoch plus message time
+            writer.add(key, codec.encode(msg), log_time_ns=REFERENCE_EPOCH_NS + round(msg.t * 1e9))
         writer.finish()
         print(f"{path}: {sum(writer.counts.values())} messages, {path.stat().st_size / 1e6:.2f} MB")
     return 0

@@ -39,7 +39,7 @@ def replay(
     from nutmon.schemas import codec
 
     # what was on the bus, the payloads the recorder kept apart as invalid included
-    total = sum(1 for _ in read_messages(path, include_invalid=True))
+    total = sum(1 for m in read_messages(path, include_invalid=True) if not only or only in m.key)
     report = ReadReport()
     pubs: dict[str, zenoh.Publisher] = {}
     latest_config: dict[str, bytes] = {}

@@ -43,7 +43,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration", type=float, metavar="S", help="run length, overrides the scenario's")
     p.add_argument("-o", "--output", type=Path, help="recording (default run-<scenario>.mcap)")
-    p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
+    p.add_argument(
+        "--port",
+        type=int,
+        default=0,
+        help="hub port on 127.0.0.1 (default 7447, the nodes' default; taken: join the bus already there)",
+    )
     p.add_argument(
         "--view",
         action="store_true",
@@ -213,7 +218,7 @@ def _summary(output: Path, seen: _Watch) -> None:
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
-    from nutmon.schemas.bus import free_port, on_stop_signals, session_config
+    from nutmon.schemas.bus import HUB_PORT, on_stop_signals, port_free, session_config
     from nutmon.service.processes import has_display
     from nutmon.sim.scenario import load_scenario
 
@@ -221,10 +226,17 @@ def run(args: argparse.Namespace) -> int:
     if not args.speed > 0:
         raise UsageError([f"--speed: must be positive, got {args.speed}"], "nutmon up")
     output = args.output or Path(f"run-{Path(str(args.scenario)).stem}.mcap")
-    hub = f"tcp/127.0.0.1:{args.port or free_port()}"
+    # the documented default hub (what `nutmon view` and every node without bus options use), so a
+    # viewer started before or after finds the system; if something already holds the port (a viewer
+    # started first), the system joins that bus instead of failing on it
+    port = args.port or HUB_PORT
+    hub = f"tcp/127.0.0.1:{port}"
     peer = ["--connect", hub, "--listen", "tcp/127.0.0.1:0"]
+    joined = not port_free(port)
+    record_bus = peer if joined else ["--listen", hub]
     print(
-        f"nutmon up: {scenario.name} ({scenario.craft_id}) at x{args.speed:g}, hub {hub}, recording {output}"
+        f"nutmon up: {scenario.name} ({scenario.craft_id}) at x{args.speed:g}, "
+        f"{'joining the bus already on' if joined else 'hub'} {hub}, recording {output}"
     )
     print("  (the first run on a machine compiles the dynamics: about 30 s before the simulator starts)")
     stop = threading.Event()
@@ -233,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         with on_stop_signals(stop.set), zenoh.open(session_config(connect=[hub])) as session:
             # start-up in order, each node ready (its liveliness token declared) before the next
-            _start(procs, session, "record", ["record", "-o", str(output), "--listen", hub], stop)
+            _start(procs, session, "record", ["record", "-o", str(output), *record_bus], stop)
             _start(procs, session, "monitor", ["monitor", "--quiet", *peer], stop)
             if args.view:
                 procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *peer])

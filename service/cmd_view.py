@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import tempfile
 import threading
@@ -71,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
     return _live(args)
 
 
+def _interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
 def _from_recording(args: argparse.Namespace) -> int:
     from nutmon.service.viewer import convert_recording
 
@@ -79,36 +84,47 @@ def _from_recording(args: argparse.Namespace) -> int:
     if out is None:
         if not (args.web or has_display()):
             raise InputFileError(["no display: give -o RUN.rrd or --web"], "nutmon view")
-        temp = tempfile.TemporaryDirectory()
+        temp = tempfile.TemporaryDirectory(prefix="nutmon-view-")
         out = Path(temp.name) / f"{args.recording.stem}.rrd"
+    # SIGTERM ends the command like Ctrl-C does: the viewer is stopped and the temporary .rrd removed
+    previous = signal.signal(signal.SIGTERM, _interrupt) if _main_thread() else None
+    viewer = None
     try:
-        stats = convert_recording(args.recording, out)
-    except RecordingError as exc:
-        raise InputFileError([str(exc)], str(args.recording)) from None
-    print(
-        f"nutmon view: {args.recording} -> {out} in {stats['seconds']:.2f} s "
-        f"({stats['scalar_rows']} scalar rows, {stats['events']} events, {stats['truth']} 3D frames"
-        f"{', monitor run offline' if stats['monitor_offline'] else ''})",
-        file=sys.stderr,
-    )
-    if args.output is not None:
-        return 0
-    if args.web:
+        try:
+            stats = convert_recording(args.recording, out)
+        except RecordingError as exc:
+            raise InputFileError([str(exc)], str(args.recording)) from None
         print(
-            f"nutmon view: web viewer at http://{args.bind}:{args.web_port} (Ctrl-C to stop)", file=sys.stderr
+            f"nutmon view: {args.recording} -> {out} in {stats['seconds']:.2f} s "
+            f"({stats['scalar_rows']} scalar rows, {stats['events']} events, {stats['truth']} 3D frames"
+            f"{', monitor run offline' if stats['monitor_offline'] else ''})",
+            file=sys.stderr,
         )
-        cmd = [*_serve_web(args), str(out)]
-    else:
-        cmd = [rerun_cli(), "--memory-limit", args.memory_limit, str(out)]
-    viewer = start_child(cmd)
-    try:
+        if args.output is not None:
+            return 0
+        if args.web:
+            print(
+                f"nutmon view: web viewer at http://{args.bind}:{args.web_port} (Ctrl-C to stop)",
+                file=sys.stderr,
+            )
+            cmd = [*_serve_web(args), str(out)]
+        else:
+            cmd = [rerun_cli(), "--memory-limit", args.memory_limit, str(out)]
+        viewer = start_child(cmd)
         return viewer.wait()
     except KeyboardInterrupt:
         return 0
     finally:
-        stop_child(viewer)
+        if viewer is not None:
+            stop_child(viewer)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         if temp is not None:
             temp.cleanup()
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 def _live(args: argparse.Namespace) -> int:

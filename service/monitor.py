@@ -463,6 +463,9 @@ class Monitor:
         self.descriptions: BoundedDict = BoundedDict(s.max_crafts)  # id -> Spacecraft
         self.unknown: BoundedDict = BoundedDict(s.max_unknown_crafts)  # id -> messages before a config
         self.rejected = 0
+        # ids whose description comes from a file (--spacecraft-file): the bus's configs do not replace
+        # it (the hinge state comes with the telemetry)
+        self.pinned: dict[str, bool] = {}  # id -> whether the bus's differing description was reported
         ids = s.max_crafts + s.max_unknown_crafts
         self._event_seq, self._estimate_seq, self._hk_seq = _Numbering(ids), _Numbering(ids), _Numbering(ids)
 
@@ -512,9 +515,26 @@ class Monitor:
             craft = spacecraft_from_dict(config.spacecraft, f"config of {config.craft}")
         except InputFileError as exc:
             return self.bad_message(config.craft, config.t, f"unusable config: {exc}")
-        return self.describe(
-            config.craft, craft, HingeState(config.spring, config.locked), config.t, config.sample_rate
-        )
+        hinge = HingeState(config.spring, config.locked)
+        if config.craft in self.pinned and config.craft in self.descriptions:
+            kept = self.descriptions[config.craft]
+            out = self.describe(config.craft, kept, hinge, config.t, config.sample_rate)
+            if craft != kept and not self.pinned[config.craft]:
+                self.pinned[config.craft] = True
+                text = "the bus's spacecraft description differs from --spacecraft-file's: the file's is kept"
+                self.emit(
+                    out,
+                    config.craft,
+                    [report(config.t, "CONFIGURATION_CHANGED", text, ConfigurationValues())],
+                )
+            return out
+        return self.describe(config.craft, craft, hinge, config.t, config.sample_rate)
+
+    def pin(self, craft_id: str, craft: Spacecraft) -> Outputs:
+        """Take `craft_id`'s description from a file (--spacecraft-file) for good: a config from the bus
+        does not replace it; one that differs is reported once."""
+        self.pinned[craft_id] = False
+        return self.describe(craft_id, craft, HingeState(Spring.LOW, False))
 
     def describe(
         self,

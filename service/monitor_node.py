@@ -32,9 +32,9 @@ from nutmon.schemas.bus import (
     run_node_until_signal,
 )
 from nutmon.schemas.codec import CraftPattern
-from nutmon.schemas.messages import EventMessage, Housekeeping, ProcessStats, Spring
+from nutmon.schemas.messages import EventMessage, Housekeeping, ProcessStats
 from nutmon.service.events import Condition, StaleValues, event_line
-from nutmon.service.monitor import BoundedDict, HingeState, Monitor, MonitorSettings, Outputs
+from nutmon.service.monitor import BoundedDict, Monitor, MonitorSettings, Outputs
 from nutmon.service.offline import StaticDescription
 
 _BATCH = 4096  # messages taken from the channel per loop turn
@@ -276,7 +276,7 @@ class MonitorNode:
         self._configs = cfg
         node_token = s.liveliness().declare_token(node_alive_key("monitor"))
         for craft_id, craft in self._static:
-            self._publish(self.monitor.describe(craft_id, craft, HingeState(Spring.LOW, False)))
+            self._publish(self.monitor.pin(craft_id, craft))
             self._serve(craft_id)
         try:
             while not self._stop.is_set():

@@ -12,8 +12,7 @@ from typing import Any
 
 from nutmon.schemas import codec
 from nutmon.schemas.codec import CraftPattern
-from nutmon.schemas.messages import Spring
-from nutmon.service.monitor import HingeState, Monitor, MonitorSettings, Outputs
+from nutmon.service.monitor import Monitor, MonitorSettings, Outputs
 from nutmon.service.recording import read_messages
 
 __all__ = ["StaticDescription", "monitor_recording"]
@@ -35,15 +34,15 @@ def monitor_recording(
     static: list[StaticDescription] | None = None,
 ) -> Iterator[tuple[str, Any]]:
     """Run the monitor core over a recording in recorded order; yields (key, message struct) outputs.
-    With `static` descriptions, the recording's own configurations are ignored."""
+    `static` descriptions are pinned (`Monitor.pin`): the recording's configurations do not replace them."""
     monitor = Monitor(settings, only)
     for craft_id, craft in static or []:
-        yield from output_items(monitor.describe(craft_id, craft, HingeState(Spring.LOW, False)))
+        yield from output_items(monitor.pin(craft_id, craft))
     # the payloads the recorder kept apart as invalid too: the live monitor saw them (and said so)
     for m in read_messages(path, include_invalid=True):
         craft = m.key.split("/")[1] if m.key.count("/") >= 2 else "unknown"
         kind = codec.schema_for_key(m.key)
-        if kind == "config" and not static:
+        if kind == "config":
             yield from output_items(monitor.configure_bytes(m.data, craft))
         elif kind == "telemetry":
             yield from output_items(monitor.telemetry_bytes(m.data, craft))

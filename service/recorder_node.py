@@ -47,7 +47,8 @@ class RecorderNode:
                         if sample is None:
                             break
                         busy = True
-                        self.writer.add(str(sample.key_expr), sample.payload.to_bytes())
+                        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+                        self.writer.add(key, payload, publish_time_ns=publish_ns(sample))
                 if stopping:
                     break
                 if not busy:
@@ -59,6 +60,13 @@ class RecorderNode:
                 sub.undeclare()
             self.writer.finish()
         return self.writer
+
+
+def publish_ns(sample: zenoh.Sample) -> int | None:
+    """When the publisher sent `sample`, Unix-epoch ns: its Zenoh timestamp (the sending session's
+    hybrid logical clock); None if it carries none."""
+    ts = sample.timestamp
+    return None if ts is None else int(ts.get_time_as_ntp64().as_nanos())
 
 
 def run_recorder(

@@ -20,6 +20,7 @@ sequence = its seq. Chunks are zstd-compressed, small, and flushed to disk at le
 from __future__ import annotations
 
 import io
+import math
 import time
 import zlib
 from collections import Counter, defaultdict
@@ -33,23 +34,68 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Message, Schema
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from nutmon.schemas import codec
 from nutmon.schemas.errors import RecordingError
-from nutmon.schemas.messages import Config, Stamp
+from nutmon.schemas.messages import Config, Stamp, Truth
+from nutmon.schemas.version import nutmon_version
 
 CHUNK_SIZE = 64 * 1024
 FLUSH_INTERVAL = 0.5  # s of wall time
-LIBRARY = "nutmon"
+LIBRARY = f"nutmon {nutmon_version()}"
+# Metadata records: one `RECORDING_METADATA` at the start (who wrote the file, when), one `RUN_METADATA`
+# per spacecraft and run when its first configuration is recorded (what ran)
+RECORDING_METADATA = "nutmon.recording"
+RUN_METADATA = "nutmon.run"
 
 
 _STAMP = msgspec.json.Decoder(Stamp)
 
 
 INVALID_PREFIX = "invalid/"  # the quarantine channel of key K is INVALID_PREFIX + K
+# Derived channels for Foxglove, beside the bus's: the spacecraft attitude and the boom hinge as the
+# well-known foxglove.FrameTransform, from truth messages (topic /nutmon/<craft>/tf: not a bus key, so
+# readers and replay leave it out unless asked)
+FRAME_TRANSFORM = "foxglove.FrameTransform"
+
+
+def frame_transform_schema() -> str:
+    from importlib import resources
+
+    return resources.files("nutmon.schemas").joinpath(f"{FRAME_TRANSFORM}.json").read_text(encoding="utf-8")
+
+
+def frame_transforms(
+    craft: str, truth: Truth, hinge_position: tuple[float, float, float], time_ns: int
+) -> list[dict]:
+    """foxglove.FrameTransform messages for one truth sample: world -> <craft>/body (the attitude, body 1
+    to inertial) and <craft>/body -> <craft>/boom (at the hinge, rotated by beta about body X, the
+    hinge axis). Empty where the truth carries no attitude (the linear model)."""
+    if truth.quaternion is None:
+        return []
+    w, x, y, z = truth.quaternion
+    stamp = {"sec": time_ns // 1_000_000_000, "nsec": time_ns % 1_000_000_000}
+    half = 0.5 * truth.beta
+    hx, hy, hz = hinge_position
+    return [
+        {
+            "timestamp": stamp,
+            "parent_frame_id": "world",
+            "child_frame_id": f"{craft}/body",
+            "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
+            "rotation": {"x": x, "y": y, "z": z, "w": w},
+        },
+        {
+            "timestamp": stamp,
+            "parent_frame_id": f"{craft}/body",
+            "child_frame_id": f"{craft}/boom",
+            "translation": {"x": hx, "y": hy, "z": hz},
+            "rotation": {"x": math.sin(half), "y": 0.0, "z": 0.0, "w": math.cos(half)},
+        },
+    ]
 
 
 def payload_problem(key: str, payload: bytes) -> str | None:
@@ -72,12 +118,36 @@ class RecordingWriter:
     """Write messages to an MCAP file; `add` keeps invalid payloads apart (see the module docstring)."""
 
     def __init__(
-        self, path: str | Path, flush_interval: float = FLUSH_INTERVAL, chunk_size: int = CHUNK_SIZE
+        self,
+        path: str | Path,
+        flush_interval: float = FLUSH_INTERVAL,
+        chunk_size: int = CHUNK_SIZE,
+        writer: str | None = "nutmon record",
+        start_wall_ns: int | None = None,
     ) -> None:
+        """`writer` and `start_wall_ns` (Unix ns, default now) go into the file's recording metadata;
+        writer None: no metadata records of its own (a copy brings the original's, `add_metadata`)."""
         self.path = Path(path)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed in finish)
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=LIBRARY)
+        self._describes_runs = writer is not None
+        self._hinges: dict[str, tuple[float, float, float]] = {}  # craft -> hinge position (configs)
+        self._tf_channels: dict[str, int] = {}
+        self._tf_schema = 0
+        self.derived: Counter[str] = Counter()  # topic -> derived messages written
+        self._runs: set[tuple[str, str]] = set()  # (craft, run) already described
+        if writer is not None:
+            start = time.time_ns() if start_wall_ns is None else start_wall_ns
+            self.add_metadata(
+                RECORDING_METADATA,
+                {
+                    "nutmon_version": nutmon_version(),
+                    "writer": writer,
+                    "start_wall_time": _iso_utc(start),
+                    "start_wall_time_ns": str(start),
+                },
+            )
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self.flush_interval = flush_interval
@@ -115,9 +185,13 @@ class RecordingWriter:
             self._quarantine[key] = cid
         return cid
 
-    def add(self, key: str, payload: bytes, log_time_ns: int | None = None) -> bool:
+    def add(
+        self, key: str, payload: bytes, log_time_ns: int | None = None, publish_time_ns: int | None = None
+    ) -> bool:
         """Record one message; False if it is not a valid message for its key: then it is kept apart on
-        `invalid/<key>` and counted in `invalid`."""
+        `invalid/<key>` and counted in `invalid`. Times are Unix-epoch ns: log_time when it was recorded
+        (default now), publish_time when it was sent (default log_time); the message time stays in the
+        payload."""
         log_time = time.time_ns() if log_time_ns is None else log_time_ns
         problem = payload_problem(key, payload)
         if problem is not None:
@@ -132,16 +206,83 @@ class RecordingWriter:
             self.flush_if_due()
             return False
         stamp = _STAMP.decode(payload)
+        kind = codec.schema_for_key(key)
+        if kind == "config":
+            self._config(payload)
+        elif kind == "truth":
+            self._derive_frames(codec.decode_as(payload, Truth), log_time)
         self._writer.add_message(
             channel_id=self._channel(key),
             log_time=log_time,
             data=bytes(payload),
-            publish_time=max(0, round(stamp.t * 1e9)),
+            publish_time=log_time if publish_time_ns is None else publish_time_ns,
             sequence=stamp.seq & 0xFFFFFFFF,
         )
         self.counts[key] += 1
         self.flush_if_due()
         return True
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record (MCAP `Metadata`: a name and string pairs)."""
+        self._writer.add_metadata(name, data)
+
+    def _derive_frames(self, truth: Truth, log_time: int) -> None:
+        hinge = self._hinges.get(truth.craft)
+        if hinge is None:
+            return  # no description yet: no boom frame to place
+        topic = f"/nutmon/{truth.craft}/tf"
+        cid = self._tf_channels.get(truth.craft)
+        if cid is None:
+            if not self._tf_schema:
+                self._tf_schema = self._writer.register_schema(
+                    name=FRAME_TRANSFORM, encoding="jsonschema", data=frame_transform_schema().encode()
+                )
+            cid = self._tf_channels[truth.craft] = self._writer.register_channel(
+                topic=topic,
+                message_encoding="json",
+                schema_id=self._tf_schema,
+                metadata={"nutmon.derived": "truth"},
+            )
+        for i, doc in enumerate(frame_transforms(truth.craft, truth, hinge, log_time)):
+            self._writer.add_message(
+                channel_id=cid,
+                log_time=log_time,
+                data=codec.encode(doc),
+                publish_time=log_time,
+                sequence=(2 * truth.seq + i) & 0xFFFFFFFF,
+            )
+            self.derived[topic] += 1
+
+    def _config(self, payload: bytes) -> None:
+        """Keep the hinge position (for the boom frame); describe the run the first time."""
+        config = codec.decode_as(payload, Config)
+        body1 = config.spacecraft.get("body1") if isinstance(config.spacecraft, dict) else None
+        hinge = body1.get("hinge_position") if isinstance(body1, dict) else None
+        if isinstance(hinge, list) and len(hinge) == 3 and all(isinstance(v, int | float) for v in hinge):
+            self._hinges[config.craft] = (float(hinge[0]), float(hinge[1]), float(hinge[2]))
+        if self._describes_runs:
+            self._describe_run(config)
+
+    def _describe_run(self, config: Config) -> None:
+        """A metadata record for a spacecraft's run the first time one of its configurations is seen."""
+        run = config.run or ""
+        if (config.craft, run) in self._runs:
+            return
+        self._runs.add((config.craft, run))
+        scenario = config.scenario.get("scenario") if isinstance(config.scenario, dict) else None
+        name = scenario.get("name") if isinstance(scenario, dict) else None
+        spacecraft = config.spacecraft.get("spacecraft") if isinstance(config.spacecraft, dict) else None
+        self.add_metadata(
+            RUN_METADATA,
+            {
+                "craft": config.craft,
+                "run": run,
+                "scenario": name if isinstance(name, str) else "",
+                "spacecraft_name": str(spacecraft.get("name", "")) if isinstance(spacecraft, dict) else "",
+                "model": str(config.model),
+                "first_message_time_s": repr(config.t),
+            },
+        )
 
     def flush_if_due(self) -> bool:
         """Flush if `flush_interval` wall seconds have passed since the last flush; True if it did."""
@@ -164,6 +305,12 @@ class RecordingWriter:
             self._file.close()
 
 
+def _iso_utc(ns: int) -> str:
+    from datetime import UTC, datetime
+
+    return datetime.fromtimestamp(ns / 1e9, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
 @dataclass(frozen=True)
 class RecordedMessage:
     key: str
@@ -184,6 +331,8 @@ class ReadReport:
     error: str = ""
     unknown_schema_channels: list[str] = field(default_factory=list)
     invalid: dict[str, int] = field(default_factory=dict)  # key -> payloads kept apart as invalid
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)  # the Metadata records read
+    derived: dict[str, int] = field(default_factory=dict)  # topic -> messages derived for Foxglove
 
 
 MAX_CHUNK_BYTES = 64 * 1024 * 1024  # uncompressed; nutmon writes 64 KiB (live) to 512 KiB (reference) chunks
@@ -229,11 +378,15 @@ def _chunk_records(chunk: Chunk) -> Iterator[object]:
 
 
 def read_messages(
-    path: str | Path, report: ReadReport | None = None, include_invalid: bool = False
+    path: str | Path,
+    report: ReadReport | None = None,
+    include_invalid: bool = False,
+    include_derived: bool = False,
 ) -> Iterator[RecordedMessage]:
     """Every message in file order (the recorder writes in arrival order); reads truncated or damaged
     files as far as their last good chunk (CRCs checked). The payloads kept apart as invalid (channels
-    `invalid/<key>`) are counted in `report.invalid` and skipped, unless `include_invalid`. Raises
+    `invalid/<key>`) are counted in `report.invalid` and skipped, unless `include_invalid`; so are the
+    channels derived for Foxglove (`report.derived`, `include_derived`). Raises
     RecordingError if it is not an MCAP file at all, or when a chunk would expand beyond
     MAX_CHUNK_BYTES."""
     report = report if report is not None else ReadReport()
@@ -252,10 +405,12 @@ def read_messages(
         try:
             for outer in reader.records:
                 for record in _chunk_records(outer) if isinstance(outer, Chunk) else (outer,):
-                    if isinstance(record, Schema):
+                    if isinstance(record, Metadata):
+                        report.metadata.append((record.name, dict(record.metadata)))
+                    elif isinstance(record, Schema):
                         schemas[record.id] = record
                     elif isinstance(record, Channel):
-                        if record.id not in channels:
+                        if record.id not in channels and "nutmon.derived" not in record.metadata:
                             schema = schemas.get(record.schema_id)
                             name = schema.name.removeprefix("nutmon.") if schema is not None else None
                             if schema is not None and (
@@ -267,6 +422,18 @@ def read_messages(
                         channel = channels.get(record.channel_id)
                         if channel is None:
                             raise McapError(f"message on unknown channel {record.channel_id}")
+                        if "nutmon.derived" in channel.metadata:  # made from the bus's, for Foxglove
+                            report.derived[channel.topic] = report.derived.get(channel.topic, 0) + 1
+                            if include_derived:
+                                yield RecordedMessage(
+                                    channel.topic,
+                                    None,
+                                    record.log_time,
+                                    record.publish_time,
+                                    record.sequence,
+                                    record.data,
+                                )
+                            continue
                         if channel.topic.startswith(INVALID_PREFIX):
                             key = channel.topic.removeprefix(INVALID_PREFIX)
                             report.invalid[key] = report.invalid.get(key, 0) + 1
@@ -296,10 +463,17 @@ def read_messages(
 def repair(src: str | Path, dst: str | Path) -> ReadReport:
     """Copy every recoverable message of a (truncated) recording into a new, finished file."""
     report = ReadReport()
-    writer = RecordingWriter(dst, flush_interval=3600.0, chunk_size=1024 * 1024)
+    writer = RecordingWriter(dst, flush_interval=3600.0, chunk_size=1024 * 1024, writer=None)
+    copied = 0
     try:
         for m in read_messages(src, report, include_invalid=True):
-            writer.add(m.key, m.data, m.log_time)  # one kept apart is judged again, and kept apart again
+            for name, data in report.metadata[copied:]:  # the original's, where they were
+                writer.add_metadata(name, data)
+            copied = len(report.metadata)
+            # one kept apart is judged again, and kept apart again
+            writer.add(m.key, m.data, m.log_time, m.publish_time)
+        for name, data in report.metadata[copied:]:
+            writer.add_metadata(name, data)
     finally:
         writer.finish()
     return report
@@ -329,6 +503,8 @@ class RecordingInfo:
             "invalid": self.invalid,
             "truncated": self.report.truncated,
             "error": self.report.error,
+            "metadata": [{"name": name, "data": data} for name, data in self.report.metadata],
+            "derived": self.report.derived,
         }
 
 
@@ -349,7 +525,7 @@ def recording_info(path: str | Path) -> RecordingInfo:
             if prev is not None and m.sequence > prev + 1:
                 gaps[m.key] += m.sequence - prev - 1
             last_seq[m.key] = m.sequence
-            t = m.publish_time * 1e-9
+            t = _STAMP.decode(m.data).t  # message time, from the payload
             t0 = t if t0 is None else min(t0, t)
             t1 = t if t1 is None else max(t1, t)
         elif m.schema == "config" and scenario is None:

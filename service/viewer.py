@@ -1,14 +1,18 @@
 """Rerun visualisation of nutmon traffic, live or from a recording (a thin adapter over rerun-sdk).
 
-Everything is on the `message_time` timeline (seconds of the simulator's clock). Entities:
-  telemetry/rates/{w_x,w_y,w_z} (rad/s), telemetry/beta_deg
-  nutation/{estimate,truth,envelope_exact,envelope_eq30}_deg   the estimate and the predicted envelopes
-  tau/{estimate,lo95,hi95,predicted_exact,predicted_eq30} (s)
-  wobble/{w_x,w_y} (rad/s), wobble/{beta,angle}_deg
-  margin/{predicted,measured}                                   Eq. 39; measured from the wobble (Eq. 46)
-  events                                                        text log with severity
-  world/body (attitude), world/body/{bus,boom} (boom deflected by beta x exaggeration), world/H,
-  world/spin_axis, world/cone_trace                             the 3D view, from truth messages
+Everything is on the `message_time` timeline (seconds of the simulator's clock). Every spacecraft has its
+own entity tree under spacecraft/<id>/ (R below), and the fleet one row per spacecraft:
+  R/telemetry/rates/{w_x,w_y} (rad/s: the nutation), R/telemetry/spin_rate (w_z), R/telemetry/beta_deg
+  R/nutation/{estimate,truth,envelope_exact,envelope_eq30}_deg  the estimate and the predicted envelopes
+  R/tau/{estimate,lo95,hi95,predicted_exact,predicted_eq30,slow_estimate,predicted_slow} (s)
+  R/wobble/rates/{w_x,w_y} (rad/s), R/wobble/angles/{beta,angle}_deg
+  R/margin/{predicted,measured}                                  Eq. 39; measured from the wobble (Eq. 46)
+  R/events                                                       text log with severity
+  R/world/body (attitude), R/world/body/{bus,boom} (boom deflected by beta x exaggeration), R/world/H,
+  R/world/spin_axis, R/world/cone_trace                          the 3D view, from truth messages
+  fleet/summary   a table, one row per spacecraft: nutation, tau against prediction, margin, worst
+                  active event (every FLEET_PERIOD s of message time)
+  fleet/events    every spacecraft's events, named
 Recordings are converted with send_columns (columns, not rows); live logging is rate-limited per entity.
 """
 
@@ -18,6 +22,7 @@ import math
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,12 +33,13 @@ import rerun.blueprint as rrb
 
 from nutmon.schemas import codec
 from nutmon.schemas.errors import MessageError
-from nutmon.schemas.messages import Config, Estimate, EventMessage, Telemetry, Truth
+from nutmon.schemas.messages import Config, Estimate, EventMessage, EventState, Severity, Telemetry, Truth
 from nutmon.sim.spacecraft import Spacecraft
 
 TIMELINE = "message_time"
 EXAGGERATION = 50.0  # beta exaggeration in the 3D view
 TRACE_SECONDS = 300.0  # the 3D view shows the spin-axis tip of the last 5 min: the nutation cone
+FLEET_PERIOD = 10.0  # s of message time between rows of the fleet summary
 _LEVEL = {
     "FATAL": rr.TextLogLevel.CRITICAL,
     "WARNING_HI": rr.TextLogLevel.WARN,
@@ -42,29 +48,45 @@ _LEVEL = {
     "ACTIVITY_LO": rr.TextLogLevel.INFO,
     "DIAGNOSTIC": rr.TextLogLevel.DEBUG,
 }
+_RANK = {s: i for i, s in enumerate(Severity)}  # DIAGNOSTIC lowest ... FATAL highest
 DEG = 180.0 / math.pi
 
 
+def root(craft: str) -> str:
+    """The entity tree of one spacecraft."""
+    return f"spacecraft/{craft}"
+
+
 def _series(origin: str, name: str) -> rrb.TimeSeriesView:
-    """A time-series panel whose time axis shows the whole run (up to the cursor), not the last seconds."""
+    """A time-series panel whose time axis shows the whole run (up to the cursor), not the last seconds;
+    the legend top right, where decaying curves leave room."""
     whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative())
-    return rrb.TimeSeriesView(origin=origin, name=name, axis_x=rrb.TimeAxis(view_range=whole))
+    return rrb.TimeSeriesView(
+        origin=origin,
+        name=name,
+        axis_x=rrb.TimeAxis(view_range=whole),
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
+    )
 
 
-def blueprint() -> rrb.Blueprint:
-    """The operator's layout: time series on the left, the 3D view, wobble, margin and events on the right."""
-    return rrb.Blueprint(
+def _craft_tab(craft: str) -> rrb.Container:
+    """One spacecraft: the time series on the left, the 3D view and the wobble on the right, its events
+    across the bottom (full width: the text is not cut)."""
+    r = "/" + root(craft)
+    return rrb.Vertical(
         rrb.Horizontal(
             rrb.Vertical(
-                _series("/telemetry/rates", "body rates (rad/s)"),
-                _series("/nutation", "nutation angle (deg): estimate, truth, predicted"),
-                _series("/tau", "time constant tau (s): estimate, 95 %, predicted"),
-                _series("/telemetry/beta_deg", "hinge angle beta (deg)"),
+                _series(f"{r}/telemetry/rates", "nutation rates w_x, w_y (rad/s)"),
+                _series(f"{r}/telemetry/spin_rate", "spin rate w_z (rad/s)"),
+                _series(f"{r}/nutation", "nutation angle (deg): estimate, truth, predicted"),
+                _series(f"{r}/tau", "time constant tau (s): estimate, 95 %, predicted"),
+                _series(f"{r}/telemetry/beta_deg", "hinge angle beta (deg)"),
+                row_shares=[2, 1, 2, 2, 1],
             ),
             rrb.Vertical(
                 rrb.Spatial3DView(
-                    origin="/world",
-                    name="spacecraft, H, spin axis, nutation cone",
+                    origin=f"{r}/world",
+                    name="spacecraft, boom, H (green), spin axis (red) and its nutation cone",
                     time_ranges=[
                         rrb.VisibleTimeRange(
                             TIMELINE,
@@ -73,40 +95,119 @@ def blueprint() -> rrb.Blueprint:
                         )
                     ],
                 ),
-                _series("/wobble", "wobble"),
-                _series("/margin", "stability margin"),
-                rrb.TextLogView(origin="/events", name="events"),
+                _series(f"{r}/wobble/rates", "wobble rates (rad/s)"),
+                _series(f"{r}/wobble/angles", "wobble angles (deg)"),
+                _series(f"{r}/margin", "stability margin (Eq. 39)"),
+                row_shares=[4, 1, 1, 1],
             ),
-            column_shares=[3, 2],
+            column_shares=[1, 1],
         ),
-        collapse_panels=True,
+        rrb.TextLogView(origin=f"{r}/events", name=f"{craft}: events"),
+        row_shares=[5, 1],
+        name=craft,
     )
 
 
-def _styles(rec: rr.RecordingStream) -> None:
-    names = {
-        "telemetry/rates/w_x": "w_x",
-        "telemetry/rates/w_y": "w_y",
-        "telemetry/rates/w_z": "w_z",
-        "nutation/estimate_deg": "estimate",
-        "nutation/truth_deg": "truth (Z to H, with wobble)",
-        "nutation/envelope_exact_deg": "envelope, exact tau",
-        "nutation/envelope_eq30_deg": "envelope, Eq. 30 tau",
-        "tau/estimate": "estimate",
-        "tau/lo95": "95 % low",
-        "tau/hi95": "95 % high",
-        "tau/predicted_exact": "predicted (exact)",
-        "tau/predicted_eq30": "predicted (Eq. 30, lambda0)",
-        "tau/slow_estimate": "slow real mode, estimate",
-        "tau/predicted_slow": "slow real mode, predicted (exact)",
-        "margin/predicted": "predicted (Eq. 39)",
-        "margin/measured": "from the wobble (Eq. 46)",
-    }
-    for path, name in names.items():
-        rec.log(path, rr.SeriesLines(names=name), static=True)
+def blueprint(crafts: list[str] | tuple[str, ...] = ()) -> rrb.Blueprint:
+    """The operator's layout: a fleet tab (one row per spacecraft, every event) and one tab per
+    spacecraft; with a single spacecraft its tab is the one shown."""
+    fleet = rrb.Vertical(
+        rrb.TextDocumentView(origin="/fleet/summary", name="fleet: one row per spacecraft"),
+        rrb.TextLogView(origin="/fleet/events", name="events of every spacecraft"),
+        row_shares=[1, 2],
+        name="fleet",
+    )
+    tabs = [fleet, *(_craft_tab(c) for c in crafts)]
+    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=1 if len(crafts) == 1 else 0), collapse_panels=True)
+
+
+BLUE, LIGHT_BLUE, GREEN, ORANGE, LIGHT_ORANGE = (
+    [31, 119, 180],
+    [158, 202, 225],
+    [44, 160, 44],
+    [255, 127, 14],
+    [253, 190, 133],
+)
+DARK, GREY, RED, PURPLE = [40, 40, 40], [150, 150, 150], [214, 39, 40], [148, 103, 189]
+_STYLES = {  # path under a spacecraft's root: (legend name, colour, width)
+    "telemetry/rates/w_x": ("w_x", BLUE, 1.0),
+    "telemetry/rates/w_y": ("w_y", ORANGE, 1.0),
+    "telemetry/spin_rate": ("w_z", DARK, 1.0),
+    "telemetry/beta_deg": ("beta", PURPLE, 1.0),
+    "nutation/estimate_deg": ("estimate", BLUE, 2.0),
+    "nutation/truth_deg": ("truth (Z to H, with wobble)", GREEN, 1.0),
+    "nutation/envelope_exact_deg": ("envelope, exact tau", DARK, 1.0),
+    "nutation/envelope_eq30_deg": ("envelope, Eq. 30 tau", GREY, 1.0),
+    "tau/estimate": ("estimate", BLUE, 2.0),
+    "tau/lo95": ("95 % low", LIGHT_BLUE, 1.0),
+    "tau/hi95": ("95 % high", LIGHT_BLUE, 1.0),
+    "tau/predicted_exact": ("predicted (exact)", DARK, 1.5),
+    "tau/predicted_eq30": ("predicted (Eq. 30, lambda0)", GREY, 1.0),
+    "tau/slow_estimate": ("slow real mode, estimate", ORANGE, 1.5),
+    "tau/predicted_slow": ("slow real mode, predicted (exact)", LIGHT_ORANGE, 1.0),
+    "wobble/rates/w_x": ("w_x", BLUE, 1.0),
+    "wobble/rates/w_y": ("w_y", ORANGE, 1.0),
+    "wobble/angles/beta_deg": ("beta", PURPLE, 1.0),
+    "wobble/angles/angle_deg": ("Z to H", RED, 1.0),
+    "margin/predicted": ("predicted (Eq. 39)", DARK, 1.5),
+    "margin/measured": ("from the wobble (Eq. 46)", BLUE, 1.5),
+}
+
+
+def _styles(rec: rr.RecordingStream, craft: str) -> None:
+    for path, (name, color, width) in _STYLES.items():
+        rec.log(
+            f"{root(craft)}/{path}", rr.SeriesLines(names=name, colors=[color], widths=[width]), static=True
+        )
 
 
 SHOWN = ("telemetry", "truth", "config", "estimate", "event")  # the message types the view draws
+
+
+@dataclass
+class CraftView:
+    """What the view keeps of one spacecraft besides its columns."""
+
+    spacecraft: Spacecraft | None = None
+    envelope: tuple[float, float, float, float] | None = None  # t0, theta0, tau_exact, tau_eq30
+    window_start: float | None = None
+    j0_ratio: float | None = None
+    bus_logged: bool = False
+    truth: list[Truth] = field(default_factory=list)
+    latest: Estimate | None = None
+    active: dict[str, tuple[Severity, str]] = field(default_factory=dict)  # raised events: name -> ...
+
+
+def _num(x: float | None, fmt: str = ".4g") -> str:
+    return "-" if x is None or not math.isfinite(x) else format(x, fmt)
+
+
+def fleet_table(crafts: dict[str, CraftView]) -> str:
+    """The fleet summary as a markdown table, one row per spacecraft, the worst active event first."""
+    rows = []
+    for craft, v in crafts.items():
+        e = v.latest
+        worst = max(v.active.items(), key=lambda kv: _RANK[kv[1][0]], default=None)
+        event = f"{worst[1][0].value} {worst[0]}" if worst else "none"
+        if e is None:
+            rows.append((-1, f"| {craft} | - | - | - | - | - | {event} |"))
+            continue
+        lo, hi = e.tau_95
+        p = e.predicted
+        nutation = None if e.nutation_angle is None else e.nutation_angle * DEG
+        rows.append(
+            (
+                _RANK[worst[1][0]] if worst else -1,
+                f"| {craft} | {e.state} | {_num(nutation, '.3g')} | {_num(e.tau)} [{_num(lo)}, {_num(hi)}]"
+                f" | {_num(p.tau_exact)} | {_num(p.stability_margin, '.3f')} | {event} |",
+            )
+        )
+    rows.sort(key=lambda r: -r[0])
+    head = (
+        "| spacecraft | state | nutation (deg) | tau (s) [95 %] | predicted tau (s) | margin | worst active "
+        "event |\n|---|---|---|---|---|---|---|\n"
+    )
+    return head + "\n".join(r for _, r in rows)
 
 
 class ViewState:
@@ -114,13 +215,20 @@ class ViewState:
 
     def __init__(self) -> None:
         self.columns: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
-        self.events: list[tuple[float, str, Any]] = []
-        self.truth: list[Truth] = []
-        self.spacecraft: Spacecraft | None = None
-        self._envelope: tuple[float, float, float, float] | None = None  # t0, theta0, tau_exact, tau_eq30
-        self._window_start: float | None = None
-        self._j0_ratio: float | None = None
-        self.bus_logged = False
+        self.events: list[tuple[float, str, str, Any]] = []  # t, entity, text, level
+        self.crafts: dict[str, CraftView] = {}
+        self.summaries: list[tuple[float, str]] = []  # t, markdown
+        self._last_summary = -math.inf
+
+    def craft(self, craft: str) -> CraftView:
+        view = self.crafts.get(craft)
+        if view is None:
+            view = self.crafts[craft] = CraftView()
+        return view
+
+    @property
+    def truth(self) -> list[Truth]:
+        return [t for v in self.crafts.values() for t in v.truth]
 
     def _add(self, path: str, t: float, value: float | None) -> None:
         if value is not None and math.isfinite(value):
@@ -136,56 +244,72 @@ class ViewState:
                 f"ViewState takes message structs (nutmon.schemas.messages), not {type(msg).__name__}"
             )
         before = {p: len(c[0]) for p, c in self.columns.items()}
+        craft = getattr(msg, "craft", None)
+        if not isinstance(craft, str):
+            return []
+        r, view = root(craft), self.craft(craft)
         if isinstance(msg, Telemetry):
-            for axis, v in zip(("w_x", "w_y", "w_z"), msg.rates, strict=True):
-                self._add(f"telemetry/rates/{axis}", msg.t, v)
-            self._add("telemetry/beta_deg", msg.t, msg.beta * DEG)
+            self._add(f"{r}/telemetry/rates/w_x", msg.t, msg.rates[0])
+            self._add(f"{r}/telemetry/rates/w_y", msg.t, msg.rates[1])
+            self._add(f"{r}/telemetry/spin_rate", msg.t, msg.rates[2])
+            self._add(f"{r}/telemetry/beta_deg", msg.t, msg.beta * DEG)
         elif isinstance(msg, Truth):
-            self._add("nutation/truth_deg", msg.t, msg.nutation_angle * DEG)
+            self._add(f"{r}/nutation/truth_deg", msg.t, msg.nutation_angle * DEG)
             if msg.quaternion is not None and msg.h_inertial is not None:
-                self.truth.append(msg)
+                view.truth.append(msg)
         elif isinstance(msg, Config):
             from nutmon.sim.spacecraft_file import spacecraft_from_dict
 
-            self.spacecraft = craft = spacecraft_from_dict(msg.spacecraft)
-            mp = craft.mass_properties
-            self._j0_ratio = craft.j0 / (mp.C - mp.B)
+            view.spacecraft = description = spacecraft_from_dict(msg.spacecraft)
+            mp = description.mass_properties
+            view.j0_ratio = description.j0 / (mp.C - mp.B)
         elif isinstance(msg, Estimate):
-            self._estimate(msg.t, msg)
+            self._estimate(r, view, msg.t, msg)
         elif isinstance(msg, EventMessage):
-            self.events.append((msg.t, f"{msg.name} {msg.state}: {msg.text}", _LEVEL.get(msg.severity)))
+            level = _LEVEL.get(msg.severity)
+            text = f"{msg.name} {msg.state}: {msg.text}"
+            self.events.append((msg.t, f"{r}/events", text, level))
+            self.events.append((msg.t, "fleet/events", f"{craft}: {text}", level))
+            if msg.state == EventState.RAISED:
+                view.active[msg.name] = (msg.severity, msg.text)
+            elif msg.state == EventState.CLEARED:
+                view.active.pop(msg.name, None)
+        if isinstance(msg, Estimate) and msg.t - self._last_summary >= FLEET_PERIOD:
+            self._last_summary = msg.t  # the monitor's outputs come in message-time order
+            self.summaries.append((msg.t, fleet_table(self.crafts)))
         return [p for p, c in self.columns.items() if len(c[0]) != before.get(p, 0)]
 
-    def _estimate(self, t: float, e: Estimate) -> None:
+    def _estimate(self, r: str, view: CraftView, t: float, e: Estimate) -> None:
+        view.latest = e
         p = e.predicted
         nut = e.nutation_angle
-        self._add("nutation/estimate_deg", t, None if nut is None else nut * DEG)
-        if e.window.start != self._window_start:
-            self._window_start, self._envelope = e.window.start, None
-        if self._envelope is None and nut is not None and p.tau_exact:
-            self._envelope = (t, nut, p.tau_exact, p.tau_eq30_lambda0 or math.nan)
-        if self._envelope is not None:
-            t0, th0, tau_x, tau_30 = self._envelope
-            self._add("nutation/envelope_exact_deg", t, th0 * math.exp(-(t - t0) / tau_x) * DEG)
+        self._add(f"{r}/nutation/estimate_deg", t, None if nut is None else nut * DEG)
+        if e.window.start != view.window_start:
+            view.window_start, view.envelope = e.window.start, None
+        if view.envelope is None and nut is not None and p.tau_exact:
+            view.envelope = (t, nut, p.tau_exact, p.tau_eq30_lambda0 or math.nan)
+        if view.envelope is not None:
+            t0, th0, tau_x, tau_30 = view.envelope
+            self._add(f"{r}/nutation/envelope_exact_deg", t, th0 * math.exp(-(t - t0) / tau_x) * DEG)
             if math.isfinite(tau_30) and tau_30 > 0:
-                self._add("nutation/envelope_eq30_deg", t, th0 * math.exp(-(t - t0) / tau_30) * DEG)
+                self._add(f"{r}/nutation/envelope_eq30_deg", t, th0 * math.exp(-(t - t0) / tau_30) * DEG)
         lo, hi = e.tau_95
-        self._add("tau/estimate", t, e.tau)
-        self._add("tau/lo95", t, lo)
-        self._add("tau/hi95", t, hi)
-        self._add("tau/predicted_exact", t, p.tau_exact)
-        self._add("tau/predicted_eq30", t, p.tau_eq30_lambda0)
-        self._add("tau/slow_estimate", t, e.slow_tau)
-        self._add("tau/predicted_slow", t, p.slow_real_tau)
+        self._add(f"{r}/tau/estimate", t, e.tau)
+        self._add(f"{r}/tau/lo95", t, lo)
+        self._add(f"{r}/tau/hi95", t, hi)
+        self._add(f"{r}/tau/predicted_exact", t, p.tau_exact)
+        self._add(f"{r}/tau/predicted_eq30", t, p.tau_eq30_lambda0)
+        self._add(f"{r}/tau/slow_estimate", t, e.slow_tau)
+        self._add(f"{r}/tau/predicted_slow", t, p.slow_real_tau)
         w = e.wobble
-        self._add("wobble/w_x", t, w.w_x)
-        self._add("wobble/w_y", t, w.w_y)
-        self._add("wobble/beta_deg", t, None if w.beta is None else w.beta * DEG)
-        self._add("wobble/angle_deg", t, None if w.angle is None else w.angle * DEG)
-        self._add("margin/predicted", t, p.stability_margin)
+        self._add(f"{r}/wobble/rates/w_x", t, w.w_x)
+        self._add(f"{r}/wobble/rates/w_y", t, w.w_y)
+        self._add(f"{r}/wobble/angles/beta_deg", t, None if w.beta is None else w.beta * DEG)
+        self._add(f"{r}/wobble/angles/angle_deg", t, None if w.angle is None else w.angle * DEG)
+        self._add(f"{r}/margin/predicted", t, p.stability_margin)
         zeta = e.zeta_from_wobble
-        if zeta is not None and self._j0_ratio is not None:
-            self._add("margin/measured", t, 1.0 - zeta - self._j0_ratio)
+        if zeta is not None and view.j0_ratio is not None:
+            self._add(f"{r}/margin/measured", t, 1.0 - zeta - view.j0_ratio)
 
 
 def _geometry(craft: Spacecraft | None) -> tuple[np.ndarray, np.ndarray, float]:
@@ -197,29 +321,29 @@ def _geometry(craft: Spacecraft | None) -> tuple[np.ndarray, np.ndarray, float]:
     return hinge, boom, max(float(np.linalg.norm(hinge)), 0.5)
 
 
-def log_3d(rec: rr.RecordingStream, state: ViewState, truth: list[Truth]) -> None:
-    """The 3D scene for truth messages, as columns: attitude, the boom deflected by beta x EXAGGERATION,
-    H, the spin axis, and the spin axis tip as one point per frame (the 3D view shows the last
-    TRACE_SECONDS of them: the nutation cone's trace, without re-logging it every frame)."""
+def log_3d(rec: rr.RecordingStream, craft: str, view: CraftView, truth: list[Truth]) -> None:
+    """One spacecraft's 3D scene for truth messages, as columns: attitude, the boom deflected by beta x
+    EXAGGERATION, H, the spin axis, and the spin axis tip as one point per frame (the 3D view shows the
+    last TRACE_SECONDS of them: the nutation cone's trace, without re-logging it every frame). Labels on
+    the boom and H only: the spin axis lies next to H, and two labels there overlap."""
     from nutmon.sim.dynamics import quaternion_to_matrix
 
-    hinge, boom, half = _geometry(state.spacecraft)
-    if not state.bus_logged:  # static: once per stream (every static write is kept)
-        state.bus_logged = True
+    w = f"{root(craft)}/world"
+    hinge, boom, half = _geometry(view.spacecraft)
+    if not view.bus_logged:  # static: once per stream (every static write is kept)
+        view.bus_logged = True
         rec.log(
-            "world/body/bus",
+            f"{w}/body/bus",
             rr.Boxes3D(half_sizes=[[half, half, 0.8 * half]], colors=[[150, 150, 170]]),
             static=True,
         )
-        for path, color, label in (
-            ("world/H", [80, 200, 120], "H"),
-            ("world/spin_axis", [220, 60, 60], "body Z"),
-            ("world/body/boom", [230, 160, 40], "boom"),
+        for path, color, labels in (
+            (f"{w}/H", [80, 200, 120], ["H"]),
+            (f"{w}/spin_axis", [220, 60, 60], None),
+            (f"{w}/body/boom", [230, 160, 40], ["boom"]),
         ):
-            rec.log(path, rr.Arrows3D.from_fields(colors=[color], labels=[label]), static=True)
-        rec.log(
-            "world/cone_trace", rr.Points3D.from_fields(colors=[[220, 60, 60]], radii=[0.05]), static=True
-        )
+            rec.log(path, rr.Arrows3D.from_fields(colors=[color], labels=labels), static=True)
+        rec.log(f"{w}/cone_trace", rr.Points3D.from_fields(colors=[[220, 60, 60]], radii=[0.05]), static=True)
     if not truth:
         return
     t = np.array([d.t for d in truth])
@@ -235,25 +359,38 @@ def log_3d(rec: rr.RecordingStream, state: ViewState, truth: list[Truth]) -> Non
     h_vec = h / np.linalg.norm(h, axis=1, keepdims=True) * scale
     index = [rr.TimeColumn(TIMELINE, duration=t)]
     rec.send_columns(
-        "world/body", indexes=index, columns=rr.Transform3D.columns(quaternion=q[:, [1, 2, 3, 0]])
+        f"{w}/body", indexes=index, columns=rr.Transform3D.columns(quaternion=q[:, [1, 2, 3, 0]])
     )
     rec.send_columns(
-        "world/body/boom",
+        f"{w}/body/boom",
         indexes=index,
         columns=rr.Arrows3D.columns(origins=np.tile(hinge, (len(t), 1)), vectors=boom_vec),
     )
-    rec.send_columns("world/H", indexes=index, columns=rr.Arrows3D.columns(vectors=h_vec))
+    rec.send_columns(f"{w}/H", indexes=index, columns=rr.Arrows3D.columns(vectors=h_vec))
+    rec.send_columns(f"{w}/spin_axis", indexes=index, columns=rr.Arrows3D.columns(vectors=0.9 * scale * spin))
     rec.send_columns(
-        "world/spin_axis", indexes=index, columns=rr.Arrows3D.columns(vectors=0.9 * scale * spin)
+        f"{w}/cone_trace", indexes=index, columns=rr.Points3D.columns(positions=0.9 * scale * spin)
     )
-    rec.send_columns(
-        "world/cone_trace", indexes=index, columns=rr.Points3D.columns(positions=0.9 * scale * spin)
-    )
+
+
+def _log_text(rec: rr.RecordingStream, state: ViewState) -> int:
+    """The pending events and fleet summaries as rows; returns how many."""
+    n = len(state.events) + len(state.summaries)
+    for t, path, text, level in state.events:
+        rec.set_time(TIMELINE, duration=t)
+        rec.log(path, rr.TextLog(text, level=level))
+    for t, table in state.summaries:
+        rec.set_time(TIMELINE, duration=t)
+        rec.log("fleet/summary", rr.TextDocument(table, media_type=rr.MediaType.MARKDOWN))
+    state.events.clear()
+    state.summaries.clear()
+    return n
 
 
 def write_columns(rec: rr.RecordingStream, state: ViewState) -> None:
     """Everything gathered so far, as columns (fast: one call per entity)."""
-    _styles(rec)
+    for craft in state.crafts:
+        _styles(rec, craft)
     for path, (ts, vs) in state.columns.items():
         if ts:
             rec.send_columns(
@@ -261,10 +398,14 @@ def write_columns(rec: rr.RecordingStream, state: ViewState) -> None:
                 indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ts))],
                 columns=rr.Scalars.columns(scalars=np.asarray(vs)),
             )
-    for t, text, level in state.events:
-        rec.set_time(TIMELINE, duration=t)
-        rec.log("events", rr.TextLog(text, level=level))
-    log_3d(rec, state, state.truth)
+    ends = [v.latest.t for v in state.crafts.values() if v.latest is not None]
+    if ends:  # the end of the run, too (in place of a row at the same time)
+        if state.summaries and state.summaries[-1][0] >= max(ends):
+            state.summaries.pop()
+        state.summaries.append((max(ends), fleet_table(state.crafts)))
+    _log_text(rec, state)
+    for craft, view in state.crafts.items():
+        log_3d(rec, craft, view, view.truth)
 
 
 class LiveLogger:
@@ -279,7 +420,9 @@ class LiveLogger:
     here (inferred from how far it lagged at x20 and x100) and fell behind at 4 sends a second (25
     entities each), and it, the web server and an .rrd
     file's index all keep a fixed overhead per chunk (web viewer, 20 scalar entities: ~1.2 KB per row in
-    5-row chunks, 0.6 KB in 20-row chunks, 0.4 KB in 200-row chunks)."""
+    5-row chunks, 0.6 KB in 20-row chunks, 0.4 KB in 200-row chunks).
+
+    A spacecraft seen for the first time gets its styles and a tab: the blueprint is sent again."""
 
     def __init__(
         self,
@@ -289,6 +432,7 @@ class LiveLogger:
         batch_s: float = 2.0,
         min_send_interval: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
+        send_blueprint: bool = True,
     ) -> None:
         self.rec = rec
         self.state = ViewState()
@@ -298,18 +442,24 @@ class LiveLogger:
         self.batch_s = batch_s
         self.min_send_interval = min_send_interval
         self.clock = clock
+        self.send_blueprint = send_blueprint
         self._last: dict[str, float] = {}
-        self._last_3d = -math.inf
+        self._last_3d: dict[str, float] = {}
         self._pending: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
         self._last_send = -math.inf
         self._last_send_wall = -math.inf
-        self._truth_pending: list[Truth] = []
+        self._truth_pending: dict[str, list[Truth]] = defaultdict(list)
         self.rows = 0
-        _styles(rec)
 
     def add(self, key: str, msg: Any) -> None:
         """One message struct; rows are chosen on its message time t."""
+        known = len(self.state.crafts)
         touched = self.state.add(key, msg)
+        if len(self.state.crafts) != known:
+            for craft in list(self.state.crafts)[known:]:
+                _styles(self.rec, craft)
+            if self.send_blueprint:
+                self.rec.send_blueprint(blueprint(list(self.state.crafts)))
         t = float(getattr(msg, "t", 0.0))
         for path in touched:
             if t - self._last.get(path, -math.inf) >= self.min_dt:
@@ -321,16 +471,12 @@ class LiveLogger:
         for ts, vs in self.state.columns.values():
             if len(ts) > 2:
                 del ts[:-1], vs[:-1]
-        if self.state.events:
-            for te, text, level in self.state.events:
-                self.rec.set_time(TIMELINE, duration=te)
-                self.rec.log("events", rr.TextLog(text, level=level))
-                self.rows += 1
-            self.state.events.clear()
-        if self.state.truth and t - self._last_3d >= self.min_dt_3d:
-            self._last_3d = t
-            self._truth_pending.append(self.state.truth[-1])
-        self.state.truth.clear()
+        self.rows += _log_text(self.rec, self.state)
+        for craft, view in self.state.crafts.items():
+            if view.truth and t - self._last_3d.get(craft, -math.inf) >= self.min_dt_3d:
+                self._last_3d[craft] = t
+                self._truth_pending[craft].append(view.truth[-1])
+            view.truth.clear()
         due = t - self._last_send >= self.batch_s
         if due and self.clock() - self._last_send_wall >= self.min_send_interval:
             self._last_send = t
@@ -344,10 +490,11 @@ class LiveLogger:
     def flush(self) -> None:
         """Send the pending rows, one column batch per entity."""
         self._last_send_wall = self.clock()
-        if self._truth_pending:
-            log_3d(self.rec, self.state, self._truth_pending)
-            self.rows += len(self._truth_pending)
-            self._truth_pending = []
+        for craft, truth in self._truth_pending.items():
+            if truth:
+                log_3d(self.rec, craft, self.state.crafts[craft], truth)
+                self.rows += len(truth)
+                truth.clear()
         for path, (ts, vs) in self._pending.items():
             if ts:
                 self.rec.send_columns(
@@ -382,8 +529,10 @@ def convert_recording(path: Path, out: Path) -> dict[str, Any]:
     if not has_monitor:
         for key, msg in monitor_recording(path, MonitorSettings()):
             state.add(key, msg)
+    events = sum(1 for _, p, _, _ in state.events if p != "fleet/events")
+    truth = len(state.truth)
     rec = rr.RecordingStream("nutmon", recording_id=path.stem)
-    rec.save(str(out), default_blueprint=blueprint())
+    rec.save(str(out), default_blueprint=blueprint(list(state.crafts)))
     write_columns(rec, state)
     rec.flush()
     rec.disconnect()
@@ -391,8 +540,9 @@ def convert_recording(path: Path, out: Path) -> dict[str, Any]:
     return {
         "seconds": time.perf_counter() - t0,
         "scalar_rows": rows,
-        "events": len(state.events),
-        "truth": len(state.truth),
+        "events": events,
+        "truth": truth,
+        "spacecraft": list(state.crafts),
         "monitor_offline": not has_monitor,
         "rejected": rejected,
     }

@@ -151,3 +151,32 @@ def test_up_status_line_says_held_tau_and_its_age_once() -> None:
     line = _status(last, 3)
     assert f"(held, {last.tau_age:.4g} s old)" in line and " s s " not in line
     assert line.endswith("stalled  events 3")
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0 and capsys.readouterr().out.strip() == f"nutmon {version('nutmon')}"
+
+
+def test_report_is_one_self_contained_html_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`nutmon report RUN.mcap`: the summary numbers (printed too), the figure inline as PNG data, the
+    events in a table; the monitor is run offline for a recording without its outputs."""
+    import base64
+    import re
+
+    out = tmp_path / "report.html"
+    recordings = Path(__file__).resolve().parents[1] / "recordings"
+    assert main(["report", str(recordings / "galileo_low_spin.mcap"), "-o", str(out)]) == 0
+    text = out.read_text()
+    printed = capsys.readouterr()
+    assert "monitor ran offline" in printed.err
+    assert re.search(r"predicted tau, exact\s+184\.3 s", printed.out)
+    assert re.search(r"prediction inside the interval\s+yes", printed.out)
+    (png,) = re.findall(r"src='data:image/png;base64,([^']+)'", text)
+    assert base64.b64decode(png)[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "<h2>galileo-like</h2>" in text and "DAMPER_STALLED" in text
+    assert "http" not in text.replace("http-equiv", "")  # nothing fetched from elsewhere
+    assert main(["report", str(tmp_path / "missing.mcap"), "-o", str(out)]) == 2

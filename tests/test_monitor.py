@@ -372,3 +372,21 @@ def test_a_second_source_on_the_same_key_is_one_report_with_a_count_not_a_flood(
     assert names.count("SEQUENCE_REPEATED") == 3  # one per 10 s of message time, not 300
     assert held[1:] == [99, 99] and "SEQUENCE_RESYNCED" not in names  # the live source keeps the tracking
     assert monitor.crafts["galileo-like"].counters.repeated == 300
+
+
+def test_a_spacecraft_file_wins_over_the_bus_description() -> None:
+    """--spacecraft-file pins the description: the simulator's config (another inertia here) does not
+    replace it, and it is said once that the two differ (the hinge state comes with the telemetry)."""
+    sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=30.0))
+    from_file = sim.scenario.spacecraft
+    bus = codec.to_builtins(config_message(sim, 0, "start"))
+    bus["spacecraft"]["body2"]["mass"] *= 1.1
+    monitor = Monitor(MonitorSettings())
+    first = [e.text for _, e in monitor.pin("galileo-like", from_file).events]
+    assert first == ["configuration received"]
+    texts = [e.text for _, e in monitor.configure(bus).events]
+    assert texts == ["the bus's spacecraft description differs from --spacecraft-file's: the file's is kept"]
+    assert monitor.descriptions["galileo-like"] == from_file
+    assert not [e for _, e in monitor.configure({**bus, "seq": 1, "t": 5.0}).events]  # said once
+    same = codec.to_builtins(config_message(sim, 2, "query"))
+    assert not monitor.configure(same).events and monitor.descriptions["galileo-like"] == from_file

@@ -3,6 +3,7 @@ recorder under load and killed mid-run, bad files, and `nutmon up`."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -12,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -26,7 +28,14 @@ from nutmon.service.monitor import MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
 from nutmon.service.offline import monitor_recording
 from nutmon.service.recorder_node import RecorderNode
-from nutmon.service.recording import RecordingError, RecordingWriter, read_messages, recording_info, repair
+from nutmon.service.recording import (
+    ReadReport,
+    RecordingError,
+    RecordingWriter,
+    read_messages,
+    recording_info,
+    repair,
+)
 from nutmon.sim import theory
 from nutmon.sim.exact import exact_modes
 from nutmon.sim.messages import scenario_traffic
@@ -225,19 +234,32 @@ def test_live_replay_through_the_monitor_gives_the_offline_estimates(name: str) 
     assert live == expected
 
 
-def test_recorder_under_load_loses_nothing(tmp_path: Path) -> None:
+@contextlib.contextmanager
+def _recorder_on_a_bus(path: Path, stop_after: float) -> Iterator[zenoh.Session]:
+    """A recorder node writing `path` on a loopback bus; yields another session on that bus. On exit,
+    `stop_after` s for the last messages to arrive, then the recorder stops and finishes the file."""
     port = free_port()
-    path = tmp_path / "load.mcap"
-    n = 100_000
     with (
         zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as rec_session,
-        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as pub_session,
+        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as other,
     ):
         recorder = RecorderNode(rec_session, path)
         thread = threading.Thread(target=recorder.run, daemon=True)
         thread.start()
         recorder.ready.wait(5)
         time.sleep(0.5)
+        try:
+            yield other
+        finally:
+            time.sleep(stop_after)
+            recorder.stop()
+            thread.join(timeout=30)
+
+
+def test_recorder_under_load_loses_nothing(tmp_path: Path) -> None:
+    path = tmp_path / "load.mcap"
+    n = 100_000
+    with _recorder_on_a_bus(path, stop_after=1.0) as pub_session:
         pub = pub_session.declare_publisher(
             "nutmon/load/telemetry", congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -248,9 +270,6 @@ def test_recorder_under_load_loses_nothing(tmp_path: Path) -> None:
                 % (i, i)
             )
         rate = n / (time.monotonic() - t0)
-        time.sleep(1.0)
-        recorder.stop()
-        thread.join(timeout=30)
     seqs = [m.sequence for m in read_messages(path)]
     assert seqs == list(range(n)), f"{len(seqs)} of {n} recorded at {rate:.0f} msg/s"
 
@@ -390,3 +409,116 @@ def test_the_simulator_still_writes_the_committed_reference_traffic(tmp_path: Pa
         return [(m.key, m.log_time, m.publish_time, m.sequence, m.data) for m in read_messages(path)]
 
     assert traffic(tmp_path / "unstable_appendage.mcap") == traffic(RECORDINGS / "unstable_appendage.mcap")
+
+
+def test_replay_of_some_keys_counts_its_progress_over_those_keys(capsys: pytest.CaptureFixture[str]) -> None:
+    """`replay --only /telemetry` ends at 100 % of what it replays (it ended at 90.9 %: the total counted
+    every key)."""
+    port = free_port()
+    with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub:
+        path = RECORDINGS / "unstable_appendage.mcap"
+        sent, _ = replay(hub, path, None, threading.Event(), only="/telemetry")
+    total = sum(1 for m in read_messages(path) if "/telemetry" in m.key)
+    assert sent == total
+    assert capsys.readouterr().err.rstrip().endswith(f"100.0 % ({total}/{total})")
+
+
+EPOCH_2026_NS = 1_767_225_600 * 1_000_000_000
+
+
+def test_reference_recordings_carry_epoch_times_the_version_and_what_ran() -> None:
+    """Foxglove-ready: log_time = publish_time = 2026-01-01T00:00:00Z + message time (it showed 1970), the
+    library string has the version, and metadata records say what wrote the file and what ran."""
+    from nutmon.schemas.version import nutmon_version
+
+    path = RECORDINGS / "spring_switch.mcap"
+    for m in read_messages(path):
+        t = codec.decode(m.data)["t"]
+        assert m.log_time == m.publish_time == EPOCH_2026_NS + round(t * 1e9)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().library == f"nutmon {nutmon_version()}"
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert metadata["nutmon.recording"]["writer"] == "nutmon recording make-reference"
+    assert metadata["nutmon.recording"]["start_wall_time"] == "2026-01-01T00:00:00.000Z"
+    assert metadata["nutmon.run"] | {"spacecraft_name": ""} == {
+        "craft": "galileo-like",
+        "run": "",
+        "scenario": "spring-switch",
+        "spacecraft_name": "",
+        "model": "nonlinear",
+        "first_message_time_s": "0.0",
+    }
+
+
+def test_a_live_recording_has_wall_clock_times_and_its_runs_in_metadata(tmp_path: Path) -> None:
+    """The recorder: log_time its receive time, publish_time the sample's Zenoh timestamp (the sender's
+    clock), both Unix ns, publish before log; one nutmon.run record per run id; repair copies them all."""
+    from nutmon.sim.node import SimNode
+
+    path = tmp_path / "live.mcap"
+    before = time.time_ns()
+    with _recorder_on_a_bus(path, stop_after=1.0) as sim_session:
+        ids = []
+        for _ in range(2):  # two runs of the simulator, each with its own run id
+            node = SimNode(
+                sim_session, dataclasses.replace(load_scenario("galileo_low_spin"), duration=5.0), None
+            )
+            node.run()
+            ids.append(node.run_id)
+    after = time.time_ns()
+    report = ReadReport()
+    messages = list(read_messages(path, report))
+    assert len(messages) > 100
+    for m in messages:
+        assert before <= m.publish_time <= m.log_time + 50_000_000 and m.log_time <= after
+    runs = [d for name, d in report.metadata if name == "nutmon.run"]
+    assert [(d["craft"], d["run"], d["scenario"]) for d in runs] == [
+        ("galileo-like", run, "galileo-low-spin") for run in ids
+    ]
+    (recording,) = [d for name, d in report.metadata if name == "nutmon.recording"]
+    assert recording["writer"] == "nutmon record" and before <= int(recording["start_wall_time_ns"]) <= after
+    fixed = tmp_path / "fixed.mcap"
+    repair(path, fixed)
+    copied = ReadReport()
+    assert [(m.log_time, m.publish_time) for m in read_messages(fixed, copied)] == [
+        (m.log_time, m.publish_time) for m in messages
+    ]
+    assert copied.metadata == report.metadata
+
+
+def test_recordings_carry_foxglove_frame_transforms_valid_against_the_well_known_schema() -> None:
+    """Beside nutmon's channels: the attitude (world -> body) and the boom hinge (body -> boom) as
+    foxglove.FrameTransform, one pair per truth sample, every message valid against the well-known JSON
+    Schema; the transforms are the truth's. Readers and replay leave the derived channel out."""
+    import jsonschema
+
+    from nutmon.service.recording import FRAME_TRANSFORM, frame_transform_schema
+
+    path = RECORDINGS / "galileo_low_spin.mcap"
+    schema = json.loads(frame_transform_schema())
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    (tf,) = [c for c in summary.channels.values() if c.topic == "/nutmon/galileo-like/tf"]
+    assert summary.schemas[tf.schema_id].name == FRAME_TRANSFORM and tf.message_encoding == "json"
+    report = ReadReport()
+    truth = [codec.decode(m.data) for m in read_messages(path, report) if m.schema == "truth"]
+    frames = [json.loads(m.data) for m in read_messages(path, include_derived=True) if m.key.endswith("/tf")]
+    assert report.derived == {"/nutmon/galileo-like/tf": 2 * len(truth)} and len(frames) == 2 * len(truth)
+    validator = jsonschema.Draft202012Validator(schema)
+    for doc in frames:
+        validator.validate(doc)
+        assert set(doc) == {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"}
+        q = doc["rotation"]
+        assert math.isclose(math.hypot(q["x"], q["y"], q["z"], q["w"]), 1.0, rel_tol=1e-9)
+    hinge = load_scenario("galileo_low_spin").spacecraft.body1.hinge_position
+    for k in (0, len(truth) // 2, len(truth) - 1):
+        body, boom = frames[2 * k], frames[2 * k + 1]
+        w, x, y, z = truth[k]["quaternion"]
+        assert (body["parent_frame_id"], body["child_frame_id"]) == ("world", "galileo-like/body")
+        assert body["rotation"] == {"x": x, "y": y, "z": z, "w": w}
+        assert (boom["parent_frame_id"], boom["child_frame_id"]) == ("galileo-like/body", "galileo-like/boom")
+        assert [boom["translation"][a] for a in "xyz"] == pytest.approx(list(hinge))
+        assert 2 * math.atan2(boom["rotation"]["x"], boom["rotation"]["w"]) == pytest.approx(truth[k]["beta"])
+        stamp = body["timestamp"]
+        assert stamp["sec"] * 10**9 + stamp["nsec"] == EPOCH_2026_NS + round(truth[k]["t"] * 1e9)

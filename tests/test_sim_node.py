@@ -4,6 +4,7 @@ and acks, duplicate ids refused, clean shutdown on SIGTERM."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -24,6 +25,7 @@ from nutmon.sim.spacecraft_file import spacecraft_from_dict
 from support import free_port
 
 CRAFT = "galileo-like"
+CLI = [sys.executable, "-m", "nutmon.service.cli"]
 
 
 @pytest.fixture
@@ -180,3 +182,71 @@ def test_signal_stops_the_node_cleanly(port: int, sig: signal.Signals) -> None:
             proc.kill()
     assert proc.returncode == 0, err
     assert "done at t = " in err and "Traceback" not in err
+
+
+def _nutmon_cmd(port: int, *argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*CLI, "cmd", *argv, "--connect", f"tcp/127.0.0.1:{port}"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_nutmon_cmd_sends_waits_for_the_ack_and_exits_with_its_outcome(port: int) -> None:
+    """`nutmon cmd CRAFT spring high` / `lockout on`: accepted -> 0 with the ack printed; the simulator's
+    acks count per ack key (spring 0, 1; lockout 0); a craft nobody serves -> 3 after --timeout."""
+    with zenoh.open(_listen(port)) as a:
+        node = SimNode(a, _scenario(3600.0), speed=5.0)
+        thread = _start(node)
+        try:
+            spring = _nutmon_cmd(port, CRAFT, "spring", "high", "--json")
+            again = _nutmon_cmd(port, CRAFT, "spring", "high")
+            lockout = _nutmon_cmd(port, CRAFT, "lockout", "on", "--json")
+            nobody = _nutmon_cmd(port, "no-such-craft", "lockout", "off", "--timeout", "2")
+        finally:
+            node.stop()
+            thread.join(timeout=10)
+    assert spring.returncode == 0, spring.stderr
+    ack = json.loads(spring.stdout)
+    jsonschema.validate(ack, codec.schema("ack"))
+    assert ack["accepted"] and ack["command"] == "spring" and ack["seq"] == 0 and "high" in ack["reason"]
+    assert again.returncode == 0 and "accepted" in again.stdout and "already high" in again.stdout
+    assert "(ack 1)" in again.stdout
+    ack = json.loads(lockout.stdout)
+    assert lockout.returncode == 0 and ack["command"] == "lockout" and ack["seq"] == 0
+    assert node.sim.spring == "high" and node.sim.locked
+    assert nobody.returncode == 3 and "no ack from no-such-craft" in nobody.stderr
+
+
+def test_nutmon_cmd_exits_1_on_a_rejection_and_2_on_a_bad_value(port: int) -> None:
+    """A flight computer that refuses: the ack's reason is printed and the status is 1. Another
+    client's ack on the same key (a different id) is not taken for ours."""
+    with zenoh.open(_listen(port)) as fc:
+        commands = fc.declare_subscriber(codec.command_key(CRAFT, "lockout"), zenoh.handlers.FifoChannel(16))
+        proc = subprocess.Popen(
+            [*CLI, "cmd", CRAFT, "lockout", "on", "--id", "op-7", "--connect", f"tcp/127.0.0.1:{port}"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline = time.monotonic() + 30
+        while (sample := commands.try_recv()) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert sample is not None, "the command never arrived"
+        assert codec.decode(sample.payload.to_bytes()) == {"id": "op-7", "locked": True}
+        key = codec.ack_key(CRAFT, "lockout")
+        for seq, (cid, accepted) in enumerate([("someone-else", True), ("op-7", False)]):
+            reason = "lockout inhibited during the burn" if not accepted else "damper locked"
+            doc = {"craft": CRAFT, "t": 10.0, "seq": seq, "command": "lockout", "id": cid}
+            fc.put(key, codec.encode(doc | {"accepted": accepted, "reason": reason}))
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1, err
+    assert "op-7: REJECTED" in out and "inhibited during the burn" in out
+    bad = subprocess.run(
+        [*CLI, "cmd", CRAFT, "spring", "medium"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert bad.returncode == 2 and "low or high" in bad.stderr

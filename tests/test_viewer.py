@@ -4,6 +4,7 @@ view of a simulator over loopback written to .rrd."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 import time
 from pathlib import Path
@@ -24,6 +25,7 @@ from support import free_port
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 SCALARS = "Scalars:scalars"
+GALILEO = "/spacecraft/galileo-like"  # the entity tree of the galileo-like spacecraft
 
 
 def _chunks(path: Path) -> dict[str, list]:
@@ -58,14 +60,15 @@ def test_recording_converts_to_rrd_with_the_expected_entities(thruster_rrd) -> N
     for entity in (
         "/telemetry/rates/w_x",
         "/telemetry/rates/w_y",
-        "/telemetry/rates/w_z",
+        "/telemetry/spin_rate",
         "/telemetry/beta_deg",
         "/nutation/estimate_deg",
         "/nutation/truth_deg",
         "/nutation/envelope_exact_deg",
         "/tau/estimate",
         "/tau/predicted_exact",
-        "/wobble/w_y",
+        "/wobble/rates/w_y",
+        "/wobble/angles/beta_deg",
         "/margin/predicted",
         "/margin/measured",
         "/events",
@@ -76,13 +79,14 @@ def test_recording_converts_to_rrd_with_the_expected_entities(thruster_rrd) -> N
         "/world/cone_trace",
         "/world/body/bus",
     ):
+        entity = GALILEO + entity
         assert entity in chunks, entity
-    t, _ = _scalars(chunks["/telemetry/rates/w_y"])
+    t, _ = _scalars(chunks[GALILEO + "/telemetry/rates/w_y"])
     assert len(t) == 12000  # every telemetry sample
     assert t[0] == pytest.approx(0.1) and t[-1] == pytest.approx(1200.0)
-    _, tau = _scalars(chunks["/tau/predicted_exact"])
+    _, tau = _scalars(chunks[GALILEO + "/tau/predicted_exact"])
     assert tau[-1] == pytest.approx(184.32, rel=1e-3)
-    _, margin = _scalars(chunks["/margin/measured"])
+    _, margin = _scalars(chunks[GALILEO + "/margin/measured"])
     assert margin[-1] == pytest.approx(1 - 0.319 - 20.0 / 3894.46, abs=0.01)  # 1 - zeta - J0/(C-B)
     assert stats["monitor_offline"] and stats["truth"] == 1200
     assert len(RrdReader(str(path)).blueprints()) == 1  # the operator layout travels with the data
@@ -123,10 +127,11 @@ def test_live_view_writes_rrd(tmp_path: Path) -> None:
     rec.flush()
     rec.disconnect()
     chunks = _chunks(out)
-    t, _ = _scalars(chunks["/telemetry/rates/w_x"])
+    t, _ = _scalars(chunks[GALILEO + "/telemetry/rates/w_x"])
     # rate limited: 2 rows per entity per second of message time, not the 10 Hz of the telemetry
     assert 200 <= len(t) <= 242 and np.all(np.diff(t) >= 0.5 - 1e-9)
-    assert "/tau/estimate" in chunks and "/world/body" in chunks and "/events" in chunks
+    assert all(GALILEO + e in chunks for e in ("/tau/estimate", "/world/body", "/events"))
+    assert "/fleet/summary" in chunks and "/fleet/events" in chunks
 
 
 def _live_rrd(path: Path, speed: float, seconds: float = 1000.0) -> dict[str, list]:
@@ -153,12 +158,12 @@ def _live_rrd(path: Path, speed: float, seconds: float = 1000.0) -> dict[str, li
 def test_live_rows_depend_on_message_time_only_and_chunks_grow_with_speed(tmp_path: Path) -> None:
     real_time = _live_rrd(tmp_path / "x1.rrd", speed=1.0)
     fast = _live_rrd(tmp_path / "x100.rrd", speed=100.0)
-    t1, v1 = _scalars(real_time["/telemetry/rates/w_x"])
-    t100, v100 = _scalars(fast["/telemetry/rates/w_x"])
+    t1, v1 = _scalars(real_time["/spacecraft/x/telemetry/rates/w_x"])
+    t100, v100 = _scalars(fast["/spacecraft/x/telemetry/rates/w_x"])
     assert len(t1) == 10000 and np.array_equal(t1, t100) and np.array_equal(v1, v100)
     rows_per_chunk = [
-        len(t1) / len(real_time["/telemetry/rates/w_x"]),
-        len(t100) / len(fast["/telemetry/rates/w_x"]),
+        len(t1) / len(real_time["/spacecraft/x/telemetry/rates/w_x"]),
+        len(t100) / len(fast["/spacecraft/x/telemetry/rates/w_x"]),
     ]
     # real time: a send per 2 s of message time (20 rows); x100: one send per wall second (1000 rows)
     assert 18 <= rows_per_chunk[0] <= 21 and rows_per_chunk[1] >= 800
@@ -176,6 +181,14 @@ def _processes_with(text: str) -> list[int]:
             if text in cmd and state != "Z":
                 pids.append(int(entry.name))
     return pids
+
+
+def _gone(marker: str, timeout: float = 10.0) -> bool:
+    """True once no process has `marker` in its command line (within `timeout` s)."""
+    deadline = time.monotonic() + timeout
+    while _processes_with(marker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return _processes_with(marker) == []
 
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
@@ -213,10 +226,178 @@ def test_live_web_view_leaves_no_server_behind(stop: str) -> None:
         time.sleep(1.0)
         view.send_signal(getattr(signal, stop))
         view.wait(timeout=30)
-        deadline = time.monotonic() + 10
-        while _processes_with(marker) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert _processes_with(marker) == []
+        assert _gone(marker)
     finally:
         if view.poll() is None:
             view.kill()
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+@pytest.mark.parametrize(
+    ("when", "stop"), [("converting", "SIGTERM"), ("serving", "SIGTERM"), ("serving", "SIGINT")]
+)
+def test_a_recording_web_view_removes_its_temporary_rrd_on_a_signal(
+    tmp_path: Path, stop: str, when: str
+) -> None:
+    """`nutmon view RUN.mcap --web` converts into a temporary .rrd and serves it: SIGTERM, like Ctrl-C,
+    stops the server and removes the file, during the conversion or while serving."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    grpc, web = free_port(), free_port()
+    marker = f"--port {grpc}"
+    # the longest conversion to catch one in the middle; the shortest to get to serving soon
+    name = "galileo_high_spin" if when == "converting" else "unstable_appendage"
+    argv = ["view", str(RECORDINGS / f"{name}.mcap"), "--web", f"--web-port={web}"]
+    view = subprocess.Popen(
+        [sys.executable, "-m", "nutmon.service.cli", *argv, f"--grpc-port={grpc}"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=os.environ | {"TMPDIR": str(tmp_path)},
+    )
+    try:
+        deadline = time.monotonic() + 60
+        if when == "converting":
+            while not any(tmp_path.glob("nutmon-view-*")) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert view.poll() is None and any(tmp_path.glob("nutmon-view-*"))
+        else:
+            while not _processes_with(marker) and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert [p for p in _processes_with(marker) if p != view.pid], "the web server did not start"
+            assert list(tmp_path.glob("nutmon-view-*/*.rrd"))
+        view.send_signal(getattr(signal, stop))
+        assert view.wait(timeout=30) == 0
+        assert list(tmp_path.iterdir()) == []
+        assert _gone(marker)
+    finally:
+        if view.poll() is None:
+            view.kill()
+
+
+def _texts(chunks: list, column: str) -> list[tuple[float, str]]:
+    out = []
+    for c in chunks:
+        rb = c.to_record_batch()
+        if column in rb.schema.names:
+            times = rb.column("message_time").to_pylist() if "message_time" in rb.schema.names else None
+            for i, v in enumerate(rb.column(column).to_pylist()):
+                t = times[i].total_seconds() if times else math.nan
+                out += [(t, x) for x in v]
+    return sorted(out)
+
+
+@pytest.fixture(scope="module")
+def fleet_rrd(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """galileo_low_spin and unstable_appendage on one bus: one recording, two spacecraft."""
+    from nutmon.service.recording import RecordingWriter, read_messages
+
+    tmp = tmp_path_factory.mktemp("fleet")
+    both = sorted(
+        (
+            m
+            for name in ("galileo_low_spin", "unstable_appendage")
+            for m in read_messages(RECORDINGS / f"{name}.mcap")
+        ),
+        key=lambda m: m.log_time,
+    )
+    writer = RecordingWriter(tmp / "fleet.mcap")
+    for m in both:
+        writer.add(m.key, m.data, m.log_time)
+    writer.finish()
+    stats = convert(tmp / "fleet.mcap", tmp / "fleet.rrd")
+    return tmp / "fleet.rrd", stats
+
+
+def test_each_spacecraft_has_its_own_tree_and_the_fleet_one_row_each(fleet_rrd) -> None:
+    """Two spacecraft on one bus: nothing of one in the other's entities, its FATAL event in its own log
+    and in the fleet's (named), and a fleet table that puts it first with that event."""
+    path, stats = fleet_rrd
+    chunks = _chunks(path)
+    assert sorted(stats["spacecraft"]) == ["big-boom", "galileo-like"]
+    galileo, boom = "/spacecraft/galileo-like", "/spacecraft/big-boom"
+    t_g, _ = _scalars(chunks[galileo + "/telemetry/rates/w_x"])
+    t_b, _ = _scalars(chunks[boom + "/telemetry/rates/w_x"])
+    assert len(t_g) == 12000 and len(t_b) == 6000  # each its own samples, none of the other's
+    _, tau_g = _scalars(chunks[galileo + "/tau/predicted_exact"])
+    _, tau_b = _scalars(chunks[boom + "/tau/predicted_exact"])
+    assert tau_g[-1] == pytest.approx(184.32, rel=1e-3) and tau_b[0] == pytest.approx(17.66, rel=1e-3)
+    own = [x for _, x in _texts(chunks[galileo + "/events"], "TextLog:text")]
+    theirs = [x for _, x in _texts(chunks[boom + "/events"], "TextLog:text")]
+    fleet = [x for _, x in _texts(chunks["/fleet/events"], "TextLog:text")]
+    assert not any("STABILITY_MARGIN_GONE" in x for x in own)
+    assert any(x.startswith("STABILITY_MARGIN_GONE raised") for x in theirs)
+    assert any(x.startswith("big-boom: STABILITY_MARGIN_GONE raised") for x in fleet)
+    assert len(fleet) == len(own) + len(theirs)
+    tables = _texts(chunks["/fleet/summary"], "TextDocument:text")
+    assert len(tables) >= 1200 / 10  # a row every 10 s of message time
+    last = tables[-1][1].splitlines()
+    assert last[0].startswith("| spacecraft |") and len(last) == 4  # header, rule, two spacecraft
+    assert last[2].startswith("| big-boom |") and "FATAL" in last[2]  # the worst first
+    # the science phase ends at the stiction floor: stalled, tau 186.5 s [181.7, 191.7] against 184.3
+    assert last[3].startswith("| galileo-like | stalled |") and "DAMPER_STALLED" in last[3]
+    assert "| 184.3 |" in last[3]
+
+
+def test_the_blueprint_has_a_fleet_tab_and_a_tab_per_spacecraft() -> None:
+    import rerun.blueprint as rrb
+
+    from nutmon.service.viewer import blueprint
+
+    def tab_names(bp: rrb.Blueprint) -> list[str]:
+        tabs = bp.root_container
+        assert isinstance(tabs, rrb.Tabs)
+        return [str(c.name) for c in tabs.contents]
+
+    assert tab_names(blueprint(["big-boom", "galileo-like"])) == ["fleet", "big-boom", "galileo-like"]
+    assert tab_names(blueprint()) == ["fleet"]
+
+
+def test_a_viewer_started_before_nutmon_up_sees_the_system(tmp_path: Path) -> None:
+    """The README's order: `nutmon view` first (it takes the default hub, 7447), then `nutmon up`, which
+    joins that bus instead of failing on the taken port; the view gets the spacecraft's telemetry."""
+    import os
+    import subprocess
+    import sys
+
+    from nutmon.schemas.bus import HUB_PORT, port_free
+
+    if not port_free(HUB_PORT):
+        pytest.skip(f"something else holds the default hub port {HUB_PORT}")
+    cli = [sys.executable, "-m", "nutmon.service.cli"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    view = subprocess.Popen(
+        [*cli, "view", "-o", str(tmp_path / "live.rrd"), "--duration", "45"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while port_free(HUB_PORT) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not port_free(HUB_PORT), "the viewer did not take the default hub"
+        argv = [
+            "up",
+            "thruster_step",
+            "--speed",
+            "100",
+            "--duration",
+            "150",
+            "-o",
+            str(tmp_path / "run.mcap"),
+        ]
+        up = subprocess.run([*cli, *argv], capture_output=True, text=True, timeout=240, env=env)
+        assert up.returncode == 0, up.stderr[-2000:]
+        assert f"joining the bus already on tcp/127.0.0.1:{HUB_PORT}" in up.stdout
+        view.send_signal(__import__("signal").SIGINT)
+        view.wait(timeout=60)
+    finally:
+        if view.poll() is None:
+            view.kill()
+    chunks = _chunks(tmp_path / "live.rrd")
+    t, _ = _scalars(chunks[GALILEO + "/telemetry/rates/w_x"])
+    assert len(t) > 100 and t[-1] > 100.0
