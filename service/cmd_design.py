@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from nutmon.schemas.errors import InputFileError
+from nutmon.service.progress import Progress
 from nutmon.sim.design import DEFAULT_POINTS, design
 from nutmon.sim.report import design_document, design_text
 from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft
@@ -38,12 +39,16 @@ def run(args: argparse.Namespace) -> int:
     craft = load_spacecraft(args.spacecraft)
     if args.points < 10:
         raise InputFileError([f"--points: need at least 10, got {args.points}"], args.spacecraft)
-    result = design(craft, args.points)
-    paths: list[Path] = []
-    if not args.no_plots:
-        from nutmon.sim.design_plots import write_design_plots  # matplotlib only when plotting
+    steps = 1 if args.no_plots else 3 + len(craft.phases)  # the sweep, then each plot
+    with Progress(f"design {craft.id}", steps) as progress:
+        result = design(craft, args.points)
+        progress.update(1)
+        paths: list[Path] = []
+        if not args.no_plots:
+            from nutmon.sim.design_plots import write_design_plots  # matplotlib only when plotting
 
-        paths = write_design_plots(craft, result, args.output or Path(f"design-{craft.id}"))
+            out = args.output or Path(f"design-{craft.id}")
+            paths = write_design_plots(craft, result, out, lambda n: progress.update(1 + n))
     if args.json:
         doc = design_document(craft, result)
         doc["plots"] = [str(p) for p in paths]

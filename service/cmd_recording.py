@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from nutmon.schemas.errors import InputFileError
+from nutmon.service.progress import Progress
 from nutmon.service.recording import RecordingError, RecordingInfo, RecordingWriter, recording_info, repair
 
 
@@ -106,9 +107,11 @@ def _make_reference(args: argparse.Namespace) -> int:
         writer = RecordingWriter(
             path, 1e9, 512 * 1024, "nutmon recording make-reference", start_wall_ns=REFERENCE_EPOCH_NS
         )
-        for key, msg in scenario_traffic(Simulation(sc)):
-            # deterministic and a real date (Foxglove shows 0 as 1970): a fixed epoch plus message time
-            writer.add(key, codec.encode(msg), log_time_ns=REFERENCE_EPOCH_NS + round(msg.t * 1e9))
+        with Progress(f"{path}", sc.duration) as progress:
+            for key, msg in scenario_traffic(Simulation(sc)):
+                # deterministic and a real date (Foxglove shows 0 as 1970): a fixed epoch plus message time
+                writer.add(key, codec.encode(msg), log_time_ns=REFERENCE_EPOCH_NS + round(msg.t * 1e9))
+                progress.update(msg.t)
         writer.finish()
         print(f"{path}: {sum(writer.counts.values())} messages, {path.stat().st_size / 1e6:.2f} MB")
     return 0

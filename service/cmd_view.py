@@ -13,6 +13,7 @@ from pathlib import Path
 from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals
 from nutmon.schemas.errors import InputFileError, RecordingError
 from nutmon.service.processes import has_display, rerun_cli, start_child, stop_child
+from nutmon.service.progress import Progress
 
 # Rerun drops the oldest data beyond these, so a long live run levels off instead of growing (the browser's
 # web viewer has its own fixed budget of about 2.5 GB, wasm32).
@@ -91,7 +92,13 @@ def _from_recording(args: argparse.Namespace) -> int:
     viewer = None
     try:
         try:
-            stats = convert_recording(args.recording, out)
+            with Progress(f"nutmon view: converting {args.recording.name}", 1) as progress:
+
+                def tell(done: float, total: float) -> None:
+                    progress.total = max(total, 1.0)
+                    progress.update(done)
+
+                stats = convert_recording(args.recording, out, tell)
         except RecordingError as exc:
             raise InputFileError([str(exc)], str(args.recording)) from None
         print(

@@ -507,8 +507,11 @@ class LiveLogger:
                 vs.clear()
 
 
-def convert_recording(path: Path, out: Path) -> dict[str, Any]:
-    """A recording to an .rrd file (monitor outputs computed offline if the recording has none)."""
+def convert_recording(
+    path: Path, out: Path, progress: Callable[[float, float], None] | None = None
+) -> dict[str, Any]:
+    """A recording to an .rrd file (monitor outputs computed offline if the recording has none);
+    `progress(done, total)` is told, in messages, through the reading and the monitor's pass."""
     from nutmon.service.monitor import MonitorSettings
     from nutmon.service.offline import monitor_recording
     from nutmon.service.recording import read_messages
@@ -517,7 +520,11 @@ def convert_recording(path: Path, out: Path) -> dict[str, Any]:
     state = ViewState()
     has_monitor = False
     rejected = 0
-    for m in read_messages(path):
+    tell = progress or (lambda done, total: None)
+    total = sum(1 for _ in read_messages(path))
+    for i, m in enumerate(read_messages(path)):
+        if i % 1000 == 0:
+            tell(i, 2 * total)
         if m.schema is None:
             continue
         has_monitor |= m.schema in ("estimate", "event")
@@ -527,8 +534,12 @@ def convert_recording(path: Path, out: Path) -> dict[str, Any]:
             except MessageError:
                 rejected += 1  # the view shows what it can; `nutmon recording info` names bad payloads
     if not has_monitor:
-        for key, msg in monitor_recording(path, MonitorSettings()):
+        for i, (key, msg) in enumerate(monitor_recording(path, MonitorSettings())):
             state.add(key, msg)
+            if isinstance(msg, Estimate) and i % 200 == 0:  # the monitor's pass goes by message time
+                end = max((ts[-1] for ts, _ in state.columns.values() if ts), default=1.0)
+                tell(total * (1 + min(msg.t / max(end, 1e-9), 1.0)), 2 * total)
+    tell(2 * total, 2 * total)
     events = sum(1 for _, p, _, _ in state.events if p != "fleet/events")
     truth = len(state.truth)
     rec = rr.RecordingStream("nutmon", recording_id=path.stem)

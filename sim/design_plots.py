@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -138,10 +139,17 @@ def plot_damping(craft: Spacecraft, result: DesignResult, path: Path, points: in
     return path
 
 
-def write_design_plots(craft: Spacecraft, result: DesignResult, out_dir: Path) -> list[Path]:
-    """All design plots into out_dir (created): one trade-off per phase, an overview, the damping."""
+def write_design_plots(
+    craft: Spacecraft, result: DesignResult, out_dir: Path, done: Callable[[int], None] | None = None
+) -> list[Path]:
+    """All design plots into out_dir (created): one trade-off per phase, an overview, the damping;
+    `done(n)` is told after each of them."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [plot_tradeoff(pd, out_dir / f"tradeoff_{pd.phase.name}.png") for pd in result.phases]
+    tell = done or (lambda n: None)
+    paths = []
+    for pd in result.phases:
+        paths.append(plot_tradeoff(pd, out_dir / f"tradeoff_{pd.phase.name}.png"))
+        tell(len(paths))
     n = len(result.phases)
     fig, axes = plt.subplots(1, n, figsize=(6 * n, 4.8), dpi=100, squeeze=False)
     for ax, pd in zip(axes[0], result.phases, strict=True):
@@ -152,5 +160,7 @@ def write_design_plots(craft: Spacecraft, result: DesignResult, out_dir: Path) -
     fig.savefig(overview)
     plt.close(fig)
     paths.append(overview)
+    tell(len(paths))
     paths.append(plot_damping(craft, result, out_dir / "damping.png"))
+    tell(len(paths))
     return paths

@@ -180,3 +180,28 @@ def test_report_is_one_self_contained_html_file(tmp_path: Path, capsys: pytest.C
     assert "<h2>galileo-like</h2>" in text and "DAMPER_STALLED" in text
     assert "http" not in text.replace("http-equiv", "")  # nothing fetched from elsewhere
     assert main(["report", str(tmp_path / "missing.mcap"), "-o", str(out)]) == 2
+
+
+def test_progress_is_rewritten_in_place_at_most_twice_a_second_and_ends_at_100() -> None:
+    import io
+
+    from nutmon.service.progress import Progress
+
+    now = [0.0]
+    out = io.StringIO()
+    with Progress("design x", 10, stream=out, clock=lambda: now[0]) as p:
+        for i in range(1, 11):
+            now[0] = 0.1 * i
+            p.update(i)
+    lines = out.getvalue().split("\r")[1:]
+    assert len(lines) == 3  # at 0.1 s, at 0.6 s, and the close
+    assert lines[0].startswith("design x:  10.0 % (1/10)") and lines[-1].startswith(
+        "design x: 100.0 % (10/10)"
+    )
+    assert out.getvalue().endswith("\n")
+
+
+def test_design_says_how_far_it_is(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["design", "galileo-like", "-o", str(tmp_path), "--points", "40"]) == 0
+    err = capsys.readouterr().err
+    assert "design galileo-like: 100.0 %" in err
