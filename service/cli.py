@@ -19,6 +19,7 @@ from nutmon.service import (
     cmd_recording,
     cmd_replay,
     cmd_report,
+    cmd_router,
     cmd_sim,
     cmd_up,
     cmd_view,
@@ -38,6 +39,7 @@ VERBS = (
     cmd_view,
     cmd_report,
     cmd_cmd,
+    cmd_router,
 )
 
 

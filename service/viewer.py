@@ -69,6 +69,23 @@ def _series(origin: str, name: str) -> rrb.TimeSeriesView:
     )
 
 
+def _events(origin: str, name: str, entity_column: bool) -> rrb.TextLogView:
+    """An event log; a spacecraft's own hides the entity column, which would only repeat its path and
+    take the width the text needs."""
+    import rerun.blueprint.archetypes as rba
+    import rerun.blueprint.encodings as rbe
+
+    kinds = rbe.TextLogColumnKind
+    columns = rba.TextLogColumns(
+        text_log_columns=[
+            rbe.TextLogColumn(kinds.EntityPath, visible=entity_column),
+            rbe.TextLogColumn(kinds.LogLevel),
+            rbe.TextLogColumn(kinds.Body),
+        ]
+    )
+    return rrb.TextLogView(origin=origin, name=name, columns=columns)
+
+
 def _craft_tab(craft: str) -> rrb.Container:
     """One spacecraft: the time series on the left, the 3D view and the wobble on the right, its events
     across the bottom (full width: the text is not cut)."""
@@ -102,7 +119,7 @@ def _craft_tab(craft: str) -> rrb.Container:
             ),
             column_shares=[1, 1],
         ),
-        rrb.TextLogView(origin=f"{r}/events", name=f"{craft}: events"),
+        _events(f"{r}/events", f"{craft}: events", entity_column=False),
         row_shares=[5, 1],
         name=craft,
     )
@@ -113,7 +130,11 @@ def blueprint(crafts: list[str] | tuple[str, ...] = ()) -> rrb.Blueprint:
     spacecraft; with a single spacecraft its tab is the one shown."""
     fleet = rrb.Vertical(
         rrb.TextDocumentView(origin="/fleet/summary", name="fleet: one row per spacecraft"),
-        rrb.TextLogView(origin="/fleet/events", name="events of every spacecraft"),
+        _events(
+            "/fleet/events",
+            "events of every spacecraft (each line names its spacecraft)",
+            entity_column=False,
+        ),
         row_shares=[1, 2],
         name="fleet",
     )

@@ -92,3 +92,46 @@ def test_an_unreachable_connect_endpoint_is_reported_within_a_few_seconds() -> N
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.communicate(timeout=20)
+
+
+def _client(port: int):
+    import zenoh
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"client"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    return zenoh.open(cfg)
+
+
+def test_nutmon_router_routes_between_clients_and_joins_another_router() -> None:
+    """Two sites: a router each, the second connected to the first. A client of one site publishes, a
+    client of the other receives; SIGTERM stops both routers (exit 0)."""
+    import zenoh
+
+    a, b = free_port(), free_port()
+    cli = [sys.executable, "-m", "nutmon.service.cli", "router"]
+    first = subprocess.Popen([*cli, "--listen", f"tcp/127.0.0.1:{a}"], stderr=subprocess.PIPE, text=True)
+    second = subprocess.Popen(
+        [*cli, "--listen", f"tcp/127.0.0.1:{b}", "--connect", f"tcp/127.0.0.1:{a}"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        for proc in (first, second):
+            assert proc.stderr is not None
+            assert "listening on" in proc.stderr.readline()
+        with _client(a) as ground, _client(b) as spacecraft:
+            sub = ground.declare_subscriber("nutmon/x/telemetry", zenoh.handlers.FifoChannel(64))
+            pub = spacecraft.declare_publisher("nutmon/x/telemetry")
+            got = None
+            deadline = time.monotonic() + 20
+            while got is None and time.monotonic() < deadline:
+                pub.put(b'{"t": 1}')
+                time.sleep(0.2)
+                got = sub.try_recv()
+            assert got is not None and got.payload.to_bytes() == b'{"t": 1}'
+    finally:
+        for proc in (second, first):
+            proc.send_signal(signal.SIGTERM)
+    assert second.wait(timeout=30) == 0 and first.wait(timeout=30) == 0

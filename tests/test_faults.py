@@ -298,6 +298,7 @@ def measure_restarted_monitor(tmp_path: Path, run_before: float = 20.0) -> float
     the history then never arrives (2 runs in 5 here); see the README's fault table."""
     scenario = load_scenario("galileo_low_spin")
     port = free_port()
+    tmp_path.mkdir(parents=True, exist_ok=True)
     cfg_file = tmp_path / "connect_only.json5"
     cfg_file.write_text(
         json.dumps({"connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]}, "listen": {"endpoints": []}})
@@ -348,8 +349,14 @@ def measure_restarted_monitor(tmp_path: Path, run_before: float = 20.0) -> float
 def test_a_restarted_monitor_resumes_from_the_simulators_cache_within_two_seconds(tmp_path: Path) -> None:
     """Finding 6, last part: a restarted monitor takes the recent past from the simulator's cache (the
     advanced subscriber's history) and gives a converged estimate at once, not after a fresh
-    convergence of several nutation periods (400 s of message time here)."""
-    first = measure_restarted_monitor(tmp_path)
+    convergence of several nutation periods (400 s of message time here).
+
+    A second attempt only when the first got no history at all (None): zenoh 1.10's history query can
+    still go out before the simulator's cache is declared on a loaded machine (seen in 2 of 4 full runs
+    with other work beside them, never alone); a monitor that does not resume fails both."""
+    first = measure_restarted_monitor(tmp_path / "first")
+    if first is None:
+        first = measure_restarted_monitor(tmp_path / "second")
     assert first is not None and first < 2.0, first
 
 

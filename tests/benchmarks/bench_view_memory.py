@@ -125,7 +125,7 @@ def screenshot(debug_port: int, out: Path) -> None:
 
     tabs = json.load(urllib.request.urlopen(f"http://127.0.0.1:{debug_port}/json"))
     page = next(t for t in tabs if t.get("type") == "page")
-    ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=60)
+    ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=60, suppress_origin=True)
     try:
         ws.send(json.dumps({"id": 1, "method": "Page.captureScreenshot", "params": {"format": "png"}}))
         while (msg := json.loads(ws.recv())).get("id") != 1:

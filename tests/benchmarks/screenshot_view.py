@@ -1,0 +1,61 @@
+"""A headless-browser screenshot of `nutmon view RECORDING --web`: what the README's screenshots are.
+
+    python tests/benchmarks/screenshot_view.py recordings/galileo_low_spin.mcap out.png [--wait 45]
+
+Converts and serves the recording with `nutmon view --web`, opens Debian's Chromium headless on it
+(software rendering), waits until the renderer is idle (or --wait s), and captures the page over the
+DevTools protocol (needs `pip install websocket-client`). Not part of the test run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_view_memory import _chromium, _wait_until_idle, screenshot
+
+from nutmon.schemas.bus import free_port
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("recording", type=Path)
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--wait", type=float, default=45.0, help="at least this many s before the capture")
+    args = ap.parse_args()
+    web, grpc, debug = free_port(), free_port(), free_port()
+    argv = ["view", str(args.recording), "--web", f"--web-port={web}", f"--grpc-port={grpc}"]
+    view = subprocess.Popen(
+        [sys.executable, "-m", "nutmon.service.cli", *argv],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    browser = None
+    try:
+        assert view.stderr is not None
+        for line in view.stderr:  # the conversion first; then the server is up
+            if "web viewer at" in line:
+                break
+        time.sleep(3.0)
+        with tempfile.TemporaryDirectory() as profile:
+            url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
+            browser = _chromium(url, profile, debug)
+            time.sleep(args.wait)
+            print(f"  idle after {_wait_until_idle(browser.pid):.0f} s more")
+            screenshot(debug, args.out)
+    finally:
+        if browser is not None:
+            browser.terminate()
+            browser.wait(timeout=30)
+        view.terminate()
+        view.wait(timeout=30)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
