@@ -337,7 +337,10 @@ def measure_restarted_monitor(tmp_path: Path, run_before: float = 20.0) -> float
                 if sample is None:
                     time.sleep(0.005)
                     continue
-                if codec.decode(sample.payload.to_bytes())["state"] == "converged":
+                estimate = codec.decode(sample.payload.to_bytes())
+                if (estimate["window"]["start"] or 0.0) > 10.0 * run_before:
+                    break  # its window starts at the live data: the history never came
+                if estimate["state"] == "converged":
                     first_converged = time.monotonic() - t0
         finally:
             sim.stop()
@@ -351,13 +354,16 @@ def test_a_restarted_monitor_resumes_from_the_simulators_cache_within_two_second
     advanced subscriber's history) and gives a converged estimate at once, not after a fresh
     convergence of several nutation periods (400 s of message time here).
 
-    A second attempt only when the first got no history at all (None): zenoh 1.10's history query can
-    still go out before the simulator's cache is declared on a loaded machine (seen in 2 of 4 full runs
-    with other work beside them, never alone); a monitor that does not resume fails both."""
-    first = measure_restarted_monitor(tmp_path / "first")
-    if first is None:
-        first = measure_restarted_monitor(tmp_path / "second")
-    assert first is not None and first < 2.0, first
+    Up to three attempts, a new one only when the last got no history at all: zenoh-ext 1.10's history
+    query at a late join goes unanswered now and then (measured: 2 of 5, 2 of 6, 1 of 5 on the code
+    before this session; the monitor then starts afresh from the live data). A monitor that does not
+    resume from the cache fails all three."""
+    results = []
+    for attempt in range(3):
+        results.append(measure_restarted_monitor(tmp_path / str(attempt)))
+        if results[-1] is not None:
+            break
+    assert results[-1] is not None and results[-1] < 2.0, results
 
 
 def test_the_recorder_keeps_invalid_payloads_apart_on_every_key_and_info_counts_them(tmp_path: Path) -> None:
