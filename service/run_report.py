@@ -156,9 +156,16 @@ def _figure(run: CraftRun):
         tp, vp = _series(run, get)
         if vp:
             ax.plot(tp, vp, label=label, **style)
-    finite = [v for v in tau if v > 0]
-    if finite:
-        ax.set_ylim(0, 3 * sorted(finite)[len(finite) // 2])
+    # the scale of what matters: the estimates' interval and the predictions, not the early wild values
+    scale = sorted(v for v in [*tau, *lo, *hi] if math.isfinite(v) and v > 0)
+    predicted = [
+        e.predicted.tau_exact for e in run.estimates if e.predicted.tau_exact and e.predicted.tau_exact > 0
+    ]
+    if scale:
+        lower = min(scale[len(scale) // 10], *(predicted or [math.inf]))
+        upper = max(scale[(9 * len(scale)) // 10], *(predicted or [0.0]))
+        pad = 0.1 * (upper - lower) or 0.1 * upper
+        ax.set_ylim(max(lower - pad, 0.0), upper + pad)
     ax.set_ylabel("s")
     ax.set_title("time constant tau: convergence against the predictions")
     ax.legend(loc="upper right", fontsize=8)
