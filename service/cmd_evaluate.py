@@ -11,10 +11,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 
+from nutmon.service.progress import Progress
 from nutmon.service.scorecard import (
     CLASSES,
     NOISE_LEVELS,
@@ -73,11 +73,10 @@ def run(args: argparse.Namespace) -> int:
         for s in range(args.first_seed, args.first_seed + args.seeds)
     ]
     scores = []
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool, Progress("runs", len(work)) as meter:
         for i, score in enumerate(pool.map(_job, work), 1):
             scores.append(score)
-            print(f"\r{i}/{len(work)} runs", end="", file=sys.stderr, flush=True)
-    print(file=sys.stderr)
+            meter.update(i)
     rows = summarise(scores)
     print(table(rows))
     if args.json:

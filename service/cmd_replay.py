@@ -10,6 +10,7 @@ from pathlib import Path
 
 from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals
 from nutmon.schemas.errors import InputFileError
+from nutmon.service.progress import Progress
 from nutmon.service.recording import ReadReport, RecordingError, read_messages
 
 
@@ -45,6 +46,7 @@ def replay(
     latest_config: dict[str, bytes] = {}
     queryables = {}
     t_first = None
+    meter = Progress(f"replay {path.name}", total) if progress else None
     wall0 = time.monotonic()
     sent = 0
     for m in read_messages(path, report, include_invalid=True):
@@ -73,17 +75,12 @@ def replay(
             )
         pub.put(m.data)
         sent += 1
-        if progress and sent % 500 == 0:
-            print(
-                f"\rreplay {path.name}: {100 * sent / max(total, 1):5.1f} % ({sent}/{total})",
-                end="",
-                file=sys.stderr,
-                flush=True,
-            )
+        if meter is not None:
+            meter.update(sent)
     for q in queryables.values():
         q.undeclare()
-    if progress:
-        print(f"\rreplay {path.name}: {100 * sent / max(total, 1):5.1f} % ({sent}/{total})", file=sys.stderr)
+    if meter is not None:
+        meter.close()
     return sent, report
 
 

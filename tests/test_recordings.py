@@ -420,7 +420,9 @@ def test_replay_of_some_keys_counts_its_progress_over_those_keys(capsys: pytest.
         sent, _ = replay(hub, path, None, threading.Event(), only="/telemetry")
     total = sum(1 for m in read_messages(path) if "/telemetry" in m.key)
     assert sent == total
-    assert capsys.readouterr().err.rstrip().endswith(f"100.0 % ({total}/{total})")
+    assert (
+        capsys.readouterr().err.split("\r")[-1].startswith(f"replay {path.name}: 100.0 % ({total}/{total})")
+    )
 
 
 EPOCH_2026_NS = 1_767_225_600 * 1_000_000_000
