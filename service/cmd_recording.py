@@ -1,4 +1,5 @@
-"""`nutmon recording info|repair|make-reference`: look into, mend and make recordings."""
+"""`nutmon recording info|repair|make-reference|foxglove-layout`: look into, mend and make recordings,
+and lay them out for Foxglove."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from nutmon.service.recording import RecordingError, RecordingInfo, RecordingWri
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "recording",
-        help="recording info | repair | make-reference",
+        help="recording info | repair | make-reference | foxglove-layout",
         description="Summarise, repair or (re)make MCAP recordings.",
     )
     verbs = p.add_subparsers(dest="action", metavar="ACTION", required=True)
@@ -32,6 +33,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "-o", "--output", type=Path, default=Path("recordings"), help="directory (default recordings/)"
     )
     ref.add_argument("scenarios", nargs="*", help="only these scenarios (default: all shipped)")
+    lay = verbs.add_parser(
+        "foxglove-layout",
+        help="a Foxglove layout (Import from file) for a recording's spacecraft",
+        description="Write a Foxglove layout JSON: one tab per spacecraft with the nutation rates, spin, "
+        "hinge, nutation angle against truth, tau with its interval against the prediction, the "
+        "estimator state, the 3D attitude and boom, and the events.",
+    )
+    lay.add_argument("file", type=Path, nargs="?", help="take the spacecraft ids from this recording")
+    lay.add_argument("--spacecraft", action="append", default=[], metavar="ID", help="(repeatable)")
+    lay.add_argument("-o", "--output", type=Path, help="default: stdout")
     p.set_defaults(run=run)
 
 
@@ -45,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
             state = f"truncated ({report.error})" if report.truncated else "complete"
             print(f"{args.file}: {state}; {report.messages} messages recovered into {out}")
             return 0
+        if args.action == "foxglove-layout":
+            return _foxglove_layout(args)
         return _make_reference(args)
     except RecordingError as exc:
         raise InputFileError([str(exc)], str(getattr(args, "file", "recording"))) from None
@@ -77,6 +90,24 @@ def _info(args: argparse.Namespace) -> int:
     for key, n in sorted(info.invalid.items()):
         print(f"  invalid on {key}: {n} (kept apart on channel invalid/{key})")
     return status
+
+
+def _foxglove_layout(args: argparse.Namespace) -> int:
+    from nutmon.service.foxglove_layout import layout_json
+
+    crafts = list(args.spacecraft)
+    if args.file is not None:
+        crafts += recording_info(args.file).spacecraft
+    if not crafts:
+        print("nutmon recording foxglove-layout: give a recording or --spacecraft ID", file=sys.stderr)
+        return 2
+    text = layout_json(crafts)
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        args.output.write_text(text, encoding="utf-8")
+        print(f"{args.output}: a Foxglove layout for {', '.join(dict.fromkeys(crafts))}")
+    return 0
 
 
 def _damaged(info: RecordingInfo) -> int:

@@ -62,6 +62,11 @@ INVALID_PREFIX = "invalid/"  # the quarantine channel of key K is INVALID_PREFIX
 FRAME_TRANSFORM = "foxglove.FrameTransform"
 
 
+def frame_topic(craft: str) -> str:
+    """The derived foxglove.FrameTransform topic of one spacecraft."""
+    return f"/nutmon/{craft}/tf"
+
+
 def frame_transform_schema() -> str:
     from importlib import resources
 
@@ -230,7 +235,7 @@ class RecordingWriter:
         hinge = self._hinges.get(truth.craft)
         if hinge is None:
             return  # no description yet: no boom frame to place
-        topic = f"/nutmon/{truth.craft}/tf"
+        topic = frame_topic(truth.craft)
         cid = self._tf_channels.get(truth.craft)
         if cid is None:
             if not self._tf_schema:

@@ -34,10 +34,12 @@ import rerun.blueprint as rrb
 from nutmon.schemas import codec
 from nutmon.schemas.errors import MessageError
 from nutmon.schemas.messages import Config, Estimate, EventMessage, EventState, Severity, Telemetry, Truth
+from nutmon.service.monitor_settings import MonitorSettings
 from nutmon.sim.spacecraft import Spacecraft
 
 TIMELINE = "message_time"
 EXAGGERATION = 50.0  # beta exaggeration in the 3D view
+FAST_MODE_SHARE = MonitorSettings().fast_mode_share  # the monitor's rule for a real mode it waits out
 TRACE_SECONDS = 300.0  # the 3D view shows the spin-axis tip of the last 5 min: the nutation cone
 FLEET_PERIOD = 10.0  # s of message time between rows of the fleet summary
 _LEVEL = {
@@ -103,6 +105,11 @@ def _craft_tab(craft: str) -> rrb.Container:
             rrb.Vertical(
                 rrb.Spatial3DView(
                     origin=f"{r}/world",
+                    # the scene is in units of the boom's reach (`_geometry`): this eye frames it whole,
+                    # from above the boom's side, with the spin axis up
+                    eye_controls=rrb.EyeControls3D(
+                        position=[1.6, -0.6, 1.05], look_target=[0.0, 0.35, 0.6], eye_up=[0.0, 0.0, 1.0]
+                    ),
                     name="spacecraft, boom, H (green), spin axis (red) and its nutation cone",
                     time_ranges=[
                         rrb.VisibleTimeRange(
@@ -321,7 +328,11 @@ class ViewState:
         self._add(f"{r}/tau/predicted_exact", t, p.tau_exact)
         self._add(f"{r}/tau/predicted_eq30", t, p.tau_eq30_lambda0)
         self._add(f"{r}/tau/slow_estimate", t, e.slow_tau)
-        self._add(f"{r}/tau/predicted_slow", t, p.slow_real_tau)
+        # a real mode faster than fast_mode_share of the nutation's tau is waited out, never fitted:
+        # drawn, it only squashes the panel's axis to zero
+        slow = p.slow_real_tau
+        fitted = slow is not None and p.tau_exact is not None and slow >= FAST_MODE_SHARE * abs(p.tau_exact)
+        self._add(f"{r}/tau/predicted_slow", t, slow if fitted or e.slow_tau is not None else None)
         w = e.wobble
         self._add(f"{r}/wobble/rates/w_x", t, w.w_x)
         self._add(f"{r}/wobble/rates/w_y", t, w.w_y)
@@ -334,12 +345,17 @@ class ViewState:
 
 
 def _geometry(craft: Spacecraft | None) -> tuple[np.ndarray, np.ndarray, float]:
-    """Hinge point (m, body 1 axes), boom vector at beta = 0 (m), bus half-size (m) of the spacecraft."""
+    """Hinge point, boom vector at beta = 0 and bus half-size, in body 1 axes and in units of the boom's
+    reach |hinge + boom tip| (a sketch, beta exaggerated: one scale for every spacecraft lets the
+    blueprint's fixed camera frame any of them whole)."""
     if craft is None:
-        return np.array([0.0, 1.5, 0.0]), np.array([0.0, 10.0, 0.0]), 1.2
-    hinge = np.asarray(craft.body1.hinge_position, dtype=float)
-    boom = 2.0 * np.asarray(craft.body2.cm_from_hinge, dtype=float)  # a uniform boom: tip at 2 R2
-    return hinge, boom, max(float(np.linalg.norm(hinge)), 0.5)
+        hinge, boom, half = np.array([0.0, 1.5, 0.0]), np.array([0.0, 10.0, 0.0]), 1.2
+    else:
+        hinge = np.asarray(craft.body1.hinge_position, dtype=float)
+        boom = 2.0 * np.asarray(craft.body2.cm_from_hinge, dtype=float)  # a uniform boom: tip at 2 R2
+        half = max(float(np.linalg.norm(hinge)), 0.5)
+    reach = max(float(np.linalg.norm(hinge + boom)), 1e-9)
+    return hinge / reach, boom / reach, min(half / reach, 0.3)
 
 
 def log_3d(rec: rr.RecordingStream, craft: str, view: CraftView, truth: list[Truth]) -> None:
@@ -364,7 +380,9 @@ def log_3d(rec: rr.RecordingStream, craft: str, view: CraftView, truth: list[Tru
             (f"{w}/body/boom", [230, 160, 40], ["boom"]),
         ):
             rec.log(path, rr.Arrows3D.from_fields(colors=[color], labels=labels), static=True)
-        rec.log(f"{w}/cone_trace", rr.Points3D.from_fields(colors=[[220, 60, 60]], radii=[0.05]), static=True)
+        rec.log(
+            f"{w}/cone_trace", rr.Points3D.from_fields(colors=[[220, 60, 60]], radii=[0.006]), static=True
+        )
     if not truth:
         return
     t = np.array([d.t for d in truth])

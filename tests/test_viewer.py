@@ -401,3 +401,18 @@ def test_a_viewer_started_before_nutmon_up_sees_the_system(tmp_path: Path) -> No
     chunks = _chunks(tmp_path / "live.rrd")
     t, _ = _scalars(chunks[GALILEO + "/telemetry/rates/w_x"])
     assert len(t) > 100 and t[-1] > 100.0
+
+
+def test_every_presets_3d_sketch_fits_the_blueprints_camera() -> None:
+    """The 3D view's eye is fixed in the blueprint; the scene is in units of the boom's reach, so every
+    spacecraft fills it alike (the Galileo-like one was clipped at 15 m scale, a small one was a dot)."""
+    from nutmon.service.viewer import _geometry
+    from nutmon.sim.scenario import load_scenario, shipped_scenarios
+    from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft
+
+    crafts = [(name, load_spacecraft(name)) for name in PRESETS]
+    crafts += [(name, load_scenario(name).spacecraft) for name in shipped_scenarios()]
+    for name, craft in crafts:
+        hinge, boom, half = _geometry(craft)
+        assert np.linalg.norm(hinge + boom) == pytest.approx(1.0), name
+        assert 0.0 < half <= 0.3 and np.linalg.norm(hinge) < 1.0, name
