@@ -40,6 +40,7 @@ __all__ = [
     "node_alive_key",
     "on_stop_signals",
     "port_free",
+    "read_credentials",
     "reliable_publisher",
     "reliable_subscriber",
     "run_node_until_signal",
@@ -49,6 +50,10 @@ __all__ = [
 ]
 
 HUB_PORT = 7447
+# where a node's Zenoh credentials come from when --credentials is not given (never the command line:
+# it shows in `ps` to every local user)
+CREDENTIALS_ENV = "NUTMON_ZENOH_CREDENTIALS"  # a file: one line USER:PASSWORD
+USER_ENV, PASSWORD_ENV = "NUTMON_ZENOH_USER", "NUTMON_ZENOH_PASSWORD"
 HUB = f"tcp/127.0.0.1:{HUB_PORT}"
 # wall s of history a late joiner (a restarted monitor or recorder) takes from the publishers' caches
 HISTORY_AGE = 60.0
@@ -73,6 +78,13 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/127.0.0.1:7448 (repeatable)",
+    )
+    group.add_argument(
+        "--credentials",
+        type=Path,
+        metavar="FILE",
+        help=f"Zenoh user and password, one line USER:PASSWORD (default: ${CREDENTIALS_ENV}, or "
+        f"${USER_ENV} and ${PASSWORD_ENV}); never give the password itself on the command line",
     )
 
 
@@ -158,11 +170,42 @@ def _check_endpoints(endpoints: list[str], option: str) -> None:
         )
 
 
+def read_credentials(
+    path: Path | None = None, environ: dict[str, str] | None = None
+) -> tuple[str, str] | None:
+    """(user, password) from `path`, else the file named by $NUTMON_ZENOH_CREDENTIALS, else
+    $NUTMON_ZENOH_USER and $NUTMON_ZENOH_PASSWORD; None when none is given. The file holds one line
+    USER:PASSWORD (the password may contain ':'). Raises UsageError for an unreadable or malformed file
+    or a user without a password; the password itself is never in a message."""
+    env = os.environ if environ is None else environ
+    source = path if path is not None else (Path(env[CREDENTIALS_ENV]) if env.get(CREDENTIALS_ENV) else None)
+    if source is None:
+        user, password = env.get(USER_ENV, ""), env.get(PASSWORD_ENV, "")
+        if not user and not password:
+            return None
+        if not (user and password):
+            raise UsageError(
+                [f"${USER_ENV} and ${PASSWORD_ENV} go together: one of them is empty"], "bus options"
+            )
+        return user, password
+    try:
+        lines = [ln.strip() for ln in source.read_text(encoding="utf-8").splitlines() if ln.strip()]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(
+            [f"credentials: cannot read {source}: {exc.__class__.__name__}"], "bus options"
+        ) from None
+    user, sep, password = lines[0].partition(":") if len(lines) == 1 else ("", "", "")
+    if not (sep and user and password):
+        raise UsageError([f"credentials: {source} must hold one line USER:PASSWORD"], "bus options")
+    return user, password
+
+
 def session_config(
     zenoh_config: Path | None = None,
     connect: list[str] | None = None,
     listen: list[str] | None = None,
     warn: Callable[[str], None] | None = None,
+    credentials: tuple[str, str] | None = None,
 ) -> zenoh.Config:
     """A zenoh.Config from a file, explicit endpoints, or the loopback hub default.
 
@@ -170,6 +213,7 @@ def session_config(
     listens on loopback only, and one that does not enable multicast scouting has it off (zenoh's own
     defaults would open TCP on every interface and UDP multicast on 224.0.0.224:7446). Anything wider
     must be asked for explicitly; `warn` is told when the node listens beyond loopback.
+    `credentials` (user, password) authenticate the session to the routers it connects to (usrpwd).
     Raises UsageError on a missing or malformed file or endpoint."""
     connect, listen = list(connect or []), list(listen or [])
     _check_endpoints(connect, "--connect")
@@ -205,6 +249,9 @@ def session_config(
     queue = "transport/link/tx/queue/size/data"
     if cfg.get_json(queue) == defaults.get_json(queue):
         cfg.insert_json5(queue, str(_DATA_QUEUE))
+    if credentials is not None:
+        cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(credentials[0]))
+        cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(credentials[1]))
     wide = [e for e in _endpoints(cfg.get_json("listen/endpoints")) if not _LOOPBACK.match(e)]
     if wide and warn is not None:
         warn(f"warning: listening beyond loopback: {', '.join(wide)}")
@@ -214,7 +261,11 @@ def session_config(
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     """The session configuration of a node's bus options (warnings to stderr)."""
     return session_config(
-        args.zenoh_config, args.connect, args.listen, warn=lambda m: print(f"nutmon: {m}", file=sys.stderr)
+        args.zenoh_config,
+        args.connect,
+        args.listen,
+        warn=lambda m: print(f"nutmon: {m}", file=sys.stderr),
+        credentials=read_credentials(getattr(args, "credentials", None)),
     )
 
 

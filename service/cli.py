@@ -10,6 +10,7 @@ from nutmon.schemas.errors import NutmonError
 from nutmon.schemas.version import nutmon_version
 from nutmon.service import (
     cmd_cmd,
+    cmd_deploy,
     cmd_design,
     cmd_evaluate,
     cmd_monitor,
@@ -40,6 +41,7 @@ VERBS = (
     cmd_report,
     cmd_cmd,
     cmd_router,
+    cmd_deploy,
 )
 
 

@@ -11,7 +11,14 @@ import argparse
 import sys
 import threading
 
-from nutmon.schemas.bus import HUB, add_bus_arguments, node_alive_key, on_stop_signals, session_config
+from nutmon.schemas.bus import (
+    HUB,
+    add_bus_arguments,
+    node_alive_key,
+    on_stop_signals,
+    read_credentials,
+    session_config,
+)
 from nutmon.schemas.errors import UsageError
 
 
@@ -35,7 +42,11 @@ def run(args: argparse.Namespace) -> int:
 
     listen = args.listen or ([] if args.zenoh_config else [HUB])
     cfg = session_config(
-        args.zenoh_config, args.connect, listen, warn=lambda m: print(f"nutmon router: {m}", file=sys.stderr)
+        args.zenoh_config,
+        args.connect,
+        listen,
+        warn=lambda m: print(f"nutmon router: {m}", file=sys.stderr),
+        credentials=read_credentials(args.credentials),  # its own, to the routers it connects to
     )
     cfg.insert_json5("mode", '"router"')
     stop = threading.Event()
