@@ -39,6 +39,7 @@ __all__ = [
     "free_port",
     "node_alive_key",
     "on_stop_signals",
+    "open_session",
     "port_free",
     "read_credentials",
     "reliable_publisher",
@@ -258,6 +259,15 @@ def session_config(
     return cfg
 
 
+def open_session(cfg: zenoh.Config) -> zenoh.Session:
+    """zenoh.open, with a failure (nothing listening for a client, bad credentials, a port in use) as a
+    UsageError (exit 2, one line) instead of a traceback."""
+    try:
+        return zenoh.open(cfg)
+    except Exception as exc:  # zenoh raises ZError
+        raise UsageError([f"cannot open the Zenoh session: {_zenoh_reason(exc)}"], "bus options") from None
+
+
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     """The session configuration of a node's bus options (warnings to stderr)."""
     return session_config(
@@ -346,10 +356,7 @@ def run_node_until_signal(session_config: zenoh.Config, make_node: Callable[[zen
         if nodes:
             nodes[0].stop()
 
-    try:
-        session = zenoh.open(session_config)
-    except Exception as exc:  # e.g. a client whose endpoint nothing listens on, a port in use
-        raise UsageError([f"cannot open the Zenoh session: {_zenoh_reason(exc)}"], "bus options") from None
+    session = open_session(session_config)
     with on_stop_signals(on_signal), session:
         connect = _endpoints(session_config.get_json("connect/endpoints"))
         if connect and not wait_for_peers(session, _CONNECT_WARN_AFTER):

@@ -14,7 +14,7 @@ import time
 import uuid
 
 from nutmon.schemas import codec
-from nutmon.schemas.bus import add_bus_arguments, config_from_args, wait_for_peers
+from nutmon.schemas.bus import add_bus_arguments, config_from_args, open_session, wait_for_peers
 from nutmon.schemas.errors import UsageError
 from nutmon.schemas.messages import Ack, LockoutCommand, Spring, SpringCommand
 
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     command_id = args.command_id or f"cli-{uuid.uuid4().hex[:12]}"
     message = command_message(args.command, args.value, command_id)
     deadline = time.monotonic() + args.timeout
-    with zenoh.open(config_from_args(args)) as session:
+    with open_session(config_from_args(args)) as session:
         acks = session.declare_subscriber(
             codec.ack_key(args.craft, args.command), zenoh.handlers.FifoChannel(256)
         )

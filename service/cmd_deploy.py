@@ -57,6 +57,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="where the sites' files will be when the routers run (default: DIR, absolute)",
     )
     init.add_argument("--force", action="store_true", help="overwrite an existing DIR's files")
+    init.add_argument(
+        "--configs-only",
+        action="store_true",
+        help="only the routers' and nodes' configuration files: no users, passwords or certificates "
+        "(what service/deployment ships)",
+    )
     p.set_defaults(run=run)
 
 
@@ -158,14 +164,20 @@ def make_certificates(out: Path, endpoint: str) -> None:
         shutil.copy(ca / "ca.pem", tls / "ca.pem")
 
 
+def write_configs(dep: Deployment, out: Path) -> None:
+    """Each site's router.json5 and node.json5 under `out`."""
+    for site in (GROUND, SPACECRAFT):
+        _write(out / site / "router.json5", json.dumps(router_config(dep, site), indent=2) + "\n")
+        _write(out / site / "node.json5", json.dumps(node_config(dep, site), indent=2) + "\n")
+
+
 def init(dep: Deployment, out: Path) -> list[Path]:
     """Write a deployment's files under `out`; returns the credentials files written."""
+    write_configs(dep, out)
     creds = []
     passwords: dict[str, str] = {}
     for site in (GROUND, SPACECRAFT):
         d = out / site
-        _write(d / "router.json5", json.dumps(router_config(dep, site), indent=2) + "\n")
-        _write(d / "node.json5", json.dumps(node_config(dep, site), indent=2) + "\n")
         users = site_users(dep, site)
         for user in users:
             passwords.setdefault(user, secrets.token_urlsafe(24))
@@ -195,6 +207,10 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise UsageError([str(exc)], "nutmon deploy init") from None
+    if args.configs_only:
+        write_configs(dep, out)
+        print(f"{out}: {GROUND}/ and {SPACECRAFT}/ router.json5 and node.json5", file=sys.stderr)
+        return 0
     init(dep, out)
     g, s = out / GROUND, out / SPACECRAFT
     print(

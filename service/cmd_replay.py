@@ -8,7 +8,7 @@ import threading
 import time
 from pathlib import Path
 
-from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals
+from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals, open_session
 from nutmon.schemas.errors import InputFileError
 from nutmon.service.progress import Progress
 from nutmon.service.recording import ReadReport, RecordingError, read_messages
@@ -85,7 +85,6 @@ def replay(
 
 
 def run(args: argparse.Namespace) -> int:
-    import zenoh
 
     try:
         next(iter(read_messages(args.file)), None)
@@ -94,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     if not (args.as_fast_as_possible or args.speed > 0):
         raise InputFileError([f"--speed: must be positive, got {args.speed}"], str(args.file))
     stop = threading.Event()
-    with on_stop_signals(stop.set), zenoh.open(config_from_args(args)) as session:
+    with on_stop_signals(stop.set), open_session(config_from_args(args)) as session:
         time.sleep(0.5)  # let subscribers connect
         while True:
             sent, report = replay(

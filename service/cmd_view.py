@@ -10,7 +10,7 @@ import threading
 import time
 from pathlib import Path
 
-from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals
+from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals, open_session
 from nutmon.schemas.errors import InputFileError, RecordingError
 from nutmon.service.processes import has_display, rerun_cli, start_child, stop_child
 from nutmon.service.progress import Progress
@@ -160,7 +160,7 @@ def _live(args: argparse.Namespace) -> int:
     logger = LiveLogger(rec, rate_hz=args.rate, batch_s=FILE_BATCH_S if args.output else LIVE_BATCH_S)
     t_end = None if args.duration is None else time.monotonic() + args.duration
     try:
-        with on_stop_signals(stop.set), zenoh.open(config_from_args(args)) as session:
+        with on_stop_signals(stop.set), open_session(config_from_args(args)) as session:
             # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of slowing
             # the bus (publishers BLOCK) or pinning receive buffers; the recorder keeps everything.
             sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))

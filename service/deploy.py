@@ -222,6 +222,8 @@ def node_config(dep: Deployment, site: str) -> dict[str, Any]:
     return {
         "mode": "client",
         "scouting": {"multicast": {"enabled": False}},
-        "connect": {"endpoints": [local]},
+        # a client's first connection is retried for 10 s (zenoh's default for a client is one try: a
+        # router busy with other handshakes, seen here with nodes started together, refused a node)
+        "connect": {"endpoints": [local], "timeout_ms": 10000, "retry": {"period_init_ms": 250}},
         "listen": {"endpoints": []},
     }

@@ -31,7 +31,7 @@ from support import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 CRAFTS = ("galileo-like", "big-boom")
-SETTLE = 1.0  # wall s for declarations to cross both routers
+SETTLE = 0.5  # wall s for declarations to cross both routers (0.1-0.2 s measured on loopback)
 
 
 @dataclasses.dataclass
@@ -243,7 +243,10 @@ def test_the_shipped_example_is_the_generators_output() -> None:
     dep = Deployment(("galileo-like",), "tls/ground.example.org:7450", files="/etc/nutmon")
     for site in (GROUND, SPACECRAFT):
         for name, doc in (("router.json5", router_config(dep, site)), ("node.json5", node_config(dep, site))):
-            assert json.loads((example / site / name).read_text()) == doc, f"regenerate {site}/{name}"
+            assert json.loads((example / site / name).read_text()) == doc, (
+                "regenerate: nutmon deploy init service/deployment --configs-only --force --spacecraft "
+                "galileo-like --site-endpoint tls/ground.example.org:7450 --files /etc/nutmon"
+            )
 
 
 def test_credentials_come_from_a_file_or_the_environment_never_the_command_line(tmp_path: Path) -> None:
@@ -263,3 +266,29 @@ def test_credentials_come_from_a_file_or_the_environment_never_the_command_line(
         [sys.executable, "-m", "nutmon.service.cli", "monitor", "--help"], capture_output=True, text=True
     )
     assert "--credentials FILE" in run.stdout and "--password" not in run.stdout
+
+
+def test_only_the_spacecraft_answers_for_its_configuration(sites: Sites) -> None:
+    """A ground node's queryable on a spacecraft's config key: its replies do not get through."""
+    key = codec.config_key("big-boom")
+    with sites.node(GROUND, "monitor") as impostor, sites.node(GROUND, "viewer") as asker:
+        queries = impostor.declare_queryable(key, zenoh.handlers.FifoChannel(8))
+        time.sleep(SETTLE)
+        replies = asker.get(key, zenoh.handlers.FifoChannel(8), timeout=2.0)
+        time.sleep(0.3)
+        asked = 0
+        while (q := queries.try_recv()) is not None:
+            asked += 1
+            q.reply(key, b'{"t": 0, "seq": 1}')
+            q.drop()
+        assert asked == 1  # it was asked (reading is allowed) ...
+        assert [r for r in replies if r.ok is not None] == []  # ... and its answer was dropped
+        with sites.node(SPACECRAFT, "spacecraft-big-boom") as craft:
+            honest = craft.declare_queryable(key, zenoh.handlers.FifoChannel(8))
+            time.sleep(SETTLE)
+            replies = asker.get(key, zenoh.handlers.FifoChannel(8), timeout=2.0)
+            time.sleep(0.3)
+            while (q := honest.try_recv()) is not None:
+                q.reply(key, b'{"t": 0, "seq": 1}')
+                q.drop()
+            assert len([r for r in replies if r.ok is not None]) == 1
