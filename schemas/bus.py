@@ -25,18 +25,22 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
+import msgspec
 import zenoh
 import zenoh.ext as zext
 
 from nutmon.schemas.codec import ROOT
 from nutmon.schemas.errors import UsageError
+from nutmon.schemas.messages import Stamp
 
 __all__ = [
     "HUB",
     "HUB_PORT",
+    "CacheHistory",
     "add_bus_arguments",
     "config_from_args",
     "free_port",
+    "message_seq",
     "node_alive_key",
     "on_stop_signals",
     "open_session",
@@ -307,7 +311,10 @@ def reliable_subscriber(
 ) -> Any:
     """A subscriber (FIFO channel of `depth` samples) that recovers what it missed from the publishers'
     caches, in order per publisher: samples dropped while it was paused or its channel was full, and,
-    with `history_age` s, the recent past when it joins late (a restarted monitor resumes its window)."""
+    with `history_age` s, the recent past when it joins late (a restarted monitor resumes its window).
+    A node that must not miss that past fetches it itself instead (`CacheHistory`, history_age None
+    here): zenoh-ext's own history query went unanswered in about half the late joins of a client of a
+    router, measured here, and in 1 of 3-5 in a peer mesh."""
     history = zext.HistoryConfig(detect_late_publishers=True, max_age=history_age) if history_age else None
     return zext.declare_advanced_subscriber(
         session,
@@ -317,6 +324,96 @@ def reliable_subscriber(
         recovery=zext.RecoveryConfig(heartbeat=True),
         subscriber_detection=True,
     )
+
+
+_STAMP = msgspec.json.Decoder(Stamp)
+
+
+def message_seq(payload: bytes) -> int | None:
+    """The `seq` of a contract message (None for anything else)."""
+    try:
+        return _STAMP.decode(payload).seq
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
+
+
+class CacheHistory:
+    """The recent past of `key` (up to `max_age` wall s) from the advanced publishers' caches, asked by the
+    node itself right after it subscribed, and the gate that keeps the live samples the caches already
+    gave from coming twice.
+
+    The node reads its live channel only once `poll()` has returned the history (`done`); the live
+    samples wait in the channel meanwhile. A live sample of a key is a repeat while its seq is at most
+    the newest the history gave for that key, until the first one beyond it (or `open_after` wall s: a
+    publisher that restarted its numbering is not held back)."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        max_age: float,
+        timeout: float = 5.0,
+        open_after: float = 5.0,
+    ) -> None:
+        self.key, self.max_age = key, max_age
+        self.samples: list[zenoh.Sample] = []
+        self.done = False
+        self._newest: dict[str, int] = {}  # key -> newest seq the history gave
+        self._open_at = 0.0
+        self._open_after = open_after
+        self._result: list[zenoh.Sample] = []
+        self._finished = threading.Event()
+        # the replies are iterated on a thread of ours (the get blocks until the query completes);
+        # nothing here runs inside a zenoh callback
+        replies = session.get(
+            f"{key}/@adv/pub/**",
+            zenoh.handlers.FifoChannel(1024),
+            consolidation=zenoh.ConsolidationMode.NONE,
+            accept_replies=zenoh.ReplyKeyExpr.ANY,  # the caches answer on the data's own keys
+            timeout=timeout,
+        )
+        threading.Thread(target=self._collect, args=(replies,), daemon=True).start()
+
+    def _collect(self, replies: Any) -> None:
+        try:
+            for reply in replies:
+                if reply.ok is not None:
+                    self._result.append(reply.ok)
+        finally:
+            self._finished.set()
+
+    def poll(self) -> list[zenoh.Sample] | None:
+        """The history once (oldest first per key, repeats removed), when the query has completed; None
+        while it is pending, [] after."""
+        if self.done or not self._finished.is_set():
+            return None if not self.done else []
+        self.done = True
+        self._open_at = time.monotonic() + self._open_after
+        now_ns = time.time_ns()
+        kept: dict[tuple[str, int | None], zenoh.Sample] = {}
+        for sample in self._result:
+            ts = sample.timestamp
+            if ts is not None and now_ns - ts.get_time_as_ntp64().as_nanos() > self.max_age * 1e9:
+                continue
+            seq = message_seq(sample.payload.to_bytes())
+            kept[(str(sample.key_expr), seq if seq is not None else -len(kept))] = sample
+        ordered = sorted(kept.items(), key=lambda kv: (kv[0][0], kv[0][1]))
+        for (key, seq), _ in ordered:
+            if seq is not None and seq >= 0:
+                self._newest[key] = max(seq, self._newest.get(key, -1))
+        self._result = []
+        return [sample for _, sample in ordered]
+
+    def repeat(self, key: str, payload: bytes) -> bool:
+        """Whether a live sample is one the history already gave (see the class docstring)."""
+        newest = self._newest.get(key)
+        if newest is None:
+            return False
+        seq = message_seq(payload)
+        if seq is None or seq > newest or time.monotonic() > self._open_at:
+            del self._newest[key]  # beyond the history: the gate of this key is open from now on
+            return False
+        return True
 
 
 def wait_for_peers(session: zenoh.Session, timeout: float) -> bool:

@@ -26,6 +26,7 @@ import zenoh
 from nutmon.schemas import codec
 from nutmon.schemas.bus import (
     HISTORY_AGE,
+    CacheHistory,
     node_alive_key,
     reliable_publisher,
     reliable_subscriber,
@@ -74,6 +75,7 @@ class MonitorNode:
         self.counters = NodeCounters()
         self.output_cache = output_cache  # samples each output publisher keeps for recovery
         self.history_age = history_age  # wall s of the past taken from the simulators' caches at start
+        self.history_samples = 0  # how many the caches gave at start
         self._stop = threading.Event()
         self._log = log or (lambda m: None)
         limit = self.monitor.settings.max_crafts
@@ -270,7 +272,11 @@ class MonitorNode:
         # (re)start the recent past too: the window resumes instead of a fresh convergence
         # only the shard's keys come: Zenoh routes by the pattern (nutmon/fleet-a-$*/telemetry)
         chunk = self.only.chunk if self.only else "*"
-        sub = reliable_subscriber(s, codec.key(chunk, "telemetry"), _CHANNEL, self.history_age)
+        telemetry = codec.key(chunk, "telemetry")
+        sub = reliable_subscriber(s, telemetry, _CHANNEL, None)
+        # the recent past, fetched by the node itself (zenoh-ext's history query is not reliable: see
+        # CacheHistory); the live samples wait in the channel until it is in
+        history = CacheHistory(s, telemetry, self.history_age) if self.history_age else None
         # the configuration in effect, however old (its cache holds only the last few)
         cfg = reliable_subscriber(s, codec.key(chunk, "config"), 1024, _CONFIG_HISTORY_AGE)
         self._configs = cfg
@@ -282,12 +288,24 @@ class MonitorNode:
             while not self._stop.is_set():
                 busy = False
                 self._drain_configs()
+                if history is not None and not history.done:
+                    past = history.poll()
+                    if past is None:  # still coming: the live samples wait
+                        self._collect_replies()
+                        self._stop.wait(0.005)
+                        continue
+                    self.history_samples = len(past)
+                    for sample in past:
+                        self.process(str(sample.key_expr), sample.payload.to_bytes())
                 for _ in range(_BATCH):
                     sample = sub.try_recv()
                     if sample is None or self._stop.is_set():  # a stop is honoured within one message
                         break
                     busy = True
-                    self.process(str(sample.key_expr), sample.payload.to_bytes())
+                    key, payload = str(sample.key_expr), sample.payload.to_bytes()
+                    if history is not None and history.repeat(key, payload):
+                        continue  # the history gave it already
+                    self.process(key, payload)
                 self._collect_replies()
                 self._check_stale()
                 if not busy:

@@ -13,7 +13,13 @@ from pathlib import Path
 
 import zenoh
 
-from nutmon.schemas.bus import node_alive_key, reliable_subscriber, run_node_until_signal
+from nutmon.schemas.bus import (
+    HISTORY_AGE,
+    CacheHistory,
+    node_alive_key,
+    reliable_subscriber,
+    run_node_until_signal,
+)
 from nutmon.service.recording import RecordingWriter
 
 _CHANNEL = 1 << 13  # samples per channel (~4 MB): a full one holds the sender back, who caches
@@ -27,15 +33,28 @@ class RecorderNode:
         self.keys = keys or ["nutmon/**"]
         self._stop = threading.Event()
         self.ready = threading.Event()
+        self.history_samples = 0  # what the caches gave at start
 
     def stop(self) -> None:
         self._stop.set()
 
+    def _add(self, sample: zenoh.Sample) -> None:
+        self.writer.add(str(sample.key_expr), sample.payload.to_bytes(), publish_time_ns=publish_ns(sample))
+
     def run(self) -> RecordingWriter:
-        subs = [reliable_subscriber(self.session, k, _CHANNEL) for k in self.keys]
+        subs = [reliable_subscriber(self.session, k, _CHANNEL, None) for k in self.keys]
+        # a recorder started late records the recent past from the caches first (fetched by the node:
+        # see CacheHistory), then the live samples, without the ones the history gave
+        histories = [CacheHistory(self.session, k, HISTORY_AGE) for k in self.keys]
         token = self.session.liveliness().declare_token(node_alive_key("record"))
         self.ready.set()
         try:
+            while not all(h.done for h in histories) and not self._stop.is_set():
+                for h in histories:
+                    for sample in h.poll() or []:
+                        self._add(sample)
+                        self.history_samples += 1
+                self._stop.wait(0.005)
             while True:
                 stopping = self._stop.is_set()
                 busy = False
@@ -47,8 +66,10 @@ class RecorderNode:
                         if sample is None:
                             break
                         busy = True
-                        key, payload = str(sample.key_expr), sample.payload.to_bytes()
-                        self.writer.add(key, payload, publish_time_ns=publish_ns(sample))
+                        if not any(
+                            h.repeat(str(sample.key_expr), sample.payload.to_bytes()) for h in histories
+                        ):
+                            self._add(sample)
                 if stopping:
                     break
                 if not busy:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import signal
 import subprocess
 import sys
@@ -293,16 +292,10 @@ def measure_restarted_monitor(tmp_path: Path, run_before: float = 20.0) -> float
     """Wall s from a (re)started monitor node being up to its first converged estimate, `run_before`
     wall s into a simulator run at x20 (None: none within 30 s).
 
-    The monitor connects and does not listen (a zenoh config file). Where two peers can dial each
-    other, zenoh 1.10 settles the duplicate link after the history query went out on the losing one:
-    the history then never arrives (2 runs in 5 here); see the README's fault table."""
+    The monitor joins as any node does by default (it connects and listens: two peers that can dial each
+    other, where zenoh-ext's own history query went unanswered in 2 runs of 5)."""
     scenario = load_scenario("galileo_low_spin")
     port = free_port()
-    tmp_path.mkdir(parents=True, exist_ok=True)
-    cfg_file = tmp_path / "connect_only.json5"
-    cfg_file.write_text(
-        json.dumps({"connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]}, "listen": {"endpoints": []}})
-    )
     with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub:
         out = hub.declare_subscriber(f"nutmon/{CRAFT}/monitor/estimate", zenoh.handlers.FifoChannel(100_000))
         sim = SimNode(hub, scenario, speed=20.0)
@@ -319,8 +312,8 @@ def measure_restarted_monitor(tmp_path: Path, run_before: float = 20.0) -> float
                 "nutmon.service.cli",
                 "monitor",
                 "--quiet",
-                "--zenoh-config",
-                str(cfg_file),
+                "--connect",
+                f"tcp/127.0.0.1:{port}",
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -350,20 +343,12 @@ def measure_restarted_monitor(tmp_path: Path, run_before: float = 20.0) -> float
 
 
 def test_a_restarted_monitor_resumes_from_the_simulators_cache_within_two_seconds(tmp_path: Path) -> None:
-    """Finding 6, last part: a restarted monitor takes the recent past from the simulator's cache (the
-    advanced subscriber's history) and gives a converged estimate at once, not after a fresh
-    convergence of several nutation periods (400 s of message time here).
-
-    Up to three attempts, a new one only when the last got no history at all: zenoh-ext 1.10's history
-    query at a late join goes unanswered now and then (measured: 2 of 5, 2 of 6, 1 of 5 on the code
-    before this session; the monitor then starts afresh from the live data). A monitor that does not
-    resume from the cache fails all three."""
-    results = []
-    for attempt in range(3):
-        results.append(measure_restarted_monitor(tmp_path / str(attempt)))
-        if results[-1] is not None:
-            break
-    assert results[-1] is not None and results[-1] < 2.0, results
+    """Finding 6, last part: a restarted monitor takes the recent past from the simulator's cache and
+    gives a converged estimate at once, not after a fresh convergence of several nutation periods (400 s
+    of message time here). One attempt: the node fetches the history itself (CacheHistory); zenoh-ext's
+    own history query went unanswered in 1 of 3-5 joins, and this test needed three tries."""
+    first_converged = measure_restarted_monitor(tmp_path)
+    assert first_converged is not None and first_converged < 2.0, first_converged
 
 
 def test_the_recorder_keeps_invalid_payloads_apart_on_every_key_and_info_counts_them(tmp_path: Path) -> None:
