@@ -25,6 +25,7 @@ from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config, wait_for_node
 from nutmon.service.monitor import BoundedDict, Monitor, MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
+from nutmon.service.recorder_node import RecorderNode
 from nutmon.service.recording import RecordingWriter, read_messages, recording_info, repair
 from nutmon.sim.messages import config_message, telemetry_messages
 from nutmon.sim.node import SimNode
@@ -349,6 +350,37 @@ def test_a_restarted_monitor_resumes_from_the_simulators_cache_within_two_second
     own history query went unanswered in 1 of 3-5 joins, and this test needed three tries."""
     first_converged = measure_restarted_monitor(tmp_path)
     assert first_converged is not None and first_converged < 2.0, first_converged
+
+
+def test_a_late_recorder_records_the_caches_past_once_then_the_live_samples(tmp_path: Path) -> None:
+    """A recorder (re)started mid-run: the history it fetches from the simulator's cache, then the live
+    samples, every telemetry seq once and in order (the overlap between the two dropped once)."""
+    scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=120.0)
+    port = free_port()
+    with (
+        zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub,
+        zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as rec_session,
+    ):
+        sim = SimNode(hub, scenario, speed=40.0)
+        thread = threading.Thread(target=sim.run, daemon=True)
+        thread.start()
+        deadline = time.monotonic() + 120.0
+        while sim.sim.time < 40.0 and time.monotonic() < deadline:  # a third of the run before it
+            time.sleep(0.05)
+        recorder = RecorderNode(rec_session, tmp_path / "late.mcap")
+        rec_thread = threading.Thread(target=recorder.run, daemon=True)
+        rec_thread.start()
+        thread.join(timeout=60)
+        time.sleep(1.0)
+        recorder.stop()
+        rec_thread.join(timeout=20)
+    seqs = [
+        codec.decode(m.data)["seq"]
+        for m in read_messages(tmp_path / "late.mcap")
+        if m.key.endswith("/telemetry")
+    ]
+    assert recorder.history_samples > 300  # 40 s of message time at 10 Hz came from the cache
+    assert seqs == list(range(1, 1201))  # all of them (seq counts from 1), once, in order
 
 
 def test_the_recorder_keeps_invalid_payloads_apart_on_every_key_and_info_counts_them(tmp_path: Path) -> None:
