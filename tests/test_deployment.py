@@ -165,13 +165,17 @@ def test_the_recorder_and_the_viewer_only_subscribe(sites: Sites, role: str) -> 
 def test_wrong_or_missing_credentials_cannot_connect(sites: Sites, tmp_path: Path) -> None:
     wrong = tmp_path / "wrong.txt"
     wrong.write_text("operator:not-the-password\n")
-    for creds in (read_credentials(wrong), None):
+    other_site = read_credentials(sites.credentials(SPACECRAFT, "spacecraft-galileo-like"))
+
+    def one_try(creds: tuple[str, str] | None) -> zenoh.Config:
+        cfg = session_config(sites.dir / GROUND / "node.json5", credentials=creds)
+        cfg.insert_json5("connect/timeout_ms", "0")  # one try (a node retries for 10 s): auth, not retry
+        return cfg
+
+    for creds in (read_credentials(wrong), None, other_site):  # the last: another site's user
         with pytest.raises(zenoh.ZError):
-            zenoh.open(session_config(sites.dir / GROUND / "node.json5", credentials=creds)).close()
-    # another site's user is not this site's
-    creds = read_credentials(sites.credentials(SPACECRAFT, "spacecraft-galileo-like"))
-    with pytest.raises(zenoh.ZError):
-        zenoh.open(session_config(sites.dir / GROUND / "node.json5", credentials=creds)).close()
+            zenoh.open(one_try(creds)).close()
+    zenoh.open(one_try(read_credentials(sites.credentials(GROUND, "operator")))).close()  # the right ones can
 
 
 def test_the_site_link_refuses_a_peer_without_the_deployments_ca(sites: Sites, tmp_path: Path) -> None:
