@@ -150,7 +150,7 @@ class Deployed:
 
 
 @contextlib.contextmanager
-def _deployed(tmp_path: Path) -> Iterator[Deployed]:
+def _deployed(tmp_path: Path, duration: float = DURATION) -> Iterator[Deployed]:
     with _hosts() as hosts:
         if hosts.names:
             endpoint = f"tls/{hosts.ground_name}:7450"
@@ -173,7 +173,7 @@ def _deployed(tmp_path: Path) -> Iterator[Deployed]:
             d.start("monitor", GROUND, "monitor", user="monitor")
             d.start("record", GROUND, "record", "-o", str(tmp_path / "run.mcap"), user="recorder")
             time.sleep(2.0)
-            run = ["galileo_low_spin", "--speed", str(SPEED), "--duration", str(DURATION)]
+            run = ["galileo_low_spin", "--speed", str(SPEED), "--duration", str(duration)]
             d.start("sim", SPACECRAFT, "sim", *run, user=f"spacecraft-{CRAFT}")
             yield d
         finally:
@@ -203,7 +203,7 @@ class Measured:
     tau_exact: float | None
 
 
-def _measure(path: Path, start: float, end: float) -> Measured:
+def _measure(path: Path, start: float, end: float, duration: float = DURATION) -> Measured:
     """What the ground side recorded around a disruption of wall time [start, end] (Unix s)."""
     tel, est, gaps = [], [], []
     for m in read_messages(path):
@@ -225,7 +225,7 @@ def _measure(path: Path, start: float, end: float) -> Measured:
     later = [e for lt, e in est if lt > end and e["tau"] is not None]
     return Measured(
         telemetry=len(tel),
-        missing=int(DURATION * RATE) - len(seqs),
+        missing=int(duration * RATE) - len(seqs),
         resumed_after=(min(after) - end) if after else None,
         recovered=recovered,
         gaps=gaps,
@@ -236,17 +236,17 @@ def _measure(path: Path, start: float, end: float) -> Measured:
     )
 
 
-def _report(case: str, m: Measured) -> None:
+def _report(case: str, m: Measured, duration: float = DURATION) -> None:
     print(
-        f"\n{case}: {m.telemetry} telemetry recorded, {m.missing} of {int(DURATION * RATE)} lost; resumed "
+        f"\n{case}: {m.telemetry} telemetry recorded, {m.missing} of {int(duration * RATE)} lost; resumed "
         f"{m.resumed_after if m.resumed_after is None else round(m.resumed_after, 2)} s after; {m.recovered} "
         f"sent during it came from the caches; gaps reported {[g['values'] for g in m.gaps]}; tau before "
         f"{m.tau_before}, first after {m.tau_after}, final {m.tau_final} (exact {m.tau_exact})"
     )
 
 
-def _finish(d: Deployed) -> None:
-    assert d.procs["sim"].wait(timeout=DURATION / SPEED + 90) == 0, d.log("sim")
+def _finish(d: Deployed, duration: float = DURATION) -> None:
+    assert d.procs["sim"].wait(timeout=duration / SPEED + 90) == 0, d.log("sim")
     time.sleep(2.0)
     assert d.stop("monitor") == 0
     assert d.stop("record") == 0
@@ -275,6 +275,31 @@ def test_a_10_s_link_outage_between_the_sites(tmp_path: Path) -> None:
     m = _measure(tmp_path / "run.mcap", start, end)
     _report("link outage 10 s", m)
     _check(m)
+
+
+def test_an_outage_longer_than_the_cache_is_reported_as_a_gap(tmp_path: Path) -> None:
+    """The site link down 70 s, longer than the simulator's cache (60 wall s): what fell out of the cache
+    is lost, and the monitor reports it as SEQUENCE_GAP with its length; the rest comes back."""
+    with _deployed(tmp_path, duration=2400.0) as d:
+        if not d.hosts.names:
+            pytest.skip("the link outage needs the veth pair of two namespaces")
+        _wait_for(d, "monitor", "ESTIMATOR_RESTARTED", 120)
+        time.sleep(10.0)
+        start = time.time()
+        d.hosts.link(up=False)
+        time.sleep(70.0)
+        d.hosts.link(up=True)
+        end = time.time()
+        _finish(d, 2400.0)
+    m = _measure(tmp_path / "run.mcap", start, end, 2400.0)
+    _report("link outage 70 s (cache 60 s)", m, 2400.0)
+    lost = sum(int(g["values"]["missing"]) for g in m.gaps)
+    # the monitor's gap and what the recorder lacks agree to a few samples (measured: the recorder also
+    # lacked the 3 just after the gap, which the monitor had: two subscribers, two recoveries)
+    assert m.missing > 0 and abs(lost - m.missing) <= max(5, 0.001 * m.missing), (m.missing, m.gaps)
+    # a link down for long: the TCP connect attempts back off, and the link came back 42 s after it was
+    # up again here (at 10 s down, 0.7-1.2 s)
+    assert m.resumed_after is not None and m.resumed_after < 120.0
 
 
 @pytest.mark.parametrize("site", [GROUND, SPACECRAFT])
