@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from nutmon.schemas.errors import NutmonError
@@ -59,6 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    if threading.current_thread() is threading.main_thread():
+        # a command started from a background job inherits SIGINT ignored (a shell without job control
+        # does that to `cmd &`), and Python keeps it so: a supervisor's SIGINT (nutmon up's, a test's)
+        # would then be lost. Ctrl-C and SIGINT always stop a nutmon command.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -148,7 +148,11 @@ def _live(args: argparse.Namespace) -> int:
     elif args.web:
         # the server drops the oldest data rather than grow without bound
         server = start_child([*_serve_web(args), "--server-memory-limit", args.server_memory_limit])
-        time.sleep(2.0)
+        try:
+            time.sleep(2.0)  # the server's start
+        except KeyboardInterrupt:  # stopped before anything was shown
+            stop_child(server)
+            return 0
         rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
         print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)
     elif has_display():

@@ -191,6 +191,14 @@ def _gone(marker: str, timeout: float = 10.0) -> bool:
     return _processes_with(marker) == []
 
 
+def _as_a_background_job() -> None:
+    """Start a child as `cmd &` in a shell without job control does: SIGINT ignored (inherited). A nutmon
+    command must stop on SIGINT all the same (a supervisor's, `nutmon up`'s): it was lost before."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
 @pytest.mark.parametrize("stop", ["SIGINT", "SIGKILL"])
 def test_live_web_view_leaves_no_server_behind(stop: str) -> None:
@@ -216,6 +224,7 @@ def test_live_web_view_leaves_no_server_behind(stop: str) -> None:
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        preexec_fn=_as_a_background_job,
     )
     try:
         deadline = time.monotonic() + 30
@@ -256,6 +265,7 @@ def test_a_recording_web_view_removes_its_temporary_rrd_on_a_signal(
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=os.environ | {"TMPDIR": str(tmp_path)},
+        preexec_fn=_as_a_background_job,
     )
     try:
         deadline = time.monotonic() + 60
