@@ -260,39 +260,33 @@ def _check(m: Measured) -> None:
     assert m.missing == lost or (m.missing == 0 and not m.gaps), (m.missing, m.gaps)
 
 
-def test_a_10_s_link_outage_between_the_sites(tmp_path: Path) -> None:
-    with _deployed(tmp_path) as d:
+def _link_outage(tmp_path: Path, seconds: float, duration: float) -> Measured:
+    """Take the site link down `seconds` wall s, 10 s into the streaming of a `duration` s run; what
+    the ground side recorded around it."""
+    with _deployed(tmp_path, duration) as d:
         if not d.hosts.names:
             pytest.skip("the link outage needs the veth pair of two namespaces")
         _wait_for(d, "monitor", "ESTIMATOR_RESTARTED", 120)
         time.sleep(10.0)
         start = time.time()
         d.hosts.link(up=False)
-        time.sleep(OUTAGE)
+        time.sleep(seconds)
         d.hosts.link(up=True)
         end = time.time()
-        _finish(d)
-    m = _measure(tmp_path / "run.mcap", start, end)
-    _report("link outage 10 s", m)
-    _check(m)
+        _finish(d, duration)
+    m = _measure(tmp_path / "run.mcap", start, end, duration)
+    _report(f"link outage {seconds:g} s", m, duration)
+    return m
+
+
+def test_a_10_s_link_outage_between_the_sites(tmp_path: Path) -> None:
+    _check(_link_outage(tmp_path, OUTAGE, DURATION))
 
 
 def test_an_outage_longer_than_the_cache_is_reported_as_a_gap(tmp_path: Path) -> None:
     """The site link down 70 s, longer than the simulator's cache (60 wall s): what fell out of the cache
     is lost, and the monitor reports it as SEQUENCE_GAP with its length; the rest comes back."""
-    with _deployed(tmp_path, duration=2400.0) as d:
-        if not d.hosts.names:
-            pytest.skip("the link outage needs the veth pair of two namespaces")
-        _wait_for(d, "monitor", "ESTIMATOR_RESTARTED", 120)
-        time.sleep(10.0)
-        start = time.time()
-        d.hosts.link(up=False)
-        time.sleep(70.0)
-        d.hosts.link(up=True)
-        end = time.time()
-        _finish(d, 2400.0)
-    m = _measure(tmp_path / "run.mcap", start, end, 2400.0)
-    _report("link outage 70 s (cache 60 s)", m, 2400.0)
+    m = _link_outage(tmp_path, 70.0, 2400.0)
     lost = sum(int(g["values"]["missing"]) for g in m.gaps)
     # the monitor's gap and what the recorder lacks agree to a few samples (measured: the recorder also
     # lacked the 3 just after the gap, which the monitor had: two subscribers, two recoveries)
