@@ -355,10 +355,9 @@ class CacheHistory:
         timeout: float = 5.0,
         open_after: float = 5.0,
     ) -> None:
-        self.key, self.max_age = key, max_age
-        self.samples: list[zenoh.Sample] = []
+        self.max_age = max_age
         self.done = False
-        self._newest: dict[str, int] = {}  # key -> newest seq the history gave
+        self._newest: dict[str, int] = {}  # key -> newest seq the history gave (the keys still gated)
         self._open_at = 0.0
         self._open_after = open_after
         self._result: list[zenoh.Sample] = []
@@ -383,26 +382,35 @@ class CacheHistory:
             self._finished.set()
 
     def poll(self) -> list[zenoh.Sample] | None:
-        """The history once (oldest first per key, repeats removed), when the query has completed; None
-        while it is pending, [] after."""
-        if self.done or not self._finished.is_set():
-            return None if not self.done else []
+        """The history once, when the query has completed (None while it is pending, [] after): the
+        contract's messages in seq order per key, each seq once; anything else as it came."""
+        if self.done:
+            return []
+        if not self._finished.is_set():
+            return None
         self.done = True
         self._open_at = time.monotonic() + self._open_after
-        now_ns = time.time_ns()
-        kept: dict[tuple[str, int | None], zenoh.Sample] = {}
+        oldest_ns = time.time_ns() - self.max_age * 1e9
+        numbered: dict[tuple[str, int], zenoh.Sample] = {}
+        others: list[zenoh.Sample] = []
         for sample in self._result:
             ts = sample.timestamp
-            if ts is not None and now_ns - ts.get_time_as_ntp64().as_nanos() > self.max_age * 1e9:
+            if ts is not None and ts.get_time_as_ntp64().as_nanos() < oldest_ns:
                 continue
             seq = message_seq(sample.payload.to_bytes())
-            kept[(str(sample.key_expr), seq if seq is not None else -len(kept))] = sample
-        ordered = sorted(kept.items(), key=lambda kv: (kv[0][0], kv[0][1]))
-        for (key, seq), _ in ordered:
-            if seq is not None and seq >= 0:
-                self._newest[key] = max(seq, self._newest.get(key, -1))
+            if seq is None:
+                others.append(sample)
+            else:
+                numbered[(str(sample.key_expr), seq)] = sample
         self._result = []
-        return [sample for _, sample in ordered]
+        for key, seq in numbered:
+            self._newest[key] = max(seq, self._newest.get(key, seq))
+        return others + [numbered[k] for k in sorted(numbered)]
+
+    @property
+    def gating(self) -> bool:
+        """Whether some key's live samples are still checked against the history."""
+        return bool(self._newest)
 
     def repeat(self, key: str, payload: bytes) -> bool:
         """Whether a live sample is one the history already gave (see the class docstring)."""

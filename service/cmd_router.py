@@ -16,10 +16,10 @@ from nutmon.schemas.bus import (
     add_bus_arguments,
     node_alive_key,
     on_stop_signals,
+    open_session,
     read_credentials,
     session_config,
 )
-from nutmon.schemas.errors import UsageError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,8 +38,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import zenoh
-
     listen = args.listen or ([] if args.zenoh_config else [HUB])
     cfg = session_config(
         args.zenoh_config,
@@ -50,10 +48,7 @@ def run(args: argparse.Namespace) -> int:
     )
     cfg.insert_json5("mode", '"router"')
     stop = threading.Event()
-    try:
-        session = zenoh.open(cfg)
-    except Exception as exc:  # zenoh raises ZError, e.g. for a port in use
-        raise UsageError([f"cannot start the router: {exc}"], "nutmon router") from None
+    session = open_session(cfg)  # a port in use, an address not here: exit 2 with the reason
     with on_stop_signals(stop.set), session:
         token = session.liveliness().declare_token(node_alive_key("router"))
         endpoints = cfg.get_json("listen/endpoints")

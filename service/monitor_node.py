@@ -75,7 +75,6 @@ class MonitorNode:
         self.counters = NodeCounters()
         self.output_cache = output_cache  # samples each output publisher keeps for recovery
         self.history_age = history_age  # wall s of the past taken from the simulators' caches at start
-        self.history_samples = 0  # how many the caches gave at start
         self._stop = threading.Event()
         self._log = log or (lambda m: None)
         limit = self.monitor.settings.max_crafts
@@ -294,7 +293,6 @@ class MonitorNode:
                         self._collect_replies()
                         self._stop.wait(0.005)
                         continue
-                    self.history_samples = len(past)
                     for sample in past:
                         self.process(str(sample.key_expr), sample.payload.to_bytes())
                 for _ in range(_BATCH):
@@ -303,7 +301,7 @@ class MonitorNode:
                         break
                     busy = True
                     key, payload = str(sample.key_expr), sample.payload.to_bytes()
-                    if history is not None and history.repeat(key, payload):
+                    if history is not None and history.gating and history.repeat(key, payload):
                         continue  # the history gave it already
                     self.process(key, payload)
                 self._collect_replies()

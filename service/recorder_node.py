@@ -38,9 +38,6 @@ class RecorderNode:
     def stop(self) -> None:
         self._stop.set()
 
-    def _add(self, sample: zenoh.Sample) -> None:
-        self.writer.add(str(sample.key_expr), sample.payload.to_bytes(), publish_time_ns=publish_ns(sample))
-
     def run(self) -> RecordingWriter:
         subs = [reliable_subscriber(self.session, k, _CHANNEL, None) for k in self.keys]
         # a recorder started late records the recent past from the caches first (fetched by the node:
@@ -52,12 +49,17 @@ class RecorderNode:
             while not all(h.done for h in histories) and not self._stop.is_set():
                 for h in histories:
                     for sample in h.poll() or []:
-                        self._add(sample)
+                        self.writer.add(
+                            str(sample.key_expr),
+                            sample.payload.to_bytes(),
+                            publish_time_ns=publish_ns(sample),
+                        )
                         self.history_samples += 1
                 self._stop.wait(0.005)
             while True:
                 stopping = self._stop.is_set()
                 busy = False
+                gated = [h for h in histories if h.gating]
                 for sub in subs:
                     # once stopping, what the channel holds now (at most its depth), then no more: a
                     # flood must not keep the recorder from finishing its file
@@ -66,10 +68,10 @@ class RecorderNode:
                         if sample is None:
                             break
                         busy = True
-                        if not any(
-                            h.repeat(str(sample.key_expr), sample.payload.to_bytes()) for h in histories
-                        ):
-                            self._add(sample)
+                        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+                        if gated and any(h.repeat(key, payload) for h in gated):
+                            continue  # the history gave it already
+                        self.writer.add(key, payload, publish_time_ns=publish_ns(sample))
                 if stopping:
                     break
                 if not busy:

@@ -189,15 +189,28 @@ def test_the_site_link_refuses_a_peer_without_the_deployments_ca(sites: Sites, t
         check=True, capture_output=True,
     )  # fmt: skip
     login = read_credentials(sites.dir / SPACECRAFT / "credentials" / "site-spacecraft.txt")
-    for tls in (
-        {"root_ca_certificate": str(other / "ca.pem")},
-        {"root_ca_certificate": str(sites.dir / SPACECRAFT / "tls" / "ca.pem"), "enable_mtls": True},
-    ):
+    tls_dir = sites.dir / SPACECRAFT / "tls"
+
+    def dial(tls: dict[str, object]) -> zenoh.Config:
         cfg = session_config(connect=[sites.dep.site_endpoint], listen=[], credentials=login)
         cfg.insert_json5("mode", '"client"')
+        cfg.insert_json5("connect/timeout_ms", "0")
         cfg.insert_json5("transport/link/tls", json.dumps(tls))
+        return cfg
+
+    for tls in (
+        {"root_ca_certificate": str(other / "ca.pem")},
+        {"root_ca_certificate": str(tls_dir / "ca.pem"), "enable_mtls": True},
+    ):
         with pytest.raises(zenoh.ZError):
-            zenoh.open(cfg).close()
+            zenoh.open(dial(tls)).close()
+    # the same dial with the CA and the spacecraft router's certificate gets in: it was the TLS
+    full = {"root_ca_certificate": str(tls_dir / "ca.pem"), "enable_mtls": True}
+    full |= {
+        "connect_private_key": str(tls_dir / "router.key"),
+        "connect_certificate": str(tls_dir / "router.pem"),
+    }
+    zenoh.open(dial(full)).close()
 
 
 def test_the_whole_demo_runs_across_the_two_sites(sites: Sites) -> None:
