@@ -215,6 +215,26 @@ def _summary(output: Path, seen: _Watch) -> None:
     print(f"  look into it: nutmon recording info {output}; nutmon monitor --input {output}")
 
 
+def _mesh(hub: str, roles: list[str]) -> dict[str, list[str]]:
+    """Each node's bus options in `up`: a static mesh on loopback. Every node listens on a port of its
+    own and dials the hub and every node started before it (one dial per pair: two peers dialling
+    each other settle on one link late). Zenoh re-dials a configured endpoint whenever its link drops,
+    so a node that was paused past its lease or restarted on its port is linked to every other node
+    again, directly: no node's traffic passes through another's process, and no node's death cuts
+    the others apart (a peer does not route for other peers)."""
+    from nutmon.schemas.bus import free_port
+
+    own = {role: f"tcp/127.0.0.1:{free_port()}" for role in roles}
+    return {
+        role: [
+            *("--listen", own[role]),
+            *("--connect", hub),
+            *(opt for earlier in roles[: roles.index(role)] for opt in ("--connect", own[earlier])),
+        ]
+        for role in roles
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
@@ -231,9 +251,9 @@ def run(args: argparse.Namespace) -> int:
     # started first), the system joins that bus instead of failing on it
     port = args.port or HUB_PORT
     hub = f"tcp/127.0.0.1:{port}"
-    peer = ["--connect", hub, "--listen", "tcp/127.0.0.1:0"]
     joined = not port_free(port)
-    record_bus = peer if joined else ["--listen", hub]
+    roles = ["record", "monitor", *(["view"] if args.view else []), "sim"]
+    mesh = _mesh(hub, roles)
     print(
         f"nutmon up: {scenario.name} ({scenario.craft_id}) at x{args.speed:g}, "
         f"{'joining the bus already on' if joined else 'hub'} {hub}, recording {output}"
@@ -242,16 +262,19 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     procs: dict[str, subprocess.Popen] = {}
     seen = _Watch()
+    # `up` holds the hub (it lives as long as the system: its children die with it); the nodes link
+    # to each other directly, so none of them carries another's traffic
+    up_bus = session_config(connect=[hub]) if joined else session_config(listen=[hub])
     try:
-        with on_stop_signals(stop.set), zenoh.open(session_config(connect=[hub])) as session:
+        with on_stop_signals(stop.set), zenoh.open(up_bus) as session:
             # start-up in order, each node ready (its liveliness token declared) before the next
-            _start(procs, session, "record", ["record", "-o", str(output), *record_bus], stop)
-            _start(procs, session, "monitor", ["monitor", "--quiet", *peer], stop)
+            _start(procs, session, "record", ["record", "-o", str(output), *mesh["record"]], stop)
+            _start(procs, session, "monitor", ["monitor", "--quiet", *mesh["monitor"]], stop)
             if args.view:
-                procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *peer])
+                procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *mesh["view"]])
                 if not has_display():
                     print("  Rerun web viewer: http://127.0.0.1:9090")
-            sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *peer]
+            sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *mesh["sim"]]
             if args.duration is not None:
                 sim_args += ["--duration", f"{args.duration:g}"]
             procs["sim"] = spawn_nutmon(sim_args)

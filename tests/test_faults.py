@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
+import os
 import signal
 import subprocess
 import sys
@@ -516,3 +518,52 @@ def test_per_craft_state_has_a_fixed_size_whatever_the_run_length() -> None:
     (craft,) = monitor.crafts.values()
     assert len(craft.window.blocks) == settings.max_blocks  # the window is full
     assert held < 200_000, held
+
+
+def test_in_nutmon_up_s_mesh_no_node_s_death_cuts_the_monitor_off(tmp_path: Path) -> None:
+    """Finding 11: the recorder held `up`'s hub and the others only dialled it. With it stopped, a
+    restarted simulator linked to no one, and once it was killed the monitor got nothing more (the old
+    layout, same steps: 0 estimates in the 10 s after the kill). In `up`'s mesh each node dials every
+    earlier one on its own port, so the new simulator reaches the monitor directly."""
+    from nutmon.service.cmd_up import _mesh
+
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    mesh = _mesh(hub, ["record", "monitor", "sim"])
+    sim = ["sim", "galileo_low_spin", "--speed", "10", "--duration", "400", *mesh["sim"]]
+    procs: dict[str, subprocess.Popen] = {}
+    seen: list[tuple[float, float]] = []  # (wall s, estimate t)
+
+    def spawn(args: list[str]) -> subprocess.Popen:
+        cmd = [sys.executable, "-m", "nutmon.service.cli", *args]
+        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    try:
+        with zenoh.open(session_config(listen=[hub])) as up:  # `up`'s own session holds the hub
+            for role, args in (
+                ("record", ["record", "-o", str(tmp_path / "run.mcap"), *mesh["record"]]),
+                ("monitor", ["monitor", "--quiet", *mesh["monitor"]]),
+                ("sim", sim),
+            ):
+                procs[role] = spawn(args)
+                assert wait_for_node(up, role, 60.0, lambda p=procs[role]: p.poll() is None), role
+            os.kill(procs["record"].pid, signal.SIGSTOP)  # everyone's first link now leads nowhere
+            procs["sim"].kill()
+            procs["sim"].wait()
+            procs["sim"] = spawn(sim)
+            assert wait_for_node(up, "sim", 60.0, lambda: procs["sim"].poll() is None)
+        procs["record"].kill()  # the hub's holder and the first node dialled are both gone
+        killed = time.monotonic()
+        # an observer linked to the monitor alone
+        with zenoh.open(session_config(connect=[mesh["monitor"][1]])) as observer:
+            observer.declare_subscriber(
+                codec.monitor_key(CRAFT, "estimate"),
+                lambda s: seen.append((time.monotonic(), json.loads(s.payload.to_bytes())["t"])),
+            )
+            time.sleep(6.0)
+    finally:
+        for proc in procs.values():
+            proc.kill()
+            proc.wait()
+    after = [t for wall, t in seen if wall > killed + 1.0]
+    assert len(after) >= 20, seen  # the new simulator's telemetry at x10 gives 10 estimates per wall s
+    assert after == sorted(after)
