@@ -70,10 +70,15 @@ def _numpy_scalar(obj: Any) -> Any:
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 
+_ENCODER = msgspec.json.Encoder(enc_hook=_numpy_scalar)
+
+
 def to_builtins(msg: Any) -> Any:
     """A struct (or anything holding structs and numpy scalars) as plain JSON types, fields in their
     declared order, UNSET fields left out, non-finite floats as None."""
-    return json_safe(msgspec.to_builtins(msg, enc_hook=_numpy_scalar))
+    # msgspec's encoder writes non-finite floats as null and tuples as arrays, in C; parsed back, the
+    # plain types are exactly json_safe(msgspec.to_builtins(msg)), at a fraction of its cost
+    return json.loads(_ENCODER.encode(msg))
 
 
 def encode(msg: msgspec.Struct | dict[str, Any]) -> bytes:
@@ -231,7 +236,13 @@ class CraftPattern:
         return "*" if set(self.text) == {"*"} else self.text.replace("*", "$*")
 
     def matches(self, craft: str) -> bool:
-        return re.fullmatch(re.escape(self.text).replace(r"\*", "[A-Za-z0-9_-]*"), craft) is not None
+        return _pattern_regex(self.text).fullmatch(craft) is not None
+
+
+@cache
+def _pattern_regex(text: str) -> re.Pattern:
+    """A spacecraft pattern's regular expression, compiled once (it is matched on every message)."""
+    return re.compile(re.escape(text).replace(r"\*", "[A-Za-z0-9_-]*"))
 
 
 def schema_for_key(key_expr: str) -> str | None:

@@ -41,6 +41,12 @@ Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
 
 MAX_BLOCKS = 4096  # default window cap (MonitorSettings.max_blocks): the oldest blocks drop out beyond it
 _GN_ITERATIONS = 30
+# the scaled condition number of J^T J beyond which the fast (blockwise) Gauss-Newton algebra gives way to
+# the SVD of the full Jacobian: the reference recordings' well-posed fits stay below 1e3
+_MAX_SCALED_COND = 1e4
+# points from which the blockwise algebra is the faster (measured: 0.65 x the full Jacobian's speed at 64
+# points, 1.0 x at 1,024, 1.5-2.1 x at 4,096)
+_BLOCKWISE_MIN_POINTS = 1024
 # the real-mode fit is warm-started from the last block's rate, so a few steps a block suffice; a cold or
 # mis-specified start that has not converged in this many goes on from there at the next block
 _REAL_ITERATIONS = 12
@@ -128,10 +134,24 @@ def _basis(t: np.ndarray, alpha: float, lam: float) -> tuple[np.ndarray, np.ndar
     return env, env * np.cos(lam * t), env * np.sin(lam * t)
 
 
-def _jacobian(
+def _mode_basis(
+    tt: np.ndarray, alpha: float, lam: float, rate: float | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """The damped mode's linear basis B = [1, e cos, -e sin(, e^(rate t))], e = e^(-alpha t), with
+    e cos, e sin and e^(rate t) (None without a rate) for the derivatives."""
+    _, ec, es = _basis(tt, alpha, lam)
+    cols = [np.ones(len(tt)), ec, -es]
+    er = np.exp(rate * tt) if rate is not None else None
+    if er is not None:
+        cols.append(er)
+    return np.column_stack(cols), ec, es, er
+
+
+def _full_jacobian(
     derivs: list[np.ndarray], B: np.ndarray, sw: np.ndarray, R: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The weighted Jacobian over (the nonlinear parameters, then the linear ones channel by channel),
+    """The reference path, for a numerically singular system (see `_project`): the weighted Jacobian
+    over (the nonlinear parameters, then the linear ones channel by channel),
     (n m, k + p m), and the weighted residuals (n m,). derivs: k arrays (n, m), the model's derivative
     with respect to each nonlinear parameter; B (n, p): the linear basis."""
     n, m = R.shape
@@ -147,15 +167,10 @@ def _jacobian(
     return J, r
 
 
-def _model(tt: np.ndarray, Y: np.ndarray, alpha: float, lam: float, rate: float | None):
+def _full_model(tt: np.ndarray, Y: np.ndarray, alpha: float, lam: float, rate: float | None):
     """Basis, linear solution, residuals and nonlinear derivatives at (alpha, lam[, rate]): the basis is
     [1, e cos, -e sin(, e^(rate t))], e = e^(-alpha t)."""
-    _, ec, es = _basis(tt, alpha, lam)
-    cols = [np.ones(len(tt)), ec, -es]
-    if rate is not None:
-        er = np.exp(rate * tt)
-        cols.append(er)
-    B = np.column_stack(cols)
+    B, ec, es, er = _mode_basis(tt, alpha, lam, rate)
     lin, *_ = np.linalg.lstsq(B, Y, rcond=None)
     ar, ai = lin[1], lin[2]
     derivs = [
@@ -165,6 +180,83 @@ def _model(tt: np.ndarray, Y: np.ndarray, alpha: float, lam: float, rate: float 
     if rate is not None:
         derivs.append((tt * er)[:, None] * lin[3][None, :])  # d/d rate
     return B, lin, Y - B @ lin, derivs
+
+
+@dataclass(frozen=True)
+class _Projection:
+    """The damped-mode model at fixed nonlinear parameters, the linear ones solved exactly: what a
+    Gauss-Newton step and the covariance need, in O(n) numpy work and k x k / p x p algebra only.
+
+    The Jacobian over (nonlinear, then linear per channel) parameters is never formed: J^T J is
+    [[A, U], [U^T, blockdiag(w_c G)]] with G = B^T B, A = sum_c w_c D_c^T D_c, U_c = w_c D_c^T B, and the
+    residuals are orthogonal to B, so the nonlinear step is that of the Schur complement
+    S = A - sum_c w_c (D_c^T B) G^-1 (B^T D_c) (variable projection), and inv(J^T J) is had blockwise."""
+
+    lin: np.ndarray  # (p, m) linear parameters: dc, Re a, Im a[, real-mode amplitude] per channel
+    R: np.ndarray  # (n, m) residuals
+    S: np.ndarray  # (k, k) Schur complement
+    g: np.ndarray  # (k,) J^T r on the nonlinear parameters
+    G: np.ndarray  # (p, p) B^T B
+    A: np.ndarray  # (k, k) sum_c w_c D_c^T D_c
+    Ginv: np.ndarray  # (p, p)
+    DB: np.ndarray  # (m, k, p) D_c^T B
+    rss: float  # sum_c w_c sum_t R^2
+    w: np.ndarray  # (m,)
+
+    def well_conditioned(self) -> bool:
+        """Whether the basis and the projected nonlinear directions are far from collinear: B^T B and the
+        Schur complement S, each scaled to a unit diagonal, have condition numbers below
+        _MAX_SCALED_COND (S's scale: A's diagonal, so it measures how much of each nonlinear direction
+        survives the projection off the linear basis). Then the blockwise algebra is as good as an SVD;
+        beyond it (a frequency near 0 over the window, a mode that is not there) the fit takes the
+        reference path."""
+        dg = np.sqrt(np.diag(self.G))
+        da = np.sqrt(np.diag(self.A))
+        if not (np.all(dg > 0) and np.all(da > 0)):
+            return False
+        eg = np.linalg.eigvalsh(self.G / dg[:, None] / dg[None, :])
+        es = np.linalg.eigvalsh(self.S / da[:, None] / da[None, :])
+        return bool(
+            eg[0] > 0
+            and es[0] > 0
+            and eg[-1] < _MAX_SCALED_COND * eg[0]
+            and es[-1] < _MAX_SCALED_COND * es[0]
+        )
+
+
+def _project(
+    tt: np.ndarray, Y: np.ndarray, w: np.ndarray, alpha: float, lam: float, rate: float | None
+) -> _Projection:
+    """The projection at (alpha, lam[, rate]): basis [1, e cos, -e sin(, e^(rate t))], e = e^(-alpha t);
+    w (m,) the channel weights. Raises LinAlgError when the system is numerically singular."""
+    B, ec, es, er = _mode_basis(tt, alpha, lam, rate)
+    # through B's QR, not B^T B: the basis can be nearly collinear (a slow real mode beside the
+    # constant over a short window), and the normal equations would square its condition number
+    Q, Rb = np.linalg.qr(B)
+    Rinv = np.linalg.inv(Rb)
+    Ginv = Rinv @ Rinv.T  # (B^T B)^-1
+    lin = Rinv @ (Q.T @ Y)
+    R = Y - B @ lin
+    ar, ai = lin[1][:, None], lin[2][:, None]  # (m, 1)
+    k = 2 if rate is None else 3
+    D = np.empty((Y.shape[1], k, len(tt)))  # D[c, j]: the model's derivative in channel c by parameter j
+    D[:, 0] = -tt * (ec * ar - es * ai)  # d/d alpha
+    D[:, 1] = -tt * (es * ar + ec * ai)  # d/d lam
+    if rate is not None:
+        D[:, 2] = (tt * er) * lin[3][:, None]  # d/d rate
+    if not (np.all(np.isfinite(lin)) and np.all(np.isfinite(D))):
+        raise np.linalg.LinAlgError("non-finite model")
+    m = Y.shape[1]
+    flat = D.reshape(m * k, len(tt))
+    DB = (flat @ B).reshape(m, k, -1)  # (m, k, p)
+    DD = np.einsum("cjt,clt->cjl", D, D)  # (m, k, k): D_c^T D_c
+    A = np.einsum("c,cjl->jl", w, DD)
+    S = A - np.einsum("c,cjl->jl", w, DB @ Ginv @ DB.transpose(0, 2, 1))
+    # J^T r on the nonlinear parameters, reduced by the linear ones' part (w_c B^T R_c: zero in exact
+    # arithmetic, not quite when the basis is nearly collinear): the full system's step exactly
+    BR = B.T @ R  # (p, m)
+    g = np.einsum("c,cjt,tc->j", w, D, R) - np.einsum("c,cjq,qr,rc->j", w, DB, Ginv, BR)
+    return _Projection(lin, R, S, g, Rb.T @ Rb, A, Ginv, DB, float(np.sum(R * R * w)), w)
 
 
 def fit_damped_mode(
@@ -194,7 +286,6 @@ def fit_damped_mode(
     converged = False
     span = max(float(t[-1] - t[0]), 1e-9)
     limit_rate = 30.0 / span  # e^30 over the window: beyond it the basis is numerically meaningless
-    lin = None
 
     def rates(theta: np.ndarray) -> tuple[float, float, float | None]:
         return float(theta[0]), float(theta[1]), (float(theta[2]) if k == 3 else None)
@@ -206,18 +297,29 @@ def fit_damped_mode(
             and (k == 2 or abs(theta[2]) <= limit_rate)
         )
 
+    weights = np.asarray(weights, dtype=float)
+    p_lin = 3 if k == 2 else 4
+    dof = max(n * m - (k + p_lin * m), 1)
+    blockwise = n >= _BLOCKWISE_MIN_POINTS  # below it the full Jacobian's fewer numpy calls win
+    iterated = False
     for _ in range(_GN_ITERATIONS):
         if not sane(theta):
             return None
         try:
-            B, lin, R, derivs = _model(tt, Y, *rates(theta))
-            J, r = _jacobian(derivs, B, sw, R)
-            JTJ = J.T @ J
-            step = np.linalg.solve(JTJ, J.T @ r)
-            scale2 = np.diag(np.linalg.inv(JTJ))[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
+            iterated = True
+            proj = _project(tt, Y, weights, *rates(theta)) if blockwise else None
+            if proj is not None and proj.well_conditioned():
+                Sinv = np.linalg.inv(proj.S)
+                step = Sinv @ proj.g
+                scale2 = np.diag(Sinv) * proj.rss / dof
+            else:
+                B, _, R, derivs = _full_model(tt, Y, *rates(theta))
+                J, r = _full_jacobian(derivs, B, sw, R)
+                JTJ = J.T @ J
+                step = np.linalg.solve(JTJ, J.T @ r)[:k]
+                scale2 = np.diag(np.linalg.inv(JTJ))[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
         except np.linalg.LinAlgError:
             return None
-        step = step[:k]
         # keep the frequency step within a fraction of lam (no jumping to another mode), and the real
         # rate's within one e-fold over the window
         limit = 0.2 * max(abs(theta[1]), 1e-6)
@@ -233,31 +335,47 @@ def fit_damped_mode(
         if tiny or bool(np.all(step**2 < 1e-6 * scale2)):
             converged = True
             break
-    if lin is None or not sane(theta):
+    if not iterated or not sane(theta):
         return None
     try:
-        B, lin, R, derivs = _model(tt, Y, *rates(theta))
+        proj = _project(tt, Y, weights, *rates(theta)) if blockwise else None
+        fast = proj is not None and proj.well_conditioned()
+        if fast:
+            Sinv = np.linalg.inv(proj.S)
+        else:
+            B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
     except np.linalg.LinAlgError:
         return None
-    dof = max(n * m - (k + B.shape[1] * m), 1)
-    # common noise scale from the weighted residuals; per-channel rms for reporting
-    s2 = float(np.sum((R**2) * weights)) / dof
-    J, _ = _jacobian(derivs, B, sw, R)
-    try:
-        # the residuals' correlation in the weighted (noise-normalised) channels: a channel on another
-        # scale (the hinge angle beside the rates) must not dominate it
-        cov_all = s2 * np.linalg.inv(J.T @ J) * _correlation_inflation(R * sw)
-    except np.linalg.LinAlgError:
-        return None
-    p = B.shape[1]
-    cov_dc = np.array([cov_all[k + p * c, k + p * c] for c in range(m)])
+    if fast:
+        assert proj is not None
+        R, lin = proj.R, proj.lin
+        # common noise scale from the weighted residuals; per-channel rms for reporting; the residuals'
+        # correlation in the weighted (noise-normalised) channels: a channel on another scale (the
+        # hinge angle beside the rates) must not dominate it
+        scale = proj.rss / dof * _correlation_inflation(R * sw)
+        cov_nl = scale * Sinv
+        # each channel's dc variance: the (0, 0) element of its block of inv(J^T J),
+        # G^-1 / w_c + G^-1 (D_c^T B)^T S^-1 (D_c^T B) G^-1
+        GD = proj.DB @ proj.Ginv[0]  # (m, k): row 0 of G^-1 (D_c^T B)^T, per channel
+        cov_dc = scale * (proj.Ginv[0, 0] / weights + np.sum((GD @ Sinv) * GD, axis=1))
+    else:
+        R, lin = R_full, lin_full
+        s2 = float(np.sum((R**2) * weights)) / dof
+        J, _ = _full_jacobian(derivs, B, sw, R)
+        try:
+            cov_all = s2 * np.linalg.inv(J.T @ J) * _correlation_inflation(R * sw)
+        except np.linalg.LinAlgError:
+            return None
+        cov_nl = cov_all[:k, :k]
+        p_cols = B.shape[1]
+        cov_dc = np.array([cov_all[k + p_cols * c, k + p_cols * c] for c in range(m)])
     alpha, lam, rate = rates(theta)
     return FitResult(
         alpha=alpha,
         lam=abs(lam),
         dc=lin[0].copy(),
         amp=lin[1] + 1j * lin[2],
-        cov=cov_all[:2, :2],
+        cov=cov_nl[:2, :2],
         cov_dc=cov_dc,
         sigma=np.sqrt(np.mean(R**2, axis=0)),
         t_ref=t_ref,
@@ -265,7 +383,7 @@ def fit_damped_mode(
         n=n,
         converged=converged,
         real_rate=rate,
-        real_var=float(cov_all[2, 2]) if k == 3 else None,
+        real_var=float(cov_nl[2, 2]) if k == 3 else None,
         real_amp=lin[3].copy() if k == 3 else None,
     )
 
@@ -397,8 +515,8 @@ def _real_mode(
         """(linear coefficients, residuals, d(model)/d(rate) projected off the linear basis)."""
         B = _real_basis(tt, rate, oscillation)
         try:
-            lin, *_ = np.linalg.lstsq(B, Y, rcond=None)
-            q, _ = np.linalg.qr(B)
+            q, r = np.linalg.qr(B)
+            lin = np.linalg.solve(r, q.T @ Y)  # one factorisation for the solve and the projection
         except np.linalg.LinAlgError:
             return None
         g = (tt * B[:, 1])[:, None] * lin[1][None, :]
@@ -498,17 +616,83 @@ def harmonic_fit(
     t[-1], residual rms) per column. alpha (1/s): the decay rate, so the amplitude refers to the newest
     sample. The constants are the wobble (Eq. 6), the amplitudes the nutation mode (Eqs. 7-9)."""
     tt = t - t[-1]
-    env = np.exp(-alpha * tt)
-    B = np.column_stack([np.ones(len(t)), env * np.cos(lam * tt), -env * np.sin(lam * tt)])
-    coef, *_ = np.linalg.lstsq(B, Y, rcond=None)
+    x = lam * tt
+    B = np.empty((len(t), 3))
+    B[:, 0] = 1.0
+    B[:, 1] = np.cos(x)
+    B[:, 2] = np.sin(x)
+    if alpha:
+        B[:, 1:] *= np.exp(-alpha * tt)[:, None]
+    B[:, 2] *= -1.0
+    try:
+        # the 3 x 3 normal equations: the recent cycles span most of two periods, so the columns are far
+        # from collinear, and a direct solve is a fraction of an SVD's cost (once per estimate)
+        coef = np.linalg.solve(B.T @ B, B.T @ Y)
+    except np.linalg.LinAlgError:  # degenerate (no oscillation over the span): the minimum-norm answer
+        coef, *_ = np.linalg.lstsq(B, Y, rcond=None)
     resid = Y - B @ coef
-    return coef[0], coef[1] + 1j * coef[2], np.sqrt(np.mean(resid**2, axis=0))
+    return coef[0], coef[1] + 1j * coef[2], np.sqrt(np.einsum("ij,ij->j", resid, resid) / len(t))
 
 
 def profile_scan(tb: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarray, default: float) -> float:
     """The frequency of `lams` (rad/s) whose damped sinusoid plus constant fits `gyro` best (least RSS),
-    `default` if none fits: a start for `fit_damped_mode` when its frequency is lost."""
+    `default` if none fits: a start for `fit_damped_mode` when its frequency is lost.
+
+    Every candidate's least squares comes from its 3 x 3 normal equations, whose sums are
+    sum e^(i lam t) (e, e y_c) and sum e^(2 i lam t) e^2 (e = e^(-alpha0 t)): complex matrix products over
+    blocks of 64 frequencies, not a solve per frequency (a scan of 2,000 over 4,096 points took 0.5 s
+    that way; it stalled the loop)."""
+    if len(lams) == 0:
+        return default
     tt = tb - tb[-1]
+    e = np.exp(-alpha0 * tt)
+    V = np.column_stack([e, gyro * e[:, None]])  # (n, 1 + m)
+    e2 = e * e
+    sum_e2, yy = float(np.sum(e2)), np.sum(gyro * gyro, axis=0)
+    s1 = np.empty((len(lams), V.shape[1]), dtype=complex)  # sum e^(i lam t) V
+    s2 = np.empty(len(lams), dtype=complex)  # sum e^(2 i lam t) e^2
+    step = np.diff(lams)
+    uniform = len(lams) > 1 and bool(np.allclose(step, step[0], rtol=1e-9, atol=0.0))
+    # on a uniform grid a block's e^(i lam t) are e^(i lam_0 t) times one fixed block of e^(i k dlam t):
+    # a product, where an exponential per entry costs 20 times more
+    shifts = np.exp(1j * np.outer(np.arange(_SCAN_BLOCK) * step[0], tt)) if uniform else None
+    for start in range(0, len(lams), _SCAN_BLOCK):
+        block = lams[start : start + _SCAN_BLOCK]
+        if shifts is not None:
+            Z = shifts[: len(block)] * np.exp(1j * block[0] * tt)[None, :]
+        else:
+            Z = np.exp(1j * np.outer(block, tt))
+        s1[start : start + len(Z)] = Z @ V
+        s2[start : start + len(Z)] = (Z * Z) @ e2
+    c, sn = s1[:, 0].real, s1[:, 0].imag  # sum e cos, sum e sin
+    G = np.empty((len(lams), 3, 3))
+    G[:, 0, 0] = len(tt)
+    G[:, 0, 1] = G[:, 1, 0] = c
+    G[:, 0, 2] = G[:, 2, 0] = sn
+    G[:, 1, 1] = (sum_e2 + s2.real) / 2.0  # sum e^2 cos^2
+    G[:, 2, 2] = (sum_e2 - s2.real) / 2.0  # sum e^2 sin^2
+    G[:, 1, 2] = G[:, 2, 1] = s2.imag / 2.0  # sum e^2 cos sin
+    rhs = np.empty((len(lams), 3, gyro.shape[1]))
+    rhs[:, 0, :] = np.sum(gyro, axis=0)[None, :]
+    rhs[:, 1, :] = s1[:, 1:].real
+    rhs[:, 2, :] = s1[:, 1:].imag
+    try:
+        coef = np.linalg.solve(G, rhs)
+    except np.linalg.LinAlgError:  # a candidate with a singular basis (no oscillation): one at a time
+        return _profile_scan_each(tt, gyro, alpha0, lams, default)
+    rss = np.sum(yy[None, :] - np.sum(coef * rhs, axis=1), axis=1)
+    rss[~np.isfinite(rss)] = np.inf
+    best = int(np.argmin(rss))
+    return float(lams[best]) if math.isfinite(rss[best]) else default
+
+
+_SCAN_BLOCK = 64  # frequencies per block of the profile scan (a 64 x n complex matrix)
+
+
+def _profile_scan_each(
+    tt: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarray, default: float
+) -> float:
+    """`profile_scan` one frequency at a time, by SVD: for candidates whose basis is singular."""
     best, best_lam = math.inf, default
     for lam in lams:
         B = (

@@ -135,12 +135,14 @@ class FitWindow:
         self.channel_sigma: np.ndarray | None = None  # the last slow-mode fit's residual rms per channel
         self.snr: float | None = None  # the recent cycles' nutation over noise; None until they fill
         self.next_rescan = t
+        self.rescan_wait = baseline.period  # s between profile scans (doubled by each fruitless one)
         self.stalled = False
         # the last converged fit and when it was made (s): what is shown, held, during a stall; a restart
         # that leaves the dynamics alone hands it to the next window as `held`
         self.last_converged: tuple[FitResult, float] | None = None
         self.held: tuple[FitResult, float] | None = None
         self._last: tuple[tuple[int, bool], tuple[FitState, FitResult | None]] | None = None
+        self._harmonic: tuple[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
         # recent wobble estimates, to compare the newest with that of a window earlier (a wobble step)
         self.dc_history: deque = deque(
             maxlen=4 * int(settings.recent_periods * period / settings.estimate_period) + 8
@@ -172,7 +174,12 @@ class FitWindow:
         alpha_h = self.fit.alpha if self.fit is not None else base.alpha_seen
         if self.stalled:
             alpha_h = 0.0  # a stalled damper no longer damps: the nutation left stays as it is
-        dc4, amp4, resid4 = harmonic_fit(tw, Yw, lam_h, alpha_h)
+        # the same blocks at the same frequency and decay give the same fit: once per new block, not
+        # once per estimate (blocks longer than the estimate period)
+        key = (self.recent.blocks.added, len(tw), lam_h, alpha_h)
+        if self._harmonic is None or self._harmonic[0] != key:
+            self._harmonic = (key, harmonic_fit(tw, Yw, lam_h, alpha_h))
+        dc4, amp4, resid4 = self._harmonic[1]
         a_x, a_y_c, a_b = amp4[0], amp4[1], amp4[2]
         a_y = abs(a_y_c)
         # H_t,n phasor (Eq. 19); beta_dot_n = i lam beta_n
@@ -205,11 +212,16 @@ class FitWindow:
         that of the window before them; True for a shift far beyond both uncertainties."""
         s = self.settings
         dc, dc_sigma = recent.dc, recent.dc_sigma
-        self.dc_history.append((t, dc[:2].copy(), dc_sigma[:2].copy()))
-        earlier = [h for h in self.dc_history if h[0] <= t - self.recent.span]
-        if not earlier:
+        history = self.dc_history
+        history.append((t, dc[:2].copy(), dc_sigma[:2].copy()))
+        # the newest entry at least a span old is the comparison: older ones are never needed again
+        # (times only grow), so the history holds about a span's worth and the search is O(1)
+        cutoff = t - self.recent.span
+        while len(history) > 1 and history[1][0] <= cutoff:
+            history.popleft()
+        if history[0][0] > cutoff:
             return False
-        _, dc0, sig0 = earlier[-1]
+        _, dc0, sig0 = history[0]
         shift = np.abs(dc[:2] - dc0)
         scale = np.sqrt(dc_sigma[:2] ** 2 + sig0**2) + 1e-15
         size = s.step_share * (np.abs(dc[:2]) + recent.a_y) + 1e-12
@@ -293,7 +305,10 @@ class FitWindow:
         if (
             fit is None or abs(fit.lam / self.fit_lam - 1) > s.rescan_lambda_change
         ) and t >= self.next_rescan:
-            self.next_rescan = t + period  # a profile scan costs: at most once a period
+            # a profile scan costs O(window x frequencies) (0.5 s at 4,096 blocks): at most once a
+            # period, and each one that finds nothing doubles the wait, to 64 periods (a nutation damped
+            # into the noise: the search has nothing to find, and it would stall the loop every period)
+            self.next_rescan = t + self.rescan_wait
             span = max(tb[-1] - tb[0], 1e-3)
             lo, hi = s.rescan_range
             lams = np.arange(lo * base.lam_pred, hi * base.lam_pred, math.pi / (4.0 * span))[
@@ -301,6 +316,7 @@ class FitWindow:
             ]
             lam_scan = profile_scan(tb, Yb[:, :2], alpha0, lams, base.lam_pred)
             fit, Y, weights = self._fit(tb, Yb, alpha0, lam_scan)
+            self.rescan_wait = period if fit is not None else min(2.0 * self.rescan_wait, 64.0 * period)
         if fit is None:
             return FitState.NOT_ENOUGH_DATA, None
         eps2 = self._linearisation(tb, Yb, fit)

@@ -115,6 +115,7 @@ class CraftMonitor:
         self._next_housekeeping = 0.0
         self._spin_sum, self._spin_count = 0.0, 0
         self._last_repredict = -math.inf  # s: the last re-prediction for a spin change
+        self._predicted_for: tuple[Baseline, HingeState, Predicted] | None = None  # (frozen) per baseline
 
     @property
     def K(self) -> float:
@@ -362,6 +363,16 @@ class CraftMonitor:
         )
 
     def _predicted(self) -> Predicted:
+        """The predictions in the estimate: the same (frozen) struct until a re-baseline or hinge change."""
+        assert self.baseline is not None
+        cached = self._predicted_for
+        if cached is not None and cached[0] is self.baseline and cached[1] == self.hinge:
+            return cached[2]
+        predicted = self._make_predicted()
+        self._predicted_for = (self.baseline, self.hinge, predicted)
+        return predicted
+
+    def _make_predicted(self) -> Predicted:
         assert self.baseline is not None
         p = self.baseline.prediction
         return Predicted(

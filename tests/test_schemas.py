@@ -4,6 +4,7 @@ simulator and the monitor build validates against them."""
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import jsonschema
 import pytest
@@ -86,3 +87,27 @@ def test_the_readme_events_table_is_the_declared_one() -> None:
             assert (
                 persistence.strip().startswith(str(e.persistence.raise_after)) or "period" in persistence
             ), name
+
+
+def test_to_builtins_is_json_safe_of_msgspec_s_builtins() -> None:
+    """to_builtins goes through msgspec's C encoder (the monitor calls it on every output); it must give
+    exactly the plain types json_safe(msgspec.to_builtins(...)) gave: non-finite floats as None, tuples
+    as lists, numpy scalars as Python numbers, fields in declared order, and so the same bytes."""
+    import msgspec
+    import numpy as np
+
+    from nutmon.schemas.codec import encode, json_safe, to_builtins
+
+    doc = {
+        "a": np.float64(1.25),
+        "b": (1, float("nan"), float("inf"), -float("inf")),
+        "c": [np.int64(7), {"d": np.float32(0.5), "e": "é"}],
+        "f": 1e-05,
+        "g": 1.5e20,
+        "h": None,
+        "i": True,
+    }
+    reference = json_safe(msgspec.to_builtins(doc, enc_hook=lambda o: o.item()))
+    assert to_builtins(doc) == reference
+    assert list(to_builtins(doc)) == list(reference)
+    assert encode(to_builtins(doc)) == json.dumps(reference, separators=(",", ":")).encode()

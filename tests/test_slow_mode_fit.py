@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from nutmon.service.estimators import fit_damped_mode
 from nutmon.service.fit_window import Baseline, FitWindow
@@ -80,3 +81,47 @@ def test_the_window_fits_the_slow_mode_over_rates_and_hinge_angle() -> None:
     assert window.channel_sigma is not None
     beta_to_gyro = window.channel_sigma[2] / window.channel_sigma[:2].mean()
     assert 1.0 < beta_to_gyro < 4.0, (state, window.channel_sigma)
+
+
+@pytest.mark.parametrize("with_slow_mode", [False, True])
+def test_the_blockwise_gauss_newton_gives_the_full_jacobian_s_fit(with_slow_mode: bool, monkeypatch) -> None:
+    """Long windows take the blockwise algebra (the Schur complement of J^T J, no Jacobian formed); it
+    must be the full-Jacobian fit to rounding: the same decay rate, frequency, amplitudes, dc and
+    covariances (explicit tolerances: far below any reported digit)."""
+    import nutmon.service.estimators as est
+
+    t, Y = _signal(11, n=1200)  # past _BLOCKWISE_MIN_POINTS
+    if not with_slow_mode:
+        Y = Y[:, :2]
+    weights = np.ones(Y.shape[1])
+    rate0 = RATE * 1.02 if with_slow_mode else None
+    fast = fit_damped_mode(t, Y, weights, ALPHA * 1.01, LAM * 1.001, rate0=rate0)
+    monkeypatch.setattr(est, "_BLOCKWISE_MIN_POINTS", 10**9)  # every fit through the full Jacobian
+    full = fit_damped_mode(t, Y, weights, ALPHA * 1.01, LAM * 1.001, rate0=rate0)
+    assert fast is not None and full is not None and fast.converged and full.converged
+    assert fast.alpha == pytest.approx(full.alpha, rel=1e-9)
+    assert fast.lam == pytest.approx(full.lam, rel=1e-12)
+    np.testing.assert_allclose(fast.cov, full.cov, rtol=1e-7)
+    np.testing.assert_allclose(fast.cov_dc, full.cov_dc, rtol=1e-7)
+    np.testing.assert_allclose(fast.dc, full.dc, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(fast.amp, full.amp, rtol=1e-9)
+    np.testing.assert_allclose(fast.sigma, full.sigma, rtol=1e-9)
+    if with_slow_mode:
+        assert fast.real_rate == pytest.approx(full.real_rate, rel=1e-9)
+        assert fast.real_var == pytest.approx(full.real_var, rel=1e-7)
+
+
+def test_a_numerically_singular_long_fit_takes_the_reference_path() -> None:
+    """A frequency near 0 over the window makes the oscillation's columns nearly collinear with the
+    constant: the blockwise algebra would not see the system is singular, so such a fit goes through the
+    full Jacobian's SVD (here it is refused, as it always was)."""
+    from nutmon.service.estimators import _project
+
+    t = np.arange(2048) * 0.5
+    rng = np.random.default_rng(3)
+    Y = 1e-3 + 1e-5 * rng.normal(size=(len(t), 2))  # no oscillation at all
+    tt = t - t[-1]
+    assert not _project(tt, Y, np.ones(2), 1e-6, 1e-9, None).well_conditioned()
+    good_t, good = _signal(4, n=2048, dt=0.1)
+    good, tt = good[:, :2], good_t - good_t[-1]
+    assert _project(tt, good, np.ones(2), ALPHA, LAM, None).well_conditioned()
