@@ -13,6 +13,7 @@ deadlines of config queries. Every table keyed by craft id is bounded (`BoundedD
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -46,6 +47,9 @@ _QUERY_TIMEOUT = 1.0  # wall s a config query may take; its replies are collecte
 _HOLD_SAMPLES = 8192  # telemetry samples held per craft while its config is asked for (~3 MB)
 _MAX_PENDING_QUERIES = 16  # config queries in flight at once; more unknown craft wait for a free slot
 _STALE_CHECK_EVERY = 0.25  # wall s between staleness checks (a pass over every craft)
+# wall s an idle loop waits before it looks at the channel again: short while telemetry flows (a sample
+# waits at most that long: the latency to its estimate), long once the bus has been quiet for a while
+_POLL_ACTIVE, _POLL_IDLE, _ACTIVE_FOR = 0.0002, 0.005, 1.0
 _OUTPUT_CACHE = 256  # outputs kept per output key for recovery (a paused recorder, 256 estimate periods)
 _CONFIG_HISTORY_AGE = 1e9  # wall s: any cached configuration
 _MAX_PUBLISHERS = 4 * 4096  # declared publishers kept (3 output keys per craft); the oldest undeclared
@@ -283,6 +287,7 @@ class MonitorNode:
         for craft_id, craft in self._static:
             self._publish(self.monitor.pin(craft_id, craft))
             self._serve(craft_id)
+        last_busy = -math.inf  # wall s: when the loop last took a message
         try:
             while not self._stop.is_set():
                 busy = False
@@ -306,8 +311,11 @@ class MonitorNode:
                     self.process(key, payload)
                 self._collect_replies()
                 self._check_stale()
-                if not busy:
-                    self._stop.wait(0.005)
+                if busy:
+                    last_busy = time.monotonic()
+                else:
+                    quiet = time.monotonic() - last_busy > _ACTIVE_FOR
+                    self._stop.wait(_POLL_IDLE if quiet else _POLL_ACTIVE)
         finally:
             node_token.undeclare()
             for token in self._tokens.values():

@@ -2,14 +2,18 @@
 one monitor process over Zenoh on loopback, (3) latency from a telemetry message to the first estimate
 that includes it.
 
-Run: .venv/bin/python tests/benchmarks/bench_monitor.py [crb|throughput|shards|latency] (default: all but
-shards; `shards` runs the throughput with one process and then with two shards by key expression)
+Run: .venv/bin/python tests/benchmarks/bench_monitor.py [cost|crb|throughput|shards|latency] (default: all
+but shards; `shards` runs the throughput with one process and then with two shards by key expression;
+`cost` is the per-estimate cost against the window's length, in process, and the 7200-s recording at
+the default estimate period against a 10-s one). `fleet [N [SPEED [MESSAGE_S]]]`: N craft at 10 Hz into
+one monitor process, message time at SPEED x wall (the load of N x SPEED craft in real time).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -31,6 +35,57 @@ from nutmon.sim.scenario import load_scenario
 from support import free_port, without_stiction
 
 SIGMA = 1e-4  # rad/s per sample, gyro white noise (the noisy_sensors scenario's level)
+
+
+# --- (0) cost per estimate against the window's length --------------------------------------------------
+
+RECORDINGS = Path(__file__).resolve().parents[2] / "recordings"
+
+
+def _timed_run(period: float, path: Path) -> tuple[float, list[tuple[int, float]]]:
+    """The monitor core over a recording's messages (decoded bytes, as live): (wall s of the whole run,
+    [(window blocks, wall s) for every telemetry message that produced an estimate])."""
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.recording import read_messages
+
+    msgs = [(m.key, m.data) for m in read_messages(path)]
+    monitor = Monitor(MonitorSettings(estimate_period=period))
+    per: list[tuple[int, float]] = []
+    clock = time.perf_counter
+    t_run = clock()
+    for key, data in msgs:
+        craft, kind = key.split("/")[1], codec.schema_for_key(key)
+        if kind == "config":
+            monitor.configure_bytes(data, craft)
+        elif kind == "telemetry":
+            t0 = clock()
+            out = monitor.telemetry_bytes(data, craft)
+            dt = clock() - t0
+            if out.estimates:
+                (c,) = monitor.crafts.values()
+                per.append((len(c.window.blocks) if c.window is not None else 0, dt))
+    return clock() - t_run, per
+
+
+def cost(recording: str = "galileo_high_spin") -> None:
+    path = RECORDINGS / f"{recording}.mcap"
+    _timed_run(10.0, path)  # warm-up: imports, caches
+    runs = {p: [_timed_run(p, path) for _ in range(3)] for p in (1.0, 10.0)}
+    wall = {p: statistics.median(r[0] for r in rs) for p, rs in runs.items()}
+    print(f"(0) cost per estimate, {recording} (7200 s at 2 Hz), in process, median of 3 runs:")
+    print(
+        f"    whole run: {wall[1.0]:.2f} s at the 1-s period, {wall[10.0]:.2f} s at 10 s: ratio "
+        f"{wall[1.0] / wall[10.0]:.2f}"
+    )
+    per = runs[1.0][0][1]
+    print("    window blocks | estimates | median ms | mean ms (refits included) | p99 ms | max ms")
+    for lo, hi in ((0, 256), (256, 1024), (1024, 2048), (2048, 4096), (4096, 4097)):
+        dts = np.array([dt for n, dt in per if lo <= n < hi]) * 1e3
+        if len(dts):
+            print(
+                f"    {lo:>5}-{hi - 1:<5}   | {len(dts):>9} | {np.median(dts):9.3f} | {dts.mean():9.3f} "
+                f"                | {np.percentile(dts, 99):6.2f} | {dts.max():6.2f}"
+            )
 
 
 # --- (1) Cramer-Rao ----------------------------------------------------------------------------------
@@ -73,8 +128,9 @@ def crb(runs: int = 200) -> None:
             if out.estimates:
                 last = out.estimates[-1][1]
         wall.append(time.perf_counter() - t0)
-        estimates.append(last)
-        settle = monitor.crafts[sc.craft_id]._start + monitor.crafts[sc.craft_id].settle
+        estimates.append(codec.to_builtins(last))
+        window = monitor.crafts[sc.craft_id].window
+        settle = window.start + window.settle
     tau_exact = estimates[0]["predicted"]["tau_exact"]
     taus = np.array([e["tau"] for e in estimates])
     covered = np.mean([e["tau_95"][0] <= tau_exact <= (e["tau_95"][1] or math.inf) for e in estimates])
@@ -124,9 +180,12 @@ def crb(runs: int = 200) -> None:
 
 
 def _monitor_process(port: int, spacecraft: str = "all", listen: bool = True) -> subprocess.Popen:
+    # NUTMON_BENCH_PROFILE=FILE: the monitor runs under cProfile, its stats written to FILE at the stop
+    profile = os.environ.get("NUTMON_BENCH_PROFILE")
     return subprocess.Popen(
         [
             sys.executable,
+            *(["-m", "cProfile", "-o", profile] if profile else []),
             "-m",
             "nutmon.service.cli",
             "monitor",
@@ -270,8 +329,156 @@ def latency(duration: float = 90.0, load_craft: int = 0) -> None:
         proc.wait(timeout=20)
 
 
+# --- (4) a fleet on one core -------------------------------------------------------------------------
+
+
+def _proc_cpu_s(pid: int) -> float:
+    """CPU s (user + system) a process has used so far."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _proc_rss_mb(pid: int, field: str = "VmHWM") -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, rate_hz: float = 10.0) -> dict:
+    """n_craft at rate_hz, message time at `speed` x wall: the monitor's load is that of n_craft x speed
+    spacecraft in real time (messages and estimates per wall s), over message_s of message time, so the
+    windows reach their full length. The telemetry is one simulated run (galileo_low_spin, gyro noise)
+    with each craft's clock offset by a fraction of a second, so estimates do not all fall on one sample.
+    Returns (and prints) what was sent and received, the monitor's CPU share, peak RSS and latency."""
+    sc = load_scenario("noisy_sensors")
+    sc = dataclasses.replace(
+        sc,
+        duration=message_s,
+        sensors=dataclasses.replace(sc.sensors, rate_hz=rate_hz, truth_rate_hz=rate_hz),
+    )
+    sim = Simulation(sc)
+    cfg = codec.to_builtins(config_message(sim, 0, "start"))
+    msgs = [codec.to_builtins(m) for m in telemetry_messages(sc.craft_id, sim.advance(10**9))]
+    crafts = [f"fleet-{i:04d}" for i in range(n_craft)]
+    offsets = [(i / n_craft) / rate_hz for i in range(n_craft)]
+    offset_of = dict(zip(crafts, offsets, strict=True))
+    port = free_port()
+    proc = _monitor_process(port, "fleet-*")
+    put_wall: list[float] = []  # wall s of each sample index's puts (all craft)
+    lat: list[float] = []
+    late: list[bool] = []  # the estimate is from the run's second half (the windows long)
+    last_t: dict[str, float] = {}
+    try:
+        time.sleep(3.0)
+        with zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+            got: list[tuple[float, bytes]] = []
+            sub = s.declare_subscriber(
+                "nutmon/*/monitor/estimate",
+                lambda smp: got.append((time.monotonic(), smp.payload.to_bytes())),
+            )
+            pubs = [
+                s.declare_publisher(codec.telemetry_key(c), congestion_control=zenoh.CongestionControl.BLOCK)
+                for c in crafts
+            ]
+            for c in crafts:
+                s.put(codec.config_key(c), codec.encode({**cfg, "craft": c}))
+            time.sleep(2.0)
+            cpu0, t0 = _proc_cpu_s(proc.pid), time.monotonic()
+            behind = 0.0
+            for m in msgs:
+                due = t0 + m["t"] / speed
+                while (now := time.monotonic()) < due:
+                    time.sleep(min(due - now, 0.005))
+                behind = max(behind, time.monotonic() - due)
+                put_wall.append(time.monotonic())
+                for c, pub, off in zip(crafts, pubs, offsets, strict=True):
+                    pub.put(codec.encode({**m, "craft": c, "t": m["t"] + off}))
+            t_pub = time.monotonic() - t0
+            deadline = time.monotonic() + 60
+            want = msgs[-1]["t"] - 1.0
+            while time.monotonic() < deadline:
+                for when, data in got[len(lat) :]:
+                    doc = codec.decode(data)
+                    last_t[doc["craft"]] = doc["t"]
+                    i = round((doc["t"] - offset_of[doc["craft"]]) * rate_hz) - 1
+                    if 0 <= i < len(put_wall):
+                        lat.append((when - put_wall[i]) * 1e3)
+                        late.append(doc["t"] >= message_s / 2)
+                    else:
+                        lat.append(math.nan)
+                        late.append(False)
+                if len(last_t) == n_craft and min(last_t.values()) >= want:
+                    break
+                time.sleep(0.2)
+            t_done = time.monotonic() - t0
+            cpu = _proc_cpu_s(proc.pid) - cpu0
+            rss = _proc_rss_mb(proc.pid)
+            sub.undeclare()
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=30)
+    counts = err.strip().splitlines()[-1] if err.strip() else ""
+    sent = n_craft * len(msgs)
+    lat_ok = np.array([x for x in lat if math.isfinite(x)])
+    lat_late = np.array([x for x, second in zip(lat, late, strict=True) if second and math.isfinite(x)])
+    result = {
+        "craft": n_craft,
+        "speed": speed,
+        "equivalent_craft": n_craft * speed,
+        "message_s": message_s,
+        "sent": sent,
+        "monitor": counts,
+        "estimates": len(lat),
+        "publish_wall_s": t_pub,
+        "publisher_behind_max_s": behind,
+        "caught_up_after_s": t_done - t_pub,
+        "cpu_share": cpu / t_done,
+        "peak_rss_mb": rss,
+        "latency_ms": {q: float(np.percentile(lat_ok, q)) for q in (50, 90, 99, 99.9)} if len(lat_ok) else {},
+        "latency_second_half_ms": (
+            {q: float(np.percentile(lat_late, q)) for q in (50, 90, 99, 99.9)} if len(lat_late) else {}
+        ),
+    }
+    print(
+        f"(4) fleet: {n_craft} craft at {rate_hz:g} Hz, message time x{speed:g} (the load of "
+        f"{n_craft * speed:,.0f} craft in real time), {message_s:.0f} s of message time, {sent:,} messages:"
+    )
+    print(
+        f"    published over {t_pub:.1f} s (publisher at most {behind:.2f} s behind its schedule); "
+        f"monitor caught up {t_done - t_pub:.2f} s after the last put"
+    )
+    print(f"    monitor: {counts}")
+    print(f"    monitor CPU {100 * cpu / t_done:.0f} % of one core, peak RSS {rss:.0f} MB")
+    if len(lat_ok):
+        print(
+            "    telemetry put -> estimate, over the whole run: "
+            + ", ".join(f"p{q:g} {v:.2f} ms" for q, v in result["latency_ms"].items())
+            + f", max {lat_ok.max():.1f} ms ({len(lat_ok):,} estimates)"
+        )
+    if len(lat_late):
+        print(
+            "    the same over the second half (long windows): "
+            + ", ".join(f"p{q:g} {v:.2f} ms" for q, v in result["latency_second_half_ms"].items())
+            + f", max {lat_late.max():.1f} ms ({len(lat_late):,} estimates)"
+        )
+    return result
+
+
 if __name__ == "__main__":
-    which = sys.argv[1:] or ["crb", "throughput", "latency"]
+    if sys.argv[1:2] == ["fleet"]:  # fleet [N_CRAFT [SPEED [MESSAGE_S]]]
+        args = [float(a) for a in sys.argv[2:5]]
+        fleet(int(args[0]) if args else 100, *args[1:])
+        sys.exit(0)
+    which = sys.argv[1:] or ["cost", "crb", "throughput", "latency"]
     for name in which:
-        {"crb": crb, "throughput": throughput, "shards": throughput_two_shards, "latency": latency}[name]()
+        {
+            "cost": cost,
+            "crb": crb,
+            "throughput": throughput,
+            "shards": throughput_two_shards,
+            "latency": latency,
+        }[name]()
         print()
