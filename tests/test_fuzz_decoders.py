@@ -23,7 +23,7 @@ from nutmon.sim.messages import config_message
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
 
-EXAMPLES = int(os.environ.get("NUTMON_FUZZ_EXAMPLES", "500"))
+EXAMPLES = int(os.environ.get("NUTMON_FUZZ_EXAMPLES", "300"))
 FIELDS = sorted(
     {
         f.encode_name

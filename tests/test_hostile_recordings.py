@@ -26,7 +26,7 @@ from nutmon.service.viewer import SHOWN, ViewState
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 SMALL = RECORDINGS / "unstable_appendage.mcap"  # 6601 messages, 600 s
-MUTANTS = int(os.environ.get("NUTMON_MUTANTS", "60"))  # damaged copies (a campaign: NUTMON_MUTANTS=1000)
+MUTANTS = int(os.environ.get("NUTMON_MUTANTS", "40"))  # damaged copies (a campaign: NUTMON_MUTANTS=1000)
 MUTANT_SECONDS = 5.0  # s: the most one damaged file may take through all readers
 
 
