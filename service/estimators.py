@@ -41,11 +41,12 @@ Z95 = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
 
 MAX_BLOCKS = 4096  # default window cap (MonitorSettings.max_blocks): the oldest blocks drop out beyond it
 _GN_ITERATIONS = 30
-# the scaled condition number of J^T J beyond which the fast (blockwise) Gauss-Newton algebra gives way to
-# the SVD of the full Jacobian: the reference recordings' well-posed fits stay below 1e3
+# the scaled condition number (of B^T B and of the Schur complement) beyond which the fast (blockwise)
+# Gauss-Newton algebra gives way to the SVD of the full Jacobian: galileo_high_spin's long fits, the
+# reference recording's that take this path, stay below 1.1 (measured, 1,838 projections)
 _MAX_SCALED_COND = 1e4
-# points from which the blockwise algebra is the faster (measured: 0.65 x the full Jacobian's speed at 64
-# points, 1.0 x at 1,024, 1.5-2.1 x at 4,096)
+# points from which the blockwise algebra is the faster (measured A/B in one process: 0.63 x the full
+# Jacobian's speed at 64 points, 1.0-1.5 x at 1,024, 1.5-2.2 x at 4,096)
 _BLOCKWISE_MIN_POINTS = 1024
 # the real-mode fit is warm-started from the last block's rate, so a few steps a block suffice; a cold or
 # mis-specified start that has not converged in this many goes on from there at the next block
@@ -150,8 +151,8 @@ def _mode_basis(
 def _full_jacobian(
     derivs: list[np.ndarray], B: np.ndarray, sw: np.ndarray, R: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The reference path, for a numerically singular system (see `_project`): the weighted Jacobian
-    over (the nonlinear parameters, then the linear ones channel by channel),
+    """The reference path (short windows, and numerically singular systems: see `_project`): the
+    weighted Jacobian over (the nonlinear parameters, then the linear ones channel by channel),
     (n m, k + p m), and the weighted residuals (n m,). derivs: k arrays (n, m), the model's derivative
     with respect to each nonlinear parameter; B (n, p): the linear basis."""
     n, m = R.shape
@@ -201,7 +202,6 @@ class _Projection:
     Ginv: np.ndarray  # (p, p)
     DB: np.ndarray  # (m, k, p) D_c^T B
     rss: float  # sum_c w_c sum_t R^2
-    w: np.ndarray  # (m,)
 
     def well_conditioned(self) -> bool:
         """Whether the basis and the projected nonlinear directions are far from collinear: B^T B and the
@@ -256,7 +256,7 @@ def _project(
     # arithmetic, not quite when the basis is nearly collinear): the full system's step exactly
     BR = B.T @ R  # (p, m)
     g = np.einsum("c,cjt,tc->j", w, D, R) - np.einsum("c,cjq,qr,rc->j", w, DB, Ginv, BR)
-    return _Projection(lin, R, S, g, Rb.T @ Rb, A, Ginv, DB, float(np.sum(R * R * w)), w)
+    return _Projection(lin, R, S, g, Rb.T @ Rb, A, Ginv, DB, float(np.sum(R * R * w)))
 
 
 def fit_damped_mode(
@@ -676,11 +676,16 @@ def profile_scan(tb: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarr
     rhs[:, 0, :] = np.sum(gyro, axis=0)[None, :]
     rhs[:, 1, :] = s1[:, 1:].real
     rhs[:, 2, :] = s1[:, 1:].imag
-    try:
-        coef = np.linalg.solve(G, rhs)
-    except np.linalg.LinAlgError:  # a candidate with a singular basis (no oscillation): one at a time
-        return _profile_scan_each(tt, gyro, alpha0, lams, default)
+    # a candidate whose basis is (nearly) singular (no oscillation over the span: a frequency near 0) has
+    # normal equations that cannot be trusted: its RSS comes from its own least squares instead
+    d = np.sqrt(np.abs(np.einsum("ljj->lj", G))) + 1e-300
+    eig = np.linalg.eigvalsh(G / d[:, :, None] / d[:, None, :])
+    singular = ~(eig[:, 0] > _SCAN_MAX_COND_INV * eig[:, -1])
+    G[singular] = np.eye(3)  # solved below, one at a time
+    coef = np.linalg.solve(G, rhs)
     rss = np.sum(yy[None, :] - np.sum(coef * rhs, axis=1), axis=1)
+    for i in np.flatnonzero(singular):
+        rss[i] = _scan_rss(tt, gyro, alpha0, float(lams[i]))
     rss[~np.isfinite(rss)] = np.inf
     best = int(np.argmin(rss))
     return float(lams[best]) if math.isfinite(rss[best]) else default
@@ -689,19 +694,27 @@ def profile_scan(tb: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarr
 _SCAN_BLOCK = 64  # frequencies per block of the profile scan (a 64 x n complex matrix)
 
 
+_SCAN_MAX_COND_INV = 1e-8  # a candidate's scaled normal matrix worse conditioned than 1e8: singular
+
+
+def _scan_rss(tt: np.ndarray, gyro: np.ndarray, alpha0: float, lam: float) -> float:
+    """One profile-scan candidate's residual sum of squares, by SVD (minimum norm if singular)."""
+    B = (
+        np.column_stack([np.ones(len(tt)), np.cos(lam * tt), np.sin(lam * tt)])
+        * np.exp(-alpha0 * tt)[:, None]
+    )
+    B[:, 0] = 1.0
+    coef, *_ = np.linalg.lstsq(B, gyro, rcond=None)
+    return float(np.sum((gyro - B @ coef) ** 2))
+
+
 def _profile_scan_each(
     tt: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarray, default: float
 ) -> float:
-    """`profile_scan` one frequency at a time, by SVD: for candidates whose basis is singular."""
+    """`profile_scan` one frequency at a time, by SVD: the reference the batched scan is tested against."""
     best, best_lam = math.inf, default
     for lam in lams:
-        B = (
-            np.column_stack([np.ones(len(tt)), np.cos(lam * tt), np.sin(lam * tt)])
-            * np.exp(-alpha0 * tt)[:, None]
-        )
-        B[:, 0] = 1.0
-        coef, *_ = np.linalg.lstsq(B, gyro, rcond=None)
-        rss = float(np.sum((gyro - B @ coef) ** 2))
+        rss = _scan_rss(tt, gyro, alpha0, float(lam))
         if rss < best:
             best, best_lam = rss, lam
     return best_lam

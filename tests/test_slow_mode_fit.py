@@ -125,3 +125,23 @@ def test_a_numerically_singular_long_fit_takes_the_reference_path() -> None:
     good_t, good = _signal(4, n=2048, dt=0.1)
     good, tt = good[:, :2], good_t - good_t[-1]
     assert _project(tt, good, np.ones(2), ALPHA, LAM, None).well_conditioned()
+
+
+@pytest.mark.parametrize("with_zero", [False, True])
+def test_the_batched_profile_scan_picks_the_frequency_a_solve_per_frequency_picks(with_zero: bool) -> None:
+    """profile_scan builds every candidate's normal equations from batched complex sums; it must choose
+    the frequency the reference (a least-squares solve per candidate) chooses. A grid through 0 (a
+    singular candidate, no oscillation at all) falls back to that reference."""
+    from nutmon.service.estimators import _profile_scan_each, profile_scan
+
+    rng = np.random.default_rng(8)
+    t = np.arange(3000) * 0.5
+    tt = t - t[-1]
+    gyro = 1e-3 * np.column_stack(
+        [np.exp(-tt / 900) * np.cos(0.41 * tt), np.exp(-tt / 900) * np.sin(0.41 * tt)]
+    )
+    gyro += 2e-4 * rng.normal(size=gyro.shape) + 1e-4
+    lams = np.arange(0.0 if with_zero else 0.29, 0.53, math.pi / (4 * (t[-1] - t[0])))
+    picked = profile_scan(t, gyro, 1 / 900, lams, -1.0)
+    assert picked == _profile_scan_each(tt, gyro, 1 / 900, lams, -1.0)
+    assert abs(picked - 0.41) < 2 * (lams[1] - lams[0])
