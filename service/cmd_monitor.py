@@ -41,6 +41,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--margin-warning", type=float, default=0.1, help="Eq. 39 margin warning threshold (default 0.1)"
     )
+    p.add_argument(
+        "--output-cache",
+        type=float,
+        metavar="S",
+        help="message s of outputs each output key keeps for a paused recorder or viewer to recover "
+        "(default 64; about 2 KB per estimate kept: 0.13 MB a craft at the defaults)",
+    )
     p.add_argument("--quiet", action="store_true", help="do not print events")
     p.add_argument(
         "--input",
@@ -66,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
         if only is None or not only.is_id:
             raise UsageError(["--spacecraft-file: also give --spacecraft ID (one id)"], "nutmon monitor")
         static.append((only.text, load_spacecraft(args.spacecraft_file)))
+    if args.output_cache is not None and not args.output_cache >= 0:
+        raise UsageError([f"--output-cache: must be 0 or more, got {args.output_cache}"], "nutmon monitor")
     if not args.estimate_period > 0:
         raise UsageError(
             [f"--estimate-period: must be positive, got {args.estimate_period}"], "nutmon monitor"
@@ -80,7 +89,10 @@ def run(args: argparse.Namespace) -> int:
 
     print(f"nutmon monitor: serving {args.spacecraft}", file=sys.stderr, flush=True)
     counters = run_monitor(
-        config_from_args(args), {"settings": settings, "only": only, "static_descriptions": static}, log
+        config_from_args(args),
+        {"settings": settings, "only": only, "static_descriptions": static}
+        | ({} if args.output_cache is None else {"output_cache": args.output_cache}),
+        log,
     )
     print(
         f"nutmon monitor: stopped: {counters.received} messages in, {counters.published} out, "

@@ -269,7 +269,9 @@ def run(args: argparse.Namespace) -> int:
         with on_stop_signals(stop.set), zenoh.open(up_bus) as session:
             # start-up in order, each node ready (its liveliness token declared) before the next
             _start(procs, session, "record", ["record", "-o", str(output), *mesh["record"]], stop)
-            _start(procs, session, "monitor", ["monitor", "--quiet", *mesh["monitor"]], stop)
+            # the monitor's recovery caches hold 60 wall s at this speed, as the simulator's do
+            cache = ["--output-cache", f"{60.0 * args.speed:g}"]
+            _start(procs, session, "monitor", ["monitor", "--quiet", *cache, *mesh["monitor"]], stop)
             if args.view:
                 procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *mesh["view"]])
                 if not has_display():

@@ -130,9 +130,11 @@ def _correlation_inflation(R: np.ndarray) -> float:
     return (1.0 + rho) / (1.0 - rho)
 
 
-def _basis(t: np.ndarray, alpha: float, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _basis(t: np.ndarray, alpha: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """(e cos, e sin)(lam t), e = e^(-alpha t). Not one complex exponential, though it would be faster:
+    its last-bit differences flip unstable_appendage's sub-window fits (a knife edge: see the notes)."""
     env = np.exp(-alpha * t)
-    return env, env * np.cos(lam * t), env * np.sin(lam * t)
+    return env * np.cos(lam * t), env * np.sin(lam * t)
 
 
 def _mode_basis(
@@ -140,7 +142,7 @@ def _mode_basis(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """The damped mode's linear basis B = [1, e cos, -e sin(, e^(rate t))], e = e^(-alpha t), with
     e cos, e sin and e^(rate t) (None without a rate) for the derivatives."""
-    _, ec, es = _basis(tt, alpha, lam)
+    ec, es = _basis(tt, alpha, lam)
     cols = [np.ones(len(tt)), ec, -es]
     er = np.exp(rate * tt) if rate is not None else None
     if er is not None:
@@ -204,38 +206,38 @@ class _Projection:
     rss: float  # sum_c w_c sum_t R^2
 
     def well_conditioned(self) -> bool:
-        """Whether the basis and the projected nonlinear directions are far from collinear: B^T B and the
-        Schur complement S, each scaled to a unit diagonal, have condition numbers below
-        _MAX_SCALED_COND (S's scale: A's diagonal, so it measures how much of each nonlinear direction
-        survives the projection off the linear basis). Then the blockwise algebra is as good as an SVD;
-        beyond it (a frequency near 0 over the window, a mode that is not there) the fit takes the
-        reference path."""
-        dg = np.sqrt(np.diag(self.G))
+        """Whether the projected nonlinear directions are far from collinear: the Schur complement S,
+        scaled by A's diagonal (how much of each nonlinear direction survives the projection off the
+        linear basis), has a condition number below _MAX_SCALED_COND. Then the blockwise algebra is as
+        good as an SVD; beyond it (a mode that is not there) the fit takes the reference path. The basis
+        itself was checked by `_project`."""
         da = np.sqrt(np.diag(self.A))
-        if not (np.all(dg > 0) and np.all(da > 0)):
+        if not np.all(da > 0):
             return False
-        eg = np.linalg.eigvalsh(self.G / dg[:, None] / dg[None, :])
         es = np.linalg.eigvalsh(self.S / da[:, None] / da[None, :])
-        return bool(
-            eg[0] > 0
-            and es[0] > 0
-            and eg[-1] < _MAX_SCALED_COND * eg[0]
-            and es[-1] < _MAX_SCALED_COND * es[0]
-        )
+        return bool(es[0] > 0 and es[-1] < _MAX_SCALED_COND * es[0])
 
 
 def _project(
     tt: np.ndarray, Y: np.ndarray, w: np.ndarray, alpha: float, lam: float, rate: float | None
-) -> _Projection:
+) -> _Projection | None:
     """The projection at (alpha, lam[, rate]): basis [1, e cos, -e sin(, e^(rate t))], e = e^(-alpha t);
-    w (m,) the channel weights. Raises LinAlgError when the system is numerically singular."""
+    w (m,) the channel weights. None when the basis is nearly collinear (B^T B scaled to a unit
+    diagonal worse than _MAX_SCALED_COND conditioned: a frequency near 0 over the window, a slow real
+    mode beside the constant): that takes the reference path. Raises LinAlgError for a non-finite model."""
     B, ec, es, er = _mode_basis(tt, alpha, lam, rate)
-    # through B's QR, not B^T B: the basis can be nearly collinear (a slow real mode beside the
-    # constant over a short window), and the normal equations would square its condition number
-    Q, Rb = np.linalg.qr(B)
-    Rinv = np.linalg.inv(Rb)
-    Ginv = Rinv @ Rinv.T  # (B^T B)^-1
-    lin = Rinv @ (Q.T @ Y)
+    G = B.T @ B
+    dg = np.sqrt(np.diag(G))
+    if not np.all(dg > 0):
+        return None
+    Gs = G / dg[:, None] / dg[None, :]
+    eg = np.linalg.eigvalsh(Gs)
+    if not (eg[0] > 0 and eg[-1] < _MAX_SCALED_COND * eg[0]):
+        return None
+    # well conditioned, so the normal equations lose at most ~1e-12 relative: no QR of B (which cost a
+    # third of a projection)
+    Ginv = np.linalg.inv(Gs) / dg[:, None] / dg[None, :]
+    lin = Ginv @ (B.T @ Y)
     R = Y - B @ lin
     ar, ai = lin[1][:, None], lin[2][:, None]  # (m, 1)
     k = 2 if rate is None else 3
@@ -256,7 +258,7 @@ def _project(
     # arithmetic, not quite when the basis is nearly collinear): the full system's step exactly
     BR = B.T @ R  # (p, m)
     g = np.einsum("c,cjt,tc->j", w, D, R) - np.einsum("c,cjq,qr,rc->j", w, DB, Ginv, BR)
-    return _Projection(lin, R, S, g, Rb.T @ Rb, A, Ginv, DB, float(np.sum(R * R * w)))
+    return _Projection(lin, R, S, g, G, A, Ginv, DB, float(np.sum(R * R * w)))
 
 
 def fit_damped_mode(
@@ -497,7 +499,7 @@ def fit_real_mode(
 def _real_basis(tt: np.ndarray, rate: float, oscillation: tuple[float, float] | None) -> np.ndarray:
     cols = [np.ones(len(tt)), np.exp(rate * tt)]
     if oscillation is not None:
-        _, ec, es = _basis(tt, *oscillation)
+        ec, es = _basis(tt, *oscillation)
         cols += [ec, es]
     return np.column_stack(cols)
 
@@ -565,26 +567,37 @@ class BlockAverager:
         self._sum = [0.0] * (channels + 1)
         self._count = 0
         self.added = 0  # blocks made so far (the ring keeps the newest max_blocks)
+        self.newest = math.nan  # s: the newest block's time
 
-    def add(self, t: float, y: tuple[float, ...]) -> None:
+    def add(self, t: float, y: tuple[float, ...]) -> bool:
+        """One sample (t s, y per channel); True when it completed a block."""
+        if self.length == 1:  # every sample a block (a slow sample rate): no sums to keep
+            self._store(t, y)
+            return True
         acc = self._sum
         acc[0] += t
         for c in range(self.channels):
             acc[c + 1] += y[c]
         self._count += 1
-        if self._count >= self.length:
-            n = self._count
-            cap = len(self._t)
-            i = (self._first + self._n) % cap
-            if self._n < cap:
-                self._n += 1
-            else:
-                self._first = (self._first + 1) % cap
-            self._t[i] = acc[0] / n
-            self._y[i] = [v / n for v in acc[1:]]
-            self.added += 1
-            self._sum = [0.0] * (self.channels + 1)
-            self._count = 0
+        if self._count < self.length:
+            return False
+        n = self._count
+        self._store(acc[0] / n, [v / n for v in acc[1:]])
+        self._sum = [0.0] * (self.channels + 1)
+        self._count = 0
+        return True
+
+    def _store(self, t: float, y: tuple[float, ...] | list[float]) -> None:
+        cap = len(self._t)
+        i = (self._first + self._n) % cap
+        if self._n < cap:
+            self._n += 1
+        else:
+            self._first = (self._first + 1) % cap
+        self._t[i] = t
+        self._y[i] = y
+        self.newest = t
+        self.added += 1
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(t (n,), y (n, channels)) of the blocks held, oldest first (copies)."""
@@ -596,9 +609,6 @@ class BlockAverager:
 
     def oldest_t(self) -> float:
         return float(self._t[self._first])
-
-    def newest_t(self) -> float:
-        return float(self._t[(self._first + self._n - 1) % len(self._t)])
 
     def drop_oldest(self) -> None:
         if self._n:
@@ -614,24 +624,42 @@ def harmonic_fit(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least squares of Y onto [1, e^(-alpha t) cos, e^(-alpha t) sin](lam t): (dc, complex amplitude at
     t[-1], residual rms) per column. alpha (1/s): the decay rate, so the amplitude refers to the newest
-    sample. The constants are the wobble (Eq. 6), the amplitudes the nutation mode (Eqs. 7-9)."""
-    tt = t - t[-1]
-    x = lam * tt
-    B = np.empty((len(t), 3))
+    sample. The constants are the wobble (Eq. 6), the amplitudes the nutation mode (Eqs. 7-9).
+
+    Run once per estimate over a few dozen blocks, so its cost is numpy's per-call overhead: one complex
+    exponential for the basis, the 3 x 3 normal equations solved by their adjugate in Python floats (the
+    recent cycles span most of two periods, so the columns are far from collinear)."""
+    n = len(t)
+    z = np.exp(complex(-alpha, lam) * (t - t[-1]))  # e^(-alpha tt) (cos + i sin)(lam tt)
+    B = np.empty((n, 3))
     B[:, 0] = 1.0
-    B[:, 1] = np.cos(x)
-    B[:, 2] = np.sin(x)
-    if alpha:
-        B[:, 1:] *= np.exp(-alpha * tt)[:, None]
-    B[:, 2] *= -1.0
-    try:
-        # the 3 x 3 normal equations: the recent cycles span most of two periods, so the columns are far
-        # from collinear, and a direct solve is a fraction of an SVD's cost (once per estimate)
-        coef = np.linalg.solve(B.T @ B, B.T @ Y)
-    except np.linalg.LinAlgError:  # degenerate (no oscillation over the span): the minimum-norm answer
+    B[:, 1] = z.real
+    B[:, 2] = -z.imag
+    inverse = _inverse3(B.T @ B)
+    if inverse is not None:
+        coef = inverse @ (B.T @ Y)
+    else:  # degenerate (no oscillation over the span): the minimum-norm answer
         coef, *_ = np.linalg.lstsq(B, Y, rcond=None)
     resid = Y - B @ coef
-    return coef[0], coef[1] + 1j * coef[2], np.sqrt(np.einsum("ij,ij->j", resid, resid) / len(t))
+    return coef[0], coef[1] + 1j * coef[2], np.sqrt(np.einsum("ij,ij->j", resid, resid) / n)
+
+
+# a 3 x 3 normal matrix whose determinant, relative to its diagonal's product, is below this is treated
+# as singular (a condition number of order 1e12 or worse): its adjugate would be rounding
+_MIN_RELATIVE_DET = 1e-12
+
+
+def _inverse3(G: np.ndarray) -> np.ndarray | None:
+    """The inverse of a symmetric positive (semi)definite 3 x 3 matrix by its adjugate, None when it is
+    numerically singular. In Python floats: a tenth of np.linalg.solve's overhead at this size."""
+    (a, b, c), (_, e, f), (_, _, i) = G.tolist()
+    ca, cb, cc = e * i - f * f, c * f - b * i, b * f - c * e  # cofactors of the first row
+    det = a * ca + b * cb + c * cc
+    if not (math.isfinite(det) and det > _MIN_RELATIVE_DET * abs(a * e * i)):
+        return None
+    return (
+        np.array([[ca, cb, cc], [cb, a * i - c * c, b * c - a * f], [cc, b * c - a * f, a * e - b * b]]) / det
+    )
 
 
 def profile_scan(tb: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarray, default: float) -> float:

@@ -9,6 +9,7 @@ cleared after `clear_after` false ones, so a marginal quantity does not chatter)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -313,10 +314,14 @@ class Condition:
     def name(self) -> str:
         return self.type.name
 
-    def update(self, t: float, condition: bool | None, message: str, values: _Values) -> Event | None:
+    def update(
+        self, t: float, condition: bool | None, describe: Callable[[], tuple[str, _Values]]
+    ) -> Event | None:
         """Feed one evaluation; returns the event when the state changes. None: unknown (the evidence is
         too weak either way): it neither raises nor clears, and leaves both counts as they are, so a
-        condition clears only on evidence that it ended, never because the evidence got weaker."""
+        condition clears only on evidence that it ended, never because the evidence got weaker.
+        describe: the event's (text, values), called only when there is an event (conditions are
+        evaluated every estimate; their text and values are needed at a change only)."""
         if condition is None:
             return None
         if condition:
@@ -324,13 +329,13 @@ class Condition:
             self._false_run = 0
             if not self.active and self._true_run >= self.raise_after:
                 self.active = True
-                return Event(t, self.type, EventState.RAISED, message, values)
+                return Event(t, self.type, EventState.RAISED, *describe())
         else:
             self._false_run += 1
             self._true_run = 0
             if self.active and self._false_run >= self.clear_after:
                 self.active = False
-                return Event(t, self.type, EventState.CLEARED, message, values)
+                return Event(t, self.type, EventState.CLEARED, *describe())
         return None
 
     def reset(self) -> None:

@@ -82,9 +82,10 @@ class RecentCycles:
         self.blocks = BlockAverager(length, channels=4, max_blocks=max_blocks)
 
     def add(self, t: float, y: tuple[float, ...]) -> None:
-        self.blocks.add(t, y)
-        while len(self.blocks) > 2 and self.blocks.oldest_t() < self.blocks.newest_t() - self.span:
-            self.blocks.drop_oldest()
+        if self.blocks.add(t, y):
+            cutoff = self.blocks.newest - self.span
+            while len(self.blocks) > 2 and self.blocks.oldest_t() < cutoff:
+                self.blocks.drop_oldest()
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return self.blocks.arrays()
@@ -180,8 +181,11 @@ class FitWindow:
         if self._harmonic is None or self._harmonic[0] != key:
             self._harmonic = (key, harmonic_fit(tw, Yw, lam_h, alpha_h))
         dc4, amp4, resid4 = self._harmonic[1]
-        a_x, a_y_c, a_b = amp4[0], amp4[1], amp4[2]
+        # Python scalars from here: numpy's per-operation overhead is most of this function's cost
+        a_x, a_y_c, a_b = amp4[:3].tolist()
+        r_x, r_y, r_b, _ = resid4.tolist()
         a_y = abs(a_y_c)
+        n = len(tw)
         # H_t,n phasor (Eq. 19); beta_dot_n = i lam beta_n
         hx = mp.A * a_x + mp.Jp * 1j * lam_h * a_b
         hy = mp.B * a_y_c - mp.J * a_b * spin
@@ -189,17 +193,19 @@ class FitWindow:
         pred = base.prediction
         # Eq. 11's forced hinge response per unit w_y: |g| / |u + i v|
         expected = abs(pred.g) / math.hypot(pred.u_improved, pred.v_improved) if not locked else 0
-        noise_y = resid4[1] / math.sqrt(len(tw))
+        noise_y = r_y / math.sqrt(n)
         self.snr = a_y / max(noise_y, 1e-15)
         beta_ratio = ratio_sigma = None
+        # amplitude 1-sigmas ~ rms sqrt(2/N) (a sinusoid's amplitude from N points); the same for a mean
+        # beside a sinusoid
+        root = math.sqrt(2.0 / n)
         if a_y > s.snr_min * noise_y and expected > 0:
             beta_ratio = (abs(a_b) / a_y) / expected
-            # amplitude 1-sigmas ~ rms sqrt(2/N) (a sinusoid's amplitude from N points)
-            sigma_b, sigma_y = resid4[2] * math.sqrt(2.0 / len(tw)), resid4[1] * math.sqrt(2.0 / len(tw))
+            sigma_b, sigma_y = r_b * root, r_y * root
             ratio_sigma = math.hypot(sigma_b / (a_y * expected), beta_ratio * sigma_y / a_y)
         return Recent(
             dc=dc4[:3],
-            dc_sigma=resid4[:3] * math.sqrt(2.0 / len(tw)),  # ~ rms / sqrt(N/2) for a mean beside a sinusoid
+            dc_sigma=np.array((r_x * root, r_y * root, r_b * root)),
             nutation_angle=math.atan2(semi_major, mp.C * spin),
             beta_ratio=beta_ratio,
             beta_ratio_sigma=ratio_sigma if ratio_sigma is not None else math.inf,
@@ -211,9 +217,10 @@ class FitWindow:
         """A new constant torque (thruster, burn) shifts the wobble: compare the recent cycles' mean with
         that of the window before them; True for a shift far beyond both uncertainties."""
         s = self.settings
-        dc, dc_sigma = recent.dc, recent.dc_sigma
+        dx, dy = recent.dc[:2].tolist()
+        sx, sy = recent.dc_sigma[:2].tolist()
         history = self.dc_history
-        history.append((t, dc[:2].copy(), dc_sigma[:2].copy()))
+        history.append((t, dx, dy, sx, sy))
         # the newest entry at least a span old is the comparison: older ones are never needed again
         # (times only grow), so the history holds about a span's worth and the search is O(1)
         cutoff = t - self.recent.span
@@ -221,11 +228,14 @@ class FitWindow:
             history.popleft()
         if history[0][0] > cutoff:
             return False
-        _, dc0, sig0 = history[0]
-        shift = np.abs(dc[:2] - dc0)
-        scale = np.sqrt(dc_sigma[:2] ** 2 + sig0**2) + 1e-15
-        size = s.step_share * (np.abs(dc[:2]) + recent.a_y) + 1e-12
-        return bool(np.any((shift / scale > s.step_sigmas) & (shift > size)))
+        _, dx0, dy0, sx0, sy0 = history[0]
+        for d, d0, sd, sd0 in ((dx, dx0, sx, sx0), (dy, dy0, sy, sy0)):
+            shift = abs(d - d0)
+            scale = math.sqrt(sd * sd + sd0 * sd0) + 1e-15
+            size = s.step_share * (abs(d) + recent.a_y) + 1e-12
+            if shift / scale > s.step_sigmas and shift > size:
+                return True
+        return False
 
     def _fit(
         self, tb: np.ndarray, Yb: np.ndarray, alpha0: float, lam0: float

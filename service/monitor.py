@@ -312,17 +312,19 @@ class CraftMonitor:
     ) -> Estimate:
         """The estimate message (craft and seq are set by `Monitor`)."""
         assert self.window is not None
-        dc, dc_sigma = recent.dc, recent.dc_sigma
+        # Python floats: numpy's per-operation overhead on 3-vectors is most of a message's cost
+        dc, dc_sigma = recent.dc.tolist(), recent.dc_sigma.tolist()
+        finite = all(map(math.isfinite, dc))
         zeta_w = None
         significant = (
-            np.all(np.isfinite(dc))
+            finite
             and abs(dc[1]) > self.settings.zeta_wobble_sigmas * dc_sigma[1]
             and abs(dc[2]) > self.settings.zeta_wobble_sigmas * dc_sigma[2]
         )
         if significant:
             # Eq. 46: beta_w / w_yw = -J Omega/(K + J Omega^2), so zeta = -J Omega (beta_w/w_yw)/(C - B)
             zeta_w = -self.mp.J * spin * (dc[2] / dc[1]) / (self.mp.C - self.mp.B)
-        wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if np.all(np.isfinite(dc)) else None
+        wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if finite else None
         stalled = self.window.stalled
         hi = i.hi if i is not None else None
         slow = _slow_mode(fit)

@@ -107,13 +107,15 @@ def fit_checks(
     e = conditions["TAU_INCONSISTENT"].update(
         t,
         inconsistent,
-        f"measured tau {1 / alpha if alpha > 0 else math.inf:.4g} s, 95 % [{tau_lo or 0:.4g}, "
-        f"{tau_hi if tau_hi is not None else math.inf:.4g}] s vs predicted {exact:.4g} s",
-        TauInconsistentValues(
-            json_float(1 / alpha if alpha > 0 else None),
-            json_float(tau_lo),
-            json_float(tau_hi),
-            json_float(exact),
+        lambda: (
+            f"measured tau {1 / alpha if alpha > 0 else math.inf:.4g} s, 95 % [{tau_lo or 0:.4g}, "
+            f"{tau_hi if tau_hi is not None else math.inf:.4g}] s vs predicted {exact:.4g} s",
+            TauInconsistentValues(
+                json_float(1 / alpha if alpha > 0 else None),
+                json_float(tau_lo),
+                json_float(tau_hi),
+                json_float(exact),
+            ),
         ),
     )
     if e:
@@ -121,8 +123,10 @@ def fit_checks(
     e = conditions["NUTATION_GROWING"].update(
         t,
         growing,
-        f"nutation grows, e-folding time {(-1 / alpha) if alpha < 0 else math.inf:.4g} s",
-        NutationGrowingValues(json_float(-1 / alpha if alpha < 0 else None), alpha),
+        lambda: (
+            f"nutation grows, e-folding time {(-1 / alpha) if alpha < 0 else math.inf:.4g} s",
+            NutationGrowingValues(json_float(-1 / alpha if alpha < 0 else None), alpha),
+        ),
     )
     if e:
         out.append(e)
@@ -165,8 +169,10 @@ def stall_checks(
     e = cond.update(
         t,
         evaluation,
-        f"damper stalled ({why}) with {math.degrees(nutation or 0):.3g} deg of nutation",
-        DamperStalledValues(why, json_float(nutation), json_float(beta_ratio)),
+        lambda: (
+            f"damper stalled ({why}) with {math.degrees(nutation or 0):.3g} deg of nutation",
+            DamperStalledValues(why, json_float(nutation), json_float(beta_ratio)),
+        ),
     )
     if e:
         out.append(e)
@@ -174,9 +180,11 @@ def stall_checks(
     e = conditions["RESIDUAL_NUTATION_HIGH"].update(
         t,
         (nutation is not None and nutation > requirement) if stalled else False,
-        f"residual nutation {math.degrees(nutation or 0):.3g} deg > requirement "
-        f"{math.degrees(requirement):.3g} deg",
-        ResidualNutationValues(json_float(nutation), requirement),
+        lambda: (
+            f"residual nutation {math.degrees(nutation or 0):.3g} deg > requirement "
+            f"{math.degrees(requirement):.3g} deg",
+            ResidualNutationValues(json_float(nutation), requirement),
+        ),
     )
     if e:
         out.append(e)
@@ -232,10 +240,11 @@ def divergence_check(
     drift.evaluated = drift.added
     values = WobbleDivergingValues()
     evaluation: bool | None = False
-    arr = np.array(blocks) if blocks else np.empty((0, 3))
     # a hinge mean that moved less than drift_min_beta over the blocks is steady: nothing to fit, and
     # the evidence that a divergence ended
-    if len(blocks) >= settings.drift_blocks and np.ptp(arr[:, 1]) >= settings.drift_min_beta:
+    betas = [b[1] for b in blocks]
+    if len(blocks) >= settings.drift_blocks and max(betas) - min(betas) >= settings.drift_min_beta:
+        arr = np.array(blocks)
         Y = arr[:, 1:3]
         scale = np.ptp(Y, axis=0) + 1e-15  # each channel to unit range: comparable weights
         Yn = Y / scale
@@ -256,11 +265,13 @@ def divergence_check(
     e = cond.update(
         t,
         evaluation,
-        f"wobble diverging: beta mean {math.degrees(values.beta_mean):.3g} deg, e-folding "  # type: ignore[arg-type]
-        f"{values.growth_time or 0:.3g} s (static divergence)"
-        if evaluation
-        else "wobble no longer diverging (the hinge angle settles)",
-        values,
+        lambda: (
+            f"wobble diverging: beta mean {math.degrees(values.beta_mean):.3g} deg, e-folding "  # type: ignore[arg-type]
+            f"{values.growth_time or 0:.3g} s (static divergence)"
+            if evaluation
+            else "wobble no longer diverging (the hinge angle settles)",
+            values,
+        ),
     )
     return [e] if e else []
 
@@ -292,14 +303,18 @@ def margin_checks(
     """STABILITY_MARGIN_GONE / _LOW from the predicted margin of Eq. 39."""
     out = []
     m = prediction.stability_margin
-    values = MarginValues(
-        json_float(m), json_float(prediction.zeta), spin, K, REGIME_TEXT[Regime(prediction.regime)]
-    )
+
+    def describe() -> tuple[str, MarginValues]:
+        values = MarginValues(
+            json_float(m), json_float(prediction.zeta), spin, K, REGIME_TEXT[Regime(prediction.regime)]
+        )
+        return f"predicted stability margin {m:.3g} (Eq. 39)", values
+
     for name, cond in (
         ("STABILITY_MARGIN_GONE", m <= 0),
         ("STABILITY_MARGIN_LOW", 0 < m < settings.margin_warning),
     ):
-        e = conditions[name].update(t, bool(cond), f"predicted stability margin {m:.3g} (Eq. 39)", values)
+        e = conditions[name].update(t, bool(cond), describe)
         if e:
             out.append(e)
     return out

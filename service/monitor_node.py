@@ -50,7 +50,11 @@ _STALE_CHECK_EVERY = 0.25  # wall s between staleness checks (a pass over every 
 # wall s an idle loop waits before it looks at the channel again: short while telemetry flows (a sample
 # waits at most that long: the latency to its estimate), long once the bus has been quiet for a while
 _POLL_ACTIVE, _POLL_IDLE, _ACTIVE_FOR = 0.0002, 0.005, 1.0
-_OUTPUT_CACHE = 256  # outputs kept per output key for recovery (a paused recorder, 256 estimate periods)
+# message s of outputs each output publisher keeps for recovery (a paused recorder or viewer gets them
+# back): per estimate and event key span/estimate_period samples, per housekeeping key span/its period.
+# The caches are most of a fleet's memory (an estimate is ~1.8 KB there): 64 s is ~0.13 MB a craft
+OUTPUT_CACHE_S = 64.0
+_MIN_CACHE = 4  # samples per key, whatever the span
 _CONFIG_HISTORY_AGE = 1e9  # wall s: any cached configuration
 _MAX_PUBLISHERS = 4 * 4096  # declared publishers kept (3 output keys per craft); the oldest undeclared
 
@@ -70,14 +74,23 @@ class MonitorNode:
         only: str | CraftPattern | None = None,
         static_descriptions: list[StaticDescription] | None = None,
         log: Callable[[str], None] | None = None,
-        output_cache: int = _OUTPUT_CACHE,
+        output_cache: float = OUTPUT_CACHE_S,
         history_age: float | None = HISTORY_AGE,
     ) -> None:
         self.session = session
         self.monitor = Monitor(settings, only)
         self.only = self.monitor.only
         self.counters = NodeCounters()
-        self.output_cache = output_cache  # samples each output publisher keeps for recovery
+        settings = self.monitor.settings
+        # samples each output publisher keeps: `output_cache` message s of its topic
+        self._cache_samples = {
+            topic: max(_MIN_CACHE, math.ceil(output_cache / period))
+            for topic, period in (
+                ("estimate", settings.estimate_period),
+                ("event", settings.estimate_period),  # at most about one an estimate, beyond a restart
+                ("housekeeping", settings.housekeeping_period),
+            )
+        }
         self.history_age = history_age  # wall s of the past taken from the simulators' caches at start
         self._stop = threading.Event()
         self._log = log or (lambda m: None)
@@ -100,12 +113,12 @@ class MonitorNode:
     def stop(self) -> None:
         self._stop.set()
 
-    def _publisher(self, key: str) -> zenoh.Publisher:
+    def _publisher(self, key: str, topic: str) -> zenoh.Publisher:
         pub = self._pubs.get(key)
         if pub is None:
             # never wait for a stopped subscriber; a recorder or viewer that was paused recovers from the
             # cache (no heartbeat: a gap is seen at the next output, which comes every estimate period)
-            pub = reliable_publisher(self.session, key, self.output_cache, heartbeat=None)
+            pub = reliable_publisher(self.session, key, self._cache_samples[topic], heartbeat=None)
             self._pubs[key] = pub
         else:
             self._pubs.touch(key)
@@ -124,7 +137,7 @@ class MonitorNode:
                     msg = msgspec.structs.replace(msg, process=process)
                 key = codec.monitor_key(craft, topic)
                 if craft in self.monitor.crafts:
-                    self._publisher(key).put(codec.encode(msg))
+                    self._publisher(key, topic).put(codec.encode(msg))
                 else:  # an id without a configuration (a report, once): no publisher, no cache for it
                     self.session.put(key, codec.encode(msg), congestion_control=zenoh.CongestionControl.DROP)
                 self.counters.published += 1
@@ -258,11 +271,11 @@ class MonitorNode:
         limit = self.monitor.settings.stale_after
         for craft, last in self._last_wall.items():
             cond = self._stale.setdefault(craft, Condition("TELEMETRY_STALE"))
+            silent = now - last
             e = cond.update(
                 self._last_t.get(craft, 0.0),
-                now - last > limit,
-                f"no telemetry for {now - last:.1f} s (wall)",
-                StaleValues(now - last, limit),
+                silent > limit,
+                lambda silent=silent: (f"no telemetry for {silent:.1f} s (wall)", StaleValues(silent, limit)),
             )
             if e:
                 out = Outputs()

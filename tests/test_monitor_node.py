@@ -135,3 +135,42 @@ def test_shards_by_pattern_each_monitor_gets_only_its_craft_from_zenoh() -> None
     assert set(nodes["fleet-b-*"].monitor.crafts) == {"fleet-b-1"}
     assert nodes["fleet-a-*"].counters.received == 2 * len(block)  # nothing of the others arrived
     assert nodes["fleet-b-*"].counters.received == len(block)
+
+
+def _cached(session: zenoh.Session, key: str) -> int:
+    """How many samples the advanced publishers of `key` hold in their caches (asked directly)."""
+    replies = session.get(
+        f"{key}/@adv/pub/**",
+        consolidation=zenoh.ConsolidationMode.NONE,
+        accept_replies=zenoh.ReplyKeyExpr.ANY,
+        timeout=5.0,
+    )
+    return sum(1 for r in replies if r.ok is not None)
+
+
+def test_the_output_caches_hold_the_given_span_of_message_time() -> None:
+    """Issue 13: the recovery caches are most of a fleet's memory, so they are sized in message s of
+    each topic (not a fixed sample count): 20 s is 20 estimates at the 1-s period and, at the floor of
+    4 samples, 4 housekeeping messages (one per 10 s)."""
+    scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=120.0)
+    with _bus() as (hub, mon_session, client):
+        monitor = MonitorNode(mon_session, MonitorSettings(), output_cache=20.0)
+        mon_thread = threading.Thread(target=monitor.run, daemon=True)
+        mon_thread.start()
+        time.sleep(0.5)
+        SimNode(hub, scenario, speed=None).run()
+        deadline = time.monotonic() + 20.0
+        while (
+            monitor.monitor.crafts.get(CRAFT) is None
+            or monitor.monitor.crafts[CRAFT].counters.received < 1200
+        ):
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        time.sleep(0.5)
+        estimates = _cached(client, f"nutmon/{CRAFT}/monitor/estimate")
+        housekeeping = _cached(client, f"nutmon/{CRAFT}/monitor/housekeeping")
+        published = monitor.monitor.crafts[CRAFT].counters.estimates
+        monitor.stop()
+        mon_thread.join(timeout=10)
+    assert published >= 100  # far more than the cache holds
+    assert (estimates, housekeeping) == (20, 4)

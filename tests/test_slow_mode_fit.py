@@ -121,10 +121,11 @@ def test_a_numerically_singular_long_fit_takes_the_reference_path() -> None:
     rng = np.random.default_rng(3)
     Y = 1e-3 + 1e-5 * rng.normal(size=(len(t), 2))  # no oscillation at all
     tt = t - t[-1]
-    assert not _project(tt, Y, np.ones(2), 1e-6, 1e-9, None).well_conditioned()
+    assert _project(tt, Y, np.ones(2), 1e-6, 1e-9, None) is None  # the basis itself is collinear
     good_t, good = _signal(4, n=2048, dt=0.1)
     good, tt = good[:, :2], good_t - good_t[-1]
-    assert _project(tt, good, np.ones(2), ALPHA, LAM, None).well_conditioned()
+    projection = _project(tt, good, np.ones(2), ALPHA, LAM, None)
+    assert projection is not None and projection.well_conditioned()
 
 
 @pytest.mark.parametrize("with_zero", [False, True])

@@ -142,7 +142,7 @@ def crb(runs: int = 200) -> None:
     assert true_fit is not None
     tt = t[keep] - t[keep][-1]
     alpha, lam = true_fit.alpha, true_fit.lam
-    _, ec, es = _basis(tt, alpha, lam)
+    ec, es = _basis(tt, alpha, lam)
     ar, ai = true_fit.amp.real, true_fit.amp.imag
     n = len(tt)
     J = np.zeros((2 * n, 8))
