@@ -304,13 +304,19 @@ def fit_damped_mode(
     dof = max(n * m - (k + p_lin * m), 1)
     blockwise = n >= _BLOCKWISE_MIN_POINTS  # below it the full Jacobian's fewer numpy calls win
     iterated = False
+    # blockwise, a step far inside the uncertainty ends the fit at the point it was taken from, with that
+    # point's projection: no projection more (a third of a warm-started refit's cost), for a change of at
+    # most 1e-3 sigma
+    ended: tuple[np.ndarray, _Projection, np.ndarray] | None = None
     for _ in range(_GN_ITERATIONS):
         if not sane(theta):
             return None
         try:
             iterated = True
             proj = _project(tt, Y, weights, *rates(theta)) if blockwise else None
-            if proj is not None and proj.well_conditioned():
+            fast = proj is not None and proj.well_conditioned()
+            if fast:
+                assert proj is not None
                 Sinv = np.linalg.inv(proj.S)
                 step = Sinv @ proj.g
                 scale2 = np.diag(Sinv) * proj.rss / dof
@@ -329,23 +335,33 @@ def fit_damped_mode(
         if k == 3 and step[2]:
             shrink = min(shrink, (1.0 / span) / abs(step[2]))
         step = step * shrink
-        theta = theta + step
         # converged when the step is far inside the parameters' own uncertainty (or at machine precision)
-        tiny = abs(step[0]) < 1e-12 * max(abs(theta[0]), 1e-9) + 1e-15 and abs(step[1]) < 1e-13 * abs(
-            theta[1]
-        )
+        tiny = abs(step[0]) < 1e-12 * max(abs(theta[0] + step[0]), 1e-9) + 1e-15 and abs(
+            step[1]
+        ) < 1e-13 * abs(theta[1] + step[1])
         if tiny or bool(np.all(step**2 < 1e-6 * scale2)):
             converged = True
+            if fast:
+                assert proj is not None
+                ended = (theta, proj, Sinv)
+            else:
+                theta = theta + step
             break
+        theta = theta + step
     if not iterated or not sane(theta):
         return None
     try:
-        proj = _project(tt, Y, weights, *rates(theta)) if blockwise else None
-        fast = proj is not None and proj.well_conditioned()
-        if fast:
-            Sinv = np.linalg.inv(proj.S)
+        if ended is not None:
+            theta, proj, Sinv = ended
+            fast = True
         else:
-            B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
+            proj = _project(tt, Y, weights, *rates(theta)) if blockwise else None
+            fast = proj is not None and proj.well_conditioned()
+            if fast:
+                assert proj is not None
+                Sinv = np.linalg.inv(proj.S)
+            else:
+                B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
     except np.linalg.LinAlgError:
         return None
     if fast:
