@@ -40,7 +40,8 @@ from nutmon.service.monitor import BoundedDict, Monitor, MonitorSettings, Output
 from nutmon.service.offline import StaticDescription
 
 _BATCH = 4096  # messages taken from the channel per loop turn
-_CHANNEL = 1 << 15  # FIFO depth (~30 MB of samples): a full channel holds the sender back (bounded memory);
+_CHANNEL = 1 << 12  # FIFO depth: a full channel holds the sender back (bounded memory: a queued sample keeps
+# its receive buffer alive, ~8.5 KB when samples come one per batch (measured), so 4,096 are ~35 MB at most);
 # the simulator's samples held back are recovered from its cache (advanced pub/sub), never lost
 _CONFIG_QUERY_EVERY = 5.0  # wall s between config queries for a craft with no configuration
 _QUERY_TIMEOUT = 1.0  # wall s a config query may take; its replies are collected by the loop, never waited
@@ -125,6 +126,8 @@ class MonitorNode:
         return pub
 
     def _publish(self, out: Outputs) -> None:
+        if not (out.estimates or out.events or out.housekeeping):
+            return  # most samples produce nothing
         for topic, items in out.by_topic():
             for craft, msg in items:
                 if isinstance(msg, Housekeeping):

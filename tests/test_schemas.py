@@ -111,3 +111,23 @@ def test_to_builtins_is_json_safe_of_msgspec_s_builtins() -> None:
     assert to_builtins(doc) == reference
     assert list(to_builtins(doc)) == list(reference)
     assert encode(to_builtins(doc)) == json.dumps(reference, separators=(",", ":")).encode()
+
+
+def test_a_struct_is_encoded_to_the_document_to_builtins_gives() -> None:
+    """Every message on the bus is encoded by msgspec's C encoder (a third of the cost of Python's JSON
+    over the plain types): its floats are written in msgspec's shortest form (1e-5, not 1e-05), but the
+    document is the one to_builtins gives, value for value, with non-finite floats as null, and it is
+    what the schema accepts."""
+    from nutmon.schemas.codec import encode, to_builtins
+    from nutmon.schemas.messages import Wobble
+    from nutmon.sim.messages import config_message, telemetry_messages
+
+    wobble = Wobble(float("nan"), 1e-05, 1.5e20, None)
+    assert json.loads(encode(wobble)) == {"w_x": None, "w_y": 1e-05, "beta": 1.5e20, "angle": None}
+    sim = Simulation(dataclasses.replace(load_scenario("noisy_sensors"), duration=5.0))
+    config = config_message(sim, 0, "start")
+    telemetry = telemetry_messages("c1", sim.advance(10**9))
+    for kind, msg in [("config", config), *(("telemetry", m) for m in telemetry)]:
+        doc = json.loads(encode(msg))
+        assert doc == to_builtins(msg)
+        jsonschema.validate(doc, codec.schema(kind))
