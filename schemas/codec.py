@@ -82,12 +82,18 @@ def to_builtins(msg: Any) -> Any:
 
 
 def encode(msg: msgspec.Struct | dict[str, Any]) -> bytes:
-    """A message as compact UTF-8 JSON. A struct through msgspec's C encoder (every message on the bus:
-    non-finite floats as null; floats in its shortest round-trip form, e.g. 1e-5 where Python writes
-    1e-05: the same numbers); a dict through Python's JSON, ValueError on NaN or Infinity."""
-    if isinstance(msg, msgspec.Struct):
-        return _ENCODER.encode(msg)
-    return json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+    """A message as compact UTF-8 JSON; ValueError on NaN or Infinity in a dict (they are not JSON).
+    The text is Python's JSON, so the simulator's bytes are those of earlier versions (the reference
+    recordings' traffic is compared byte for byte)."""
+    doc = to_builtins(msg) if isinstance(msg, msgspec.Struct) else msg
+    return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
+
+
+def encode_fast(msg: msgspec.Struct) -> bytes:
+    """The same document as `encode`, by msgspec's C encoder alone: floats in its shortest round-trip
+    form (1e-5 where Python writes 1e-05: the same numbers), non-finite ones as null. A twentieth of the
+    cost (5 against 117 us for an estimate): the monitor's outputs, one per craft per estimate period."""
+    return _ENCODER.encode(msg)
 
 
 def _readable(exc: Exception) -> str:

@@ -138,11 +138,11 @@ class MonitorNode:
                         self.monitor.evicted,
                     )
                     msg = msgspec.structs.replace(msg, process=process)
-                key = codec.monitor_key(craft, topic)
+                key, data = codec.monitor_key(craft, topic), codec.encode_fast(msg)
                 if craft in self.monitor.crafts:
-                    self._publisher(key, topic).put(codec.encode(msg))
+                    self._publisher(key, topic).put(data)
                 else:  # an id without a configuration (a report, once): no publisher, no cache for it
-                    self.session.put(key, codec.encode(msg), congestion_control=zenoh.CongestionControl.DROP)
+                    self.session.put(key, data, congestion_control=zenoh.CongestionControl.DROP)
                 self.counters.published += 1
                 if isinstance(msg, EventMessage):
                     self._log(event_line(msg))

@@ -113,21 +113,28 @@ def test_to_builtins_is_json_safe_of_msgspec_s_builtins() -> None:
     assert encode(to_builtins(doc)) == json.dumps(reference, separators=(",", ":")).encode()
 
 
-def test_a_struct_is_encoded_to_the_document_to_builtins_gives() -> None:
-    """Every message on the bus is encoded by msgspec's C encoder (a third of the cost of Python's JSON
-    over the plain types): its floats are written in msgspec's shortest form (1e-5, not 1e-05), but the
-    document is the one to_builtins gives, value for value, with non-finite floats as null, and it is
-    what the schema accepts."""
-    from nutmon.schemas.codec import encode, to_builtins
+def test_the_fast_encoder_writes_the_document_encode_writes() -> None:
+    """The monitor's outputs are encoded by msgspec's C encoder alone (a twentieth of the cost): its
+    floats are written in msgspec's shortest form (1e-5, not 1e-05), but the document is encode's, value
+    for value, with non-finite floats as null, and it is what the schema accepts."""
+    from nutmon.schemas.codec import encode, encode_fast
     from nutmon.schemas.messages import Wobble
-    from nutmon.sim.messages import config_message, telemetry_messages
+    from nutmon.service.monitor import Monitor
 
     wobble = Wobble(float("nan"), 1e-05, 1.5e20, None)
-    assert json.loads(encode(wobble)) == {"w_x": None, "w_y": 1e-05, "beta": 1.5e20, "angle": None}
-    sim = Simulation(dataclasses.replace(load_scenario("noisy_sensors"), duration=5.0))
-    config = config_message(sim, 0, "start")
-    telemetry = telemetry_messages("c1", sim.advance(10**9))
-    for kind, msg in [("config", config), *(("telemetry", m) for m in telemetry)]:
-        doc = json.loads(encode(msg))
-        assert doc == to_builtins(msg)
-        jsonschema.validate(doc, codec.schema(kind))
+    assert json.loads(encode_fast(wobble)) == {"w_x": None, "w_y": 1e-05, "beta": 1.5e20, "angle": None}
+    assert json.loads(encode_fast(wobble)) == json.loads(encode(wobble))
+    monitor = Monitor()
+    outputs = []
+    sim = Simulation(dataclasses.replace(load_scenario("noisy_sensors"), duration=60.0))
+    for key, doc in scenario_traffic(sim):
+        if key.endswith("/config"):
+            monitor.configure(doc)
+        elif key.endswith("/telemetry"):
+            out = monitor.telemetry(doc)
+            outputs += [(topic, msg) for topic, items in out.by_topic() for _, msg in items]
+    assert {topic for topic, _ in outputs} == {"estimate", "event", "housekeeping"}
+    for topic, msg in outputs:
+        doc = json.loads(encode_fast(msg))
+        assert doc == json.loads(encode(msg))
+        jsonschema.validate(doc, codec.schema(topic))
