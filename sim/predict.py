@@ -168,7 +168,8 @@ def predict(
     optima: bool = True,
 ) -> Prediction:
     """All predictions at spring K (N m/rad), dashpot b (N m s/rad), spin Omega (rad/s). optima=False
-    skips the search for the exact optimal damping (the monitor does not need it): nan then."""
+    skips the searches for the optimal damping (exact and Eq. 31's) and tau at b0 (the monitor needs
+    none of them): nan then."""
     lam0 = theory.lambda_rigid(mp, Omega)
     lam1 = theory.lambda_improved(mp, K, Omega)
     lamc = theory.lambda_converged(mp, K, Omega)
@@ -185,6 +186,9 @@ def predict(
             (k, PAST_BOUNDARY)
             for k in ("b_opt_eq30", "tau_eq30_at_b_opt", "b_opt_exact", "tau_exact_at_b_opt")
         ]
+    elif not optima:  # Eq. 31's search too: 10 ms, and the monitor makes a prediction per spacecraft
+        b_opt = math.nan
+        reasons += [("b_opt_eq30", "not searched (optima=False)"), ("tau_eq30_at_b_opt", "not searched")]
     else:
         b_opt = theory.damping_optimal_closed_form(mp, K, Omega, lam1)
     modes = exact_modes(mp, K, b, Omega)
@@ -232,7 +236,7 @@ def predict(
         lambda_exact_undamped=lambda_undamped,
         b_opt_exact=_x(b_opt_exact),
         tau_exact_at_b_opt=_exact_tau_or_nan(mp, K, _x(b_opt_exact), Omega),
-        tau_exact_at_b0=_exact_tau_or_nan(mp, K, _x(b0), Omega),
+        tau_exact_at_b0=_exact_tau_or_nan(mp, K, _x(b0) if optima else math.nan, Omega),
         slow_real_tau=_x(modes.slow_real_tau),
         divergence_time=_x(modes.divergence_time),
         tau_governing=_x(modes.governing_tau),

@@ -18,6 +18,7 @@ import math
 import re
 import types
 import typing
+from functools import cache
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -199,6 +200,13 @@ def _read_value(value: Any, tp: Any, where: str, problems: Problems, hint_keys: 
     return out
 
 
+@cache
+def _fields(cls: type) -> tuple[msgspec.structs.FieldInfo, ...]:
+    """A table struct's fields: msgspec works them out from the annotations on every call (0.5 ms), and a
+    monitor reads a description per spacecraft it meets."""
+    return msgspec.structs.fields(cls)
+
+
 def read_table(
     data: Any,
     cls: type[S],
@@ -216,7 +224,7 @@ def read_table(
     if not isinstance(data, dict):
         problems.append(problem(path or "(document)", f"must be a table, got {type(data).__name__}"))
         return None
-    fields = msgspec.structs.fields(cls)
+    fields = _fields(cls)
     allowed = sorted({f.encode_name for f in fields} | set(also_allowed))
     for key in sorted(set(data) - set(allowed)):
         hint = " (top-level keys must come before the first [table])" if path and key in hint_keys else ""

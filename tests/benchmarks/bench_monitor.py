@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import zenoh
 
@@ -395,7 +396,8 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
                 behind = max(behind, time.monotonic() - due)
                 put_wall.append(time.monotonic())
                 for c, pub, off in zip(crafts, pubs, offsets, strict=True):
-                    pub.put(codec.encode({**m, "craft": c, "t": m["t"] + off}))
+                    # msgspec: the publisher must outrun the monitor (Python JSON: 40 s behind at 1,000)
+                    pub.put(msgspec.json.encode({**m, "craft": c, "t": m["t"] + off}))
             t_pub = time.monotonic() - t0
             deadline = time.monotonic() + 60
             want = msgs[-1]["t"] - 1.0
