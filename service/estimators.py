@@ -132,7 +132,8 @@ def _correlation_inflation(R: np.ndarray) -> float:
 
 def _basis(t: np.ndarray, alpha: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
     """(e cos, e sin)(lam t), e = e^(-alpha t). Not one complex exponential, though it would be faster:
-    its last-bit differences flip unstable_appendage's sub-window fits (a knife edge: see the notes)."""
+    its last-bit differences flip unstable_appendage's fit states (in static divergence the fit follows
+    a frequency near 0, where the model check sits on a knife edge)."""
     env = np.exp(-alpha * t)
     return env * np.cos(lam * t), env * np.sin(lam * t)
 
