@@ -149,3 +149,30 @@ def test_the_batched_profile_scan_picks_the_frequency_a_solve_per_frequency_pick
     picked = profile_scan(t, gyro, 1 / 900, lams, -1.0)
     assert picked == _profile_scan_each(tt, gyro, 1 / 900, lams, -1.0)
     assert abs(picked - 0.41) < 2 * (lams[1] - lams[0])
+
+
+@pytest.mark.parametrize("with_slow_mode", [False, True])
+def test_one_blockwise_gauss_newton_step_is_the_full_jacobian_s_to_rounding(with_slow_mode: bool) -> None:
+    """The algebra itself, at one point: the Schur complement's step S^-1 g and inverse are the full
+    Jacobian's step and nonlinear block of (J^T J)^-1, to rounding (the fits may end a step apart, so
+    the fit-level test above allows 1e-3 sigma; this one does not)."""
+    from nutmon.service.estimators import _full_jacobian, _full_model, _project
+
+    t, Y = _signal(11, n=1200)
+    if not with_slow_mode:
+        Y = Y[:, :2]
+    tt = t - t[-1]
+    w = np.ones(Y.shape[1])
+    rate = RATE * 1.02 if with_slow_mode else None
+    point = (ALPHA * 1.01, LAM * 1.001, rate)
+    proj = _project(tt, Y, w, *point)
+    assert proj is not None and proj.well_conditioned()
+    S_inv = np.linalg.inv(proj.S)
+    B, lin, R, derivs = _full_model(tt, Y, *point)
+    J, r = _full_jacobian(derivs, B, np.sqrt(w), R)
+    k = 3 if with_slow_mode else 2
+    full_step = np.linalg.solve(J.T @ J, J.T @ r)[:k]
+    full_inv = np.linalg.inv(J.T @ J)[:k, :k]
+    np.testing.assert_allclose(S_inv @ proj.g, full_step, rtol=1e-9, atol=1e-12 * np.abs(full_step).max())
+    np.testing.assert_allclose(S_inv, full_inv, rtol=1e-9)
+    np.testing.assert_allclose(proj.lin, lin, rtol=1e-9, atol=1e-15)
