@@ -14,7 +14,7 @@ import json
 import math
 import re
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 from importlib import resources
 from typing import Any, TypeVar
 
@@ -244,7 +244,13 @@ class CraftPattern:
         return "*" if set(self.text) == {"*"} else self.text.replace("*", "$*")
 
     def matches(self, craft: str) -> bool:
-        return _pattern_regex(self.text).fullmatch(craft) is not None
+        return self._regex.fullmatch(craft) is not None
+
+    @cached_property
+    def _regex(self) -> re.Pattern:
+        # compiled once per pattern (it is matched on every message); cached_property writes the
+        # instance's __dict__ directly, so it works on a frozen dataclass
+        return _pattern_regex(self.text)
 
 
 @cache

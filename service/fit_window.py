@@ -95,8 +95,8 @@ class RecentCycles:
 class Recent:
     """What the recent cycles say: the wobble (dc), the nutation's size and the hinge's response."""
 
-    dc: np.ndarray  # (3,) w_x, w_y rad/s, beta rad
-    dc_sigma: np.ndarray  # (3,)
+    dc: tuple[float, float, float]  # w_x, w_y rad/s, beta rad
+    dc_sigma: tuple[float, float, float]
     nutation_angle: float | None  # rad, Eq. 19 semi-major axis form
     beta_ratio: float | None  # hinge motion / Eq. 11's forced response
     beta_ratio_sigma: float  # its 1-sigma (hinge and gyro noise)
@@ -105,7 +105,7 @@ class Recent:
 
     @staticmethod
     def none() -> Recent:
-        return Recent(np.full(3, np.nan), np.full(3, np.inf), None, None, math.inf, 0.0, 0.0)
+        return Recent((math.nan,) * 3, (math.inf,) * 3, None, None, math.inf, 0.0, 0.0)
 
 
 class FitWindow:
@@ -168,24 +168,24 @@ class FitWindow:
         there is a fit): the wobble, the nutation angle and the hinge's response to the nutation.
         spin: rad/s."""
         base, s = self.baseline, self.settings
-        tw, Yw = self.recent.arrays()
-        if not (len(tw) >= 8 and tw[-1] - tw[0] >= s.recent_min_share * self.recent.span):
+        blocks = self.recent.blocks
+        n = len(blocks)
+        if not (n >= 8 and blocks.newest - blocks.oldest_t() >= s.recent_min_share * self.recent.span):
             return Recent.none()
         lam_h = self.fit.lam if self.fit is not None else base.lam_pred
         alpha_h = self.fit.alpha if self.fit is not None else base.alpha_seen
         if self.stalled:
             alpha_h = 0.0  # a stalled damper no longer damps: the nutation left stays as it is
         # the same blocks at the same frequency and decay give the same fit: once per new block, not
-        # once per estimate (blocks longer than the estimate period)
-        key = (self.recent.blocks.added, len(tw), lam_h, alpha_h)
+        # once per estimate (blocks longer than the estimate period); the blocks are not even copied
+        key = (blocks.added, n, lam_h, alpha_h)
         if self._harmonic is None or self._harmonic[0] != key:
-            self._harmonic = (key, harmonic_fit(tw, Yw, lam_h, alpha_h))
-        dc4, amp4, resid4 = self._harmonic[1]
-        # Python scalars from here: numpy's per-operation overhead is most of this function's cost
-        a_x, a_y_c, a_b = amp4[:3].tolist()
-        r_x, r_y, r_b, _ = resid4.tolist()
+            tw, Yw = self.recent.arrays()
+            dc4, amp4, resid4 = harmonic_fit(tw, Yw, lam_h, alpha_h)
+            # Python scalars from here: numpy's per-operation overhead is most of this function's cost
+            self._harmonic = (key, (tuple(dc4[:3].tolist()), amp4[:3].tolist(), resid4.tolist()))
+        dc, (a_x, a_y_c, a_b), (r_x, r_y, r_b, _) = self._harmonic[1]
         a_y = abs(a_y_c)
-        n = len(tw)
         # H_t,n phasor (Eq. 19); beta_dot_n = i lam beta_n
         hx = mp.A * a_x + mp.Jp * 1j * lam_h * a_b
         hy = mp.B * a_y_c - mp.J * a_b * spin
@@ -204,8 +204,8 @@ class FitWindow:
             sigma_b, sigma_y = r_b * root, r_y * root
             ratio_sigma = math.hypot(sigma_b / (a_y * expected), beta_ratio * sigma_y / a_y)
         return Recent(
-            dc=dc4[:3],
-            dc_sigma=np.array((r_x * root, r_y * root, r_b * root)),
+            dc=dc,
+            dc_sigma=(r_x * root, r_y * root, r_b * root),
             nutation_angle=math.atan2(semi_major, mp.C * spin),
             beta_ratio=beta_ratio,
             beta_ratio_sigma=ratio_sigma if ratio_sigma is not None else math.inf,
@@ -217,8 +217,8 @@ class FitWindow:
         """A new constant torque (thruster, burn) shifts the wobble: compare the recent cycles' mean with
         that of the window before them; True for a shift far beyond both uncertainties."""
         s = self.settings
-        dx, dy = recent.dc[:2].tolist()
-        sx, sy = recent.dc_sigma[:2].tolist()
+        dx, dy = recent.dc[:2]
+        sx, sy = recent.dc_sigma[:2]
         history = self.dc_history
         history.append((t, dx, dy, sx, sy))
         # the newest entry at least a span old is the comparison: older ones are never needed again

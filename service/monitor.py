@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import msgspec
-import numpy as np
 
 from nutmon.schemas.codec import CraftPattern, MessageError, convert_as, decode_as
 from nutmon.schemas.errors import InputFileError
@@ -156,12 +155,12 @@ class CraftMonitor:
             events += self._restart(msg.t, "telemetry sequence resynchronised")
             self._schedule(msg.t)
         t, (w_x, w_y, w_z) = msg.t, msg.rates
-        hinge = HingeState(msg.spring, msg.locked)
         if self.baseline is None:
             self._repredict(abs(w_z))
             events += self._restart(t, "first telemetry")
             self._schedule(t)
-        if hinge != self.hinge:
+        if msg.spring != self.hinge.spring or msg.locked != self.hinge.locked:
+            hinge = HingeState(msg.spring, msg.locked)
             old = self.hinge
             self.hinge = hinge
             self._repredict(self.baseline.spin if self.baseline.spin else abs(w_z))  # type: ignore[union-attr]
@@ -243,7 +242,8 @@ class CraftMonitor:
             events += self._stall(t, recent)
         w = self.window
         diverging = self.conditions["WOBBLE_DIVERGING"].active  # a drifting wobble, not a step
-        if not (w.stalled or diverging) and np.all(np.isfinite(recent.dc)) and w.wobble_stepped(t, recent):
+        steady = not (w.stalled or diverging) and all(map(math.isfinite, recent.dc))
+        if steady and w.wobble_stepped(t, recent):
             events += self._restart(t, "wobble step (a new constant torque)", same_dynamics=True)
         fit_state, fit = self.window.advance_fit(t)
         fresh = fit_state in (FitState.CONVERGED, FitState.GROWING)
@@ -253,7 +253,7 @@ class CraftMonitor:
         interval = tau_interval(shown) if shown is not None else None
         held = shown is not fit or fit_state == FitState.STALLED
         if fit is not None and not held:
-            i = tau_interval(fit)
+            i = interval if shown is fit and interval is not None else tau_interval(fit)
             events += fit_checks(
                 self.conditions,
                 t,
@@ -313,7 +313,7 @@ class CraftMonitor:
         """The estimate message (craft and seq are set by `Monitor`)."""
         assert self.window is not None
         # Python floats: numpy's per-operation overhead on 3-vectors is most of a message's cost
-        dc, dc_sigma = recent.dc.tolist(), recent.dc_sigma.tolist()
+        dc, dc_sigma = recent.dc, recent.dc_sigma
         finite = all(map(math.isfinite, dc))
         zeta_w = None
         significant = (
@@ -610,8 +610,10 @@ class Monitor:
                 text = f"telemetry for {craft_id!r} before its configuration"
                 self.emit(out, craft_id, [report(t, "UNKNOWN_SPACECRAFT", text, CraftValues(craft_id))])
             return out
-        self.crafts.touch(craft_id)
-        self.descriptions.touch(craft_id)
+        # the least recently heard is evicted first (move_to_end directly: this runs on every sample)
+        self.crafts.move_to_end(craft_id)
+        if craft_id in self.descriptions:
+            self.descriptions.move_to_end(craft_id)
         estimates, events = monitor.ingest(msg)
         self.emit(out, craft_id, events)
         for est in estimates:

@@ -58,6 +58,7 @@ OUTPUT_CACHE_S = 64.0
 _MIN_CACHE = 4  # samples per key, whatever the span
 _CONFIG_HISTORY_AGE = 1e9  # wall s: any cached configuration
 _MAX_PUBLISHERS = 4 * 4096  # declared publishers kept (3 output keys per craft); the oldest undeclared
+_MAX_ROUTES = 4 * 4096  # keys whose route is remembered
 
 
 @dataclass
@@ -95,13 +96,15 @@ class MonitorNode:
         self.history_age = history_age  # wall s of the past taken from the simulators' caches at start
         self._stop = threading.Event()
         self._log = log or (lambda m: None)
-        limit = self.monitor.settings.max_crafts
         # key -> publisher; the least recently used is undeclared when one more is needed
         self._pubs = BoundedDict(_MAX_PUBLISHERS, on_evict=lambda _key, pub: pub.undeclare())
         self._tokens: dict[str, zenoh.LivelinessToken] = {}  # pruned with the monitor's crafts
-        self._last_wall = BoundedDict(limit)  # craft -> wall s of its last telemetry
-        self._last_t = BoundedDict(limit + self.monitor.settings.max_unknown_crafts)  # craft -> message s
+        # craft -> wall s of its last telemetry: only craft the core serves, pruned with its evictions
+        self._last_wall: dict[str, float] = {}
         self._stale: dict[str, Condition] = {}  # pruned with _last_wall
+        # key -> (craft, "config" | "telemetry", or None for a key outside this shard): a key's route is
+        # worked out once, not on every message (cleared when it reaches _MAX_ROUTES: ids are unbounded)
+        self._routes: dict[str, tuple[str, str | None]] = {}
         self._queried = BoundedDict(self.monitor.settings.max_unknown_crafts)  # craft -> wall s of query
         self._pending: list[tuple[str, float, zenoh.Handler]] = []  # (craft, deadline, replies)
         self._held: dict[str, deque[bytes]] = {}  # telemetry waiting for its craft's config (pending only)
@@ -220,14 +223,25 @@ class MonitorNode:
         for payload in self._held.pop(craft, ()):
             self._telemetry(craft, payload)
 
-    def process(self, key: str, payload: bytes) -> None:
-        """One message from the bus (or a test)."""
-        self.counters.received += 1
+    def _route(self, key: str) -> tuple[str, str | None]:
+        """(craft, "config" | "telemetry") for a key of this node's subscriptions, kind None if the craft
+        is not this shard's."""
         parts = key.split("/")
         craft = parts[1] if len(parts) > 2 else "unknown"
         if self.only and not self.only.matches(craft):
+            return craft, None
+        if len(self._routes) >= _MAX_ROUTES:
+            self._routes.clear()
+        route = self._routes[key] = (craft, "config" if parts[-1] == "config" else "telemetry")
+        return route
+
+    def process(self, key: str, payload: bytes) -> None:
+        """One message from the bus (or a test)."""
+        self.counters.received += 1
+        craft, kind = self._routes.get(key) or self._route(key)
+        if kind is None:
             return
-        if parts[-1] == "config":
+        if kind == "config":
             self._handle_config(payload, craft)
             return
         if craft not in self.monitor.crafts:
@@ -239,13 +253,18 @@ class MonitorNode:
         self._telemetry(craft, payload)
 
     def _telemetry(self, craft: str, payload: bytes) -> None:
-        out = self.monitor.telemetry_bytes(payload, craft, self._last_t.get(craft, 0.0))
-        self._count_rejected()
-        self._publish(out)
-        if craft in self.monitor.crafts:
-            self._serve(craft)
+        # the path of every sample: no call that most samples do not need
+        crafts = self.monitor.crafts
+        known = crafts.get(craft)
+        out = self.monitor.telemetry_bytes(payload, craft, (known.last_t or 0.0) if known else 0.0)
+        if self.monitor.rejected != self._rejected_seen:
+            self._count_rejected()
+        if out.estimates or out.events or out.housekeeping:
+            self._publish(out)
+        if craft in crafts:
+            if craft not in self._tokens:
+                self._serve(craft)
             self._last_wall[craft] = time.monotonic()
-            self._last_t[craft] = self.monitor.crafts[craft].last_t or 0.0
 
     def _drain_configs(self) -> None:
         """Handle every configuration waiting on its channel."""
@@ -275,8 +294,9 @@ class MonitorNode:
         for craft, last in self._last_wall.items():
             cond = self._stale.setdefault(craft, Condition("TELEMETRY_STALE"))
             silent = now - last
+            known = self.monitor.crafts.get(craft)
             e = cond.update(
-                self._last_t.get(craft, 0.0),
+                (known.last_t or 0.0) if known is not None else 0.0,
                 silent > limit,
                 lambda silent=silent: (f"no telemetry for {silent:.1f} s (wall)", StaleValues(silent, limit)),
             )

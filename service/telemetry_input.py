@@ -80,6 +80,28 @@ class SequenceTracker:
     def accept(self, msg: Telemetry) -> tuple[bool, list[Event], bool]:
         """Count the sample: (accepted, events, resynchronised). Dropped samples come with the reason; an
         accepted one with a gap report, if any; a resynchronisation with SEQUENCE_RESYNCED."""
+        t, seq = msg.t, msg.seq
+        last_seq, last_t = self.last_seq, self.last_t
+        if (
+            last_seq is not None
+            and last_t is not None
+            and seq == last_seq + 1
+            and t > last_t
+            and (msg.run is None or msg.run == self.run)
+        ):
+            # the next sample of the same run, in order (nearly every sample): nothing to report, and
+            # `_accept` would conclude the same at several times the cost
+            self.counters.received += 1
+            self.sample_rate = 1.0 / (t - last_t)
+            self.last_seq, self.last_t = seq, t
+            self._candidate, self._streak = None, 0
+            if self._dropped_ahead:
+                self._dropped_ahead.clear()
+            return True, [], False
+        return self._accept(msg)
+
+    def _accept(self, msg: Telemetry) -> tuple[bool, list[Event], bool]:
+        """`accept` for any sample (the general path; the fast one must agree with it)."""
         events: list[Event] = []
         t, seq = msg.t, msg.seq
         c = self.counters

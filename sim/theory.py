@@ -8,6 +8,8 @@ stability boundary) come back as inf or nan, never as an exception.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -261,7 +263,11 @@ def wobble_angle(
 ) -> Array:
     """Angle between body 1's Z axis and the angular momentum for a wobble state, rad.
 
-    From H of Eq. 19 to first order: tan = |(A w_x, B w_y - J beta Omega)| / (C Omega)."""
+    From H of Eq. 19 to first order: tan = |(A w_x, B w_y - J beta Omega)| / (C Omega). Python floats
+    in, a Python float out (the monitor's case, once per estimate: numpy's per-call cost is most of it)."""
+    if type(Omega) is float and type(w_xw) is float and type(w_yw) is float and type(beta_w) is float:
+        hx_, hy_ = mp.A * w_xw, mp.B * w_yw - mp.J * beta_w * Omega
+        return math.atan2(math.hypot(hx_, hy_), mp.C * Omega)  # type: ignore[return-value]
     Omega = _f(Omega)
     hx = mp.A * _f(w_xw)
     hy = mp.B * _f(w_yw) - mp.J * _f(beta_w) * Omega

@@ -96,3 +96,32 @@ def test_no_payload_crashes_a_decoder(doc: dict, raw: bytes, kind: int, key: str
     except codec.MessageError:
         return
     ViewState().add(key, msg)  # a valid message of the contract: the viewer draws it
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from([1, 1, 1, 1, 2, 5, 0, -1, -3, 40]),  # seq step: mostly the next sample
+            st.sampled_from([0.1, 0.1, 0.1, 0.2, 0.0, -0.1, 3.0]),  # t step, s
+            st.sampled_from([None, None, "a", "a", "b"]),  # run id
+        ),
+        max_size=60,
+    )
+)
+def test_the_sequence_trackers_fast_path_agrees_with_the_general_one(steps: list) -> None:
+    """`SequenceTracker.accept` takes a fast path for the next sample in order; over any sequence of
+    repeats, gaps, reordering, time going back and new runs it must decide, report and count exactly as
+    the general path (`_accept`) alone does."""
+    from nutmon.schemas.messages import Spring
+    from nutmon.service.telemetry_input import SequenceTracker
+
+    fast, general = SequenceTracker(), SequenceTracker()
+    seq, t = 10, 5.0
+    for d_seq, d_t, run in steps:
+        seq, t = max(seq + d_seq, 0), round(max(t + d_t, 0.0), 6)
+        msg = Telemetry(craft="c", t=t, seq=seq, rates=(0.0, 0.0, 1.0), beta=0.0, spring=Spring.LOW,
+                        locked=False, run=run)  # fmt: skip
+        a, b = fast.accept(msg), general._accept(msg)
+        assert a == b  # (accepted, the events themselves, resynchronised)
+        assert fast == general  # the whole state: counters, last seq and t, rate, candidates

@@ -84,4 +84,7 @@ def test_wobble_angle_from_eq19() -> None:
     w_xw, w_yw, beta_w = 1e-4, -2e-4, 3e-3
     H = np.array([mp.A * w_xw, mp.B * w_yw - mp.J * beta_w * Om, mp.C * Om])  # Eq. 19, first order
     angle = np.arccos(H[2] / np.linalg.norm(H))
-    assert float(theory.wobble_angle(mp, Om, w_xw, w_yw, beta_w)) == pytest.approx(angle, rel=SOLVER_REL)
+    # Python floats take the scalar path (math), arrays numpy's: both Eq. 19's angle
+    assert theory.wobble_angle(mp, Om, w_xw, w_yw, beta_w) == pytest.approx(angle, rel=SOLVER_REL)
+    arrays = theory.wobble_angle(mp, np.array([Om]), np.array([w_xw]), np.array([w_yw]), np.array([beta_w]))
+    assert arrays.shape == (1,) and float(arrays[0]) == pytest.approx(angle, rel=SOLVER_REL)
