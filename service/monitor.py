@@ -246,6 +246,11 @@ class CraftMonitor:
         if steady and w.wobble_stepped(t, recent):
             events += self._restart(t, "wobble step (a new constant torque)", same_dynamics=True)
         fit_state, fit = self.window.advance_fit(t)
+        if diverging and fit_state in (FitState.CONVERGING, FitState.CONVERGED, FitState.GROWING):
+            # a static divergence: the wobble grows, so the damped-mode model (a constant wobble) does not
+            # hold, whatever its fit says (the fit follows a frequency near 0 there and its verdict would
+            # follow rounding)
+            fit_state = FitState.MODEL_MISMATCH
         fresh = fit_state in (FitState.CONVERGED, FitState.GROWING)
         shown, held_at = fit, (self.window.fit_t if fit_state == FitState.STALLED else t)
         if not fresh and (best := self.window.best_held()) is not None:

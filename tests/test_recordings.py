@@ -198,6 +198,11 @@ def test_unstable_appendage_diverges() -> None:
     period = 2 * math.pi / float(seen.oscillatory_eigenvalue.imag)  # the oscillation the gyros see
     assert r["STABILITY_MARGIN_GONE"]["t"] < 5 and r["WOBBLE_DIVERGING"]["t"] < 2 * period
     assert "NUTATION_GROWING" not in r
+    # while the wobble diverges the damped-mode model does not hold: every estimate after the raise
+    # (the first a period later: one estimate may precede the event at the same time) says so
+    diverging_from = r["WOBBLE_DIVERGING"]["t"]
+    after = [e["state"] for e in estimates if e["t"] > diverging_from + 1.0]
+    assert after and set(after) <= {"model_mismatch", "not_enough_data", "stalled"}, set(after)
 
 
 def test_noisy_sensors_interval() -> None:
