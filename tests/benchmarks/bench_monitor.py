@@ -210,77 +210,131 @@ def _telemetry_100hz(duration: float) -> tuple[dict, list[dict]]:
     return cfg, [codec.to_builtins(m) for m in telemetry_messages(sc.craft_id, sim.advance(10**9))]
 
 
-def throughput(n_craft: int = 50, duration: float = 61.0, shards: int = 1) -> None:
-    """n_craft at 100 Hz into `shards` monitor processes (each --spacecraft 'shard-<k>-*')."""
+def _publish_slice(ports: list[int], crafts: list[str], duration: float, start_at: float) -> None:
+    """A publisher process of `throughput`: the telemetry of `crafts` at 100 Hz, encoded beforehand and
+    put as fast as the bus takes it (BLOCK), from wall time `start_at` (time.time(), shared by the
+    processes); prints the seconds its puts took."""
+    _, msgs = _telemetry_100hz(duration)
+    payloads = [(c, msgspec.json.encode({**m, "craft": c})) for m in msgs for c in crafts]
+    with zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}" for port in ports])) as s:
+        pubs = {
+            c: s.declare_publisher(codec.telemetry_key(c), congestion_control=zenoh.CongestionControl.BLOCK)
+            for c in crafts
+        }
+        time.sleep(max(start_at - time.time(), 0.0))
+        t0 = time.monotonic()
+        for c, p in payloads:
+            pubs[c].put(p)
+        print(f"{time.monotonic() - t0:.3f}", flush=True)
+        # a put returns once its sample is queued: the session stays open (what is queued is still to be
+        # sent) until the parent has seen the monitors finish and closes our stdin
+        sys.stdin.read()
+
+
+def throughput(n_craft: int = 50, duration: float = 61.0, shards: int = 1, publishers: int = 1) -> dict:
+    """n_craft at 100 Hz into `shards` monitor processes (each --spacecraft 'shard-<k>-*'), put by
+    `publishers` processes (each a share of the craft, payloads encoded beforehand, as fast as the bus
+    takes them). The monitors' CPU (all their threads) is measured over the run: messages per CPU second
+    is the capacity a core would have, whatever else shared the machine."""
     cfg, msgs = _telemetry_100hz(duration)
     crafts = [f"shard-{i % shards}-{i:03d}" for i in range(n_craft)]
-    payloads = []
-    for m in msgs:  # interleaved: every craft's sample k, then k + 1, ...
-        for c in crafts:
-            payloads.append((c, codec.encode({**m, "craft": c})))
-    port = free_port()
-    procs = [_monitor_process(port, "shard-0-*")]
-    procs += [_monitor_process(port, f"shard-{k}-*", listen=False) for k in range(1, shards)]
+    # a peer mesh: every monitor listens on its own port, and the publishers and this process connect to
+    # all of them (no hop between a publisher and the shard its craft belong to)
+    ports = [free_port() for _ in range(shards)]
+    procs = [_monitor_process(port, f"shard-{k}-*") for k, port in enumerate(ports)]
+    endpoints = [f"tcp/127.0.0.1:{port}" for port in ports]
+    publishing: list[subprocess.Popen] = []
     try:
         time.sleep(3.0)
-        with zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+        with zenoh.open(session_config(connect=endpoints)) as s:
             received: list[tuple[float, str, bytes]] = []
             sub = s.declare_subscriber(
-                "nutmon/*/monitor/**",
+                "nutmon/*/monitor/housekeeping",
                 lambda smp: received.append((time.monotonic(), str(smp.key_expr), smp.payload.to_bytes())),
             )
-            pubs = {
-                c: s.declare_publisher(
-                    codec.telemetry_key(c), congestion_control=zenoh.CongestionControl.BLOCK
-                )
-                for c in crafts
-            }
             for c in crafts:
                 s.put(codec.config_key(c), codec.encode({**cfg, "craft": c}))
             time.sleep(1.0)
+            start_at = time.time() + 12.0  # every publisher has encoded its payloads and declared by then
+            for k in range(publishers):
+                publishing.append(
+                    subprocess.Popen(
+                        [
+                            *(sys.executable, __file__, "_publish", ",".join(map(str, ports))),
+                            *(str(duration), str(start_at), ",".join(crafts[k::publishers])),
+                        ],
+                        stdin=subprocess.PIPE,
+                        stdout=subprocess.PIPE,
+                        text=True,
+                    )
+                )
+            time.sleep(max(start_at - time.time(), 0.0))
             t0 = time.monotonic()
-            for c, p in payloads:
-                pubs[c].put(p)
-            t_pub = time.monotonic() - t0
+            cpu0 = [_proc_cpu_s(p.pid) for p in procs]
+            t_pubs = [float(p.stdout.readline()) for p in publishing]  # type: ignore[union-attr]
             deadline = time.monotonic() + 120
-            while time.monotonic() < deadline:
-                hk = [r for r in received if r[1].endswith("/housekeeping")]
-                done = {codec.decode(r[2])["craft"] for r in hk if codec.decode(r[2])["t"] >= 60.0}
-                if len(done) == n_craft:
-                    break
+            done: dict[str, tuple[float, dict]] = {}
+            while time.monotonic() < deadline and len(done) < n_craft:
+                for when, _key, data in received[:]:
+                    doc = codec.decode(data)
+                    if doc["t"] >= duration - 1.0 and doc["craft"] not in done:
+                        done[doc["craft"]] = (when, doc)
                 time.sleep(0.2)
+            cpu = sum(_proc_cpu_s(p.pid) - c0 for p, c0 in zip(procs, cpu0, strict=True))
+            for p in publishing:
+                p.communicate(timeout=30)  # closes its stdin: it closes its session and exits
             sub.undeclare()
-        last = {}
-        for when, key, data in received:
-            if key.endswith("/housekeeping"):
+        if len(done) < n_craft:
+            last_hk: dict[str, float] = {}
+            for _, _, data in received:
                 doc = codec.decode(data)
-                if doc["t"] >= 60.0:
-                    last[doc["craft"]] = (when, doc)
-        t_end = max(w for w, _ in last.values())
-        counted = sum(d["counters"]["received"] for _, d in last.values())
-        missing = sum(d["counters"]["missing_samples"] for _, d in last.values())
-        sent = n_craft * sum(1 for m in msgs if m["t"] <= min(d["t"] for _, d in last.values()))
+                last_hk[doc["craft"]] = max(last_hk.get(doc["craft"], 0.0), doc["t"])
+            print(f"    only {len(done)} of {n_craft} craft reached t = {duration - 1:g} s; last: {last_hk}")
+        t_end = max(w for w, _ in done.values())
+        counted = sum(d["counters"]["received"] for _, d in done.values())
+        missing = sum(d["counters"]["missing_samples"] for _, d in done.values())
+        sent = n_craft * sum(1 for m in msgs if m["t"] <= min(d["t"] for _, d in done.values()))
+        result = {
+            "shards": shards,
+            "publishers": publishers,
+            "messages": n_craft * len(msgs),
+            "publish_s": max(t_pubs),
+            "processed_s": t_end - t0,
+            "msg_per_s": n_craft * len(msgs) / (t_end - t0),
+            "monitor_cpu_s": cpu,
+            "msg_per_cpu_s": counted / cpu,
+            "lost": sent - counted,
+        }
         print(
-            f"(2) throughput: {n_craft} spacecraft at 100 Hz, {len(payloads)} messages, "
-            f"{shards} monitor process(es) (shards by key expression):"
+            f"(2) throughput: {n_craft} spacecraft at 100 Hz, {n_craft * len(msgs):,} messages from "
+            f"{publishers} publisher process(es) into {shards} monitor process(es) (shards by key "
+            "expression):"
         )
         print(
-            f"    published in {t_pub:.2f} s; processed (last housekeeping) after {t_end - t0:.2f} s -> "
-            f"{len(payloads) / (t_end - t0):,.0f} msg/s sustained"
+            f"    puts took {max(t_pubs):.2f} s; processed (last housekeeping) after {t_end - t0:.2f} s -> "
+            f"{result['msg_per_s']:,.0f} msg/s sustained; the monitors used {cpu:.1f} CPU s: "
+            f"{result['msg_per_cpu_s']:,.0f} msg per CPU s"
         )
         print(
-            f"    received by the monitor (to its last housekeeping) {counted:,} of {sent:,} sent: "
+            f"    received by the monitors (to their last housekeeping) {counted:,} of {sent:,} sent: "
             f"{sent - counted} lost, {missing} missing by sequence"
         )
+        return result
     finally:
+        for proc in publishing:
+            if proc.poll() is None:
+                proc.kill()
         for proc in procs:
             proc.terminate()
-            proc.wait(timeout=20)
+            _, err = proc.communicate(timeout=20)
+            print(f"    {err.strip().splitlines()[-1] if err.strip() else ''}")
 
 
 def throughput_two_shards() -> None:
-    throughput(shards=1)
-    throughput(shards=2)
+    """One monitor process, then two shards, each fed by two publisher processes (one publisher was the
+    bottleneck of both before)."""
+    throughput(shards=1, publishers=2)
+    throughput(shards=2, publishers=2)
 
 
 def latency(duration: float = 90.0, load_craft: int = 0) -> None:
@@ -470,6 +524,10 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
 
 
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["_publish"]:  # a publisher process of `throughput`
+        ports = [int(p) for p in sys.argv[2].split(",")]
+        _publish_slice(ports, sys.argv[5].split(","), float(sys.argv[3]), float(sys.argv[4]))
+        sys.exit(0)
     if sys.argv[1:2] == ["fleet"]:  # fleet [N_CRAFT [SPEED [MESSAGE_S]]]
         args = [float(a) for a in sys.argv[2:5]]
         fleet(int(args[0]) if args else 100, *args[1:])
