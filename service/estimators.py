@@ -305,10 +305,10 @@ def fit_damped_mode(
     dof = max(n * m - (k + p_lin * m), 1)
     blockwise = n >= _BLOCKWISE_MIN_POINTS  # below it the full Jacobian's fewer numpy calls win
     iterated = False
-    # blockwise, a step far inside the uncertainty ends the fit at the point it was taken from, with that
-    # point's projection: no projection more (a third of a warm-started refit's cost), for a change of at
-    # most 1e-3 sigma
-    ended: tuple[np.ndarray, _Projection, np.ndarray] | None = None
+    # a step far inside the uncertainty ends the fit at the point it was taken from, with that point's
+    # model and covariance: no evaluation more (a third of a warm-started refit's cost), for a change of
+    # at most 1e-3 sigma
+    at_last_point = False
     for _ in range(_GN_ITERATIONS):
         if not sane(theta):
             return None
@@ -322,11 +322,12 @@ def fit_damped_mode(
                 step = Sinv @ proj.g
                 scale2 = np.diag(Sinv) * proj.rss / dof
             else:
-                B, _, R, derivs = _full_model(tt, Y, *rates(theta))
-                J, r = _full_jacobian(derivs, B, sw, R)
+                B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
+                J, r = _full_jacobian(derivs, B, sw, R_full)
                 JTJ = J.T @ J
                 step = np.linalg.solve(JTJ, J.T @ r)[:k]
-                scale2 = np.diag(np.linalg.inv(JTJ))[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
+                JTJ_inv = np.linalg.inv(JTJ)
+                scale2 = np.diag(JTJ_inv)[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
         except np.linalg.LinAlgError:
             return None
         # keep the frequency step within a fraction of lam (no jumping to another mode), and the real
@@ -341,21 +342,13 @@ def fit_damped_mode(
             step[1]
         ) < 1e-13 * abs(theta[1] + step[1])
         if tiny or bool(np.all(step**2 < 1e-6 * scale2)):
-            converged = True
-            if fast:
-                assert proj is not None
-                ended = (theta, proj, Sinv)
-            else:
-                theta = theta + step
+            converged = at_last_point = True
             break
         theta = theta + step
     if not iterated or not sane(theta):
         return None
     try:
-        if ended is not None:
-            theta, proj, Sinv = ended
-            fast = True
-        else:
+        if not at_last_point:
             proj = _project(tt, Y, weights, *rates(theta)) if blockwise else None
             fast = proj is not None and proj.well_conditioned()
             if fast:
@@ -363,6 +356,8 @@ def fit_damped_mode(
                 Sinv = np.linalg.inv(proj.S)
             else:
                 B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
+                J, _ = _full_jacobian(derivs, B, sw, R_full)
+                JTJ_inv = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         return None
     if fast:
@@ -380,11 +375,7 @@ def fit_damped_mode(
     else:
         R, lin = R_full, lin_full
         s2 = float(np.sum((R**2) * weights)) / dof
-        J, _ = _full_jacobian(derivs, B, sw, R)
-        try:
-            cov_all = s2 * np.linalg.inv(J.T @ J) * _correlation_inflation(R * sw)
-        except np.linalg.LinAlgError:
-            return None
+        cov_all = s2 * JTJ_inv * _correlation_inflation(R * sw)
         cov_nl = cov_all[:k, :k]
         p_cols = B.shape[1]
         cov_dc = np.array([cov_all[k + p_cols * c, k + p_cols * c] for c in range(m)])
