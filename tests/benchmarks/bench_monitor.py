@@ -168,7 +168,7 @@ def crb(runs: int = 200) -> None:
     )
     print(
         f"    std {np.std(taus, ddof=1):.4f} s; CRB {crb_tau:.4f} s; "
-        f"ratio {np.std(taus, ddof=1) / crb_tau:.3f} (goal <= 1.3)"
+        f"ratio {np.std(taus, ddof=1) / crb_tau:.3f} (goal <= 1.1, issue 13)"
     )
     print(
         f"    95 % interval coverage {covered * 100:.1f} %; median reported sigma "
