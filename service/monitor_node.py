@@ -228,11 +228,10 @@ class MonitorNode:
         is not this shard's."""
         parts = key.split("/")
         craft = parts[1] if len(parts) > 2 else "unknown"
-        if self.only and not self.only.matches(craft):
-            return craft, None
+        kind = "config" if parts[-1] == "config" else "telemetry"
         if len(self._routes) >= _MAX_ROUTES:
             self._routes.clear()
-        route = self._routes[key] = (craft, "config" if parts[-1] == "config" else "telemetry")
+        route = self._routes[key] = (craft, kind if not self.only or self.only.matches(craft) else None)
         return route
 
     def process(self, key: str, payload: bytes) -> None:
