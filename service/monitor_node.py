@@ -260,7 +260,7 @@ class MonitorNode:
             self._count_rejected()
         if out.estimates or out.events or out.housekeeping:
             self._publish(out)
-        if craft in crafts:
+        if known is not None:  # telemetry never configures a craft: known before is known after
             if craft not in self._tokens:
                 self._serve(craft)
             self._last_wall[craft] = time.monotonic()

@@ -265,13 +265,13 @@ def wobble_angle(
 
     From H of Eq. 19 to first order: tan = |(A w_x, B w_y - J beta Omega)| / (C Omega). Python floats
     in, a Python float out (the monitor's case, once per estimate: numpy's per-call cost is most of it)."""
-    if type(Omega) is float and type(w_xw) is float and type(w_yw) is float and type(beta_w) is float:
-        hx_, hy_ = mp.A * w_xw, mp.B * w_yw - mp.J * beta_w * Omega
-        return math.atan2(math.hypot(hx_, hy_), mp.C * Omega)  # type: ignore[return-value]
-    Omega = _f(Omega)
-    hx = mp.A * _f(w_xw)
-    hy = mp.B * _f(w_yw) - mp.J * _f(beta_w) * Omega
-    return np.arctan2(np.hypot(hx, hy), mp.C * Omega)
+    scalar = all(type(v) is float for v in (Omega, w_xw, w_yw, beta_w))
+    f = (lambda v: v) if scalar else _f
+    atan2, hypot = (math.atan2, math.hypot) if scalar else (np.arctan2, np.hypot)
+    Omega = f(Omega)
+    hx = mp.A * f(w_xw)
+    hy = mp.B * f(w_yw) - mp.J * f(beta_w) * Omega
+    return atan2(hypot(hx, hy), mp.C * Omega)
 
 
 # --- Sec. V.A-B: stiction and trap states -------------------------------------------------------------
