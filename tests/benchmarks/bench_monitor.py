@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
 from nutmon.service.estimators import _basis, fit_damped_mode
-from nutmon.service.monitor import Monitor
+from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim.messages import config_message, telemetry_messages
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
@@ -406,7 +406,8 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
     """n_craft at rate_hz, message time at `speed` x wall: the monitor's load is that of n_craft x speed
     spacecraft in real time (messages and estimates per wall s), over message_s of message time, so the
     windows reach their full length. The telemetry is one simulated run (galileo_low_spin, gyro noise)
-    with each craft's clock offset by a fraction of a second, so estimates do not all fall on one sample.
+    with each craft's clock offset by a fraction of the estimate period, so the estimates spread over the
+    period's samples as a fleet's independent clocks spread them, instead of all falling on one sample.
     Returns (and prints) what was sent and received, the monitor's CPU share, peak RSS and latency."""
     sc = load_scenario("noisy_sensors")
     sc = dataclasses.replace(
@@ -418,7 +419,10 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
     cfg = codec.to_builtins(config_message(sim, 0, "start"))
     msgs = [codec.to_builtins(m) for m in telemetry_messages(sc.craft_id, sim.advance(10**9))]
     crafts = [f"fleet-{i:04d}" for i in range(n_craft)]
-    offsets = [(i / n_craft) / rate_hz for i in range(n_craft)]
+    # spread over the estimate period: offsets within one sample period put every craft's estimate on the
+    # same sample (the period's grid is absolute message time), a burst no fleet of independent clocks makes
+    period = MonitorSettings().estimate_period
+    offsets = [(i / n_craft) * period for i in range(n_craft)]
     offset_of = dict(zip(crafts, offsets, strict=True))
     port = free_port()
     proc = _monitor_process(port, "fleet-*")
