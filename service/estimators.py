@@ -505,11 +505,14 @@ def fit_real_mode(
 
 
 def _real_basis(tt: np.ndarray, rate: float, oscillation: tuple[float, float] | None) -> np.ndarray:
-    cols = [np.ones(len(tt)), np.exp(rate * tt)]
-    if oscillation is not None:
-        ec, es = _basis(tt, *oscillation)
-        cols += [ec, es]
-    return np.column_stack(cols)
+    """[1, e^(rate t)(, the oscillation's e cos, e sin)] (n, 2 or 4)."""
+    fixed = _fixed_columns(tt, oscillation)
+    return np.column_stack([fixed[0], np.exp(rate * tt), *fixed[1:]])
+
+
+def _fixed_columns(tt: np.ndarray, oscillation: tuple[float, float] | None) -> list[np.ndarray]:
+    """The columns of `_real_basis` that do not depend on the rate: 1(, e cos, e sin)."""
+    return [np.ones(len(tt)), *(_basis(tt, *oscillation) if oscillation is not None else ())]
 
 
 def _real_mode(
@@ -520,27 +523,32 @@ def _real_mode(
     tt = t - t_ref
     span = max(float(t[-1] - t[0]), 1e-9)
     rate = float(rate0)
+    # The Gauss-Newton steps project off the columns that do not depend on the rate (the constant and
+    # the oscillation) once, then off the exponential's own remainder (Gram-Schmidt): the same
+    # projection as a factorisation of the whole basis per step, in vector operations on the few block
+    # means (a QR per step was most of the start-up cost of a spacecraft).
+    q_fixed, _ = np.linalg.qr(np.column_stack(_fixed_columns(tt, oscillation)))
+    Y_off = Y - q_fixed @ (q_fixed.T @ Y)
 
-    def projected(rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """(linear coefficients, residuals, d(model)/d(rate) projected off the linear basis)."""
-        B = _real_basis(tt, rate, oscillation)
-        try:
-            q, r = np.linalg.qr(B)
-            lin = np.linalg.solve(r, q.T @ Y)  # one factorisation for the solve and the projection
-        except np.linalg.LinAlgError:
-            return None
-        g = (tt * B[:, 1])[:, None] * lin[1][None, :]
-        return lin, Y - B @ lin, g - q @ (q.T @ g)  # Kaufman's variable projection
+    def off_fixed(v: np.ndarray) -> np.ndarray:
+        return v - q_fixed @ (q_fixed.T @ v)
 
     for _ in range(_REAL_ITERATIONS):
-        p = projected(rate)
-        if p is None:
+        e = np.exp(rate * tt)
+        e_off = off_fixed(e)
+        ee = float(e_off @ e_off)
+        if not ee > 1e-300:
             return None
-        _, R, g = p
-        den = float(np.sum(g * g))
+        a = (e_off @ Y_off) / ee  # the amplitudes (m,)
+        R = Y_off - np.outer(e_off, a)
+        h = off_fixed(tt * e)
+        h -= e_off * (float(e_off @ h) / ee)  # d(exponential)/d(rate) off the whole basis (Kaufman)
+        hh = float(h @ h)
+        aa = float(a @ a)
+        den = hh * aa  # sum of g*g for g = outer(h, a)
         if den <= 0:
             return None
-        step = max(min(float(np.sum(g * R)) / den, 1.0 / span), -1.0 / span)  # <= one e-fold per step
+        step = max(min(float(h @ R @ a) / den, 1.0 / span), -1.0 / span)  # <= one e-fold per step
         rate += step
         # converged when the step is far inside the rate's own uncertainty
         s2 = float(np.sum(R * R)) / max(R.size - 1, 1)
@@ -548,10 +556,15 @@ def _real_mode(
             break
     if not math.isfinite(rate) or abs(rate) > 30.0 / span:
         return None
-    p = projected(rate)
-    if p is None:
+    B = _real_basis(tt, rate, oscillation)  # the result: one factorisation of the whole basis
+    try:
+        q, r = np.linalg.qr(B)
+        lin = np.linalg.solve(r, q.T @ Y)
+    except np.linalg.LinAlgError:
         return None
-    lin, R, g = p
+    R = Y - B @ lin
+    g = (tt * B[:, 1])[:, None] * lin[1][None, :]
+    g -= q @ (q.T @ g)
     den = float(np.sum(g * g))
     s2 = float(np.sum(R * R)) / max(n * m - (1 + lin.shape[0] * m), 1)
     var = s2 / den * _correlation_inflation(R) if den > 0 else math.inf

@@ -176,3 +176,42 @@ def test_one_blockwise_gauss_newton_step_is_the_full_jacobian_s_to_rounding(with
     np.testing.assert_allclose(S_inv @ proj.g, full_step, rtol=1e-9, atol=1e-12 * np.abs(full_step).max())
     np.testing.assert_allclose(S_inv, full_inv, rtol=1e-9)
     np.testing.assert_allclose(proj.lin, lin, rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("rate", "oscillation", "seed"),
+    [(0.01, None, 1), (0.01, (0.004, 0.3), 2), (-0.02, (0.002, 0.11), 3), (0.004, (0.0, 0.7), 4)],
+)
+def test_the_divergence_fit_finds_the_rate_an_independent_search_finds(
+    rate: float, oscillation: tuple[float, float] | None, seed: int
+) -> None:
+    """`fit_real_mode` (the static-divergence check's fit) on 16 block means 10 s apart, as the drift
+    tracker holds them: its Gauss-Newton rate is the least-squares rate that a bounded scalar search
+    over the exact projected residual (scipy, lstsq of the whole basis at each rate) finds, to 1e-2 of
+    its own sigma, and the true rate is within 3 sigma."""
+    from scipy.optimize import minimize_scalar
+
+    from nutmon.service.estimators import _real_basis, fit_real_mode
+
+    rng = np.random.default_rng(seed)
+    t = 500.0 + 10.0 * np.arange(16)
+    tt = t - t[-1]
+    Y = np.column_stack([0.3 + 0.05 * np.exp(rate * tt), -0.1 + 0.02 * np.exp(rate * tt)])
+    if oscillation is not None:
+        env = np.exp(-oscillation[0] * tt)
+        Y += np.outer(env * np.cos(oscillation[1] * tt), [0.004, -0.002])
+    Y += rng.normal(0.0, 2e-4, Y.shape)
+
+    def rss(r: float) -> float:
+        B = _real_basis(tt, r, oscillation)
+        coef, *_ = np.linalg.lstsq(B, Y, rcond=None)
+        return float(np.sum((Y - B @ coef) ** 2))
+
+    fit = fit_real_mode(t, Y, None, oscillation)
+    assert fit is not None
+    sigma = math.sqrt(fit.var_rate)
+    best = minimize_scalar(
+        rss, bounds=(rate - 10 * sigma, rate + 10 * sigma), method="bounded", options={"xatol": 1e-12}
+    )
+    assert abs(fit.rate - best.x) < 1e-2 * sigma
+    assert abs(fit.rate - rate) < 3 * sigma
