@@ -337,8 +337,13 @@ def throughput_two_shards() -> None:
     throughput(shards=2, publishers=2)
 
 
-def latency(duration: float = 90.0, load_craft: int = 0) -> None:
-    cfg, msgs = _telemetry_100hz(duration)
+def latency(warm_s: float = 1800.0, measure_s: float = 120.0) -> None:
+    """Put -> estimate latency with long windows: the first `warm_s` of message time go in as fast as the
+    bus takes them (a replay: the windows fill), then `measure_s` paced at 100 Hz of wall time, whose
+    estimates are timed from the put of the sample that triggered them (payloads encoded beforehand)."""
+    cfg, msgs = _telemetry_100hz(warm_s + measure_s)
+    payloads = [codec.encode(m) for m in msgs]
+    first = next(i for i, m in enumerate(msgs) if m["t"] >= warm_s)
     port = free_port()
     proc = _monitor_process(port)
     try:
@@ -354,26 +359,35 @@ def latency(duration: float = 90.0, load_craft: int = 0) -> None:
             )
             s.put(codec.config_key(cfg["craft"]), codec.encode(cfg))
             time.sleep(1.0)
+            warm0 = time.monotonic()
+            for data in payloads[:first]:
+                pub.put(data)
+            want = msgs[first - 1]["t"] - 1.0
+            while not received or codec.decode(received[-1][1])["t"] < want:
+                time.sleep(0.05)  # the monitor works through the replayed part
+            warm_wall = time.monotonic() - warm0
+            time.sleep(1.0)
             sent: dict[int, float] = {}
-            t0 = time.monotonic()
-            for m in msgs:  # paced at 100 Hz, wall time
+            t0 = time.monotonic() - msgs[first]["t"]
+            for m, data in zip(msgs[first:], payloads[first:], strict=True):  # paced at 100 Hz, wall time
                 due = t0 + m["t"]
                 while (now := time.monotonic()) < due:
                     time.sleep(min(due - now, 0.002))
                 sent[m["seq"]] = time.monotonic()
-                pub.put(codec.encode(m))
+                pub.put(data)
             time.sleep(1.0)
             sub.undeclare()
         lat = []
         for when, data in received:
             doc = codec.decode(data)
             seq = round(doc["t"] * 100)
-            if seq in sent:
+            if doc["t"] >= warm_s and seq in sent:
                 lat.append((when - sent[seq]) * 1e3)
         lat.sort()
         print(
-            f"(3) latency, telemetry put -> estimate that includes it, 1 craft at 100 Hz, "
-            f"{len(lat)} estimates:"
+            f"(3) latency, telemetry put -> estimate that includes it, 1 craft at 100 Hz: {warm_s:.0f} s of "
+            f"message time replayed first (in {warm_wall:.1f} s: the windows long), then {measure_s:.0f} s "
+            f"paced, {len(lat)} estimates:"
         )
         print(
             f"    p50 {np.percentile(lat, 50):.2f} ms, p90 {np.percentile(lat, 90):.2f} ms, "
