@@ -37,7 +37,6 @@ __all__ = [
     "HUB",
     "HUB_PORT",
     "CacheHistory",
-    "Waker",
     "add_bus_arguments",
     "config_from_args",
     "free_port",
@@ -325,42 +324,6 @@ def reliable_subscriber(
         recovery=zext.RecoveryConfig(heartbeat=True),
         subscriber_detection=True,
     )
-
-
-class Waker:
-    """Lets a node block on its subscriber's channel instead of polling it: a thread puts an empty sample
-    on `key` (a key the subscriber matches) every `every` wall s, session-local (it never leaves the
-    process), so a blocked `recv()` returns at least that often and the node can look at a stop request,
-    configurations, query replies and staleness. A sample that arrives wakes the node at once: no poll
-    interval stands between a put and its handling. A tick is an empty payload with this waker's own
-    random attachment (`is_tick`): an empty message from the bus is still a malformed message.
-
-    `close()` only after the subscriber is undeclared: a put into a full channel waits for the node to
-    take from it (the channel's back-pressure), and an undeclared subscriber releases it."""
-
-    def __init__(self, session: zenoh.Session, key: str, every: float) -> None:
-        self._session, self._key, self._every = session, key, every
-        self._attachment = b"nutmon/wake/" + os.urandom(8).hex().encode()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"waker {key}", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.wait(self._every):
-            try:
-                local = zenoh.Locality.SESSION_LOCAL
-                self._session.put(self._key, b"", attachment=self._attachment, allowed_destination=local)
-            except zenoh.ZError:  # the session is closing
-                return
-
-    def is_tick(self, sample: zenoh.Sample) -> bool:
-        """True for this waker's tick, which is not a message (call it for an empty payload only)."""
-        attachment = sample.attachment
-        return attachment is not None and attachment.to_bytes() == self._attachment
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
 
 
 _STAMP = msgspec.json.Decoder(Stamp)

@@ -28,7 +28,6 @@ from nutmon.schemas import codec
 from nutmon.schemas.bus import (
     HISTORY_AGE,
     CacheHistory,
-    Waker,
     node_alive_key,
     reliable_publisher,
     reliable_subscriber,
@@ -49,9 +48,9 @@ _QUERY_TIMEOUT = 1.0  # wall s a config query may take; its replies are collecte
 _HOLD_SAMPLES = 8192  # telemetry samples held per craft while its config is asked for (~3 MB)
 _MAX_PENDING_QUERIES = 16  # config queries in flight at once; more unknown craft wait for a free slot
 _STALE_CHECK_EVERY = 0.25  # wall s between staleness checks (a pass over every craft)
-# wall s between the waker's ticks: how long an idle loop blocks on the telemetry channel before it looks
-# at a stop, configurations, query replies and staleness (a sample ends the wait at once)
-_WAKE_EVERY = 0.05
+# wall s an idle loop waits before it looks at the channel again: short while telemetry flows (a sample
+# waits at most that long: the latency to its estimate), long once the bus has been quiet for a while
+_POLL_ACTIVE, _POLL_IDLE, _ACTIVE_FOR = 0.0002, 0.005, 1.0
 # message s of outputs each output publisher keeps for recovery (a paused recorder or viewer gets them
 # back): per estimate and event key span/estimate_period samples, per housekeeping key span/its period.
 # The caches are most of a fleet's memory (an estimate is ~1.8 KB there): 64 s is ~0.13 MB a craft
@@ -323,11 +322,10 @@ class MonitorNode:
         for craft_id, craft in self._static:
             self._publish(self.monitor.pin(craft_id, craft))
             self._serve(craft_id)
-        # the loop blocks on the telemetry channel when it is empty; the waker's session-local tick on a
-        # key of the same subscription ends the wait at least every _WAKE_EVERY
-        waker = Waker(s, codec.key(_wake_chunk(chunk), "telemetry"), _WAKE_EVERY)
+        last_busy = -math.inf  # wall s: when the loop last took a message
         try:
             while not self._stop.is_set():
+                busy = False
                 self._drain_configs()
                 if history is not None and not history.done:
                     past = history.poll()
@@ -337,38 +335,29 @@ class MonitorNode:
                         continue
                     for sample in past:
                         self.process(str(sample.key_expr), sample.payload.to_bytes())
-                sample = sub.try_recv()
-                if sample is None:
-                    try:
-                        sample = sub.recv()  # the next sample or the waker's tick, whichever is first
-                    except zenoh.ZError:  # the channel closed: the session is going away
-                        break
                 for _ in range(_BATCH):
-                    payload = sample.payload.to_bytes()
-                    if payload or not waker.is_tick(sample):
-                        key = str(sample.key_expr)
-                        if history is None or not history.gating or not history.repeat(key, payload):
-                            self.process(key, payload)  # (a repeat: the history gave it already)
-                    if self._stop.is_set():  # a stop is honoured within one message
-                        break
                     sample = sub.try_recv()
-                    if sample is None:
+                    if sample is None or self._stop.is_set():  # a stop is honoured within one message
                         break
+                    busy = True
+                    key, payload = str(sample.key_expr), sample.payload.to_bytes()
+                    if history is not None and history.gating and history.repeat(key, payload):
+                        continue  # the history gave it already
+                    self.process(key, payload)
                 self._collect_replies()
                 self._check_stale()
+                if busy:
+                    last_busy = time.monotonic()
+                else:
+                    quiet = time.monotonic() - last_busy > _ACTIVE_FOR
+                    self._stop.wait(_POLL_IDLE if quiet else _POLL_ACTIVE)
         finally:
             node_token.undeclare()
             for token in self._tokens.values():
                 token.undeclare()
-            sub.undeclare()  # first: it releases a waker's put that waits on a full channel
-            waker.close()
+            sub.undeclare()
             cfg.undeclare()
         return self.counters
-
-
-def _wake_chunk(chunk: str) -> str:
-    """A concrete key chunk that the subscription's chunk matches (`*`, `fleet-a-$*` or an id)."""
-    return "_" if chunk == "*" else chunk.replace("$*", "")
 
 
 def run_monitor(

@@ -101,10 +101,8 @@ def test_a_restarted_simulator_is_followed_from_its_first_sample() -> None:
 
 def test_shards_by_pattern_each_monitor_gets_only_its_craft_from_zenoh() -> None:
     """Issue 13: spacecraft sharded across monitor processes by key expression; Zenoh does the routing,
-    so a shard's node never even receives the others' telemetry. The nodes block on their channels
-    between samples: the wake-up ticks that end the wait stay in their sessions (nothing on the bus),
-    are never counted as messages, and a stop is seen within a tick; an empty payload from the bus is
-    still a malformed message."""
+    so a shard's node never even receives the others' telemetry; an empty payload is a malformed message,
+    and an idle node stops at once."""
     sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=3.0))
     config_doc = codec.decode(codec.encode(config_message(sim, 0, "start")))
     block = sim.advance(10**9)
@@ -119,7 +117,6 @@ def test_shards_by_pattern_each_monitor_gets_only_its_craft_from_zenoh() -> None
             "fleet-a-*": MonitorNode(session_a, only="fleet-a-*"),
             "fleet-b-*": MonitorNode(session_b, only="fleet-b-*"),
         }
-        on_bus = client.declare_subscriber("nutmon/**", zenoh.handlers.FifoChannel(100_000))
         threads = [threading.Thread(target=n.run, daemon=True) for n in nodes.values()]
         for t in threads:
             t.start()
@@ -131,24 +128,19 @@ def test_shards_by_pattern_each_monitor_gets_only_its_craft_from_zenoh() -> None
             for msg in telemetry_messages(craft, block):
                 client.put(codec.telemetry_key(craft), codec.encode(msg))
         client.put(codec.telemetry_key("fleet-a-1"), b"")
-        time.sleep(2.0)  # idle: about 40 ticks each
+        time.sleep(2.0)
         stopped = time.monotonic()
         for n in nodes.values():
             n.stop()
         for t in threads:
             t.join(timeout=10)
         stop_s = time.monotonic() - stopped
-        keys_on_bus = set()
-        while (smp := on_bus.try_recv()) is not None:
-            keys_on_bus.add(str(smp.key_expr))
     assert set(nodes["fleet-a-*"].monitor.crafts) == {"fleet-a-1", "fleet-a-22"}
     assert set(nodes["fleet-b-*"].monitor.crafts) == {"fleet-b-1"}
-    # nothing of the others arrived, and no tick counts as a message; the empty payload does
+    # nothing of the others arrived; the empty payload is a message, a malformed one
     assert nodes["fleet-a-*"].counters.received == 2 * len(block) + 1
     assert nodes["fleet-a-*"].counters.decode_errors == 1
     assert nodes["fleet-b-*"].counters.received == len(block)
-    assert not {"nutmon/fleet-a-/telemetry", "nutmon/fleet-b-/telemetry"} & keys_on_bus
-    assert {codec.telemetry_key(c) for c in crafts} <= keys_on_bus  # (the client saw the bus)
     assert stop_s < 1.0 and not any(t.is_alive() for t in threads)
 
 
