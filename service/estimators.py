@@ -526,7 +526,7 @@ def _real_mode(
     # The Gauss-Newton steps project off the columns that do not depend on the rate (the constant and
     # the oscillation) once, then off the exponential's own remainder (Gram-Schmidt): the same
     # projection as a factorisation of the whole basis per step, in vector operations on the few block
-    # means (a QR per step was most of the start-up cost of a spacecraft).
+    # means (a QR per step made this fit about a fifth of a spacecraft's start-up cost, profiled).
     q_fixed, _ = np.linalg.qr(np.column_stack(_fixed_columns(tt, oscillation)))
     Y_off = Y - q_fixed @ (q_fixed.T @ Y)
 
