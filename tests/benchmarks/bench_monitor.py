@@ -363,7 +363,10 @@ def latency(warm_s: float = 1800.0, measure_s: float = 120.0) -> None:
             for data in payloads[:first]:
                 pub.put(data)
             want = msgs[first - 1]["t"] - 1.0
+            deadline = time.monotonic() + 600.0
             while not received or codec.decode(received[-1][1])["t"] < want:
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    raise RuntimeError("the monitor did not work through the replayed part")
                 time.sleep(0.05)  # the monitor works through the replayed part
             warm_wall = time.monotonic() - warm0
             time.sleep(1.0)
