@@ -18,6 +18,7 @@ reads as an interval open to infinity, and growth as alpha < 0, never as a negat
 
 from __future__ import annotations
 
+import cmath
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -28,6 +29,7 @@ __all__ = [
     "BlockAverager",
     "FitResult",
     "RealModeFit",
+    "SlidingHarmonic",
     "TauInterval",
     "fit_damped_mode",
     "fit_real_mode",
@@ -631,6 +633,15 @@ class BlockAverager:
     def oldest_t(self) -> float:
         return float(self._t[self._first])
 
+    def oldest(self) -> tuple[float, list[float]]:
+        """(t s, y per channel) of the oldest block held."""
+        return float(self._t[self._first]), self._y[self._first].tolist()
+
+    def newest_block(self) -> tuple[float, list[float]]:
+        """(t s, y per channel) of the newest block."""
+        i = (self._first + self._n - 1) % len(self._t)
+        return float(self._t[i]), self._y[i].tolist()
+
     def drop_oldest(self) -> None:
         if self._n:
             self._first = (self._first + 1) % len(self._t)
@@ -767,3 +778,90 @@ def _profile_scan_each(
         if rss < best:
             best, best_lam = rss, lam
     return best_lam
+
+
+class SlidingHarmonic:
+    """`harmonic_fit` over a sliding set of blocks at a fixed (lam, alpha), in O(1) per block: the
+    normal equations' sums are updated as blocks come and go, so an estimate costs a 3 x 3 solve in
+    Python floats instead of a fit over the blocks (a tenth of the cost; it was a fifth of a long run's).
+
+    The sums are over e^(s (t - t_o)), s = -alpha + i lam, from an origin t_o, and over y - y_o, offsets
+    that take out the wobble, so the residual sums (y^2 minus the fitted part) lose no more than the
+    nutation's own digits. They are rebuilt from the blocks (`rebuild`) at a new (lam, alpha) and once
+    per turnover of the blocks, which bounds both the rounding the removals accumulate and how far the
+    newest block's exponential gets from the origin."""
+
+    def __init__(self, channels: int) -> None:
+        self.channels = channels
+        self.key: tuple[float, float] | None = None  # (lam rad/s, alpha 1/s) the sums are for
+        self._s = 0j
+        self._t_o = 0.0  # s
+        self._y_o = [0.0] * channels
+        self._g = [0.0] * 6  # n, sum c, sum q, sum c^2, sum q^2, sum c q (c = Re z, q = -Im z)
+        self._b = [[0.0] * 4 for _ in range(channels)]  # per channel: sum y, y c, y q, y^2 (y offset)
+        self.updates = 0  # blocks added since the last rebuild
+
+    def rebuild(self, t: np.ndarray, Y: np.ndarray, lam: float, alpha: float) -> None:
+        """The sums over the blocks (t (n,) s, Y (n, channels)) for (lam, alpha), from the newest block."""
+        self.key = (lam, alpha)
+        self._s = complex(-alpha, lam)
+        self._t_o = float(t[-1])
+        y_o = Y[-1]
+        self._y_o = y_o.tolist()
+        z = np.exp(self._s * (t - self._t_o))
+        c, q = z.real, -z.imag
+        yy = Y - y_o
+        self._g = [float(len(t)), float(c.sum()), float(q.sum()), float(c @ c), float(q @ q), float(c @ q)]
+        sums = np.stack([yy.sum(axis=0), c @ yy, q @ yy, np.einsum("ij,ij->j", yy, yy)], axis=1)
+        self._b = sums.tolist()
+        self.updates = 0
+
+    def _update(self, t: float, y: tuple[float, ...] | list[float], sign: float) -> None:
+        z = cmath.exp(self._s * (t - self._t_o))
+        c, q = z.real, -z.imag
+        g = self._g
+        g[0] += sign
+        g[1] += sign * c
+        g[2] += sign * q
+        g[3] += sign * c * c
+        g[4] += sign * q * q
+        g[5] += sign * c * q
+        for b, v, v_o in zip(self._b, y, self._y_o, strict=False):
+            d = v - v_o
+            b[0] += sign * d
+            b[1] += sign * d * c
+            b[2] += sign * d * q
+            b[3] += sign * d * d
+
+    def add(self, t: float, y: tuple[float, ...] | list[float]) -> None:
+        """A new block (t s, y per channel)."""
+        if self.key is not None:
+            self._update(t, y, 1.0)
+            self.updates += 1
+
+    def remove(self, t: float, y: tuple[float, ...] | list[float]) -> None:
+        """A block that left the set."""
+        if self.key is not None:
+            self._update(t, y, -1.0)
+
+    def solve(self, t_new: float) -> tuple[list[float], list[complex], list[float]] | None:
+        """(dc, complex amplitude at t_new s, residual rms) per channel, as `harmonic_fit` gives them;
+        None when the normal equations are numerically singular (then `harmonic_fit`'s minimum-norm
+        answer is the one to use)."""
+        n, sc, sq, scc, sqq, scq = self._g
+        # the adjugate of [[n, sc, sq], [sc, scc, scq], [sq, scq, sqq]]
+        ca, cb, cc = scc * sqq - scq * scq, sq * scq - sc * sqq, sc * scq - sq * scc
+        det = n * ca + sc * cb + sq * cc
+        if not (math.isfinite(det) and det > _MIN_RELATIVE_DET * abs(n * scc * sqq)):
+            return None
+        cd, ce, cf = n * sqq - sq * sq, sc * sq - n * scq, n * scc - sc * sc
+        shift = cmath.exp(self._s * (t_new - self._t_o))  # the amplitude from t_o to t_new
+        dc, amp, rms = [], [], []
+        for (b0, b1, b2, yy), y_o in zip(self._b, self._y_o, strict=True):
+            x0 = (ca * b0 + cb * b1 + cc * b2) / det
+            x1 = (cb * b0 + cd * b1 + ce * b2) / det
+            x2 = (cc * b0 + ce * b1 + cf * b2) / det
+            dc.append(x0 + y_o)
+            amp.append(complex(x1, x2) * shift)
+            rms.append(math.sqrt(max(yy - (x0 * b0 + x1 * b1 + x2 * b2), 0.0) / n))
+        return dc, amp, rms

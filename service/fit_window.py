@@ -17,6 +17,7 @@ from nutmon.schemas.messages import FitState
 from nutmon.service.estimators import (
     BlockAverager,
     FitResult,
+    SlidingHarmonic,
     fit_damped_mode,
     harmonic_fit,
     profile_scan,
@@ -75,20 +76,41 @@ def make_baseline(
 
 
 class RecentCycles:
-    """Block means (4 channels: w_x, w_y, beta, w_z) of the last `span` seconds: the recent cycles."""
+    """Block means (3 channels: w_x, w_y, beta) of the last `span` seconds: the recent cycles, and their
+    harmonic fit's sums, kept up to date as blocks come and go."""
 
     def __init__(self, span: float, length: int, max_blocks: int) -> None:
         self.span = span
-        self.blocks = BlockAverager(length, channels=4, max_blocks=max_blocks)
+        self.blocks = BlockAverager(length, channels=3, max_blocks=max_blocks)
+        self.sums = SlidingHarmonic(channels=3)
 
     def add(self, t: float, y: tuple[float, ...]) -> None:
-        if self.blocks.add(t, y):
-            cutoff = self.blocks.newest - self.span
-            while len(self.blocks) > 2 and self.blocks.oldest_t() < cutoff:
-                self.blocks.drop_oldest()
+        blocks = self.blocks
+        held = len(blocks)
+        if blocks.add(t, y):
+            if len(blocks) == held:  # the ring was full and overwrote its oldest: the sums lost track
+                self.sums.key = None
+            self.sums.add(*blocks.newest_block())
+            cutoff = blocks.newest - self.span
+            while len(blocks) > 2 and blocks.oldest_t() < cutoff:
+                self.sums.remove(*blocks.oldest())
+                blocks.drop_oldest()
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return self.blocks.arrays()
+
+    def harmonic(self, lam: float, alpha: float) -> tuple[list[float], list[complex], list[float]]:
+        """`harmonic_fit` of the blocks at (lam rad/s, alpha 1/s): (dc, amplitude at the newest block,
+        residual rms) per channel, from the sliding sums (rebuilt at a new (lam, alpha) and once per
+        turnover of the blocks)."""
+        sums, blocks = self.sums, self.blocks
+        if sums.key != (lam, alpha) or sums.updates >= len(blocks):
+            sums.rebuild(*self.arrays(), lam, alpha)
+        solved = sums.solve(blocks.newest)
+        if solved is not None:
+            return solved
+        dc, amp, resid = harmonic_fit(*self.arrays(), lam, alpha)  # singular: the minimum-norm answer
+        return dc.tolist(), amp.tolist(), resid.tolist()
 
 
 @dataclass(frozen=True)
@@ -143,14 +165,14 @@ class FitWindow:
         self.last_converged: tuple[FitResult, float] | None = None
         self.held: tuple[FitResult, float] | None = None
         self._last: tuple[tuple[int, bool], tuple[FitState, FitResult | None]] | None = None
-        self._harmonic: tuple[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        self._harmonic: tuple[tuple, tuple[tuple[float, ...], list[complex], list[float]]] | None = None
         # recent wobble estimates, to compare the newest with that of a window earlier (a wobble step)
         self.dc_history: deque = deque(
             maxlen=4 * int(settings.recent_periods * period / settings.estimate_period) + 8
         )
 
-    def add(self, t: float, w_x: float, w_y: float, beta: float, w_z: float) -> None:
-        self.recent.add(t, (w_x, w_y, beta, w_z))
+    def add(self, t: float, w_x: float, w_y: float, beta: float) -> None:
+        self.recent.add(t, (w_x, w_y, beta))
         if t - self.start >= self.settle:
             self.blocks.add(t, (w_x, w_y, beta))
 
@@ -177,14 +199,12 @@ class FitWindow:
         if self.stalled:
             alpha_h = 0.0  # a stalled damper no longer damps: the nutation left stays as it is
         # the same blocks at the same frequency and decay give the same fit: once per new block, not
-        # once per estimate (blocks longer than the estimate period); the blocks are not even copied
+        # once per estimate (blocks longer than the estimate period)
         key = (blocks.added, n, lam_h, alpha_h)
         if self._harmonic is None or self._harmonic[0] != key:
-            tw, Yw = self.recent.arrays()
-            dc4, amp4, resid4 = harmonic_fit(tw, Yw, lam_h, alpha_h)
-            # Python scalars from here: numpy's per-operation overhead is most of this function's cost
-            self._harmonic = (key, (tuple(dc4[:3].tolist()), amp4[:3].tolist(), resid4.tolist()))
-        dc, (a_x, a_y_c, a_b), (r_x, r_y, r_b, _) = self._harmonic[1]
+            dc3, amp3, resid3 = self.recent.harmonic(lam_h, alpha_h)
+            self._harmonic = (key, (tuple(dc3), amp3, resid3))
+        dc, (a_x, a_y_c, a_b), (r_x, r_y, r_b) = self._harmonic[1]
         a_y = abs(a_y_c)
         # H_t,n phasor (Eq. 19); beta_dot_n = i lam beta_n
         hx = mp.A * a_x + mp.Jp * 1j * lam_h * a_b

@@ -178,7 +178,7 @@ class CraftMonitor:
         self._spin_count += 1
         self.drift.add(t, msg.beta, w_y)
         assert self.window is not None
-        self.window.add(t, w_x, w_y, msg.beta, w_z)
+        self.window.add(t, w_x, w_y, msg.beta)
         estimates = []
         if t >= self._next_estimate:
             est, more = self._estimate(t)

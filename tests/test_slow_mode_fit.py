@@ -73,7 +73,7 @@ def test_the_window_fits_the_slow_mode_over_rates_and_hinge_angle() -> None:
     t, Y = _signal(0)
     # the window's block means: feed samples at 4 Hz whose block means are the signal above
     for ti, (wx, wy, beta) in zip(t, Y, strict=True):
-        window.add(float(ti), float(wx), float(wy), float(beta), spin)
+        window.add(float(ti), float(wx), float(wy), float(beta))
     state, fit = window.advance_fit(float(t[-1]))
     assert fit is not None and fit.real_rate is not None, state
     assert fit.dc.shape == (3,) and fit.real_amp is not None and fit.real_amp.shape == (3,)
