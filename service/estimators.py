@@ -242,26 +242,36 @@ def _project(
     Ginv = np.linalg.inv(Gs) / dg[:, None] / dg[None, :]
     lin = Ginv @ (B.T @ Y)
     R = Y - B @ lin
-    ar, ai = lin[1][:, None], lin[2][:, None]  # (m, 1)
+    m, n = Y.shape[1], len(tt)
     k = 2 if rate is None else 3
-    D = np.empty((Y.shape[1], k, len(tt)))  # D[c, j]: the model's derivative in channel c by parameter j
-    D[:, 0] = -tt * (ec * ar - es * ai)  # d/d alpha
-    D[:, 1] = -tt * (es * ar + ec * ai)  # d/d lam
+    # D[c, j]: the model's derivative in channel c by parameter j, (m, k, n). The oscillation's two,
+    # -tt (e cos ar - e sin ai) and -tt (e sin ar + e cos ai), are one matrix product of the
+    # amplitudes with (tt e cos, tt e sin): BLAS, where elementwise broadcasting took a fifth of the time
+    ar, ai = lin[1], lin[2]  # (m,)
+    coef = np.empty((m, 2, 2))
+    coef[:, 0, 0], coef[:, 0, 1] = -ar, ai  # d/d alpha
+    coef[:, 1, 0], coef[:, 1, 1] = -ai, -ar  # d/d lam
+    T = np.empty((2, n))
+    np.multiply(tt, ec, out=T[0])
+    np.multiply(tt, es, out=T[1])
+    D = np.empty((m, k, n))
+    D[:, :2] = (coef.reshape(2 * m, 2) @ T).reshape(m, 2, n)
     if rate is not None:
         D[:, 2] = (tt * er) * lin[3][:, None]  # d/d rate
-    if not (np.all(np.isfinite(lin)) and np.all(np.isfinite(D))):
-        raise np.linalg.LinAlgError("non-finite model")
-    m = Y.shape[1]
-    flat = D.reshape(m * k, len(tt))
-    DB = (flat @ B).reshape(m, k, -1)  # (m, k, p)
-    DD = np.einsum("cjt,clt->cjl", D, D)  # (m, k, k): D_c^T D_c
+    DB = (D.reshape(m * k, n) @ B).reshape(m, k, -1)  # (m, k, p)
+    DD = D @ D.transpose(0, 2, 1)  # (m, k, k): D_c^T D_c
     A = np.einsum("c,cjl->jl", w, DD)
     S = A - np.einsum("c,cjl->jl", w, DB @ Ginv @ DB.transpose(0, 2, 1))
     # J^T r on the nonlinear parameters, reduced by the linear ones' part (w_c B^T R_c: zero in exact
     # arithmetic, not quite when the basis is nearly collinear): the full system's step exactly
     BR = B.T @ R  # (p, m)
-    g = np.einsum("c,cjt,tc->j", w, D, R) - np.einsum("c,cjq,qr,rc->j", w, DB, Ginv, BR)
-    return _Projection(lin, R, S, g, G, A, Ginv, DB, float(np.sum(R * R * w)))
+    DR = (D @ R.T[:, :, None])[:, :, 0]  # (m, k): D_c R_c
+    g = w @ DR - np.einsum("c,cjq,qr,rc->j", w, DB, Ginv, BR)
+    # a non-finite model shows in the k x k sums (an inf or nan in D reaches them): no pass over D
+    if not (np.all(np.isfinite(lin)) and np.all(np.isfinite(S)) and np.all(np.isfinite(g))):
+        raise np.linalg.LinAlgError("non-finite model")
+    rss = float(w @ np.einsum("tc,tc->c", R, R))
+    return _Projection(lin, R, S, g, G, A, Ginv, DB, rss)
 
 
 def fit_damped_mode(
@@ -311,6 +321,7 @@ def fit_damped_mode(
     # model and covariance: no evaluation more (a third of a warm-started refit's cost), for a change of
     # at most 1e-3 sigma
     at_last_point = False
+    last_size = 0.0  # the last step's size in sigmas (0: none yet, or a limited one)
     for _ in range(_GN_ITERATIONS):
         if not sane(theta):
             return None
@@ -346,7 +357,17 @@ def fit_damped_mode(
         if tiny or bool(np.all(step**2 < 1e-6 * scale2)):
             converged = at_last_point = True
             break
+        # the step in sigmas; with the last one's, the contraction r of the iteration. Its remaining
+        # steps sum to at most this one's r / (1 - r): below the same 1e-3 sigma, the step is taken and
+        # the fit ends with the model and covariance of the point it was taken from (0.02 sigma away,
+        # typically: one evaluation fewer, a third of a long refit)
+        size = float(np.sqrt(np.max(step**2 / np.maximum(scale2, 1e-300))))
+        rate_seen = size / last_size if shrink == 1.0 and last_size > 0 else 1.0
         theta = theta + step
+        if rate_seen < 0.5 and size * rate_seen / (1.0 - rate_seen) < 1e-3:
+            converged = at_last_point = True
+            break
+        last_size = size if shrink == 1.0 else 0.0
     if not iterated or not sane(theta):
         return None
     try:
@@ -576,9 +597,10 @@ def _real_mode(
 class BlockAverager:
     """Averages consecutive samples into blocks of `length` samples (the last partial block waits).
 
-    Keeps at most `max_blocks` blocks (the oldest drop out) in fixed numpy ring buffers: the memory is
-    (channels + 1) x max_blocks floats from the start, whatever the run length (4096 blocks of 3
-    channels: 131 KB, where a deque of tuples took 0.9 MB). Per-sample work is a few float additions."""
+    Keeps at most `max_blocks` blocks (the oldest drop out; 0 keeps none: the averaging only) in fixed
+    numpy ring buffers: the memory is (channels + 1) x max_blocks floats from the start, whatever the run
+    length (4096 blocks of 3 channels: 131 KB, where a deque of tuples took 0.9 MB). Per-sample work is
+    a few float additions."""
 
     def __init__(self, length: int, channels: int = 3, max_blocks: int = MAX_BLOCKS) -> None:
         self.length = length
@@ -592,26 +614,31 @@ class BlockAverager:
         self.added = 0  # blocks made so far (the ring keeps the newest max_blocks)
         self.newest = math.nan  # s: the newest block's time
 
-    def add(self, t: float, y: tuple[float, ...]) -> bool:
-        """One sample (t s, y per channel); True when it completed a block."""
+    def add(self, t: float, y: tuple[float, ...]) -> tuple[float, list[float] | tuple[float, ...]] | None:
+        """One sample (t s, y per channel); the block it completed, (t s, means per channel), or None."""
         if self.length == 1:  # every sample a block (a slow sample rate): no sums to keep
             self._store(t, y)
-            return True
+            return t, y
         acc = self._sum
         acc[0] += t
         for c in range(self.channels):
             acc[c + 1] += y[c]
         self._count += 1
         if self._count < self.length:
-            return False
+            return None
         n = self._count
-        self._store(acc[0] / n, [v / n for v in acc[1:]])
+        block = acc[0] / n, [v / n for v in acc[1:]]
+        self._store(*block)
         self._sum = [0.0] * (self.channels + 1)
         self._count = 0
-        return True
+        return block
 
     def _store(self, t: float, y: tuple[float, ...] | list[float]) -> None:
         cap = len(self._t)
+        if not cap:  # max_blocks 0: the averaging only (the caller keeps the blocks)
+            self.newest = t
+            self.added += 1
+            return
         i = (self._first + self._n) % cap
         if self._n < cap:
             self._n += 1
@@ -632,15 +659,6 @@ class BlockAverager:
 
     def oldest_t(self) -> float:
         return float(self._t[self._first])
-
-    def oldest(self) -> tuple[float, list[float]]:
-        """(t s, y per channel) of the oldest block held."""
-        return float(self._t[self._first]), self._y[self._first].tolist()
-
-    def newest_block(self) -> tuple[float, list[float]]:
-        """(t s, y per channel) of the newest block."""
-        i = (self._first + self._n - 1) % len(self._t)
-        return float(self._t[i]), self._y[i].tolist()
 
     def drop_oldest(self) -> None:
         if self._n:

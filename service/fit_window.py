@@ -77,36 +77,50 @@ def make_baseline(
 
 class RecentCycles:
     """Block means (3 channels: w_x, w_y, beta) of the last `span` seconds: the recent cycles, and their
-    harmonic fit's sums, kept up to date as blocks come and go."""
+    harmonic fit's sums, kept up to date as blocks come and go. The few dozen blocks are Python tuples
+    (a block in, a block out: no numpy call per block)."""
 
     def __init__(self, span: float, length: int, max_blocks: int) -> None:
         self.span = span
-        self.blocks = BlockAverager(length, channels=3, max_blocks=max_blocks)
+        self._averager = BlockAverager(length, channels=3, max_blocks=0)  # the averaging only
+        self._blocks: deque[tuple[float, list[float] | tuple[float, ...]]] = deque(maxlen=max_blocks)
+        self.added = 0  # blocks made so far
         self.sums = SlidingHarmonic(channels=3)
 
     def add(self, t: float, y: tuple[float, ...]) -> None:
-        blocks = self.blocks
-        held = len(blocks)
-        if blocks.add(t, y):
-            if len(blocks) == held:  # the ring was full and overwrote its oldest: the sums lost track
-                self.sums.key = None
-            self.sums.add(*blocks.newest_block())
-            cutoff = blocks.newest - self.span
-            while len(blocks) > 2 and blocks.oldest_t() < cutoff:
-                self.sums.remove(*blocks.oldest())
-                blocks.drop_oldest()
+        block = self._averager.add(t, y)
+        if block is None:
+            return
+        blocks, sums = self._blocks, self.sums
+        if len(blocks) == blocks.maxlen:  # the ring is full and overwrites its oldest: the sums lose track
+            sums.key = None
+        blocks.append(block)
+        self.added += 1
+        sums.add(*block)
+        cutoff = block[0] - self.span
+        while len(blocks) > 2 and blocks[0][0] < cutoff:
+            sums.remove(*blocks.popleft())
+
+    def __len__(self) -> int:
+        return len(self._blocks)
+
+    def time_span(self) -> float:
+        """s from the oldest block to the newest (0 with fewer than two)."""
+        return self._blocks[-1][0] - self._blocks[0][0] if len(self._blocks) > 1 else 0.0
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.blocks.arrays()
+        """(t (n,), y (n, 3)) of the blocks, oldest first."""
+        blocks = self._blocks
+        return np.array([b[0] for b in blocks]), np.array([b[1] for b in blocks], dtype=float)
 
     def harmonic(self, lam: float, alpha: float) -> tuple[list[float], list[complex], list[float]]:
         """`harmonic_fit` of the blocks at (lam rad/s, alpha 1/s): (dc, amplitude at the newest block,
         residual rms) per channel, from the sliding sums (rebuilt at a new (lam, alpha) and once per
         turnover of the blocks)."""
-        sums, blocks = self.sums, self.blocks
-        if sums.key != (lam, alpha) or sums.updates >= len(blocks):
+        sums = self.sums
+        if sums.key != (lam, alpha) or sums.updates >= len(self._blocks):
             sums.rebuild(*self.arrays(), lam, alpha)
-        solved = sums.solve(blocks.newest)
+        solved = sums.solve(self._blocks[-1][0])
         if solved is not None:
             return solved
         dc, amp, resid = harmonic_fit(*self.arrays(), lam, alpha)  # singular: the minimum-norm answer
@@ -190,9 +204,9 @@ class FitWindow:
         there is a fit): the wobble, the nutation angle and the hinge's response to the nutation.
         spin: rad/s."""
         base, s = self.baseline, self.settings
-        blocks = self.recent.blocks
-        n = len(blocks)
-        if not (n >= 8 and blocks.newest - blocks.oldest_t() >= s.recent_min_share * self.recent.span):
+        recent_blocks = self.recent
+        n = len(recent_blocks)
+        if not (n >= 8 and recent_blocks.time_span() >= s.recent_min_share * recent_blocks.span):
             return Recent.none()
         lam_h = self.fit.lam if self.fit is not None else base.lam_pred
         alpha_h = self.fit.alpha if self.fit is not None else base.alpha_seen
@@ -200,7 +214,7 @@ class FitWindow:
             alpha_h = 0.0  # a stalled damper no longer damps: the nutation left stays as it is
         # the same blocks at the same frequency and decay give the same fit: once per new block, not
         # once per estimate (blocks longer than the estimate period)
-        key = (blocks.added, n, lam_h, alpha_h)
+        key = (recent_blocks.added, n, lam_h, alpha_h)
         if self._harmonic is None or self._harmonic[0] != key:
             dc3, amp3, resid3 = self.recent.harmonic(lam_h, alpha_h)
             self._harmonic = (key, (tuple(dc3), amp3, resid3))
