@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "BlockAverager",
@@ -47,9 +48,10 @@ _GN_ITERATIONS = 30
 # Gauss-Newton algebra gives way to the SVD of the full Jacobian: galileo_high_spin's long fits, the
 # reference recording's that take this path, stay below 1.1 (measured, 1,838 projections)
 _MAX_SCALED_COND = 1e4
-# points from which the blockwise algebra is the faster (measured A/B in one process: 0.63 x the full
-# Jacobian's speed at 64 points, 1.0-1.5 x at 1,024, 1.5-2.2 x at 4,096)
-_BLOCKWISE_MIN_POINTS = 1024
+# points from which the blockwise algebra is used: all, since it is compiled (`_projection_kernel`: a
+# whole fit takes 0.2-0.45 x the numpy version's time at 32 to 4,096 points, A/B in one process); the
+# full Jacobian stays the reference path, for numerically singular systems (and for the tests)
+_BLOCKWISE_MIN_POINTS = 0
 # the real-mode fit is warm-started from the last block's rate, so a few steps a block suffice; a cold or
 # mis-specified start that has not converged in this many goes on from there at the next block
 _REAL_ITERATIONS = 12
@@ -126,9 +128,12 @@ def _correlation_inflation(R: np.ndarray) -> float:
 
     White noise gives ~1 (the covariance stays the Cramer-Rao bound); smooth residuals (model error
     rather than noise, e.g. a noise-free simulation or stiction) widen the interval accordingly."""
-    num = float(np.sum(R[1:] * R[:-1]))
-    den = float(np.sum(R * R))
-    rho = min(max(num / den, 0.0), 0.999) if den > 0 else 0.0
+    return _inflation(float(np.sum(R[1:] * R[:-1])), float(np.sum(R * R)))
+
+
+def _inflation(lag: float, squares: float) -> float:
+    """`_correlation_inflation` from the residuals' sums: of lag-1 products and of squares."""
+    rho = min(max(lag / squares, 0.0), 0.999) if squares > 0 else 0.0
     return (1.0 + rho) / (1.0 - rho)
 
 
@@ -191,7 +196,7 @@ def _full_model(tt: np.ndarray, Y: np.ndarray, alpha: float, lam: float, rate: f
 @dataclass(frozen=True)
 class _Projection:
     """The damped-mode model at fixed nonlinear parameters, the linear ones solved exactly: what a
-    Gauss-Newton step and the covariance need, in O(n) numpy work and k x k / p x p algebra only.
+    Gauss-Newton step and the covariance need, in O(n) compiled work and k x k / p x p algebra only.
 
     The Jacobian over (nonlinear, then linear per channel) parameters is never formed: J^T J is
     [[A, U], [U^T, blockdiag(w_c G)]] with G = B^T B, A = sum_c w_c D_c^T D_c, U_c = w_c D_c^T B, and the
@@ -208,17 +213,18 @@ class _Projection:
     DB: np.ndarray  # (m, k, p) D_c^T B
     rss: float  # sum_c w_c sum_t R^2
 
+    well: bool  # S is well conditioned (see `well_conditioned`)
+    Sinv: np.ndarray  # (k, k) S^-1 when well conditioned
+    ss: np.ndarray  # (m,) sum_t R_c^2
+    lag: float  # sum_c w_c sum_t R_c(t) R_c(t - 1): the weighted residuals' lag-1 products
+
     def well_conditioned(self) -> bool:
         """Whether the projected nonlinear directions are far from collinear: the Schur complement S,
         scaled by A's diagonal (how much of each nonlinear direction survives the projection off the
         linear basis), has a condition number below _MAX_SCALED_COND. Then the blockwise algebra is as
         good as an SVD; beyond it (a mode that is not there) the fit takes the reference path. The basis
         itself was checked by `_project`."""
-        da = np.sqrt(np.diag(self.A))
-        if not np.all(da > 0):
-            return False
-        es = np.linalg.eigvalsh(self.S / da[:, None] / da[None, :])
-        return bool(es[0] > 0 and es[-1] < _MAX_SCALED_COND * es[0])
+        return self.well
 
 
 def _project(
@@ -227,51 +233,250 @@ def _project(
     """The projection at (alpha, lam[, rate]): basis [1, e cos, -e sin(, e^(rate t))], e = e^(-alpha t);
     w (m,) the channel weights. None when the basis is nearly collinear (B^T B scaled to a unit
     diagonal worse than _MAX_SCALED_COND conditioned: a frequency near 0 over the window, a slow real
-    mode beside the constant): that takes the reference path. Raises LinAlgError for a non-finite model."""
-    B, ec, es, er = _mode_basis(tt, alpha, lam, rate)
-    G = B.T @ B
-    dg = np.sqrt(np.diag(G))
-    if not np.all(dg > 0):
+    mode beside the constant): that takes the reference path. Raises LinAlgError for a non-finite model.
+    The work is `_projection_kernel`'s (compiled)."""
+    out = _projection_kernel(
+        np.ascontiguousarray(tt, dtype=float),
+        np.ascontiguousarray(Y, dtype=float),
+        np.ascontiguousarray(w, dtype=float),
+        float(alpha),
+        float(lam),
+        float(rate) if rate is not None else 0.0,
+        rate is not None,
+        _MAX_SCALED_COND,
+    )
+    status, lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag = out
+    if status == _COLLINEAR:
         return None
-    Gs = G / dg[:, None] / dg[None, :]
-    eg = np.linalg.eigvalsh(Gs)
-    if not (eg[0] > 0 and eg[-1] < _MAX_SCALED_COND * eg[0]):
-        return None
-    # well conditioned, so the normal equations lose at most ~1e-12 relative: no QR of B (which cost a
-    # third of a projection)
-    Ginv = np.linalg.inv(Gs) / dg[:, None] / dg[None, :]
-    lin = Ginv @ (B.T @ Y)
-    R = Y - B @ lin
-    m, n = Y.shape[1], len(tt)
-    k = 2 if rate is None else 3
-    # D[c, j]: the model's derivative in channel c by parameter j, (m, k, n). The oscillation's two,
-    # -tt (e cos ar - e sin ai) and -tt (e sin ar + e cos ai), are one matrix product of the
-    # amplitudes with (tt e cos, tt e sin): BLAS, where elementwise broadcasting took a fifth of the time
-    ar, ai = lin[1], lin[2]  # (m,)
-    coef = np.empty((m, 2, 2))
-    coef[:, 0, 0], coef[:, 0, 1] = -ar, ai  # d/d alpha
-    coef[:, 1, 0], coef[:, 1, 1] = -ai, -ar  # d/d lam
-    T = np.empty((2, n))
-    np.multiply(tt, ec, out=T[0])
-    np.multiply(tt, es, out=T[1])
-    D = np.empty((m, k, n))
-    D[:, :2] = (coef.reshape(2 * m, 2) @ T).reshape(m, 2, n)
-    if rate is not None:
-        D[:, 2] = (tt * er) * lin[3][:, None]  # d/d rate
-    DB = (D.reshape(m * k, n) @ B).reshape(m, k, -1)  # (m, k, p)
-    DD = D @ D.transpose(0, 2, 1)  # (m, k, k): D_c^T D_c
-    A = np.einsum("c,cjl->jl", w, DD)
-    S = A - np.einsum("c,cjl->jl", w, DB @ Ginv @ DB.transpose(0, 2, 1))
-    # J^T r on the nonlinear parameters, reduced by the linear ones' part (w_c B^T R_c: zero in exact
-    # arithmetic, not quite when the basis is nearly collinear): the full system's step exactly
-    BR = B.T @ R  # (p, m)
-    DR = (D @ R.T[:, :, None])[:, :, 0]  # (m, k): D_c R_c
-    g = w @ DR - np.einsum("c,cjq,qr,rc->j", w, DB, Ginv, BR)
-    # a non-finite model shows in the k x k sums (an inf or nan in D reaches them): no pass over D
-    if not (np.all(np.isfinite(lin)) and np.all(np.isfinite(S)) and np.all(np.isfinite(g))):
+    if status == _NON_FINITE:
         raise np.linalg.LinAlgError("non-finite model")
-    rss = float(w @ np.einsum("tc,tc->c", R, R))
-    return _Projection(lin, R, S, g, G, A, Ginv, DB, rss)
+    return _Projection(lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag)
+
+
+_OK, _COLLINEAR, _NON_FINITE = 0, 1, 2
+
+
+@njit(cache=True)
+def _scaled_condition_ok(X: np.ndarray, scale_from: np.ndarray, max_cond: float) -> tuple[bool, np.ndarray]:
+    """(whether X, symmetric, scaled by d = 1/sqrt(diag scale_from) on both sides is positive definite
+    with a condition number below max_cond; d)."""
+    q = X.shape[0]
+    d = np.empty(q)
+    for i in range(q):
+        if not scale_from[i, i] > 0.0:
+            return False, d
+        d[i] = 1.0 / math.sqrt(scale_from[i, i])
+    Xs = np.empty((q, q))
+    for i in range(q):
+        for j in range(q):
+            Xs[i, j] = X[i, j] * d[i] * d[j]
+    lo, hi = _eigen_range(Xs)
+    return bool(lo > 0.0 and hi < max_cond * lo), d
+
+
+@njit(cache=True)
+def _eigen_range(X: np.ndarray) -> tuple[float, float]:
+    """(smallest, largest) eigenvalue of a small symmetric matrix, by cyclic Jacobi rotations (accurate
+    to rounding of its norm; a few sweeps at 2 x 2 to 4 x 4). X is overwritten."""
+    q = X.shape[0]
+    for _ in range(50):
+        off = 0.0
+        norm = 0.0
+        for i in range(q):
+            norm += X[i, i] * X[i, i]
+            for j in range(i + 1, q):
+                off += X[i, j] * X[i, j]
+        if not off > 1e-32 * (norm + 2.0 * off):  # also ends on a nan
+            break
+        for i in range(q - 1):
+            for j in range(i + 1, q):
+                if X[i, j] == 0.0:
+                    continue
+                theta = (X[j, j] - X[i, i]) / (2.0 * X[i, j])
+                t = math.copysign(1.0, theta) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                sn = t * c
+                for r in range(q):  # columns i, j
+                    xi, xj = X[r, i], X[r, j]
+                    X[r, i], X[r, j] = c * xi - sn * xj, sn * xi + c * xj
+                for r in range(q):  # rows i, j
+                    xi, xj = X[i, r], X[j, r]
+                    X[i, r], X[j, r] = c * xi - sn * xj, sn * xi + c * xj
+    lo, hi = X[0, 0], X[0, 0]
+    for i in range(1, q):
+        lo, hi = min(lo, X[i, i]), max(hi, X[i, i])
+    return lo, hi
+
+
+@njit(cache=True)
+def _spd_inverse(X: np.ndarray) -> np.ndarray:
+    """The inverse of a small symmetric positive definite (and well conditioned) matrix, by Cholesky:
+    X = L L^T, X^-1 = L^-T L^-1."""
+    q = X.shape[0]
+    L = np.zeros((q, q))
+    for j in range(q):
+        v = X[j, j]
+        for r in range(j):
+            v -= L[j, r] * L[j, r]
+        L[j, j] = math.sqrt(v)
+        for i in range(j + 1, q):
+            v = X[i, j]
+            for r in range(j):
+                v -= L[i, r] * L[j, r]
+            L[i, j] = v / L[j, j]
+    Li = np.zeros((q, q))  # L^-1, lower triangular
+    for j in range(q):
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, q):
+            v = 0.0
+            for r in range(j, i):
+                v -= L[i, r] * Li[r, j]
+            Li[i, j] = v / L[i, i]
+    inv = np.zeros((q, q))
+    for i in range(q):
+        for j in range(i, q):
+            v = 0.0
+            for r in range(j, q):
+                v += Li[r, i] * Li[r, j]
+            inv[i, j] = v
+            inv[j, i] = v
+    return inv
+
+
+@njit(cache=True)
+def _projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
+    """`_project`'s algebra, compiled: every derivative of the model is a combination of the same k
+    columns, E = (tt e cos, tt e sin(, tt e^(rate t))), with the amplitudes as coefficients (D_c = E C_c),
+    so the window's work is the basis V = [B, E], the products V^T V, V^T Y and V^T R (BLAS) and the
+    residuals R with their squares and lag-1 products, and everything else is algebra on (p + k)-square
+    matrices, in plain loops (numba compiles those in a second; np.outer and matrix products of every
+    layout took half a minute). Returns (status, lin (p, m), R (n, m), S (k, k), g (k,), G (p, p),
+    A (k, k), G^-1, DB (m, k, p), rss, S well conditioned, S^-1, sum R_c^2 (m,), sum_c w_c sum R R_lag1)."""
+    n, m = Y.shape
+    p = 4 if has_rate else 3
+    k = 3 if has_rate else 2
+    q = p + k
+    V = np.empty((n, q))  # [1, e cos, -e sin(, e^(rate t)), tt e cos, tt e sin(, tt e^(rate t))]
+    for i in range(n):
+        t = tt[i]
+        e = math.exp(-alpha * t)
+        c = e * math.cos(lam * t)
+        s = e * math.sin(lam * t)
+        V[i, 0] = 1.0
+        V[i, 1] = c
+        V[i, 2] = -s
+        V[i, p] = t * c
+        V[i, p + 1] = t * s
+        if has_rate:
+            er = math.exp(rate * t)
+            V[i, 3] = er
+            V[i, p + 2] = t * er
+    Vt = V.T  # the products over the window are BLAS's (loops were 5 times slower at 4,096 points)
+    VV = Vt @ V
+    VY = Vt @ Y
+    G = VV[:p, :p].copy()
+    empty_k = np.zeros((k, k))
+    lin = np.zeros((p, m))
+    R = np.zeros((n, m))
+    DB = np.zeros((m, k, p))
+    ss = np.zeros(m)
+    ok, dg = _scaled_condition_ok(G, G, max_cond)
+    if not ok:
+        return _COLLINEAR, lin, R, empty_k, np.zeros(k), G, empty_k, G, DB, 0.0, False, empty_k, ss, 0.0
+    # well conditioned, so the normal equations lose at most ~1e-12 relative: no QR of B
+    Gs = np.empty((p, p))
+    for a in range(p):
+        for b in range(p):
+            Gs[a, b] = G[a, b] * dg[a] * dg[b]
+    Ginv = _spd_inverse(Gs)
+    for a in range(p):
+        for b in range(p):
+            Ginv[a, b] *= dg[a] * dg[b]
+    for a in range(p):
+        for ch in range(m):
+            v = 0.0
+            for b in range(p):
+                v += Ginv[a, b] * VY[b, ch]
+            lin[a, ch] = v
+    rss = 0.0
+    lag = 0.0
+    for i in range(n):
+        for ch in range(m):
+            r = Y[i, ch]
+            for a in range(p):
+                r -= V[i, a] * lin[a, ch]
+            R[i, ch] = r
+            ss[ch] += r * r
+            if i > 0:
+                lag += w[ch] * r * R[i - 1, ch]
+    VR = Vt @ R  # B^T R (zero in exact arithmetic, not quite when nearly collinear), E^T R
+    for ch in range(m):
+        rss += w[ch] * ss[ch]
+    # per channel: C_c (k, k), the derivatives' coefficients on E; columns d/d alpha, d/d lam(, d/d rate):
+    # -tt (e cos ar - e sin ai) = -ar (tt e cos) + ai (tt e sin); -tt (e sin ar + e cos ai) likewise.
+    # Then D_c^T B = C_c^T E^T B, D_c^T D_c = C_c^T E^T E C_c, D_c^T R_c = C_c^T E^T R_c.
+    A = np.zeros((k, k))
+    S = np.zeros((k, k))
+    g = np.zeros(k)
+    C = np.zeros((k, k))
+    EEC = np.zeros((k, k))
+    GBR = np.zeros(p)
+    for ch in range(m):
+        ar, ai = lin[1, ch], lin[2, ch]
+        C[0, 0], C[1, 0], C[0, 1], C[1, 1] = -ar, ai, -ai, -ar
+        if has_rate:
+            C[2, 2] = lin[3, ch]
+        for j in range(k):
+            for b in range(p):
+                v = 0.0
+                for i in range(k):
+                    v += C[i, j] * VV[p + i, b]
+                DB[ch, j, b] = v
+            for jj in range(k):
+                v = 0.0
+                for i in range(k):
+                    v += VV[p + j, p + i] * C[i, jj]
+                EEC[j, jj] = v
+        for j in range(k):
+            for jj in range(k):
+                v = 0.0
+                for i in range(k):
+                    v += C[i, j] * EEC[i, jj]
+                A[j, jj] += w[ch] * v
+                # D_c^T B G^-1 B^T D_c
+                v = 0.0
+                for a in range(p):
+                    for b in range(p):
+                        v += DB[ch, j, a] * Ginv[a, b] * DB[ch, jj, b]
+                S[j, jj] -= w[ch] * v
+        for a in range(p):
+            v = 0.0
+            for b in range(p):
+                v += Ginv[a, b] * VR[b, ch]
+            GBR[a] = v
+        for j in range(k):
+            v = 0.0
+            for i in range(k):
+                v += C[i, j] * VR[p + i, ch]
+            for a in range(p):
+                v -= DB[ch, j, a] * GBR[a]
+            g[j] += w[ch] * v  # D_c^T R_c, less its part along B
+    total = rss
+    for j in range(k):
+        total += g[j]
+        for jj in range(k):
+            S[j, jj] += A[j, jj]
+            total += S[j, jj]
+    for a in range(p):
+        for ch in range(m):
+            total += lin[a, ch]
+    if not math.isfinite(total):
+        return _NON_FINITE, lin, R, S, g, G, A, Ginv, DB, rss, False, empty_k, ss, lag
+    # the projected nonlinear directions far from collinear: S scaled by A's diagonal (how much of each
+    # direction survives the projection off the linear basis)
+    well, _ = _scaled_condition_ok(S, A, max_cond)
+    Sinv = _spd_inverse(S) if well else empty_k
+    return _OK, lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag
 
 
 def fit_damped_mode(
@@ -297,17 +502,18 @@ def fit_damped_mode(
     t_ref = float(t[-1]) if t_ref is None else t_ref
     tt = t - t_ref  # reference at the newest sample: amplitudes are "now"
     sw = np.sqrt(weights)
-    theta = np.array([alpha0, lam0] + ([rate0] if rate0 is not None else []), dtype=float)
+    # the nonlinear parameters as Python floats: the loop's scalar logic costs a tenth of numpy's
+    theta = [float(alpha0), float(lam0)] + ([float(rate0)] if rate0 is not None else [])
     converged = False
     span = max(float(t[-1] - t[0]), 1e-9)
     limit_rate = 30.0 / span  # e^30 over the window: beyond it the basis is numerically meaningless
 
-    def rates(theta: np.ndarray) -> tuple[float, float, float | None]:
-        return float(theta[0]), float(theta[1]), (float(theta[2]) if k == 3 else None)
+    def rates(theta: list[float]) -> tuple[float, float, float | None]:
+        return theta[0], theta[1], (theta[2] if k == 3 else None)
 
-    def sane(theta: np.ndarray) -> bool:
+    def sane(theta: list[float]) -> bool:
         return (
-            bool(np.all(np.isfinite(theta)))
+            all(map(math.isfinite, theta))
             and abs(theta[0]) <= limit_rate
             and (k == 2 or abs(theta[2]) <= limit_rate)
         )
@@ -315,7 +521,7 @@ def fit_damped_mode(
     weights = np.asarray(weights, dtype=float)
     p_lin = 3 if k == 2 else 4
     dof = max(n * m - (k + p_lin * m), 1)
-    blockwise = n >= _BLOCKWISE_MIN_POINTS  # below it the full Jacobian's fewer numpy calls win
+    blockwise = n >= _BLOCKWISE_MIN_POINTS
     iterated = False
     # a step far inside the uncertainty ends the fit at the point it was taken from, with that point's
     # model and covariance: no evaluation more (a third of a warm-started refit's cost), for a change of
@@ -331,39 +537,40 @@ def fit_damped_mode(
             fast = proj is not None and proj.well_conditioned()
             if fast:
                 assert proj is not None
-                Sinv = np.linalg.inv(proj.S)
-                step = Sinv @ proj.g
-                scale2 = np.diag(Sinv) * proj.rss / dof
+                Sinv = proj.Sinv
+                step_v = Sinv @ proj.g
+                scale2_v = np.diag(Sinv) * proj.rss / dof
             else:
                 B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
                 J, r = _full_jacobian(derivs, B, sw, R_full)
                 JTJ = J.T @ J
-                step = np.linalg.solve(JTJ, J.T @ r)[:k]
+                step_v = np.linalg.solve(JTJ, J.T @ r)[:k]
                 JTJ_inv = np.linalg.inv(JTJ)
-                scale2 = np.diag(JTJ_inv)[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
+                scale2_v = np.diag(JTJ_inv)[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
         except np.linalg.LinAlgError:
             return None
+        step, scale2 = step_v.tolist(), scale2_v.tolist()
         # keep the frequency step within a fraction of lam (no jumping to another mode), and the real
         # rate's within one e-fold over the window
         limit = 0.2 * max(abs(theta[1]), 1e-6)
         shrink = min(1.0, limit / abs(step[1]) if step[1] else 1.0)
         if k == 3 and step[2]:
             shrink = min(shrink, (1.0 / span) / abs(step[2]))
-        step = step * shrink
+        step = [x * shrink for x in step]
         # converged when the step is far inside the parameters' own uncertainty (or at machine precision)
         tiny = abs(step[0]) < 1e-12 * max(abs(theta[0] + step[0]), 1e-9) + 1e-15 and abs(
             step[1]
         ) < 1e-13 * abs(theta[1] + step[1])
-        if tiny or bool(np.all(step**2 < 1e-6 * scale2)):
+        if tiny or all(x * x < 1e-6 * v for x, v in zip(step, scale2, strict=True)):
             converged = at_last_point = True
             break
         # the step in sigmas; with the last one's, the contraction r of the iteration. Its remaining
         # steps sum to at most this one's r / (1 - r): below the same 1e-3 sigma, the step is taken and
         # the fit ends with the model and covariance of the point it was taken from (0.02 sigma away,
         # typically: one evaluation fewer, a third of a long refit)
-        size = float(np.sqrt(np.max(step**2 / np.maximum(scale2, 1e-300))))
+        size = math.sqrt(max(x * x / max(v, 1e-300) for x, v in zip(step, scale2, strict=True)))
         rate_seen = size / last_size if shrink == 1.0 and last_size > 0 else 1.0
-        theta = theta + step
+        theta = [x + d for x, d in zip(theta, step, strict=True)]
         if rate_seen < 0.5 and size * rate_seen / (1.0 - rate_seen) < 1e-3:
             converged = at_last_point = True
             break
@@ -376,7 +583,7 @@ def fit_damped_mode(
             fast = proj is not None and proj.well_conditioned()
             if fast:
                 assert proj is not None
-                Sinv = np.linalg.inv(proj.S)
+                Sinv = proj.Sinv
             else:
                 B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
                 J, _ = _full_jacobian(derivs, B, sw, R_full)
@@ -385,11 +592,12 @@ def fit_damped_mode(
         return None
     if fast:
         assert proj is not None
-        R, lin = proj.R, proj.lin
+        lin = proj.lin
         # common noise scale from the weighted residuals; per-channel rms for reporting; the residuals'
         # correlation in the weighted (noise-normalised) channels: a channel on another scale (the
         # hinge angle beside the rates) must not dominate it
-        scale = proj.rss / dof * _correlation_inflation(R * sw)
+        scale = proj.rss / dof * _inflation(proj.lag, proj.rss)
+        sigma = np.sqrt(proj.ss / n)
         cov_nl = scale * Sinv
         # each channel's dc variance: the (0, 0) element of its block of inv(J^T J),
         # G^-1 / w_c + G^-1 (D_c^T B)^T S^-1 (D_c^T B) G^-1
@@ -402,6 +610,7 @@ def fit_damped_mode(
         cov_nl = cov_all[:k, :k]
         p_cols = B.shape[1]
         cov_dc = np.array([cov_all[k + p_cols * c, k + p_cols * c] for c in range(m)])
+        sigma = np.sqrt(np.mean(R**2, axis=0))
     alpha, lam, rate = rates(theta)
     return FitResult(
         alpha=alpha,
@@ -410,7 +619,7 @@ def fit_damped_mode(
         amp=lin[1] + 1j * lin[2],
         cov=cov_nl[:2, :2],
         cov_dc=cov_dc,
-        sigma=np.sqrt(np.mean(R**2, axis=0)),
+        sigma=sigma,
         t_ref=t_ref,
         t_span=float(t[-1] - t[0]),
         n=n,

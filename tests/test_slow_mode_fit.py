@@ -83,15 +83,18 @@ def test_the_window_fits_the_slow_mode_over_rates_and_hinge_angle() -> None:
     assert 1.0 < beta_to_gyro < 4.0, (state, window.channel_sigma)
 
 
+@pytest.mark.parametrize("n", [60, 1200])
 @pytest.mark.parametrize("with_slow_mode", [False, True])
-def test_the_blockwise_gauss_newton_gives_the_full_jacobian_s_fit(with_slow_mode: bool, monkeypatch) -> None:
-    """Long windows take the blockwise algebra (the Schur complement of J^T J, no Jacobian formed); it
-    must give the full-Jacobian fit. The blockwise fit ends at the point of its last, tiny step (no
-    projection more), so the two agree to 1e-3 sigma in the nonlinear parameters and the amplitudes follow
-    (explicit tolerances: far below any reported digit)."""
+def test_the_blockwise_gauss_newton_gives_the_full_jacobian_s_fit(
+    with_slow_mode: bool, n: int, monkeypatch
+) -> None:
+    """Fits take the blockwise algebra (the Schur complement of J^T J, no Jacobian formed, compiled);
+    it must give the full-Jacobian fit, on a short window as on a long one. The blockwise fit ends at
+    the point of its last, tiny step (no projection more), so the two agree to 1e-3 sigma in the
+    nonlinear parameters and the amplitudes follow (explicit tolerances: far below any reported digit)."""
     import nutmon.service.estimators as est
 
-    t, Y = _signal(11, n=1200)  # past _BLOCKWISE_MIN_POINTS
+    t, Y = _signal(11, n=n, dt=0.25 * 1200 / n)
     if not with_slow_mode:
         Y = Y[:, :2]
     weights = np.ones(Y.shape[1])
@@ -112,6 +115,23 @@ def test_the_blockwise_gauss_newton_gives_the_full_jacobian_s_fit(with_slow_mode
         assert fast.real_rate is not None and full.real_rate is not None and full.real_var is not None
         assert abs(fast.real_rate - full.real_rate) < 1e-3 * np.sqrt(full.real_var)
         assert fast.real_var == pytest.approx(full.real_var, rel=1e-4)
+
+
+def test_the_compiled_small_matrix_algebra_is_lapack_s() -> None:
+    """The kernel's eigenvalue range (Jacobi) and inverse (Cholesky) of the 2 x 2 to 4 x 4 symmetric
+    positive definite matrices it meets, against numpy's LAPACK, to rounding of the matrix's norm."""
+    from nutmon.service.estimators import _eigen_range, _spd_inverse
+
+    rng = np.random.default_rng(5)
+    for q in (2, 3, 4):
+        for cond in (1.0, 1e2, 1e4):
+            Q, _ = np.linalg.qr(rng.normal(size=(q, q)))
+            X = Q @ np.diag(np.geomspace(1.0, 1.0 / cond, q)) @ Q.T
+            lo, hi = _eigen_range(X.copy())
+            ev = np.linalg.eigvalsh(X)
+            assert abs(lo - ev[0]) < 1e-14 and abs(hi - ev[-1]) < 1e-14
+            inverse = np.linalg.inv(X)
+            np.testing.assert_allclose(_spd_inverse(X), inverse, rtol=1e-10 * cond, atol=1e-13 * cond)
 
 
 def test_a_numerically_singular_long_fit_takes_the_reference_path() -> None:
