@@ -747,60 +747,216 @@ def _fixed_columns(tt: np.ndarray, oscillation: tuple[float, float] | None) -> l
     return [np.ones(len(tt)), *(_basis(tt, *oscillation) if oscillation is not None else ())]
 
 
+@njit(cache=True)
+def _real_rate_steps(
+    tt: np.ndarray, Y: np.ndarray, fixed: np.ndarray, rate: float, span: float, iterations: int
+) -> tuple[float, bool]:
+    """`_real_mode`'s Gauss-Newton steps on the rate (1/s) from `rate`: (rate, False if the data
+    cannot support it). fixed (n, f): the columns that do not depend on the rate, orthonormalised here
+    (`_orthonormalise`) so that each step is projections on the few block means."""
+    n, m = Y.shape
+    f = fixed.shape[1]
+    ok, Q, _ = _orthonormalise(fixed)
+    if not ok:
+        return rate, False
+
+    def off_fixed(v: np.ndarray) -> np.ndarray:
+        out = v.copy()
+        for j in range(f):
+            d = 0.0
+            for r in range(n):
+                d += Q[r, j] * v[r]
+            for r in range(n):
+                out[r] -= d * Q[r, j]
+        return out
+
+    Y_off = np.empty((n, m))
+    for ch in range(m):
+        Y_off[:, ch] = off_fixed(Y[:, ch].copy())
+    e = np.empty(n)
+    te = np.empty(n)
+    a = np.empty(m)
+    for _ in range(iterations):
+        for r in range(n):
+            e[r] = math.exp(rate * tt[r])
+            te[r] = tt[r] * e[r]
+        e_off = off_fixed(e)
+        ee = 0.0
+        for r in range(n):
+            ee += e_off[r] * e_off[r]
+        if not ee > 1e-300:
+            return rate, False
+        for ch in range(m):  # the amplitudes
+            v = 0.0
+            for r in range(n):
+                v += e_off[r] * Y_off[r, ch]
+            a[ch] = v / ee
+        h = off_fixed(te)  # d(exponential)/d(rate) off the whole basis (Kaufman)
+        eh = 0.0
+        for r in range(n):
+            eh += e_off[r] * h[r]
+        hh = 0.0
+        for r in range(n):
+            h[r] -= e_off[r] * (eh / ee)
+            hh += h[r] * h[r]
+        aa = 0.0
+        for ch in range(m):
+            aa += a[ch] * a[ch]
+        den = hh * aa  # sum of g*g for g = outer(h, a)
+        if den <= 0.0:
+            return rate, False
+        hra = 0.0  # h^T R a, R = Y_off - e_off a^T
+        rr = 0.0
+        for r in range(n):
+            for ch in range(m):
+                res = Y_off[r, ch] - e_off[r] * a[ch]
+                hra += h[r] * res * a[ch]
+                rr += res * res
+        step = max(min(hra / den, 1.0 / span), -1.0 / span)  # <= one e-fold per step
+        rate += step
+        # converged when the step is far inside the rate's own uncertainty
+        s2 = rr / max(n * m - 1, 1)
+        if step * step < 1e-6 * s2 / den or abs(step) < 1e-12 / span:
+            break
+    return rate, True
+
+
 def _real_mode(
     t: np.ndarray, Y: np.ndarray, rate0: float, oscillation: tuple[float, float] | None
 ) -> RealModeFit | None:
-    n, m = Y.shape
     t_ref = float(t[-1])
     tt = t - t_ref
     span = max(float(t[-1] - t[0]), 1e-9)
     rate = float(rate0)
     # The Gauss-Newton steps project off the columns that do not depend on the rate (the constant and
     # the oscillation) once, then off the exponential's own remainder (Gram-Schmidt): the same
-    # projection as a factorisation of the whole basis per step, in vector operations on the few block
-    # means (a QR per step made this fit about a fifth of a spacecraft's start-up cost, profiled).
-    q_fixed, _ = np.linalg.qr(np.column_stack(_fixed_columns(tt, oscillation)))
-    Y_off = Y - q_fixed @ (q_fixed.T @ Y)
+    # projection as a factorisation of the whole basis per step; the result is one factorisation of the
+    # whole basis. Compiled: in numpy this fit was a fifth of a spacecraft's start-up cost (profiled),
+    # though over 16 block means
+    osc_alpha, osc_lam = oscillation if oscillation is not None else (0.0, 0.0)
+    ok, rate, var, a, d, sigma = _real_mode_kernel(
+        tt,
+        np.ascontiguousarray(Y, dtype=float),
+        oscillation is not None,
+        float(osc_alpha),
+        float(osc_lam),
+        rate,
+        span,
+        _REAL_ITERATIONS,
+    )
+    return RealModeFit(rate, var, a, d, sigma, t_ref) if ok else None
 
-    def off_fixed(v: np.ndarray) -> np.ndarray:
-        return v - q_fixed @ (q_fixed.T @ v)
 
-    for _ in range(_REAL_ITERATIONS):
-        e = np.exp(rate * tt)
-        e_off = off_fixed(e)
-        ee = float(e_off @ e_off)
-        if not ee > 1e-300:
-            return None
-        a = (e_off @ Y_off) / ee  # the amplitudes (m,)
-        R = Y_off - np.outer(e_off, a)
-        h = off_fixed(tt * e)
-        h -= e_off * (float(e_off @ h) / ee)  # d(exponential)/d(rate) off the whole basis (Kaufman)
-        hh = float(h @ h)
-        aa = float(a @ a)
-        den = hh * aa  # sum of g*g for g = outer(h, a)
-        if den <= 0:
-            return None
-        step = max(min(float(h @ R @ a) / den, 1.0 / span), -1.0 / span)  # <= one e-fold per step
-        rate += step
-        # converged when the step is far inside the rate's own uncertainty
-        s2 = float(np.sum(R * R)) / max(R.size - 1, 1)
-        if step * step < 1e-6 * s2 / den or abs(step) < 1e-12 / span:
-            break
-    if not math.isfinite(rate) or abs(rate) > 30.0 / span:
-        return None
-    B = _real_basis(tt, rate, oscillation)  # the result: one factorisation of the whole basis
-    try:
-        q, r = np.linalg.qr(B)
-        lin = np.linalg.solve(r, q.T @ Y)
-    except np.linalg.LinAlgError:
-        return None
-    R = Y - B @ lin
-    g = (tt * B[:, 1])[:, None] * lin[1][None, :]
-    g -= q @ (q.T @ g)
-    den = float(np.sum(g * g))
-    s2 = float(np.sum(R * R)) / max(n * m - (1 + lin.shape[0] * m), 1)
-    var = s2 / den * _correlation_inflation(R) if den > 0 else math.inf
-    return RealModeFit(rate, var, lin[1].copy(), lin[0].copy(), np.sqrt(np.mean(R**2, axis=0)), t_ref)
+@njit(cache=True)
+def _real_mode_kernel(
+    tt: np.ndarray,
+    Y: np.ndarray,
+    has_osc: bool,
+    osc_alpha: float,
+    osc_lam: float,
+    rate: float,
+    span: float,
+    iterations: int,
+) -> tuple[bool, float, float, np.ndarray, np.ndarray, np.ndarray]:
+    """`_real_mode`'s work: (ok, rate 1/s, its variance, amplitudes a (m,), constants d (m,), residual
+    rms (m,)); the basis [1, e^(rate t)(, e cos, e sin)], e = e^(-osc_alpha t), lambda osc_lam."""
+    n, m = Y.shape
+    f = 3 if has_osc else 1
+    fixed = np.empty((n, f))  # the columns that do not depend on the rate: 1(, e cos, e sin)
+    for r in range(n):
+        fixed[r, 0] = 1.0
+        if has_osc:
+            env = math.exp(-osc_alpha * tt[r])
+            fixed[r, 1] = env * math.cos(osc_lam * tt[r])
+            fixed[r, 2] = env * math.sin(osc_lam * tt[r])
+    empty = np.zeros(m)
+    rate, ok = _real_rate_steps(tt, Y, fixed, rate, span, iterations)
+    if not ok or not math.isfinite(rate) or abs(rate) > 30.0 / span:
+        return False, rate, math.inf, empty, empty, empty
+    B = np.empty((n, f + 1))
+    for r in range(n):
+        B[r, 0] = 1.0
+        B[r, 1] = math.exp(rate * tt[r])
+        for j in range(1, f):
+            B[r, j + 1] = fixed[r, j]
+    ok, lin, R, den = _real_mode_result(tt, Y, B)
+    if not ok:
+        return False, rate, math.inf, empty, empty, empty
+    squares, lag = 0.0, 0.0
+    sigma = np.zeros(m)
+    for r in range(n):
+        for ch in range(m):
+            squares += R[r, ch] * R[r, ch]
+            sigma[ch] += R[r, ch] * R[r, ch]
+            if r > 0:
+                lag += R[r, ch] * R[r - 1, ch]
+    for ch in range(m):
+        sigma[ch] = math.sqrt(sigma[ch] / n)
+    s2 = squares / max(n * m - (1 + (f + 1) * m), 1)
+    # the residuals' lag-1 correlation widens the variance, as `_correlation_inflation` does
+    rho = min(max(lag / squares, 0.0), 0.999) if squares > 0 else 0.0
+    var = s2 / den * (1.0 + rho) / (1.0 - rho) if den > 0 else math.inf
+    return True, rate, var, lin[1].copy(), lin[0].copy(), sigma
+
+
+@njit(cache=True)
+def _orthonormalise(B: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+    """B = Q T with Q's columns orthonormal, T upper triangular: modified Gram-Schmidt, repeated once
+    (twice is orthogonal to rounding). (False, ...) if a column is in the span of those before it."""
+    n, p = B.shape
+    Q = B.copy()
+    T = np.eye(p)
+    for _ in range(2):
+        step = np.zeros((p, p))
+        for j in range(p):
+            for i in range(j):
+                d = 0.0
+                for r in range(n):
+                    d += Q[r, i] * Q[r, j]
+                step[i, j] = d
+                for r in range(n):
+                    Q[r, j] -= d * Q[r, i]
+            norm = 0.0
+            for r in range(n):
+                norm += Q[r, j] * Q[r, j]
+            norm = math.sqrt(norm)
+            if not norm > 0.0:
+                return False, Q, T
+            step[j, j] = norm
+            for r in range(n):
+                Q[r, j] /= norm
+        T = step @ T
+    return True, Q, T
+
+
+@njit(cache=True)
+def _real_mode_result(
+    tt: np.ndarray, Y: np.ndarray, B: np.ndarray
+) -> tuple[bool, np.ndarray, np.ndarray, float]:
+    """The least squares of Y (n, m) on the basis B = [1, e^(rate t)(, e cos, e sin)] (n, p):
+    (ok, coefficients (p, m), residuals (n, m), sum g^2 for the rate's variance, g the derivative by
+    the rate off the basis)."""
+    n, m = Y.shape
+    p = B.shape[1]
+    ok, Q, T = _orthonormalise(B)
+    lin = np.zeros((p, m))
+    R = Y.copy()
+    if not ok:
+        return False, lin, R, 0.0
+    QtY = Q.T @ Y
+    for ch in range(m):  # T lin = Q^T Y, back substitution
+        for i in range(p - 1, -1, -1):
+            v = QtY[i, ch]
+            for j in range(i + 1, p):
+                v -= T[i, j] * lin[j, ch]
+            lin[i, ch] = v / T[i, i]
+    R -= B @ lin
+    g = np.empty((n, m))
+    for r in range(n):
+        for ch in range(m):
+            g[r, ch] = tt[r] * B[r, 1] * lin[1, ch]
+    g -= Q @ (Q.T @ g)
+    return True, lin, R, float(np.sum(g * g))
 
 
 class BlockAverager:
@@ -1007,6 +1163,35 @@ def _profile_scan_each(
     return best_lam
 
 
+@njit(cache=True)
+def _harmonic_sums(
+    t: np.ndarray, Y: np.ndarray, lam: float, alpha: float, t_o: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """`SlidingHarmonic`'s sums over blocks (t (n,) s, Y (n, m)): (n, sum c, sum q, sum c^2, sum q^2,
+    sum c q) and per channel (sum y, y c, y q, y^2), c - i q = e^(s (t - t_o)), y offset by the newest
+    block's values."""
+    n, m = Y.shape
+    g = np.zeros(6)
+    b = np.zeros((m, 4))
+    for i in range(n):
+        e = math.exp(-alpha * (t[i] - t_o))
+        c = e * math.cos(lam * (t[i] - t_o))
+        q = -e * math.sin(lam * (t[i] - t_o))
+        g[0] += 1.0
+        g[1] += c
+        g[2] += q
+        g[3] += c * c
+        g[4] += q * q
+        g[5] += c * q
+        for ch in range(m):
+            d = Y[i, ch] - Y[n - 1, ch]
+            b[ch, 0] += d
+            b[ch, 1] += d * c
+            b[ch, 2] += d * q
+            b[ch, 3] += d * d
+    return g, b
+
+
 class SlidingHarmonic:
     """`harmonic_fit` over a sliding set of blocks at a fixed (lam, alpha), in O(1) per block: the
     normal equations' sums are updated as blocks come and go, so an estimate costs a 3 x 3 solve in
@@ -1033,14 +1218,9 @@ class SlidingHarmonic:
         self.key = (lam, alpha)
         self._s = complex(-alpha, lam)
         self._t_o = float(t[-1])
-        y_o = Y[-1]
-        self._y_o = y_o.tolist()
-        z = np.exp(self._s * (t - self._t_o))
-        c, q = z.real, -z.imag
-        yy = Y - y_o
-        self._g = [float(len(t)), float(c.sum()), float(q.sum()), float(c @ c), float(q @ q), float(c @ q)]
-        sums = np.stack([yy.sum(axis=0), c @ yy, q @ yy, np.einsum("ij,ij->j", yy, yy)], axis=1)
-        self._b = sums.tolist()
+        self._y_o = Y[-1].tolist()
+        g, b = _harmonic_sums(t, Y, lam, alpha, self._t_o)  # compiled: it runs at every refit
+        self._g, self._b = g.tolist(), b.tolist()
         self.updates = 0
 
     def _update(self, t: float, y: tuple[float, ...] | list[float], sign: float) -> None:
