@@ -245,7 +245,7 @@ def _project(
         rate is not None,
         _MAX_SCALED_COND,
     )
-    status, lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag = out
+    status, lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag = out[:14]
     if status == _COLLINEAR:
         return None
     if status == _NON_FINITE:
@@ -351,7 +351,8 @@ def _projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
     residuals R with their squares and lag-1 products, and everything else is algebra on (p + k)-square
     matrices, in plain loops (numba compiles those in a second; np.outer and matrix products of every
     layout took half a minute). Returns (status, lin (p, m), R (n, m), S (k, k), g (k,), G (p, p),
-    A (k, k), G^-1, DB (m, k, p), rss, S well conditioned, S^-1, sum R_c^2 (m,), sum_c w_c sum R R_lag1)."""
+    A (k, k), G^-1, DB (m, k, p), rss, S well conditioned, S^-1, sum R_c^2 (m,), sum_c w_c sum R R_lag1,
+    the step S^-1 g, diag S^-1, and the dc variances' second terms (m,))."""
     n, m = Y.shape
     p = 4 if has_rate else 3
     k = 3 if has_rate else 2
@@ -382,7 +383,8 @@ def _projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
     ss = np.zeros(m)
     ok, dg = _scaled_condition_ok(G, G, max_cond)
     if not ok:
-        return _COLLINEAR, lin, R, empty_k, np.zeros(k), G, empty_k, G, DB, 0.0, False, empty_k, ss, 0.0
+        zk = np.zeros(k)
+        return _COLLINEAR, lin, R, empty_k, zk, G, empty_k, G, DB, 0.0, False, empty_k, ss, 0.0, zk, zk, ss
     # well conditioned, so the normal equations lose at most ~1e-12 relative: no QR of B
     Gs = np.empty((p, p))
     for a in range(p):
@@ -471,12 +473,34 @@ def _projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
         for ch in range(m):
             total += lin[a, ch]
     if not math.isfinite(total):
-        return _NON_FINITE, lin, R, S, g, G, A, Ginv, DB, rss, False, empty_k, ss, lag
+        return _NON_FINITE, lin, R, S, g, G, A, Ginv, DB, rss, False, empty_k, ss, lag, g, g, ss
     # the projected nonlinear directions far from collinear: S scaled by A's diagonal (how much of each
     # direction survives the projection off the linear basis)
     well, _ = _scaled_condition_ok(S, A, max_cond)
     Sinv = _spd_inverse(S) if well else empty_k
-    return _OK, lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag
+    # what a Gauss-Newton step and the covariance take from it: the step S^-1 g, diag S^-1, and per
+    # channel GD S^-1 GD^T with GD = row 0 of G^-1 (D_c^T B)^T (the dc variance's second term)
+    step = np.zeros(k)
+    sdiag = np.zeros(k)
+    dcq = np.zeros(m)
+    if well:
+        for j in range(k):
+            sdiag[j] = Sinv[j, j]
+            for jj in range(k):
+                step[j] += Sinv[j, jj] * g[jj]
+        gd = np.zeros(k)
+        for ch in range(m):
+            for j in range(k):
+                v = 0.0
+                for b in range(p):
+                    v += DB[ch, j, b] * Ginv[0, b]
+                gd[j] = v
+            v = 0.0
+            for j in range(k):
+                for jj in range(k):
+                    v += gd[j] * Sinv[j, jj] * gd[jj]
+            dcq[ch] = v
+    return _OK, lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag, step, sdiag, dcq
 
 
 def fit_damped_mode(
@@ -528,18 +552,31 @@ def fit_damped_mode(
     # at most 1e-3 sigma
     at_last_point = False
     last_size = 0.0  # the last step's size in sigmas (0: none yet, or a limited one)
+    # the compiled projection's inputs, contiguous once for every step
+    tt_c, Y_c, w_c = (np.ascontiguousarray(x, dtype=float) for x in (tt, Y, weights))
+
+    def project(theta: list[float]) -> tuple | None:
+        """The kernel's outputs at theta when the blockwise algebra holds there, else None."""
+        if not blockwise:
+            return None
+        out = _projection_kernel(
+            tt_c, Y_c, w_c, theta[0], theta[1], theta[2] if k == 3 else 0.0, k == 3, _MAX_SCALED_COND
+        )
+        if out[0] == _NON_FINITE:
+            raise np.linalg.LinAlgError("non-finite model")
+        return out if out[0] == _OK and out[10] else None
+
     for _ in range(_GN_ITERATIONS):
         if not sane(theta):
             return None
         try:
             iterated = True
-            proj = _project(tt, Y, weights, *rates(theta)) if blockwise else None
-            fast = proj is not None and proj.well_conditioned()
+            proj = project(theta)
+            fast = proj is not None
             if fast:
                 assert proj is not None
-                Sinv = proj.Sinv
-                step_v = Sinv @ proj.g
-                scale2_v = np.diag(Sinv) * proj.rss / dof
+                step_v = proj[14]
+                scale2_v = proj[15] * proj[9] / dof
             else:
                 B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
                 J, r = _full_jacobian(derivs, B, sw, R_full)
@@ -579,12 +616,9 @@ def fit_damped_mode(
         return None
     try:
         if not at_last_point:
-            proj = _project(tt, Y, weights, *rates(theta)) if blockwise else None
-            fast = proj is not None and proj.well_conditioned()
-            if fast:
-                assert proj is not None
-                Sinv = proj.Sinv
-            else:
+            proj = project(theta)
+            fast = proj is not None
+            if not fast:
                 B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
                 J, _ = _full_jacobian(derivs, B, sw, R_full)
                 JTJ_inv = np.linalg.inv(J.T @ J)
@@ -592,17 +626,16 @@ def fit_damped_mode(
         return None
     if fast:
         assert proj is not None
-        lin = proj.lin
+        lin, rss, Sinv, Ginv = proj[1], proj[9], proj[11], proj[7]
         # common noise scale from the weighted residuals; per-channel rms for reporting; the residuals'
         # correlation in the weighted (noise-normalised) channels: a channel on another scale (the
         # hinge angle beside the rates) must not dominate it
-        scale = proj.rss / dof * _inflation(proj.lag, proj.rss)
-        sigma = np.sqrt(proj.ss / n)
+        scale = rss / dof * _inflation(proj[13], rss)
+        sigma = np.sqrt(proj[12] / n)
         cov_nl = scale * Sinv
         # each channel's dc variance: the (0, 0) element of its block of inv(J^T J),
-        # G^-1 / w_c + G^-1 (D_c^T B)^T S^-1 (D_c^T B) G^-1
-        GD = proj.DB @ proj.Ginv[0]  # (m, k): row 0 of G^-1 (D_c^T B)^T, per channel
-        cov_dc = scale * (proj.Ginv[0, 0] / weights + np.sum((GD @ Sinv) * GD, axis=1))
+        # G^-1 / w_c + G^-1 (D_c^T B)^T S^-1 (D_c^T B) G^-1 (the second term from the kernel)
+        cov_dc = scale * (Ginv[0, 0] / weights + proj[16])
     else:
         R, lin = R_full, lin_full
         s2 = float(np.sum((R**2) * weights)) / dof
