@@ -22,6 +22,7 @@ import cmath
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -131,8 +132,10 @@ def _correlation_inflation(R: np.ndarray) -> float:
     return _inflation(float(np.sum(R[1:] * R[:-1])), float(np.sum(R * R)))
 
 
+@njit(cache=True)
 def _inflation(lag: float, squares: float) -> float:
-    """`_correlation_inflation` from the residuals' sums: of lag-1 products and of squares."""
+    """`_correlation_inflation` from the residuals' sums: of lag-1 products and of squares (compiled:
+    the divergence kernel calls it too)."""
     rho = min(max(lag / squares, 0.0), 0.999) if squares > 0 else 0.0
     return (1.0 + rho) / (1.0 - rho)
 
@@ -161,7 +164,7 @@ def _mode_basis(
 def _full_jacobian(
     derivs: list[np.ndarray], B: np.ndarray, sw: np.ndarray, R: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The reference path (short windows, and numerically singular systems: see `_project`): the
+    """The reference path (numerically singular systems: see `_project`; and the tests'): the
     weighted Jacobian over (the nonlinear parameters, then the linear ones channel by channel),
     (n m, k + p m), and the weighted residuals (n m,). derivs: k arrays (n, m), the model's derivative
     with respect to each nonlinear parameter; B (n, p): the linear basis."""
@@ -193,16 +196,17 @@ def _full_model(tt: np.ndarray, Y: np.ndarray, alpha: float, lam: float, rate: f
     return B, lin, Y - B @ lin, derivs
 
 
-@dataclass(frozen=True)
-class _Projection:
+class _Projection(NamedTuple):
     """The damped-mode model at fixed nonlinear parameters, the linear ones solved exactly: what a
-    Gauss-Newton step and the covariance need, in O(n) compiled work and k x k / p x p algebra only.
+    Gauss-Newton step and the covariance need, in O(n) compiled work and k x k / p x p algebra only
+    (`_projection_kernel`'s outputs, by name; a tuple, so a step builds no dataclass).
 
     The Jacobian over (nonlinear, then linear per channel) parameters is never formed: J^T J is
     [[A, U], [U^T, blockdiag(w_c G)]] with G = B^T B, A = sum_c w_c D_c^T D_c, U_c = w_c D_c^T B, and the
     residuals are orthogonal to B, so the nonlinear step is that of the Schur complement
     S = A - sum_c w_c (D_c^T B) G^-1 (B^T D_c) (variable projection), and inv(J^T J) is had blockwise."""
 
+    status: int  # _OK (the only one `_project` returns)
     lin: np.ndarray  # (p, m) linear parameters: dc, Re a, Im a[, real-mode amplitude] per channel
     R: np.ndarray  # (n, m) residuals
     S: np.ndarray  # (k, k) Schur complement
@@ -212,11 +216,13 @@ class _Projection:
     Ginv: np.ndarray  # (p, p)
     DB: np.ndarray  # (m, k, p) D_c^T B
     rss: float  # sum_c w_c sum_t R^2
-
     well: bool  # S is well conditioned (see `well_conditioned`)
     Sinv: np.ndarray  # (k, k) S^-1 when well conditioned
     ss: np.ndarray  # (m,) sum_t R_c^2
     lag: float  # sum_c w_c sum_t R_c(t) R_c(t - 1): the weighted residuals' lag-1 products
+    step: np.ndarray  # (k,) the Gauss-Newton step S^-1 g (when well conditioned)
+    sinv_diag: np.ndarray  # (k,) diag S^-1
+    dc_terms: np.ndarray  # (m,) each channel's dc variance's second term (see `fit_damped_mode`)
 
     def well_conditioned(self) -> bool:
         """Whether the projected nonlinear directions are far from collinear: the Schur complement S,
@@ -234,7 +240,7 @@ def _project(
     w (m,) the channel weights. None when the basis is nearly collinear (B^T B scaled to a unit
     diagonal worse than _MAX_SCALED_COND conditioned: a frequency near 0 over the window, a slow real
     mode beside the constant): that takes the reference path. Raises LinAlgError for a non-finite model.
-    The work is `_projection_kernel`'s (compiled)."""
+    The work is `_projection_kernel`'s (compiled); inputs already contiguous float arrays are not copied."""
     out = _projection_kernel(
         np.ascontiguousarray(tt, dtype=float),
         np.ascontiguousarray(Y, dtype=float),
@@ -245,12 +251,11 @@ def _project(
         rate is not None,
         _MAX_SCALED_COND,
     )
-    status, lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag = out[:14]
-    if status == _COLLINEAR:
+    if out[0] == _COLLINEAR:
         return None
-    if status == _NON_FINITE:
+    if out[0] == _NON_FINITE:
         raise np.linalg.LinAlgError("non-finite model")
-    return _Projection(lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag)
+    return _Projection._make(out)
 
 
 _OK, _COLLINEAR, _NON_FINITE = 0, 1, 2
@@ -555,16 +560,12 @@ def fit_damped_mode(
     # the compiled projection's inputs, contiguous once for every step
     tt_c, Y_c, w_c = (np.ascontiguousarray(x, dtype=float) for x in (tt, Y, weights))
 
-    def project(theta: list[float]) -> tuple | None:
-        """The kernel's outputs at theta when the blockwise algebra holds there, else None."""
+    def project(theta: list[float]) -> _Projection | None:
+        """The projection at theta when the blockwise algebra holds there, else None."""
         if not blockwise:
             return None
-        out = _projection_kernel(
-            tt_c, Y_c, w_c, theta[0], theta[1], theta[2] if k == 3 else 0.0, k == 3, _MAX_SCALED_COND
-        )
-        if out[0] == _NON_FINITE:
-            raise np.linalg.LinAlgError("non-finite model")
-        return out if out[0] == _OK and out[10] else None
+        proj = _project(tt_c, Y_c, w_c, *rates(theta))
+        return proj if proj is not None and proj.well else None
 
     for _ in range(_GN_ITERATIONS):
         if not sane(theta):
@@ -575,8 +576,8 @@ def fit_damped_mode(
             fast = proj is not None
             if fast:
                 assert proj is not None
-                step_v = proj[14]
-                scale2_v = proj[15] * proj[9] / dof
+                step_v = proj.step
+                scale2_v = proj.sinv_diag * proj.rss / dof
             else:
                 B, lin_full, R_full, derivs = _full_model(tt, Y, *rates(theta))
                 J, r = _full_jacobian(derivs, B, sw, R_full)
@@ -626,16 +627,16 @@ def fit_damped_mode(
         return None
     if fast:
         assert proj is not None
-        lin, rss, Sinv, Ginv = proj[1], proj[9], proj[11], proj[7]
+        lin, rss, Sinv, Ginv = proj.lin, proj.rss, proj.Sinv, proj.Ginv
         # common noise scale from the weighted residuals; per-channel rms for reporting; the residuals'
         # correlation in the weighted (noise-normalised) channels: a channel on another scale (the
         # hinge angle beside the rates) must not dominate it
-        scale = rss / dof * _inflation(proj[13], rss)
-        sigma = np.sqrt(proj[12] / n)
+        scale = rss / dof * _inflation(proj.lag, rss)
+        sigma = np.sqrt(proj.ss / n)
         cov_nl = scale * Sinv
         # each channel's dc variance: the (0, 0) element of its block of inv(J^T J),
         # G^-1 / w_c + G^-1 (D_c^T B)^T S^-1 (D_c^T B) G^-1 (the second term from the kernel)
-        cov_dc = scale * (Ginv[0, 0] / weights + proj[16])
+        cov_dc = scale * (Ginv[0, 0] / weights + proj.dc_terms)
     else:
         R, lin = R_full, lin_full
         s2 = float(np.sum((R**2) * weights)) / dof
@@ -926,9 +927,8 @@ def _real_mode_kernel(
     for ch in range(m):
         sigma[ch] = math.sqrt(sigma[ch] / n)
     s2 = squares / max(n * m - (1 + (f + 1) * m), 1)
-    # the residuals' lag-1 correlation widens the variance, as `_correlation_inflation` does
-    rho = min(max(lag / squares, 0.0), 0.999) if squares > 0 else 0.0
-    var = s2 / den * (1.0 + rho) / (1.0 - rho) if den > 0 else math.inf
+    # the residuals' lag-1 correlation widens the variance
+    var = s2 / den * _inflation(lag, squares) if den > 0 else math.inf
     return True, rate, var, lin[1].copy(), lin[0].copy(), sigma
 
 
