@@ -1019,8 +1019,13 @@ class BlockAverager:
             return t, y
         acc = self._sum
         acc[0] += t
-        for c in range(self.channels):
-            acc[c + 1] += y[c]
+        if self.channels == 3:  # the monitor's (a loop costs a third of a sample's averaging)
+            acc[1] += y[0]
+            acc[2] += y[1]
+            acc[3] += y[2]
+        else:
+            for c in range(self.channels):
+                acc[c + 1] += y[c]
         self._count += 1
         if self._count < self.length:
             return None

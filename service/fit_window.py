@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -127,9 +128,10 @@ class RecentCycles:
         return dc.tolist(), amp.tolist(), resid.tolist()
 
 
-@dataclass(frozen=True)
-class Recent:
-    """What the recent cycles say: the wobble (dc), the nutation's size and the hinge's response."""
+class Recent(NamedTuple):
+    """What the recent cycles say: the wobble (dc), the nutation's size and the hinge's response. (A
+    NamedTuple, not a frozen dataclass: one is made every estimate, and its construction cost a tenth of
+    the recent cycles' time.)"""
 
     dc: tuple[float, float, float]  # w_x, w_y rad/s, beta rad
     dc_sigma: tuple[float, float, float]
@@ -141,7 +143,10 @@ class Recent:
 
     @staticmethod
     def none() -> Recent:
-        return Recent((math.nan,) * 3, (math.inf,) * 3, None, None, math.inf, 0.0, 0.0)
+        return _NO_RECENT
+
+
+_NO_RECENT = Recent((math.nan,) * 3, (math.inf,) * 3, None, None, math.inf, 0.0, 0.0)
 
 
 class FitWindow:

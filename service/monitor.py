@@ -115,6 +115,7 @@ class CraftMonitor:
         self._spin_sum, self._spin_count = 0.0, 0
         self._last_repredict = -math.inf  # s: the last re-prediction for a spin change
         self._predicted_for: tuple[Baseline, HingeState, Predicted] | None = None  # (frozen) per baseline
+        self._interval_of: tuple[FitResult, TauInterval] | None = None  # the last fit's (frozen both)
 
     @property
     def K(self) -> float:
@@ -149,12 +150,34 @@ class CraftMonitor:
         accepted, events, resynced = self.input.accept(msg)
         if not accepted:
             return [], events
+        hinge = self.hinge
+        if resynced or self.baseline is None or msg.spring != hinge.spring or msg.locked != hinge.locked:
+            events = self._transitions(msg, events, resynced)
+        t = msg.t
+        w_x, w_y, w_z = msg.rates
+        self._spin_sum += w_z
+        self._spin_count += 1
+        self.drift.add(t, msg.beta, w_y)
+        self.window.add(t, w_x, w_y, msg.beta)  # type: ignore[union-attr]
+        if t < self._next_estimate:
+            if events:
+                self.counters.events += len(events)
+            return _NO_ESTIMATES, events  # most samples
+        est, more = self._estimate(t)
+        events += more
+        p = self.settings.estimate_period
+        self._next_estimate += p * max(1, math.floor((t - self._next_estimate) / p) + 1)
+        self.counters.events += len(events)
+        return [est], events
+
+    def _transitions(self, msg: Telemetry, events: list[Event], resynced: bool) -> list[Event]:
+        """A new run, the first sample, a hinge change: re-baseline and restart (`events` extended)."""
         if resynced and self.baseline is not None:  # a new run: what came before says nothing now
             self._spin_sum, self._spin_count = 0.0, 0
             self.drift = DriftTracker()
             events += self._restart(msg.t, "telemetry sequence resynchronised")
             self._schedule(msg.t)
-        t, (w_x, w_y, w_z) = msg.t, msg.rates
+        t, w_z = msg.t, msg.rates[2]
         if self.baseline is None:
             self._repredict(abs(w_z))
             events += self._restart(t, "first telemetry")
@@ -174,20 +197,7 @@ class CraftMonitor:
                 )
             )
             events += self._restart(t, "spring or lockout change")
-        self._spin_sum += w_z
-        self._spin_count += 1
-        self.drift.add(t, msg.beta, w_y)
-        assert self.window is not None
-        self.window.add(t, w_x, w_y, msg.beta)
-        estimates = []
-        if t >= self._next_estimate:
-            est, more = self._estimate(t)
-            events += more
-            estimates.append(est)
-            p = self.settings.estimate_period
-            self._next_estimate += p * max(1, math.floor((t - self._next_estimate) / p) + 1)
-        self.counters.events += len(events)
-        return estimates, events
+        return events
 
     def _schedule(self, t: float) -> None:
         """The next estimate on the estimate-period grid after t, housekeeping a period after t."""
@@ -255,10 +265,10 @@ class CraftMonitor:
         shown, held_at = fit, (self.window.fit_t if fit_state == FitState.STALLED else t)
         if not fresh and (best := self.window.best_held()) is not None:
             shown, held_at = best  # a stall, or a restart not converged again: the last good tau, held
-        interval = tau_interval(shown) if shown is not None else None
+        interval = self._tau_interval(shown) if shown is not None else None
         held = shown is not fit or fit_state == FitState.STALLED
         if fit is not None and not held:
-            i = interval if shown is fit and interval is not None else tau_interval(fit)
+            i = interval if shown is fit and interval is not None else self._tau_interval(fit)
             events += fit_checks(
                 self.conditions,
                 t,
@@ -281,6 +291,15 @@ class CraftMonitor:
         self.counters.estimates += 1
         age = t - held_at if held else 0.0
         return self._message(t, spin, fit_state, shown, interval, recent, held, age), events
+
+    def _tau_interval(self, fit: FitResult) -> TauInterval:
+        """`tau_interval` of a fit, once per fit (a fit is kept for many estimates between refits)."""
+        cached = self._interval_of
+        if cached is not None and cached[0] is fit:
+            return cached[1]
+        interval = tau_interval(fit)
+        self._interval_of = (fit, interval)
+        return interval
 
     def _stall(self, t: float, recent: Recent) -> list[Event]:
         """The stall checks; a damper moving again restarts the fit."""
@@ -423,6 +442,11 @@ class Outputs:
     def by_topic(self) -> tuple[tuple[str, list[tuple[str, Any]]], ...]:
         """(topic, items) for the three output keys nutmon/<craft>/monitor/<topic>."""
         return (("estimate", self.estimates), ("event", self.events), ("housekeeping", self.housekeeping))
+
+
+_NO_ESTIMATES: list[Estimate] = []  # never appended to: what most samples return (a list per sample cost)
+# what most inputs produce: shared, so immutable (tuples)
+_NOTHING = Outputs((), (), ())  # type: ignore[arg-type]
 
 
 class BoundedDict(OrderedDict):
@@ -594,15 +618,15 @@ class Monitor:
 
     def telemetry_bytes(self, payload: bytes, craft: str, t_hint: float = 0.0) -> Outputs:
         """A telemetry payload from the key nutmon/<craft>/telemetry (decoded and validated in one pass)."""
-        msg, problem = decode_telemetry(payload)
+        # a configured craft's id was validated with its configuration, and the message must equal it
+        msg, problem = decode_telemetry(payload, craft in self.crafts and craft not in self.pinned)
         if msg is not None and msg.craft != craft:
             msg, problem = None, f"message names craft {msg.craft!r} but came on {craft!r}'s key"
         return self._telemetry(msg, problem, craft, msg.t if msg else t_hint)
 
     def _telemetry(self, msg: Telemetry | None, problem: str | None, craft_id: str, t: float) -> Outputs:
-        out = Outputs()
         if self.only and not self.only.matches(craft_id):
-            return out
+            return _NOTHING
         if msg is None:
             if craft_id in self.crafts:
                 self.crafts[craft_id].counters.rejected += 1
@@ -611,19 +635,25 @@ class Monitor:
         if monitor is None:
             n = self.unknown.get(craft_id, 0)
             self.unknown[craft_id] = n + 1
-            if n == 0:
-                text = f"telemetry for {craft_id!r} before its configuration"
-                self.emit(out, craft_id, [report(t, "UNKNOWN_SPACECRAFT", text, CraftValues(craft_id))])
+            if n:
+                return _NOTHING
+            out = Outputs()
+            text = f"telemetry for {craft_id!r} before its configuration"
+            self.emit(out, craft_id, [report(t, "UNKNOWN_SPACECRAFT", text, CraftValues(craft_id))])
             return out
         # the least recently heard is evicted first (move_to_end directly: this runs on every sample)
         self.crafts.move_to_end(craft_id)
         if craft_id in self.descriptions:
             self.descriptions.move_to_end(craft_id)
         estimates, events = monitor.ingest(msg)
+        housekeeping = monitor.housekeeping_due(t)
+        if not (estimates or events or housekeeping):
+            return _NOTHING  # most samples
+        out = Outputs()
         self.emit(out, craft_id, events)
         for est in estimates:
             out.estimates.append((craft_id, _numbered(est, craft_id, self._estimate_seq(craft_id))))
-        if monitor.housekeeping_due(t):
+        if housekeeping:
             hk = monitor.housekeeping(t)
             out.housekeeping.append((craft_id, _numbered(hk, craft_id, self._hk_seq(craft_id))))
         return out

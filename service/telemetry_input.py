@@ -9,7 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, get_type_hints
+
+import msgspec
 
 from nutmon.schemas.codec import MessageError, convert_as, decode_as
 from nutmon.schemas.messages import Counters, Telemetry
@@ -18,10 +20,37 @@ from nutmon.service.events import BackwardsValues, Event, GapValues, RepeatedVal
 __all__ = ["InputCounters", "SequenceTracker", "decode_telemetry", "parse_telemetry"]
 
 
-def decode_telemetry(payload: bytes) -> tuple[Telemetry | None, str | None]:
-    """Decode and validate a telemetry payload: (message, None) or (None, why it is unusable)."""
+def _without_id_pattern(cls: Any) -> Any:
+    """`cls` (a message struct) with its `craft` field a plain string: the same fields, constraints
+    and options otherwise."""
+    hints = get_type_hints(cls, include_extras=True)
+    names, values = cls.__struct_fields__, cls.__struct_defaults__
+    defaults = dict(zip(names[len(names) - len(values) :], values, strict=True))
+    fields = [
+        (name, str if name == "craft" else hints[name], *((defaults[name],) if name in defaults else ()))
+        for name in cls.__struct_fields__
+    ]
+    config = cls.__struct_config__
+    return msgspec.defstruct(
+        cls.__name__,
+        fields,
+        frozen=config.frozen,
+        forbid_unknown_fields=config.forbid_unknown_fields,
+        omit_defaults=config.omit_defaults,
+    )
+
+
+# for a sample on the key of a spacecraft already configured: the id's pattern is most of the cost of
+# a decode (1.4 of 2.6 us), and the message must name that craft, an id validated at its configuration
+_KNOWN_CRAFT_TELEMETRY = _without_id_pattern(Telemetry)
+
+
+def decode_telemetry(payload: bytes, known_craft: bool = False) -> tuple[Telemetry | None, str | None]:
+    """Decode and validate a telemetry payload: (message, None) or (None, why it is unusable).
+    known_craft: the payload came on the key of a configured craft, whose id the caller checks the
+    message's against (the id's own pattern is then not checked again)."""
     try:
-        return decode_as(payload, Telemetry), None
+        return decode_as(payload, _KNOWN_CRAFT_TELEMETRY if known_craft else Telemetry), None
     except MessageError as exc:
         return None, str(exc)
 

@@ -265,12 +265,12 @@ def wobble_angle(
 
     From H of Eq. 19 to first order: tan = |(A w_x, B w_y - J beta Omega)| / (C Omega). Python floats
     in, a Python float out (the monitor's case, once per estimate: numpy's per-call cost is most of it)."""
-    scalar = all(type(v) is float for v in (Omega, w_xw, w_yw, beta_w))
-    f = (lambda v: v) if scalar else _f
-    atan2, hypot = (math.atan2, math.hypot) if scalar else (np.arctan2, np.hypot)
-    Omega = f(Omega)
-    hx = mp.A * f(w_xw)
-    hy = mp.B * f(w_yw) - mp.J * f(beta_w) * Omega
+    atan2, hypot = math.atan2, math.hypot
+    if not (type(Omega) is float and type(w_xw) is float and type(w_yw) is float and type(beta_w) is float):
+        atan2, hypot = np.arctan2, np.hypot
+        Omega, w_xw, w_yw, beta_w = _f(Omega), _f(w_xw), _f(w_yw), _f(beta_w)
+    hx = mp.A * w_xw
+    hy = mp.B * w_yw - mp.J * beta_w * Omega
     return atan2(hypot(hx, hy), mp.C * Omega)
 
 

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from nutmon.schemas import codec
 from nutmon.schemas.messages import MESSAGE_TYPES, Telemetry
 from nutmon.service.monitor import Monitor
+from nutmon.service.telemetry_input import decode_telemetry
 from nutmon.service.viewer import ViewState
 from nutmon.sim.messages import config_message
 from nutmon.sim.runner import Simulation
@@ -125,3 +126,25 @@ def test_the_sequence_trackers_fast_path_agrees_with_the_general_one(steps: list
         a, b = fast.accept(msg), general._accept(msg)
         assert a == b  # (accepted, the events themselves, resynchronised)
         assert fast == general  # the whole state: counters, last seq and t, rate, candidates
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
+@given(doc=documents, craft=st.sampled_from(["galileo-like", "fleet-0001", "a b", "", "x" * 65, 3]))
+def test_a_configured_crafts_decoder_agrees_with_the_contracts(doc: dict, craft: object) -> None:
+    """The known-craft decoder leaves the id's pattern out; for a message naming the configured craft it
+    must accept and reject exactly what the contract's decoder does (the monitor checks the name)."""
+    sample = {"t": 1.0, "seq": 2, "rates": [0.0, 0.01, 1.0], "beta": 0.0, "spring": "low", "locked": False}
+    payload = json.dumps({**sample, **doc, "craft": craft}, allow_nan=True, default=str).encode()
+    full, why_full = decode_telemetry(payload)
+    fast, why_fast = decode_telemetry(payload, known_craft=True)
+    if craft in ("galileo-like", "fleet-0001"):  # valid ids: the same answer
+        assert (why_full is None) == (why_fast is None), (why_full, why_fast)
+        if full is not None:
+            assert codec.to_builtins(full) == codec.to_builtins(fast)
+    elif fast is not None:  # an invalid id got through: the craft's key (a valid id) must differ from it
+        assert fast.craft != "galileo-like"
+    monitor = Monitor()
+    monitor.configure_bytes(_CONFIG, "galileo-like")
+    out = monitor.telemetry_bytes(payload, "galileo-like")
+    if craft != "galileo-like":
+        assert [e.name for _, e in out.events] == ["BAD_MESSAGE"]
