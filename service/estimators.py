@@ -18,7 +18,6 @@ reads as an interval open to infinity, and growth as alpha < 0, never as a negat
 
 from __future__ import annotations
 
-import cmath
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -31,7 +30,7 @@ __all__ = [
     "BlockAverager",
     "FitResult",
     "RealModeFit",
-    "SlidingHarmonic",
+    "RecentCycles",
     "TauInterval",
     "fit_damped_mode",
     "fit_real_mode",
@@ -1201,112 +1200,194 @@ def _profile_scan_each(
     return best_lam
 
 
+# RecentCycles' state: integers and floats in two small arrays (one compiled call a sample or an estimate;
+# a Python object per field would be a numpy scalar read each)
+_R_FIRST, _R_N, _R_COUNT, _R_VALID, _R_UPDATES = range(5)  # ring start, blocks held, samples averaged, ...
+_R_ACC = 0  # floats 0-3: the block being averaged (sums of t and the 3 channels)
+_R_G = 4  # 4-9: n, sum c, sum q, sum c^2, sum q^2, sum c q (c - i q = e^(s (t - t_o)))
+_R_B = 10  # 10-21: per channel sum y, y c, y q, y^2 (y offset by y_o)
+_R_TO, _R_LAM, _R_ALPHA, _R_YO = 22, 23, 24, 25  # 22 t_o, 23 lam, 24 alpha, 25-27 y_o
+_R_FLOATS = 28
+
+
 @njit(cache=True)
-def _harmonic_sums(
-    t: np.ndarray, Y: np.ndarray, lam: float, alpha: float, t_o: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """`SlidingHarmonic`'s sums over blocks (t (n,) s, Y (n, m)): (n, sum c, sum q, sum c^2, sum q^2,
-    sum c q) and per channel (sum y, y c, y q, y^2), c - i q = e^(s (t - t_o)), y offset by the newest
-    block's values."""
-    n, m = Y.shape
-    g = np.zeros(6)
-    b = np.zeros((m, 4))
-    for i in range(n):
-        e = math.exp(-alpha * (t[i] - t_o))
-        c = e * math.cos(lam * (t[i] - t_o))
-        q = -e * math.sin(lam * (t[i] - t_o))
-        g[0] += 1.0
-        g[1] += c
-        g[2] += q
-        g[3] += c * c
-        g[4] += q * q
-        g[5] += c * q
-        for ch in range(m):
-            d = Y[i, ch] - Y[n - 1, ch]
-            b[ch, 0] += d
-            b[ch, 1] += d * c
-            b[ch, 2] += d * q
-            b[ch, 3] += d * d
-    return g, b
+def _ring_update(fs: np.ndarray, t: float, y: np.ndarray, sign: float) -> None:
+    """Add (sign 1) or remove (-1) one block (t s, y (3,)) from the harmonic sums."""
+    dt = t - fs[_R_TO]
+    e = math.exp(-fs[_R_ALPHA] * dt)
+    c = e * math.cos(fs[_R_LAM] * dt)
+    q = -e * math.sin(fs[_R_LAM] * dt)
+    fs[_R_G] += sign
+    fs[_R_G + 1] += sign * c
+    fs[_R_G + 2] += sign * q
+    fs[_R_G + 3] += sign * c * c
+    fs[_R_G + 4] += sign * q * q
+    fs[_R_G + 5] += sign * c * q
+    for ch in range(3):
+        d = y[ch] - fs[_R_YO + ch]
+        b = _R_B + 4 * ch
+        fs[b] += sign * d
+        fs[b + 1] += sign * d * c
+        fs[b + 2] += sign * d * q
+        fs[b + 3] += sign * d * d
 
 
-class SlidingHarmonic:
-    """`harmonic_fit` over a sliding set of blocks at a fixed (lam, alpha), in O(1) per block: the
-    normal equations' sums are updated as blocks come and go, so an estimate costs a 3 x 3 solve in
-    Python floats instead of a fit over the blocks (a tenth of the cost; it was a fifth of a long run's).
+@njit(cache=True)
+def _ring_push(
+    ring_t: np.ndarray,
+    ring_y: np.ndarray,
+    ints: np.ndarray,
+    fs: np.ndarray,
+    t: float,
+    y0: float,
+    y1: float,
+    y2: float,
+    length: int,
+    span: float,
+) -> float:
+    """One sample into `RecentCycles`: averaged into blocks of `length` samples; a completed block goes
+    into the ring (the oldest out when it is full: the sums lose track) and the sums, and blocks older
+    than `span` s before it leave both (two stay). Returns the blocks' time span (s) when the sample
+    completed a block, else -1."""
+    fs[_R_ACC] += t
+    fs[_R_ACC + 1] += y0
+    fs[_R_ACC + 2] += y1
+    fs[_R_ACC + 3] += y2
+    ints[_R_COUNT] += 1
+    if ints[_R_COUNT] < length:
+        return -1.0
+    cnt = ints[_R_COUNT]
+    cap = len(ring_t)
+    first, n = ints[_R_FIRST], ints[_R_N]
+    i = (first + n) % cap
+    if n < cap:
+        n += 1
+    else:
+        first = (first + 1) % cap
+        ints[_R_VALID] = 0  # the ring overwrote a block the sums still hold
+    bt = fs[_R_ACC] / cnt
+    ring_t[i] = bt
+    for ch in range(3):
+        ring_y[i, ch] = fs[_R_ACC + 1 + ch] / cnt
+        fs[_R_ACC + 1 + ch] = 0.0
+    fs[_R_ACC] = 0.0
+    ints[_R_COUNT] = 0
+    if ints[_R_VALID]:
+        _ring_update(fs, bt, ring_y[i], 1.0)
+        ints[_R_UPDATES] += 1
+    cutoff = bt - span
+    while n > 2 and ring_t[first] < cutoff:
+        if ints[_R_VALID]:
+            _ring_update(fs, ring_t[first], ring_y[first], -1.0)
+        first = (first + 1) % cap
+        n -= 1
+    ints[_R_FIRST], ints[_R_N] = first, n
+    return ring_t[(first + n - 1) % cap] - ring_t[first]
+
+
+@njit(cache=True)
+def _ring_rebuild(ring_t: np.ndarray, ring_y: np.ndarray, ints: np.ndarray, fs: np.ndarray) -> None:
+    """The sums over the blocks held, from the newest block, at fs's (lam, alpha)."""
+    cap = len(ring_t)
+    first, n = ints[_R_FIRST], ints[_R_N]
+    newest = (first + n - 1) % cap
+    fs[_R_TO] = ring_t[newest]
+    for ch in range(3):
+        fs[_R_YO + ch] = ring_y[newest, ch]
+    fs[_R_G : _R_B + 12] = 0.0
+    for j in range(n):
+        i = (first + j) % cap
+        _ring_update(fs, ring_t[i], ring_y[i], 1.0)
+    ints[_R_VALID] = 1
+    ints[_R_UPDATES] = 0
+
+
+@njit(cache=True)
+def _ring_solve(ring_t: np.ndarray, ints: np.ndarray, fs: np.ndarray, out: np.ndarray) -> bool:
+    """`harmonic_fit` from the sums into out (12,): dc (3), amplitude at the newest block (re, im) x 3,
+    residual rms (3); False when the normal equations are numerically singular."""
+    n, sc, sq, scc, sqq, scq = fs[_R_G : _R_G + 6]
+    # the adjugate of [[n, sc, sq], [sc, scc, scq], [sq, scq, sqq]]
+    ca, cb, cc = scc * sqq - scq * scq, sq * scq - sc * sqq, sc * scq - sq * scc
+    det = n * ca + sc * cb + sq * cc
+    if not (math.isfinite(det) and det > _MIN_RELATIVE_DET * abs(n * scc * sqq)):
+        return False
+    cd, ce, cf = n * sqq - sq * sq, sc * sq - n * scq, n * scc - sc * sc
+    newest = (ints[_R_FIRST] + ints[_R_N] - 1) % len(ring_t)
+    dt = ring_t[newest] - fs[_R_TO]  # the amplitude from t_o to the newest block
+    e = math.exp(-fs[_R_ALPHA] * dt)
+    shift_re, shift_im = e * math.cos(fs[_R_LAM] * dt), e * math.sin(fs[_R_LAM] * dt)
+    for ch in range(3):
+        b = _R_B + 4 * ch
+        b0, b1, b2, yy = fs[b], fs[b + 1], fs[b + 2], fs[b + 3]
+        x0 = (ca * b0 + cb * b1 + cc * b2) / det
+        x1 = (cb * b0 + cd * b1 + ce * b2) / det
+        x2 = (cc * b0 + ce * b1 + cf * b2) / det
+        out[ch] = x0 + fs[_R_YO + ch]
+        out[3 + 2 * ch] = x1 * shift_re - x2 * shift_im
+        out[4 + 2 * ch] = x1 * shift_im + x2 * shift_re
+        out[9 + ch] = math.sqrt(max(yy - (x0 * b0 + x1 * b1 + x2 * b2), 0.0) / n)
+    return True
+
+
+class RecentCycles:
+    """The recent cycles' blocks and `harmonic_fit` over them at a fixed (lam, alpha), kept up to date
+    in O(1) per block: samples are averaged into blocks of `length`, the blocks of the last `span` s kept
+    in a fixed ring of `max_blocks`, and the fit's normal-equation sums updated as blocks come and go, so
+    an estimate costs a 3 x 3 solve, not a fit over the blocks. All of it compiled, on two small state
+    arrays: one call a sample (a tenth of the Python version's cost at one sample a block).
 
     The sums are over e^(s (t - t_o)), s = -alpha + i lam, from an origin t_o, and over y - y_o, offsets
     that take out the wobble, so the residual sums (y^2 minus the fitted part) lose no more than the
-    nutation's own digits. They are rebuilt from the blocks (`rebuild`) at a new (lam, alpha) and once
-    per turnover of the blocks, which bounds both the rounding the removals accumulate and how far the
-    newest block's exponential gets from the origin."""
+    nutation's own digits. They are rebuilt from the blocks at a new (lam, alpha) and once per turnover of
+    the blocks, which bounds both the rounding the removals accumulate and how far the newest block's
+    exponential gets from the origin; a ring overwrite (more blocks in the span than it holds) forces a
+    rebuild. Fixed memory: (max_blocks x 4 + 45) numbers."""
 
-    def __init__(self, channels: int) -> None:
-        self.channels = channels
-        self.key: tuple[float, float] | None = None  # (lam rad/s, alpha 1/s) the sums are for
-        self._s = 0j
-        self._t_o = 0.0  # s
-        self._y_o = [0.0] * channels
-        self._g = [0.0] * 6  # n, sum c, sum q, sum c^2, sum q^2, sum c q (c = Re z, q = -Im z)
-        self._b = [[0.0] * 4 for _ in range(channels)]  # per channel: sum y, y c, y q, y^2 (y offset)
-        self.updates = 0  # blocks added since the last rebuild
+    def __init__(self, span: float, length: int, max_blocks: int) -> None:
+        self.span = span  # s
+        self.length = length  # samples a block
+        self.added = 0  # blocks made so far
+        self._t = np.zeros(max_blocks)
+        self._y = np.zeros((max_blocks, 3))
+        self._ints = np.zeros(5, dtype=np.int64)
+        self._fs = np.zeros(_R_FLOATS)
+        self._out = np.zeros(12)
+        self._key: tuple[float, float] | None = None  # the (lam, alpha) of the sums
+        self._n, self._span = 0, 0.0  # blocks held, s from the oldest to the newest
 
-    def rebuild(self, t: np.ndarray, Y: np.ndarray, lam: float, alpha: float) -> None:
-        """The sums over the blocks (t (n,) s, Y (n, channels)) for (lam, alpha), from the newest block."""
-        self.key = (lam, alpha)
-        self._s = complex(-alpha, lam)
-        self._t_o = float(t[-1])
-        self._y_o = Y[-1].tolist()
-        g, b = _harmonic_sums(t, Y, lam, alpha, self._t_o)  # compiled: it runs at every refit
-        self._g, self._b = g.tolist(), b.tolist()
-        self.updates = 0
+    def add(self, t: float, y0: float, y1: float, y2: float) -> bool:
+        """One sample (t s, 3 channels); True when it completed a block."""
+        span = _ring_push(self._t, self._y, self._ints, self._fs, t, y0, y1, y2, self.length, self.span)
+        if span < 0:
+            return False
+        self.added += 1
+        self._n, self._span = int(self._ints[_R_N]), span  # read once a block, not at every estimate
+        return True
 
-    def _update(self, t: float, y: tuple[float, ...] | list[float], sign: float) -> None:
-        z = cmath.exp(self._s * (t - self._t_o))
-        c, q = z.real, -z.imag
-        g = self._g
-        g[0] += sign
-        g[1] += sign * c
-        g[2] += sign * q
-        g[3] += sign * c * c
-        g[4] += sign * q * q
-        g[5] += sign * c * q
-        for b, v, v_o in zip(self._b, y, self._y_o, strict=False):
-            d = v - v_o
-            b[0] += sign * d
-            b[1] += sign * d * c
-            b[2] += sign * d * q
-            b[3] += sign * d * d
+    def __len__(self) -> int:
+        return self._n
 
-    def add(self, t: float, y: tuple[float, ...] | list[float]) -> None:
-        """A new block (t s, y per channel)."""
-        if self.key is not None:
-            self._update(t, y, 1.0)
-            self.updates += 1
+    def time_span(self) -> float:
+        """s from the oldest block to the newest (0 with fewer than two)."""
+        return self._span
 
-    def remove(self, t: float, y: tuple[float, ...] | list[float]) -> None:
-        """A block that left the set."""
-        if self.key is not None:
-            self._update(t, y, -1.0)
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t (n,), y (n, 3)) of the blocks, oldest first (copies)."""
+        first, n = int(self._ints[_R_FIRST]), int(self._ints[_R_N])
+        idx = (first + np.arange(n)) % len(self._t)
+        return self._t[idx], self._y[idx]
 
-    def solve(self, t_new: float) -> tuple[list[float], list[complex], list[float]] | None:
-        """(dc, complex amplitude at t_new s, residual rms) per channel, as `harmonic_fit` gives them;
-        None when the normal equations are numerically singular (then `harmonic_fit`'s minimum-norm
-        answer is the one to use)."""
-        n, sc, sq, scc, sqq, scq = self._g
-        # the adjugate of [[n, sc, sq], [sc, scc, scq], [sq, scq, sqq]]
-        ca, cb, cc = scc * sqq - scq * scq, sq * scq - sc * sqq, sc * scq - sq * scc
-        det = n * ca + sc * cb + sq * cc
-        if not (math.isfinite(det) and det > _MIN_RELATIVE_DET * abs(n * scc * sqq)):
-            return None
-        cd, ce, cf = n * sqq - sq * sq, sc * sq - n * scq, n * scc - sc * sc
-        shift = cmath.exp(self._s * (t_new - self._t_o))  # the amplitude from t_o to t_new
-        dc, amp, rms = [], [], []
-        for (b0, b1, b2, yy), y_o in zip(self._b, self._y_o, strict=True):
-            x0 = (ca * b0 + cb * b1 + cc * b2) / det
-            x1 = (cb * b0 + cd * b1 + ce * b2) / det
-            x2 = (cc * b0 + ce * b1 + cf * b2) / det
-            dc.append(x0 + y_o)
-            amp.append(complex(x1, x2) * shift)
-            rms.append(math.sqrt(max(yy - (x0 * b0 + x1 * b1 + x2 * b2), 0.0) / n))
-        return dc, amp, rms
+    def harmonic(self, lam: float, alpha: float) -> tuple[list[float], list[complex], list[float]]:
+        """`harmonic_fit` of the blocks at (lam rad/s, alpha 1/s): (dc, amplitude at the newest block,
+        residual rms) per channel."""
+        ints, fs = self._ints, self._fs
+        if self._key != (lam, alpha) or not ints[_R_VALID] or ints[_R_UPDATES] >= ints[_R_N]:
+            self._key = (lam, alpha)
+            fs[_R_LAM], fs[_R_ALPHA] = lam, alpha
+            _ring_rebuild(self._t, self._y, ints, fs)
+        if _ring_solve(self._t, ints, fs, self._out):
+            o = self._out.tolist()
+            return o[0:3], [complex(o[3], o[4]), complex(o[5], o[6]), complex(o[7], o[8])], o[9:12]
+        dc, amp, resid = harmonic_fit(*self.arrays(), lam, alpha)  # singular: the minimum-norm answer
+        return dc.tolist(), amp.tolist(), resid.tolist()

@@ -18,9 +18,8 @@ from nutmon.schemas.messages import FitState
 from nutmon.service.estimators import (
     BlockAverager,
     FitResult,
-    SlidingHarmonic,
+    RecentCycles,
     fit_damped_mode,
-    harmonic_fit,
     profile_scan,
     with_model_error,
 )
@@ -74,58 +73,6 @@ def make_baseline(
     lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
     slow_rate = max(slow) if slow and math.isfinite(tau_seen) else None  # the slowest
     return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle, slow_rate)
-
-
-class RecentCycles:
-    """Block means (3 channels: w_x, w_y, beta) of the last `span` seconds: the recent cycles, and their
-    harmonic fit's sums, kept up to date as blocks come and go. The few dozen blocks are Python tuples
-    (a block in, a block out: no numpy call per block)."""
-
-    def __init__(self, span: float, length: int, max_blocks: int) -> None:
-        self.span = span
-        self._averager = BlockAverager(length, channels=3, max_blocks=0)  # the averaging only
-        self._blocks: deque[tuple[float, list[float] | tuple[float, ...]]] = deque(maxlen=max_blocks)
-        self.added = 0  # blocks made so far
-        self.sums = SlidingHarmonic(channels=3)
-
-    def add(self, t: float, y: tuple[float, ...]) -> None:
-        block = self._averager.add(t, y)
-        if block is None:
-            return
-        blocks, sums = self._blocks, self.sums
-        if len(blocks) == blocks.maxlen:  # the ring is full and overwrites its oldest: the sums lose track
-            sums.key = None
-        blocks.append(block)
-        self.added += 1
-        sums.add(*block)
-        cutoff = block[0] - self.span
-        while len(blocks) > 2 and blocks[0][0] < cutoff:
-            sums.remove(*blocks.popleft())
-
-    def __len__(self) -> int:
-        return len(self._blocks)
-
-    def time_span(self) -> float:
-        """s from the oldest block to the newest (0 with fewer than two)."""
-        return self._blocks[-1][0] - self._blocks[0][0] if len(self._blocks) > 1 else 0.0
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(t (n,), y (n, 3)) of the blocks, oldest first."""
-        blocks = self._blocks
-        return np.array([b[0] for b in blocks]), np.array([b[1] for b in blocks], dtype=float)
-
-    def harmonic(self, lam: float, alpha: float) -> tuple[list[float], list[complex], list[float]]:
-        """`harmonic_fit` of the blocks at (lam rad/s, alpha 1/s): (dc, amplitude at the newest block,
-        residual rms) per channel, from the sliding sums (rebuilt at a new (lam, alpha) and once per
-        turnover of the blocks)."""
-        sums = self.sums
-        if sums.key != (lam, alpha) or sums.updates >= len(self._blocks):
-            sums.rebuild(*self.arrays(), lam, alpha)
-        solved = sums.solve(self._blocks[-1][0])
-        if solved is not None:
-            return solved
-        dc, amp, resid = harmonic_fit(*self.arrays(), lam, alpha)  # singular: the minimum-norm answer
-        return dc.tolist(), amp.tolist(), resid.tolist()
 
 
 class Recent(NamedTuple):
@@ -191,7 +138,7 @@ class FitWindow:
         )
 
     def add(self, t: float, w_x: float, w_y: float, beta: float) -> None:
-        self.recent.add(t, (w_x, w_y, beta))
+        self.recent.add(t, w_x, w_y, beta)
         if t - self.start >= self.settle:
             self.blocks.add(t, (w_x, w_y, beta))
 
@@ -242,14 +189,14 @@ class FitWindow:
             beta_ratio = (abs(a_b) / a_y) / expected
             sigma_b, sigma_y = r_b * root, r_y * root
             ratio_sigma = math.hypot(sigma_b / (a_y * expected), beta_ratio * sigma_y / a_y)
-        return Recent(
-            dc=dc,
-            dc_sigma=(r_x * root, r_y * root, r_b * root),
-            nutation_angle=math.atan2(semi_major, mp.C * spin),
-            beta_ratio=beta_ratio,
-            beta_ratio_sigma=ratio_sigma if ratio_sigma is not None else math.inf,
-            a_y=a_y,
-            noise_y=noise_y,
+        return Recent(  # dc, dc_sigma, nutation_angle, beta_ratio, beta_ratio_sigma, a_y, noise_y
+            dc,
+            (r_x * root, r_y * root, r_b * root),
+            math.atan2(semi_major, mp.C * spin),
+            beta_ratio,
+            ratio_sigma if ratio_sigma is not None else math.inf,
+            a_y,
+            noise_y,
         )
 
     def wobble_stepped(self, t: float, recent: Recent) -> bool:

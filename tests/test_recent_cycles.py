@@ -11,8 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from nutmon.service.estimators import harmonic_fit
-from nutmon.service.fit_window import RecentCycles
+from nutmon.service.estimators import RecentCycles, harmonic_fit
 
 DC_AMP_REL = 1e-9  # dc and amplitude vs the batch fit, relative to the signal's size
 RMS_REL = 1e-6  # residual rms vs the batch fit's (the sums lose the digits the fit explains)
@@ -37,7 +36,7 @@ def test_the_sliding_harmonic_fit_is_the_batch_fit_over_the_same_blocks(ring: in
     keys = [(lam, alpha), (lam * 1.01, alpha * 0.9), (lam, 0.0)]
     worst_dc_amp = worst_rms = 0.0
     for i, (ti, yi) in enumerate(zip(t, Y, strict=True)):
-        recent.add(float(ti), tuple(yi.tolist()))
+        recent.add(float(ti), *yi.tolist())
         if i < 20:
             continue
         lam_i, alpha_i = keys[(i // 97) % len(keys)]
