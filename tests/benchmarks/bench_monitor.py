@@ -474,12 +474,18 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
                     # msgspec: the publisher must outrun the monitor (Python JSON: 40 s behind at 1,000)
                     pub.put(msgspec.json.encode({**m, "craft": c, "t": m["t"] + off}))
             t_pub = time.monotonic() - t0
+            # the monitor's CPU while the load is on (after it, the monitor idles while this process
+            # reads what it received)
+            cpu = _proc_cpu_s(proc.pid) - cpu0
             deadline = time.monotonic() + 60
             want = msgs[-1]["t"] - 1.0
+            done_at: dict[str, float] = {}  # craft -> wall s its last estimate came (received, not read)
             while time.monotonic() < deadline:
                 for when, data in got[len(lat) :]:
                     doc = codec.decode(data)
                     last_t[doc["craft"]] = doc["t"]
+                    if doc["t"] >= want:
+                        done_at.setdefault(doc["craft"], when)
                     i = round((doc["t"] - offset_of[doc["craft"]]) * rate_hz) - 1
                     if 0 <= i < len(put_wall):
                         lat.append((when - put_wall[i]) * 1e3)
@@ -490,8 +496,7 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
                 if len(last_t) == n_craft and min(last_t.values()) >= want:
                     break
                 time.sleep(0.2)
-            t_done = time.monotonic() - t0
-            cpu = _proc_cpu_s(proc.pid) - cpu0
+            t_done = (max(done_at.values()) if len(done_at) == n_craft else time.monotonic()) - t0
             rss = _proc_rss_mb(proc.pid)
             sub.undeclare()
     finally:
@@ -512,7 +517,7 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
         "publish_wall_s": t_pub,
         "publisher_behind_max_s": behind,
         "caught_up_after_s": t_done - t_pub,
-        "cpu_share": cpu / t_done,
+        "cpu_share": cpu / t_pub,
         "peak_rss_mb": rss,
         "latency_ms": {q: float(np.percentile(lat_ok, q)) for q in (50, 90, 99, 99.9)} if len(lat_ok) else {},
         "latency_second_half_ms": (
@@ -528,7 +533,7 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
         f"monitor caught up {t_done - t_pub:.2f} s after the last put"
     )
     print(f"    monitor: {counts}")
-    print(f"    monitor CPU {100 * cpu / t_done:.0f} % of one core, peak RSS {rss:.0f} MB")
+    print(f"    monitor CPU {100 * cpu / t_pub:.0f} % of one core while publishing, peak RSS {rss:.0f} MB")
     if len(lat_ok):
         print(
             "    telemetry put -> estimate, over the whole run: "
