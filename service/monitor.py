@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -145,7 +145,7 @@ class CraftMonitor:
 
     # --- input -----------------------------------------------------------------------------------
 
-    def ingest(self, msg: Telemetry) -> tuple[list[Estimate], list[Event]]:
+    def ingest(self, msg: Telemetry) -> tuple[Sequence[Estimate], list[Event]]:
         """One validated telemetry message; returns (estimates, events)."""
         accepted, events, resynced = self.input.accept(msg)
         if not accepted:
@@ -444,7 +444,7 @@ class Outputs:
         return (("estimate", self.estimates), ("event", self.events), ("housekeeping", self.housekeeping))
 
 
-_NO_ESTIMATES: list[Estimate] = []  # never appended to: what most samples return (a list per sample cost)
+_NO_ESTIMATES: tuple[Estimate, ...] = ()  # what most samples return (immutable: shared by every call)
 # what most inputs produce: shared, so immutable (tuples)
 _NOTHING = Outputs((), (), ())  # type: ignore[arg-type]
 
