@@ -503,15 +503,22 @@ def test_per_craft_state_has_a_fixed_size_whatever_the_run_length() -> None:
         if m.schema in ("config", "telemetry")
     ]
     settings = MonitorSettings(max_blocks=512)
-    monitor = Monitor(settings)
-    tracemalloc.start()
-    try:
+
+    def run(monitor: Monitor) -> None:
         for key, data in msgs[: int(len(msgs) * 1500 / 7200)]:
             craft = key.split("/")[1]
             if key.endswith("config"):
                 monitor.configure_bytes(data, craft)
             else:
                 monitor.telemetry_bytes(data, craft)
+
+    # once untraced first: the compiled kernels' first load (14 MB, once a process) is not per-craft state,
+    # and whether an earlier test loaded them must not decide this one
+    run(Monitor(settings))
+    monitor = Monitor(settings)
+    tracemalloc.start()
+    try:
+        run(monitor)
         held, _ = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()

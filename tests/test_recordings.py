@@ -405,15 +405,52 @@ def test_nutmon_up_runs_the_live_system(tmp_path: Path) -> None:
     assert info.channels["nutmon/galileo-like/telemetry"] == 2000
 
 
+def _same_document(a: object, b: object, where: str, rel: float = 1e-12) -> None:
+    """`a` equals `b` field for field, floats to `rel` (relative): the last bits of a transcendental
+    function (the truth's nutation angle is an arccos) differ between CPUs and libm builds, and a committed
+    recording must not fail on a machine that is not the one it was made on. Anything a change in the code
+    makes differ (a key, a time, a count, a value beyond rounding) still fails."""
+    if isinstance(a, float) and isinstance(b, float):
+        assert abs(a - b) <= rel * max(abs(a), abs(b)), f"{where}: {a!r} != {b!r}"
+    elif isinstance(a, dict) and isinstance(b, dict):
+        assert a.keys() == b.keys(), f"{where}: fields {sorted(a.keys() ^ b.keys())}"
+        for k in a:
+            _same_document(a[k], b[k], f"{where}.{k}", rel)
+    elif isinstance(a, list) and isinstance(b, list):
+        assert len(a) == len(b), f"{where}: {len(a)} != {len(b)} items"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same_document(x, y, f"{where}[{i}]", rel)
+    else:
+        assert type(a) is type(b) and a == b, f"{where}: {a!r} != {b!r}"
+
+
+def test_same_document_tells_rounding_from_a_change() -> None:
+    _same_document({"t": 1.0, "w": [0.1, 3]}, {"t": 1.0, "w": [0.1 * (1 + 2e-16), 3]}, "m")
+    for other in ({"t": 1.0, "w": [0.1 * (1 + 1e-9), 3]}, {"t": 1.0, "w": [0.1, 4]}, {"t": 1.0, "w": [0.1]}):
+        with pytest.raises(AssertionError):
+            _same_document({"t": 1.0, "w": [0.1, 3]}, other, "m")
+    with pytest.raises(AssertionError):
+        _same_document({"n": 1}, {"n": 1.0}, "m")  # an int that became a float is a change
+
+
 def test_the_simulator_still_writes_the_committed_reference_traffic(tmp_path: Path) -> None:
-    """Every message of a regenerated reference recording is byte for byte the committed one (the
-    schemas embedded in the file may change; the traffic may not, unless the recordings are remade)."""
+    """Every message of a regenerated reference recording is the committed one: the same keys, times and
+    sequence numbers, byte for byte where it can be (the schemas embedded in the file may change; the
+    traffic may not, unless the recordings are remade), and where bytes differ, the same document to
+    rounding (`_same_document`: this divergent run's arccos differed in its last bit on another CPU)."""
     assert main(["recording", "make-reference", "-o", str(tmp_path), "unstable_appendage"]) == 0
-
-    def traffic(path: Path) -> list[tuple]:
-        return [(m.key, m.log_time, m.publish_time, m.sequence, m.data) for m in read_messages(path)]
-
-    assert traffic(tmp_path / "unstable_appendage.mcap") == traffic(RECORDINGS / "unstable_appendage.mcap")
+    made = list(read_messages(tmp_path / "unstable_appendage.mcap"))
+    committed = list(read_messages(RECORDINGS / "unstable_appendage.mcap"))
+    assert len(made) == len(committed)
+    for m, c in zip(made, committed, strict=True):
+        assert (m.key, m.log_time, m.publish_time, m.sequence) == (
+            c.key,
+            c.log_time,
+            c.publish_time,
+            c.sequence,
+        )
+        if m.data != c.data:
+            _same_document(codec.decode(m.data), codec.decode(c.data), f"{m.key} at {m.log_time} ns")
 
 
 def test_replay_of_some_keys_counts_its_progress_over_those_keys(capsys: pytest.CaptureFixture[str]) -> None:
