@@ -283,6 +283,65 @@ def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     )
 
 
+class DeclaredKeys:
+    """Key expressions declared to a session so that Zenoh routes the samples it receives on them in
+    constant time.
+
+    Zenoh 1.10 works out the route of a received sample whose key it holds no resource for by matching the
+    key against every resource it knows, on its receive thread, for every sample. With a fleet's per-craft
+    declarations on the bus (a monitor's output publishers and tokens, the caches' queryables) that was
+    150-180 us a sample at 1,000 craft against 2.7 us without (`bench_bus_scale.py`, (3)): the receive
+    thread saturated near 6,000 msg/s, the publishers fell behind and their links were closed. A declared
+    key's route is cached: 2.5 us a sample.
+
+    `declare(key)` declares at once (a key known to recur: a configured craft's telemetry); `seen(key)`
+    declares a key once it has been seen `after` times, so that a flood of invented ids, each seen once,
+    costs no declarations. At most `limit` keys are declared: past it the least recently declared is
+    undeclared."""
+
+    def __init__(self, session: zenoh.Session, limit: int = 1 << 14, after: int = 16) -> None:
+        self.session = session
+        self.limit = max(int(limit), 1)
+        self.after = after
+        self._declared: dict[str, Any] = {}  # key -> its KeyExpr, oldest first
+        self._counts: dict[str, int] = {}  # key -> times seen, not declared: least recently seen first
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._declared
+
+    def __len__(self) -> int:
+        return len(self._declared)
+
+    def seen(self, key: str) -> None:
+        """One sample received on `key` (cheap for a declared key: one lookup)."""
+        if key in self._declared:
+            return
+        n = self._counts.pop(key, 0) + 1
+        if n < self.after:
+            if len(self._counts) >= self.limit:  # the least recently seen count goes: a key that
+                del self._counts[next(iter(self._counts))]  # recurs stays counted through a flood
+            self._counts[key] = n
+            return
+        self.declare(key)
+
+    def declare(self, key: str) -> None:
+        if key in self._declared:
+            return
+        while len(self._declared) >= self.limit:
+            self.forget(next(iter(self._declared)))
+        self._declared[key] = self.session.declare_keyexpr(key)
+
+    def forget(self, key: str) -> None:
+        """Undeclare `key` (nothing if it was not declared)."""
+        ke = self._declared.pop(key, None)
+        if ke is not None:
+            self.session.undeclare(ke)
+
+    def close(self) -> None:
+        for key in list(self._declared):
+            self.forget(key)
+
+
 def reliable_publisher(
     session: zenoh.Session, key: str, cache_samples: int, heartbeat: float | None = 0.5
 ) -> Any:

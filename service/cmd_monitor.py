@@ -96,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
     )
     print(
         f"nutmon monitor: stopped: {counters.received} messages in, {counters.published} out, "
-        f"{counters.decode_errors} undecodable",
+        f"{counters.decode_errors} undecodable; longest meeting of new craft in a turn "
+        f"{1e3 * counters.longest_meeting:.0f} ms",
         file=sys.stderr,
     )
     return 0

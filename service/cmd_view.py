@@ -10,7 +10,13 @@ import threading
 import time
 from pathlib import Path
 
-from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals, open_session
+from nutmon.schemas.bus import (
+    DeclaredKeys,
+    add_bus_arguments,
+    config_from_args,
+    on_stop_signals,
+    open_session,
+)
 from nutmon.schemas.errors import InputFileError, RecordingError
 from nutmon.service.processes import has_display, rerun_cli, start_child, stop_child
 from nutmon.service.progress import Progress
@@ -168,11 +174,13 @@ def _live(args: argparse.Namespace) -> int:
             # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of slowing
             # the bus (publishers BLOCK) or pinning receive buffers; the recorder keeps everything.
             sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))
+            keys = DeclaredKeys(session)  # a fleet's recurring keys, routed in constant time
             while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
                 busy = False
                 while (s := sub.try_recv()) is not None:
                     busy = True
                     key = str(s.key_expr)
+                    keys.seen(key)
                     if codec.schema_for_key(key) in SHOWN:
                         try:
                             logger.add(key, codec.decode_for_key(key, s.payload.to_bytes()))
@@ -181,6 +189,7 @@ def _live(args: argparse.Namespace) -> int:
                 if not busy:
                     logger.idle()
                     stop.wait(0.01)
+            keys.close()
             sub.undeclare()
     finally:
         try:

@@ -28,6 +28,7 @@ from nutmon.schemas import codec
 from nutmon.schemas.bus import (
     HISTORY_AGE,
     CacheHistory,
+    DeclaredKeys,
     node_alive_key,
     reliable_publisher,
     reliable_subscriber,
@@ -46,6 +47,13 @@ _CHANNEL = 1 << 12  # FIFO depth: a full channel holds the sender back (bounded 
 _CONFIG_QUERY_EVERY = 5.0  # wall s between config queries for a craft with no configuration
 _QUERY_TIMEOUT = 1.0  # wall s a config query may take; its replies are collected by the loop, never waited
 _HOLD_SAMPLES = 8192  # telemetry samples held per craft while its config is asked for (~3 MB)
+# Meeting a craft (its config, its outputs' declarations: three advanced publishers and a token, each
+# costing O(declared) in Zenoh, and its first sample's predictions) is done a slice per loop turn, so a
+# fleet met at once never leaves the telemetry channel unread: a channel not read holds its publishers back
+# (BLOCK), and Zenoh closes a link blocked for `wait_before_close` (5 s), losing what was in it. The
+# samples of a craft being met wait in order in the node (held), not in the channel.
+_MEET_BUDGET = 0.005  # wall s of meeting work per loop turn (at least one craft a turn)
+_HOLD_TOTAL = 1 << 17  # samples held over every craft being met (~30 MB); beyond, the oldest is met now
 _MAX_PENDING_QUERIES = 16  # config queries in flight at once; more unknown craft wait for a free slot
 _STALE_CHECK_EVERY = 0.25  # wall s between staleness checks (a pass over every craft)
 # wall s an idle loop waits before it looks at the channel again: short while telemetry flows (a sample
@@ -66,6 +74,7 @@ class NodeCounters:
     received: int = 0
     decode_errors: int = 0
     published: int = 0
+    longest_meeting: float = 0.0  # wall s: the longest a loop turn spent meeting new craft
 
 
 class MonitorNode:
@@ -99,6 +108,9 @@ class MonitorNode:
         # key -> publisher; the least recently used is undeclared when one more is needed
         self._pubs = BoundedDict(_MAX_PUBLISHERS, on_evict=lambda _key, pub: pub.undeclare())
         self._tokens: dict[str, zenoh.LivelinessToken] = {}  # pruned with the monitor's crafts
+        # the telemetry keys of the craft served, declared: Zenoh then routes their samples in constant
+        # time, not by matching each against every per-craft declaration (see DeclaredKeys)
+        self._keys = DeclaredKeys(session, self.monitor.settings.max_crafts)
         # craft -> wall s of its last telemetry: only craft the core serves, pruned with its evictions
         self._last_wall: dict[str, float] = {}
         self._stale: dict[str, Condition] = {}  # pruned with _last_wall
@@ -107,7 +119,15 @@ class MonitorNode:
         self._routes: dict[str, tuple[str, str | None]] = {}
         self._queried = BoundedDict(self.monitor.settings.max_unknown_crafts)  # craft -> wall s of query
         self._pending: list[tuple[str, float, zenoh.Handler]] = []  # (craft, deadline, replies)
-        self._held: dict[str, deque[bytes]] = {}  # telemetry waiting for its craft's config (pending only)
+        self._held: dict[str, deque[bytes]] = {}  # telemetry of a craft being met or asked for, in order
+        self._held_count = 0  # samples in _held
+        # craft -> its configs, in order: new craft waiting to be met (bounded like the core's crafts)
+        self._meeting: BoundedDict = BoundedDict(self.monitor.settings.max_crafts, on_evict=self._forget)
+        # craft met (configured, outputs declared) whose first sample, the costly one (its predictions),
+        # has not been taken: one that arrives when the turn's meeting budget is spent is held
+        self._greeting: dict[str, None] = {}
+        self._greeted: dict[str, None] = {}  # those of _greeting with held samples, oldest first
+        self._meet_deadline = math.inf  # the loop sets one per turn; outside it (a test) meeting is at once
         self._next_stale_check = 0.0
         self._configs: Any = None  # the config channel, once `run` declared it
         self._static = static_descriptions or []
@@ -179,12 +199,12 @@ class MonitorNode:
             try:
                 while (reply := replies.try_recv()) is not None:
                     if reply.ok is not None:
-                        self._handle_config(reply.ok.payload.to_bytes(), craft)
+                        self._offer_config(reply.ok.payload.to_bytes(), craft)
             except zenoh.ZError:  # "empty and closed": the query is over
                 done = True
             if not done and now < deadline and craft not in self.monitor.crafts:
                 still.append((craft, deadline, replies))
-            elif craft not in self.monitor.crafts:
+            elif craft not in self.monitor.crafts and craft not in self._meeting:
                 over.append(craft)
         self._pending = still
         for craft in over:
@@ -214,13 +234,17 @@ class MonitorNode:
         held = self._held.get(craft)
         if held is None:
             held = self._held[craft] = deque(maxlen=_HOLD_SAMPLES)
+        n = len(held)
         held.append(payload)
+        self._held_count += len(held) - n  # a full one drops its oldest
         return True
 
     def _release(self, craft: str) -> None:
         """The held telemetry of `craft`, in order: estimated now that it has a configuration, or
         handed to the core (an unknown spacecraft, reported once) when the question went unanswered."""
-        for payload in self._held.pop(craft, ()):
+        held = self._held.pop(craft, ())
+        self._held_count -= len(held)
+        for payload in held:
             self._telemetry(craft, payload)
 
     def _route(self, key: str) -> tuple[str, str | None]:
@@ -241,8 +265,16 @@ class MonitorNode:
         if kind is None:
             return
         if kind == "config":
-            self._handle_config(payload, craft)
+            self._offer_config(payload, craft)
             return
+        if craft in self._meeting:  # its configuration waits for its turn: the sample waits with it
+            self._hold_for_meeting(craft, payload)
+            return
+        if craft in self._greeting:  # met: its first sample, within a turn's budget, behind any held
+            if craft in self._held or time.monotonic() >= self._meet_deadline:
+                self._hold_for_meeting(craft, payload)
+                return
+            del self._greeting[craft]
         if craft not in self.monitor.crafts:
             # configs and telemetry come on two channels: a config that arrived before this sample (and
             # is still waiting on its channel) must be taken first, or the sample is dropped as unknown
@@ -266,21 +298,92 @@ class MonitorNode:
             self._last_wall[craft] = time.monotonic()
 
     def _drain_configs(self) -> None:
-        """Handle every configuration waiting on its channel."""
+        """Take every configuration waiting on its channel (a new craft's waits its turn to be met)."""
         if self._configs is None:
             return
         while (c := self._configs.try_recv()) is not None:
-            self._handle_config(c.payload.to_bytes(), str(c.key_expr).split("/")[1])
+            self._offer_config(c.payload.to_bytes(), str(c.key_expr).split("/")[1])
+
+    def _offer_config(self, payload: bytes, craft: str) -> None:
+        """A configuration: handled now for a craft already served (cheap, and in order with its
+        telemetry), queued to be met for a new one (see `_meet`)."""
+        if craft in self.monitor.crafts and craft not in self._meeting:
+            self._handle_config(payload, craft)
+            return
+        configs = self._meeting.get(craft)
+        if configs is None:
+            configs = self._meeting[craft] = []
+        configs.append(payload)
+        self._meet()
+
+    def _meet(self, at_least_one: bool = False) -> None:
+        """Meet craft waiting in `_meeting` (configure, declare outputs) and take the held first samples
+        of craft met, oldest first, until the turn's budget is spent (one at least, if asked: progress
+        whatever a turn costs)."""
+        while self._meeting or self._greeted:
+            if not at_least_one and time.monotonic() >= self._meet_deadline:
+                return
+            at_least_one = False
+            if self._greeted:  # held first samples first: they hold memory
+                craft = next(iter(self._greeted))
+                del self._greeted[craft]
+                self._greeting.pop(craft, None)
+                self._release(craft)
+                continue
+            craft, configs = self._meeting.popitem(last=False)
+            for payload in configs:
+                self._handle_config(payload, craft)  # takes its held samples once configured
+            known = self.monitor.crafts.get(craft)
+            if known is not None:
+                self._declare_outputs(craft)
+                if known.baseline is None:  # no sample yet: its first waits for a turn's budget
+                    self._greeting[craft] = None
+            else:  # not configured (a bad config): its samples go to the core, reported as unknown
+                self._release(craft)
+
+    def _declare_outputs(self, craft: str) -> None:
+        """Declare a craft's output publishers, liveliness token and telemetry key at meeting, not on the
+        sample path."""
+        self._serve(craft)
+        self._keys.declare(codec.telemetry_key(craft))
+        for topic in self._cache_samples:
+            self._publisher(codec.monitor_key(craft, topic), topic)
+
+    def _hold_for_meeting(self, craft: str, payload: bytes) -> None:
+        """Keep a sample of a craft being met, in order; never dropped: past `_HOLD_SAMPLES` for one craft
+        or `_HOLD_TOTAL` for all, the oldest craft being met is met now, whatever the budget."""
+        held = self._held.get(craft)
+        if held is None:
+            held = self._held[craft] = deque()
+        n = len(held)
+        held.append(payload)
+        self._held_count += len(held) - n  # one, unless a query's bounded hold dropped its oldest
+        if craft in self._greeting:
+            self._greeted[craft] = None
+        if len(held) >= _HOLD_SAMPLES or self._held_count >= _HOLD_TOTAL:
+            deadline, self._meet_deadline = self._meet_deadline, -math.inf
+            self._meet(at_least_one=True)
+            self._meet_deadline = deadline
+
+    def _forget(self, craft: str, _configs: list[bytes]) -> None:
+        """A craft pushed out of a full meeting queue (a flood of new ids): its held samples go to the
+        core (reported as an unknown spacecraft), not kept."""
+        self._release(craft)
 
     def _prune(self) -> None:
         """Forget the node's state of craft the core has evicted (tokens undeclared)."""
         crafts = self.monitor.crafts
         for craft in [c for c in self._tokens if c not in crafts]:
             self._tokens.pop(craft).undeclare()
+            self._keys.forget(codec.telemetry_key(craft))
         for craft in [c for c in self._last_wall if c not in crafts]:
             del self._last_wall[craft]
         for craft in [c for c in self._stale if c not in self._last_wall]:
             del self._stale[craft]
+        for craft in [c for c in self._greeting if c not in crafts]:
+            del self._greeting[craft]
+            self._greeted.pop(craft, None)
+            self._release(craft)  # reported as unknown by the core, as any sample of an evicted craft
 
     def _check_stale(self) -> None:
         now = time.monotonic()
@@ -323,10 +426,15 @@ class MonitorNode:
             self._publish(self.monitor.pin(craft_id, craft))
             self._serve(craft_id)
         last_busy = -math.inf  # wall s: when the loop last took a message
+        c = self.counters
         try:
             while not self._stop.is_set():
                 busy = False
+                turn = time.monotonic()
+                self._meet_deadline = turn + _MEET_BUDGET
                 self._drain_configs()
+                self._meet(at_least_one=True)
+                c.longest_meeting = max(c.longest_meeting, time.monotonic() - turn)
                 if history is not None and not history.done:
                     past = history.poll()
                     if past is None:  # still coming: the live samples wait
@@ -346,7 +454,7 @@ class MonitorNode:
                     self.process(key, payload)
                 self._collect_replies()
                 self._check_stale()
-                if busy:
+                if busy or self._meeting or self._greeted:  # craft still to meet: no pause
                     last_busy = time.monotonic()
                 else:
                     quiet = time.monotonic() - last_busy > _ACTIVE_FOR
@@ -355,6 +463,7 @@ class MonitorNode:
             node_token.undeclare()
             for token in self._tokens.values():
                 token.undeclare()
+            self._keys.close()
             sub.undeclare()
             cfg.undeclare()
         return self.counters

@@ -16,6 +16,7 @@ import zenoh
 from nutmon.schemas.bus import (
     HISTORY_AGE,
     CacheHistory,
+    DeclaredKeys,
     node_alive_key,
     reliable_subscriber,
     run_node_until_signal,
@@ -44,6 +45,7 @@ class RecorderNode:
         # see CacheHistory), then the live samples, without the ones the history gave
         histories = [CacheHistory(self.session, k, HISTORY_AGE) for k in self.keys]
         token = self.session.liveliness().declare_token(node_alive_key("record"))
+        keys = DeclaredKeys(self.session)  # the keys that recur, routed in constant time (a fleet's)
         self.ready.set()
         try:
             while not all(h.done for h in histories) and not self._stop.is_set():
@@ -69,6 +71,7 @@ class RecorderNode:
                             break
                         busy = True
                         key, payload = str(sample.key_expr), sample.payload.to_bytes()
+                        keys.seen(key)
                         if gated and any(h.repeat(key, payload) for h in gated):
                             continue  # the history gave it already
                         self.writer.add(key, payload, publish_time_ns=publish_ns(sample))
@@ -79,6 +82,7 @@ class RecorderNode:
                     self._stop.wait(0.005)
         finally:
             token.undeclare()
+            keys.close()
             for sub in subs:
                 sub.undeclare()
             self.writer.finish()

@@ -135,3 +135,44 @@ def test_nutmon_router_routes_between_clients_and_joins_another_router() -> None
         for proc in (second, first):
             proc.send_signal(signal.SIGTERM)
     assert second.wait(timeout=30) == 0 and first.wait(timeout=30) == 0
+
+
+def test_declared_keys_declare_what_recurs_within_a_bound_and_route_it() -> None:
+    """DeclaredKeys (issue 13): a key seen `after` times is declared to the session (Zenoh then routes
+    its samples in constant time), an id seen once is not (a flood of invented ids costs no
+    declarations), at most `limit` are declared (the oldest undeclared first), and samples on declared
+    keys still arrive."""
+    import zenoh
+
+    from nutmon.schemas.bus import DeclaredKeys
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        zenoh.open(session_config(listen=[endpoint])) as a,
+        zenoh.open(session_config(connect=[endpoint])) as b,
+    ):
+        sub = a.declare_subscriber("fleet/**", zenoh.handlers.FifoChannel(1000))
+        keys = DeclaredKeys(a, limit=3, after=4)
+        for i in range(6):  # x recurs through ids seen once (the counts are bounded too: theirs go)
+            if i % 2 == 0:
+                keys.seen("fleet/x/telemetry")
+            keys.seen(f"fleet/flood-{i}/telemetry")
+        assert len(keys) == 0
+        keys.seen("fleet/x/telemetry")  # its 4th sighting
+        keys.declare("fleet/y/telemetry")
+        keys.declare("fleet/z/telemetry")
+        assert len(keys) == 3 and "fleet/x/telemetry" in keys
+        keys.declare("fleet/w/telemetry")
+        assert len(keys) == 3 and "fleet/x/telemetry" not in keys and "fleet/w/telemetry" in keys
+        time.sleep(0.5)
+        for craft in "wxyz":
+            b.put(f"fleet/{craft}/telemetry", craft.encode())
+        deadline = time.monotonic() + 5.0
+        got = set()
+        while len(got) < 4 and time.monotonic() < deadline:
+            if (s := sub.try_recv()) is not None:
+                got.add(s.payload.to_bytes())
+            else:
+                time.sleep(0.01)
+        keys.close()
+        assert got == {b"w", b"x", b"y", b"z"} and len(keys) == 0

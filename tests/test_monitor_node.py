@@ -10,6 +10,7 @@ import time
 from collections.abc import Iterator
 
 import jsonschema
+import msgspec
 import zenoh
 
 from nutmon.schemas import codec
@@ -142,6 +143,53 @@ def test_shards_by_pattern_each_monitor_gets_only_its_craft_from_zenoh() -> None
     assert nodes["fleet-a-*"].counters.decode_errors == 1
     assert nodes["fleet-b-*"].counters.received == len(block)
     assert stop_s < 1.0 and not any(t.is_alive() for t in threads)
+
+
+def test_a_fleet_met_at_once_is_met_a_slice_a_turn_and_loses_no_sample() -> None:
+    """Issue 13: 1,000 craft configured at once were met in one go (configs, the declarations of their
+    outputs, their first predictions: milliseconds each), the telemetry channel was not read for seconds,
+    the publishers were held back (BLOCK) and Zenoh closed the link of one blocked for its
+    `wait_before_close` (5 s), losing what followed. Craft
+    are now met a budget's slice a loop turn, their samples held in order meanwhile: every sample is
+    estimated, none is out of order or taken for an unknown craft's, and no turn meets for long."""
+    n_craft = 500
+    sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=8.0))
+    config_doc = codec.decode(codec.encode(config_message(sim, 0, "start")))
+    block = sim.advance(10**9)
+    crafts = [f"met-{i:03d}" for i in range(n_craft)]
+    with _bus() as (_hub, mon_session, client):
+        monitor = MonitorNode(mon_session, MonitorSettings())
+        mon_thread = threading.Thread(target=monitor.run, daemon=True)
+        mon_thread.start()
+        time.sleep(0.5)
+        pubs = {
+            c: client.declare_publisher(
+                codec.telemetry_key(c), congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            for c in crafts
+        }
+        for craft in crafts:  # every config, then at once every craft's telemetry: most wait to be met
+            client.put(codec.config_key(craft), codec.encode({**config_doc, "craft": craft}))
+        for msg in telemetry_messages("x", block):
+            for craft in crafts:
+                pubs[craft].put(codec.encode(msgspec.structs.replace(msg, craft=craft)))
+        deadline = time.monotonic() + 60.0
+        while sum(m.counters.received for m in monitor.monitor.crafts.values()) < n_craft * len(block):
+            assert time.monotonic() < deadline, "samples missing"
+            time.sleep(0.1)
+        # every served craft's telemetry key declared: Zenoh routes it in constant time (DeclaredKeys)
+        assert all(codec.telemetry_key(c) in monitor._keys for c in crafts)
+        monitor.stop()
+        mon_thread.join(timeout=10)
+    assert set(monitor.monitor.crafts) == set(crafts) and not monitor.monitor.unknown
+    for craft in crafts:
+        c = monitor.monitor.crafts[craft].counters
+        assert (c.received, c.rejected) == (len(block), 0), craft
+        assert c.estimates > 0, craft
+    assert monitor.counters.decode_errors == 0 and not monitor._held and monitor._held_count == 0
+    # met at once, 300 took 0.5-1.6 s of one turn (and 1,000: 3.3 s, a publisher blocked 5 s, its link
+    # closed and 90 % of the samples lost); a slice a turn, these 500 take 40-100 ms at most here
+    assert monitor.counters.longest_meeting < 0.4, monitor.counters
 
 
 def _cached(session: zenoh.Session, key: str) -> int:
