@@ -27,7 +27,7 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nutmon.schemas import codec
-from nutmon.schemas.bus import session_config
+from nutmon.schemas.bus import DeclaredKeys, session_config
 from nutmon.service.estimators import _basis, fit_damped_mode
 from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim.messages import config_message, telemetry_messages
@@ -419,6 +419,9 @@ def _proc_rss_mb(pid: int, field: str = "VmHWM") -> float:
     return math.nan
 
 
+GIVE_UP_S = 60.0  # wall s a fleet's publisher may fall behind its schedule before the run is abandoned
+
+
 def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, rate_hz: float = 10.0) -> dict:
     """n_craft at rate_hz, message time at `speed` x wall: the monitor's load is that of n_craft x speed
     spacecraft in real time (messages and estimates per wall s), over message_s of message time, so the
@@ -443,7 +446,10 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
     offset_of = dict(zip(crafts, offsets, strict=True))
     port = free_port()
     proc = _monitor_process(port, "fleet-*")
-    put_wall: list[float] = []  # wall s of each sample index's puts (all craft)
+    # wall s of each put (sample index, craft): a tick's 1,000 puts take ~15 ms, so one time per tick
+    # would add its spread to the latency
+    put_wall = np.full((len(msgs), n_craft), math.nan)
+    index_of = {c: j for j, c in enumerate(crafts)}
     lat: list[float] = []
     late: list[bool] = []  # the estimate is from the run's second half (the windows long)
     last_t: dict[str, float] = {}
@@ -459,20 +465,36 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
                 s.declare_publisher(codec.telemetry_key(c), congestion_control=zenoh.CongestionControl.BLOCK)
                 for c in crafts
             ]
+            # the estimates' keys declared, as a consumer of a fleet's outputs must (DeclaredKeys: else this
+            # session's receive thread matches each against the monitor's 4 declarations a craft)
+            estimate_keys = DeclaredKeys(s)
+            for c in crafts:
+                estimate_keys.declare(codec.monitor_key(c, "estimate"))
             for c in crafts:
                 s.put(codec.config_key(c), codec.encode({**cfg, "craft": c}))
             time.sleep(2.0)
             cpu0, t0 = _proc_cpu_s(proc.pid), time.monotonic()
+            spread = 0.9 / (rate_hz * speed * n_craft)  # wall s between two craft's puts of a sample
             behind = 0.0
-            for m in msgs:
+            gave_up = None  # message s at which the publisher, GIVE_UP_S behind, stopped: not real time
+            for k, m in enumerate(msgs):
                 due = t0 + m["t"] / speed
                 while (now := time.monotonic()) < due:
                     time.sleep(min(due - now, 0.005))
                 behind = max(behind, time.monotonic() - due)
-                put_wall.append(time.monotonic())
-                for c, pub, off in zip(crafts, pubs, offsets, strict=True):
+                if behind > GIVE_UP_S:
+                    gave_up = m["t"]
+                    msgs = msgs[:k]
+                    break
+                put_at = put_wall[k]
+                for j, (c, pub, off) in enumerate(zip(crafts, pubs, offsets, strict=True)):
                     # msgspec: the publisher must outrun the monitor (Python JSON: 40 s behind at 1,000)
-                    pub.put(msgspec.json.encode({**m, "craft": c, "t": m["t"] + off}))
+                    payload = msgspec.json.encode({**m, "craft": c, "t": m["t"] + off})
+                    # spread over the sample period, as independent clocks are: not all craft in one burst
+                    if (wait := due + j * spread - time.monotonic()) > 0.001:
+                        time.sleep(wait)
+                    put_at[j] = time.monotonic()
+                    pub.put(payload)
             t_pub = time.monotonic() - t0
             # the monitor's CPU while the load is on (after it, the monitor idles while this process
             # reads what it received)
@@ -487,8 +509,8 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
                     if doc["t"] >= want:
                         done_at.setdefault(doc["craft"], when)
                     i = round((doc["t"] - offset_of[doc["craft"]]) * rate_hz) - 1
-                    if 0 <= i < len(put_wall):
-                        lat.append((when - put_wall[i]) * 1e3)
+                    if 0 <= i < len(msgs):
+                        lat.append((when - put_wall[i, index_of[doc["craft"]]]) * 1e3)
                         late.append(doc["t"] >= message_s / 2)
                     else:
                         lat.append(math.nan)
@@ -516,6 +538,7 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
         "estimates": len(lat),
         "publish_wall_s": t_pub,
         "publisher_behind_max_s": behind,
+        "abandoned_at_message_s": gave_up,
         "caught_up_after_s": t_done - t_pub,
         "cpu_share": cpu / t_pub,
         "peak_rss_mb": rss,
@@ -532,6 +555,8 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
         f"    published over {t_pub:.1f} s (publisher at most {behind:.2f} s behind its schedule); "
         f"monitor caught up {t_done - t_pub:.2f} s after the last put"
     )
+    if gave_up is not None:
+        print(f"    ABANDONED: the publisher fell {GIVE_UP_S:.0f} s behind at message time {gave_up:.1f} s")
     print(f"    monitor: {counts}")
     print(f"    monitor CPU {100 * cpu / t_pub:.0f} % of one core while publishing, peak RSS {rss:.0f} MB")
     if len(lat_ok):
