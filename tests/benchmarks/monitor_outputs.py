@@ -8,6 +8,11 @@ rewrites them (`--write`) in the same commit, so the change is visible in review
     python tests/benchmarks/monitor_outputs.py --keep DIR # also keep the JSON lines for a diff
 
 Each digest is of `nutmon monitor --quiet --input recordings/NAME.mcap` (stdout, JSON lines).
+
+The digests are of one machine's floating point: on another CPU or libm two of the eight recordings'
+outputs differ in last bits (axial_burn and unstable_appendage, between the host the digests were
+written on and an AMD EPYC one). On a new machine, take `--keep DIR` before a change and compare the
+JSON lines after it.
 """
 
 from __future__ import annotations
