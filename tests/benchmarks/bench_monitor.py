@@ -474,6 +474,8 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
                 s.put(codec.config_key(c), codec.encode({**cfg, "craft": c}))
             time.sleep(2.0)
             cpu0, t0 = _proc_cpu_s(proc.pid), time.monotonic()
+            quarters = {len(msgs) * q // 4 for q in (1, 2, 3)} | {len(msgs) - 1}
+            rss_at: list[tuple[float, float]] = []
             spread = 0.9 / (rate_hz * speed * n_craft)  # wall s between two craft's puts of a sample
             behind = 0.0
             gave_up = None  # message s at which the publisher, GIVE_UP_S behind, stopped: not real time
@@ -486,6 +488,8 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
                     gave_up = m["t"]
                     msgs = msgs[:k]
                     break
+                if k in quarters:  # the monitor's RSS through the run: flat once the windows are full
+                    rss_at.append((m["t"], _proc_rss_mb(proc.pid, "VmRSS")))
                 put_at = put_wall[k]
                 for j, (c, pub, off) in enumerate(zip(crafts, pubs, offsets, strict=True)):
                     # msgspec: the publisher must outrun the monitor (Python JSON: 40 s behind at 1,000)
@@ -542,6 +546,7 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
         "caught_up_after_s": t_done - t_pub,
         "cpu_share": cpu / t_pub,
         "peak_rss_mb": rss,
+        "rss_mb_at_message_s": rss_at,
         "latency_ms": {q: float(np.percentile(lat_ok, q)) for q in (50, 90, 99, 99.9)} if len(lat_ok) else {},
         "latency_second_half_ms": (
             {q: float(np.percentile(lat_late, q)) for q in (50, 90, 99, 99.9)} if len(lat_late) else {}
@@ -558,7 +563,10 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
     if gave_up is not None:
         print(f"    ABANDONED: the publisher fell {GIVE_UP_S:.0f} s behind at message time {gave_up:.1f} s")
     print(f"    monitor: {counts}")
-    print(f"    monitor CPU {100 * cpu / t_pub:.0f} % of one core while publishing, peak RSS {rss:.0f} MB")
+    print(
+        f"    monitor CPU {100 * cpu / t_pub:.0f} % of one core while publishing, peak RSS {rss:.0f} MB; "
+        "RSS at message time " + ", ".join(f"{t:.0f} s {mb:.0f} MB" for t, mb in rss_at)
+    )
     if len(lat_ok):
         print(
             "    telemetry put -> estimate, over the whole run: "
