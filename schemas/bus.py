@@ -94,8 +94,11 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def port_free(port: int) -> bool:
-    """Whether TCP `port` on 127.0.0.1 can be bound now."""
+    """Whether a listener could take TCP `port` on 127.0.0.1 now. With SO_REUSEADDR, as Zenoh's listener
+    binds: without it, the closed connections of a session that has just stopped (TIME_WAIT, a minute)
+    made the port look taken, so a second `nutmon up` joined a bus no one held."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:

@@ -176,3 +176,24 @@ def test_declared_keys_declare_what_recurs_within_a_bound_and_route_it() -> None
                 time.sleep(0.01)
         keys.close()
         assert got == {b"w", b"x", b"y", b"z"} and len(keys) == 0
+
+
+def test_a_port_whose_session_just_closed_is_free_for_the_next_hub() -> None:
+    """A hub that has just stopped leaves its connections in TIME_WAIT for a minute: Zenoh can listen on
+    the port again, so `port_free` must say so (it said taken, and a second `nutmon up` joined a bus no
+    one held); a port with a listener is still taken."""
+    import zenoh
+
+    from nutmon.schemas.bus import port_free
+
+    port = free_port()
+    hub = zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"]))
+    node = zenoh.open(session_config(connect=[f"tcp/127.0.0.1:{port}"]))
+    time.sleep(0.5)
+    assert not port_free(port)
+    hub.close()  # the listening side closes first: its side of the connection waits in TIME_WAIT
+    time.sleep(0.3)
+    node.close()
+    assert port_free(port)
+    with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])):
+        assert not port_free(port)
