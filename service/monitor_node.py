@@ -41,6 +41,7 @@ from nutmon.service.monitor import BoundedDict, Monitor, MonitorSettings, Output
 from nutmon.service.offline import StaticDescription
 
 _BATCH = 4096  # messages taken from the channel per loop turn
+_BATCH_MEETING = 512  # the same while craft wait to be met: meeting gets a fair share of the loop
 _CHANNEL = 1 << 12  # FIFO depth: a full channel holds the sender back (bounded memory: a queued sample keeps
 # its receive buffer alive, ~8.5 KB when samples come one per batch (measured), so 4,096 are ~35 MB at most);
 # the simulator's samples held back are recovered from its cache (advanced pub/sub), never lost
@@ -313,6 +314,9 @@ class MonitorNode:
         configs = self._meeting.get(craft)
         if configs is None:
             configs = self._meeting[craft] = []
+            # its telemetry routed in constant time from now, not once met: a fleet's samples waiting to
+            # be met would otherwise cost Zenoh's receive thread O(declarations) each (see DeclaredKeys)
+            self._keys.declare(codec.telemetry_key(craft))
         configs.append(payload)
         self._meet()
 
@@ -339,6 +343,7 @@ class MonitorNode:
                 if known.baseline is None:  # no sample yet: its first waits for a turn's budget
                     self._greeting[craft] = None
             else:  # not configured (a bad config): its samples go to the core, reported as unknown
+                self._keys.forget(codec.telemetry_key(craft))
                 self._release(craft)
 
     def _declare_outputs(self, craft: str) -> None:
@@ -368,6 +373,7 @@ class MonitorNode:
     def _forget(self, craft: str, _configs: list[bytes]) -> None:
         """A craft pushed out of a full meeting queue (a flood of new ids): its held samples go to the
         core (reported as an unknown spacecraft), not kept."""
+        self._keys.forget(codec.telemetry_key(craft))
         self._release(craft)
 
     def _prune(self) -> None:
@@ -443,7 +449,7 @@ class MonitorNode:
                         continue
                     for sample in past:
                         self.process(str(sample.key_expr), sample.payload.to_bytes())
-                for _ in range(_BATCH):
+                for _ in range(_BATCH_MEETING if self._meeting or self._greeted else _BATCH):
                     sample = sub.try_recv()
                     if sample is None or self._stop.is_set():  # a stop is honoured within one message
                         break
