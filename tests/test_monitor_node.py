@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import threading
 import time
 from collections.abc import Iterator
@@ -190,6 +191,37 @@ def test_a_fleet_met_at_once_is_met_a_slice_a_turn_and_loses_no_sample() -> None
     # met at once, 300 took 0.5-1.6 s of one turn (and 1,000: 3.3 s, a publisher blocked 5 s, its link
     # closed and 90 % of the samples lost); a slice a turn, these 500 take 40-100 ms at most here
     assert monitor.counters.longest_meeting < 0.4, monitor.counters
+
+
+def test_the_meeting_queue_is_bounded_and_its_held_samples_are_never_lost_silently() -> None:
+    """New craft wait to be met in a queue as bounded as the core's crafts: a flood of configurations
+    pushes the oldest waiting craft out, and its held samples go to the core (reported as an unknown
+    spacecraft), not kept; the craft met get every held sample, in order, and their telemetry keys
+    declared; nothing stays held."""
+    sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=3.0))
+    config_doc = codec.decode(codec.encode(config_message(sim, 0, "start")))
+    block = sim.advance(10**9)
+    crafts = [f"q-{i}" for i in range(6)]
+    with _bus() as (_hub, mon_session, _client):
+        node = MonitorNode(mon_session, MonitorSettings(max_crafts=4))
+        node._meet_deadline = -math.inf  # a turn whose meeting budget is spent: everything waits
+        for craft in crafts:
+            node.process(codec.config_key(craft), codec.encode({**config_doc, "craft": craft}))
+            for msg in telemetry_messages(craft, block):
+                node.process(codec.telemetry_key(craft), codec.encode(msg))
+        assert list(node._meeting) == crafts[2:] and not node.monitor.crafts
+        assert node._held_count == 4 * len(block)
+        node._meet_deadline = math.inf  # the next turns
+        node._meet()
+        assert set(node.monitor.crafts) == set(crafts[2:])
+        for craft in crafts[2:]:
+            c = node.monitor.crafts[craft].counters
+            assert (c.received, c.rejected) == (len(block), 0)
+            assert codec.telemetry_key(craft) in node._keys
+        assert set(node.monitor.unknown) == set(crafts[:2])  # pushed out: reported, not held
+        assert all(codec.telemetry_key(c) not in node._keys for c in crafts[:2])
+        assert not node._held and node._held_count == 0 and not node._meeting
+        node._keys.close()
 
 
 def _cached(session: zenoh.Session, key: str) -> int:
