@@ -195,6 +195,8 @@ def _monitor_process(port: int, spacecraft: str = "all", listen: bool = True) ->
             spacecraft,
             "--listen" if listen else "--connect",
             f"tcp/127.0.0.1:{port}",
+            # NUTMON_BENCH_MONITOR_ARGS="--output-cache 32": more options for the monitor
+            *os.environ.get("NUTMON_BENCH_MONITOR_ARGS", "").split(),
         ],
         stderr=subprocess.PIPE,
         text=True,
