@@ -293,9 +293,11 @@ class DeclaredKeys:
     Zenoh 1.10 works out the route of a received sample whose key it holds no resource for by matching the
     key against every resource it knows, on its receive thread, for every sample. With a fleet's per-craft
     declarations on the bus (a monitor's output publishers and tokens, the caches' queryables) that was
-    150-180 us a sample at 1,000 craft against 2.7 us without (`bench_bus_scale.py`, (3)): the receive
+    176 us a sample at 1,000 craft against 2.3 us without (`bench_bus_scale.py`, (3)): the receive
     thread saturated near 6,000 msg/s, the publishers fell behind and their links were closed. A declared
-    key's route is cached: 2.5 us a sample.
+    key's route is cached: 2.6 us a sample. Declaring the key on the publishing side does not help
+    (measured: 138 us). The declared keys are a bounded table like `service.monitor.BoundedDict`, which
+    this layer cannot import.
 
     `declare(key)` declares at once (a key known to recur: a configured craft's telemetry); `seen(key)`
     declares a key once it has been seen `after` times, so that a flood of invented ids, each seen once,
