@@ -35,6 +35,7 @@ __all__ = [
     "encode",
     "json_safe",
     "key",
+    "output_line",
     "schema",
     "schema_for_key",
     "schema_text",
@@ -94,6 +95,18 @@ def encode_fast(msg: msgspec.Struct) -> bytes:
     form (1e-5 where Python writes 1e-05: the same numbers), non-finite ones as null. A twentieth of the
     cost (5 against 117 us for an estimate): the monitor's outputs, one per craft per estimate period."""
     return _ENCODER.encode(msg)
+
+
+class _Output(msgspec.Struct):
+    key: str
+    message: Any
+
+
+def output_line(key: str, msg: msgspec.Struct) -> str:
+    """One output as the JSON line `nutmon monitor --input` prints, {"key": ..., "message": ...}: the
+    message's text is `encode_fast`'s, byte for byte the payload the live monitor publishes (5 us for
+    an estimate, against 130 us for Python's json over the plain types)."""
+    return _ENCODER.encode(_Output(key, msg)).decode()
 
 
 def _readable(exc: Exception) -> str:

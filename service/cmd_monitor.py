@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -105,14 +104,14 @@ def run(args: argparse.Namespace) -> int:
 
 def _offline(path: Path, settings, only, static, log) -> int:
     """The outputs as JSON lines {"key": ..., "message": ...} on stdout; events also to `log`."""
-    from nutmon.schemas.codec import to_builtins
+    from nutmon.schemas.codec import output_line
     from nutmon.schemas.messages import EventMessage
     from nutmon.service.events import event_line
     from nutmon.service.offline import monitor_recording
 
     try:
         for key, msg in monitor_recording(path, settings, only, static):
-            print(json.dumps({"key": key, "message": to_builtins(msg)}, separators=(",", ":")))
+            print(output_line(key, msg))
             if isinstance(msg, EventMessage):
                 log(event_line(msg))
     except RecordingError as exc:

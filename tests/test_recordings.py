@@ -239,6 +239,21 @@ def test_live_replay_through_the_monitor_gives_the_offline_estimates(name: str) 
     assert live == expected
 
 
+
+def test_monitor_input_prints_the_live_payloads_as_json_lines(capsys: pytest.CaptureFixture[str]) -> None:
+    """`nutmon monitor --input` prints each output as {"key": ..., "message": ...} whose message is byte
+    for byte the payload the live monitor publishes (`encode_fast`), and parses to the plain document."""
+    path = RECORDINGS / "spring_switch.mcap"
+    assert main(["monitor", "--quiet", "--input", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    outputs = list(monitor_recording(path, MonitorSettings()))
+    assert len(lines) == len(outputs) > 100
+    for line, (key, msg) in zip(lines, outputs, strict=True):
+        head = '{"key":' + json.dumps(key) + ',"message":'
+        assert line.startswith(head) and line.endswith("}")
+        assert line[len(head) : -1].encode() == codec.encode_fast(msg)
+        assert json.loads(line) == {"key": key, "message": codec.to_builtins(msg)}
+
 @contextlib.contextmanager
 def _recorder_on_a_bus(path: Path, stop_after: float) -> Iterator[zenoh.Session]:
     """A recorder node writing `path` on a loopback bus; yields another session on that bus. On exit,

@@ -5,7 +5,8 @@ that includes it.
 Run: .venv/bin/python tests/benchmarks/bench_monitor.py [cost|crb|throughput|shards|latency] (default: all
 but shards; `shards` runs the throughput with one process and then with two shards by key expression;
 `cost` is the per-estimate cost against the window's length, in process, and the 7200-s recording at
-the default estimate period against a 10-s one). `fleet [N [SPEED [MESSAGE_S]]]`: N craft at 10 Hz into
+the default estimate period against a 10-s one, as the whole `nutmon monitor --input` command and as the
+core alone). `fleet [N [SPEED [MESSAGE_S]]]`: N craft at 10 Hz into
 one monitor process, message time at SPEED x wall (the load of N x SPEED craft in real time).
 """
 
@@ -68,15 +69,48 @@ def _timed_run(period: float, path: Path) -> tuple[float, list[tuple[int, float]
     return clock() - t_run, per
 
 
+def _command_wall(period: float, path: Path) -> float:
+    """Wall s of `nutmon monitor --quiet --input PATH --estimate-period PERIOD` (the issue's measurement:
+    the whole command, start-up, reading and printing included), stdout discarded."""
+    t0 = time.perf_counter()
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nutmon.service.cli",
+            "monitor",
+            "--quiet",
+            "--input",
+            str(path),
+            "--estimate-period",
+            str(period),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
+    return time.perf_counter() - t0
+
+
 def cost(recording: str = "galileo_high_spin") -> None:
     path = RECORDINGS / f"{recording}.mcap"
     _timed_run(10.0, path)  # warm-up: imports, caches
-    runs = {p: [_timed_run(p, path) for _ in range(3)] for p in (1.0, 10.0)}
+    # interleaved, so a change in the machine's load falls on both periods alike
+    runs: dict[float, list] = {1.0: [], 10.0: []}
+    command: dict[float, list[float]] = {1.0: [], 10.0: []}
+    for _ in range(3):
+        for p in (1.0, 10.0):
+            runs[p].append(_timed_run(p, path))
+            command[p].append(_command_wall(p, path))
     wall = {p: statistics.median(r[0] for r in rs) for p, rs in runs.items()}
-    print(f"(0) cost per estimate, {recording} (7200 s at 2 Hz), in process, median of 3 runs:")
+    cmd = {p: statistics.median(ws) for p, ws in command.items()}
+    print(f"(0) cost per estimate, {recording} (7200 s at 2 Hz), median of 3 interleaved runs:")
     print(
-        f"    whole run: {wall[1.0]:.2f} s at the 1-s period, {wall[10.0]:.2f} s at 10 s: ratio "
-        f"{wall[1.0] / wall[10.0]:.2f}"
+        f"    `nutmon monitor --input` (the whole command): {cmd[1.0]:.2f} s at the 1-s period, "
+        f"{cmd[10.0]:.2f} s at 10 s: ratio {cmd[1.0] / cmd[10.0]:.2f} (goal <= 1.5)"
+    )
+    print(
+        f"    the core alone, in process: {wall[1.0]:.2f} s at the 1-s period, {wall[10.0]:.2f} s at 10 s: "
+        f"ratio {wall[1.0] / wall[10.0]:.2f}"
     )
     per = runs[1.0][0][1]
     print("    window blocks | estimates | median ms | mean ms (refits included) | p99 ms | max ms")
