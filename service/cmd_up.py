@@ -124,6 +124,15 @@ def _status(e, n_events: int) -> str:
     )
 
 
+def _status_due(estimate: Any, printed: Any, since: float, tty: bool) -> bool:
+    """Whether to print the status line: on a terminal every 0.25 s (it is redrawn in place); in a log
+    every 5 s, and only for an estimate newer than the last printed, so a pause of the estimates (the
+    simulator starting, or finished) repeats no line. since: wall s since the last line."""
+    if estimate is None:
+        return False
+    return since > 0.25 if tty else (estimate is not printed and since > 5.0)
+
+
 @dataclass
 class _Watch:
     """What `up` has seen of the monitor's outputs for its spacecraft."""
@@ -156,13 +165,13 @@ def _watch(
             seen.events.append(ev)
             print(("\r\033[K" if tty else "") + event_line(ev))
 
-    last_print = 0.0
+    last_print, printed = 0.0, None
     try:
         while not stop.is_set():
             drain()
             now = time.monotonic()
-            if seen.estimate is not None and (now - last_print > (0.25 if tty else 5.0)):
-                last_print = now
+            if _status_due(seen.estimate, printed, now - last_print, tty):
+                last_print, printed = now, seen.estimate
                 status = _status(seen.estimate, len(seen.events))
                 print(("\r\033[K" + status) if tty else status, end="" if tty else "\n", flush=True)
             if procs["sim"].poll() is not None:

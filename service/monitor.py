@@ -21,7 +21,7 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgspec
 
@@ -90,6 +90,24 @@ def check_telemetry(doc: Any) -> str | None:
     return parse_telemetry(doc)[1]
 
 
+class _Fitted(NamedTuple):
+    """An estimate's fields from its fit and tau interval (JSON floats: None where absent or not
+    finite)."""
+
+    nutation_frequency: float | None
+    tau: float | None
+    tau_sigma: float | None
+    tau_95: tuple[float | None, float | None]
+    decay_rate: float | None
+    decay_rate_sigma: float | None
+    growth_time: float | None
+    t_span: float | None
+    tau_sigma_model: float | None
+    has_tau: bool  # a tau to show (held or fresh)
+    slow_tau: float | None
+    slow_tau_95: tuple[float | None, float | None]
+
+
 class CraftMonitor:
     """Estimation and checks for one spacecraft."""
 
@@ -116,6 +134,7 @@ class CraftMonitor:
         self._last_repredict = -math.inf  # s: the last re-prediction for a spin change
         self._predicted_for: tuple[Baseline, HingeState, Predicted] | None = None  # (frozen) per baseline
         self._interval_of: tuple[FitResult, TauInterval] | None = None  # the last fit's (frozen both)
+        self._fitted_for: tuple[FitResult | None, TauInterval | None, _Fitted] | None = None
 
     @property
     def K(self) -> float:
@@ -350,8 +369,7 @@ class CraftMonitor:
             zeta_w = -self.mp.J * spin * (dc[2] / dc[1]) / (self.mp.C - self.mp.B)
         wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if finite else None
         stalled = self.window.stalled
-        hi = i.hi if i is not None else None
-        slow = _slow_mode(fit)
+        fitted = self._fitted(fit, i)
         return Estimate(
             craft="",
             seq=0,
@@ -361,6 +379,35 @@ class CraftMonitor:
             spring=self.hinge.spring,
             locked=self.hinge.locked,
             nutation_angle=json_float(recent.nutation_angle),
+            nutation_frequency=fitted.nutation_frequency,
+            tau=fitted.tau,
+            tau_sigma=fitted.tau_sigma,
+            tau_95=fitted.tau_95,
+            decay_rate=fitted.decay_rate,
+            decay_rate_sigma=fitted.decay_rate_sigma,
+            growth_time=fitted.growth_time,
+            wobble=Wobble(json_float(dc[0]), json_float(dc[1]), json_float(dc[2]), json_float(wobble_angle)),
+            zeta_from_wobble=json_float(zeta_w),
+            damper_stalled=stalled,
+            residual_nutation=json_float(recent.nutation_angle) if stalled else None,
+            window=Window(self.window.start, len(self.window.blocks), fitted.t_span),
+            predicted=self._predicted(),
+            tau_sigma_model=fitted.tau_sigma_model,
+            tau_held=held and fitted.has_tau,
+            tau_age=json_float(age) if fitted.has_tau else None,
+            slow_tau=fitted.slow_tau,
+            slow_tau_95=fitted.slow_tau_95,
+        )
+
+    def _fitted(self, fit: FitResult | None, i: TauInterval | None) -> _Fitted:
+        """The estimate's fields that come from the fit and its interval alone: the same for every
+        estimate until the next refit (a fit is kept for many estimates), so made once per (fit, i)."""
+        cached = self._fitted_for
+        if cached is not None and cached[0] is fit and cached[1] is i:
+            return cached[2]
+        hi = i.hi if i is not None else None
+        slow = _slow_mode(fit)
+        fitted = _Fitted(
             nutation_frequency=json_float(fit.lam if fit is not None else None),
             tau=json_float(i.tau if i else None),
             tau_sigma=json_float(i.sigma_tau if i else None),
@@ -371,22 +418,14 @@ class CraftMonitor:
             decay_rate=json_float(i.alpha if i else None),
             decay_rate_sigma=json_float(i.sigma_alpha if i else None),
             growth_time=json_float(i.growth if i else None),
-            wobble=Wobble(json_float(dc[0]), json_float(dc[1]), json_float(dc[2]), json_float(wobble_angle)),
-            zeta_from_wobble=json_float(zeta_w),
-            damper_stalled=stalled,
-            residual_nutation=json_float(recent.nutation_angle) if stalled else None,
-            window=Window(
-                self.window.start,
-                len(self.window.blocks),
-                json_float(fit.t_span if fit is not None else None),
-            ),
-            predicted=self._predicted(),
+            t_span=json_float(fit.t_span if fit is not None else None),
             tau_sigma_model=json_float(_model_sigma_tau(fit) if fit is not None and i is not None else None),
-            tau_held=held and i is not None and i.tau is not None,
-            tau_age=json_float(age) if i is not None and i.tau is not None else None,
+            has_tau=i is not None and i.tau is not None,
             slow_tau=json_float(slow[0]),
             slow_tau_95=(json_float(slow[1]), json_float(slow[2])),
         )
+        self._fitted_for = (fit, i, fitted)
+        return fitted
 
     def _predicted(self) -> Predicted:
         """The predictions in the estimate: the same (frozen) struct until a re-baseline or hinge change."""

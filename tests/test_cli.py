@@ -153,6 +153,20 @@ def test_up_status_line_says_held_tau_and_its_age_once() -> None:
     assert line.endswith("stalled  events 3")
 
 
+def test_up_status_line_in_a_log_is_not_repeated_while_the_estimates_pause() -> None:
+    """In a log (no terminal) `nutmon up` prints a status line every 5 s for a newer estimate only; on a
+    terminal the line is redrawn every 0.25 s whatever."""
+    from nutmon.service.cmd_up import _status_due
+
+    first, second = object(), object()
+    assert not _status_due(None, None, 100.0, tty=False)
+    assert _status_due(first, None, 5.1, tty=False)
+    assert not _status_due(first, None, 4.9, tty=False)
+    assert not _status_due(first, first, 60.0, tty=False)  # the same estimate: no second line
+    assert _status_due(second, first, 5.1, tty=False)
+    assert _status_due(first, first, 0.3, tty=True) and not _status_due(first, first, 0.2, tty=True)
+
+
 def test_version(capsys: pytest.CaptureFixture[str]) -> None:
     from importlib.metadata import version
 
