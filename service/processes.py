@@ -51,7 +51,15 @@ def parent_death_signal() -> Callable[[], object] | None:
 
     prctl = ctypes.CDLL(None, use_errno=True).prctl
     pr_set_pdeathsig, sigterm = 1, int(signal.SIGTERM)
-    return lambda: prctl(pr_set_pdeathsig, sigterm)
+    parent = os.getpid()
+
+    def hook() -> None:
+        prctl(pr_set_pdeathsig, sigterm)
+        # a parent that died between the fork and the prctl sent no signal, and never will: go now
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return hook
 
 
 def start_child(cmd: list[str], **popen: Any) -> subprocess.Popen:
