@@ -45,7 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=float,
         metavar="S",
         help="message s of outputs each output key keeps for a paused recorder or viewer to recover "
-        "(default 64; about 2 KB per estimate kept: 0.13 MB a craft at the defaults)",
+        "(default 32; about 1.5 KB per estimate kept: 0.05 MB a craft at the defaults)",
     )
     p.add_argument("--quiet", action="store_true", help="do not print events")
     p.add_argument(

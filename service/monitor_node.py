@@ -62,8 +62,9 @@ _STALE_CHECK_EVERY = 0.25  # wall s between staleness checks (a pass over every 
 _POLL_ACTIVE, _POLL_IDLE, _ACTIVE_FOR = 0.0002, 0.005, 1.0
 # message s of outputs each output publisher keeps for recovery (a paused recorder or viewer gets them
 # back): per estimate and event key span/estimate_period samples, per housekeeping key span/its period.
-# The caches are most of a fleet's memory (an estimate is ~1.8 KB there): 64 s is ~0.13 MB a craft
-OUTPUT_CACHE_S = 64.0
+# The caches are a large share of a fleet's memory (an estimate is ~1.2 KB on the bus): 32 s is ~0.05 MB a
+# craft; a recorder paused longer loses outputs the monitor recomputes from the recording anyway
+OUTPUT_CACHE_S = 32.0
 _MIN_CACHE = 4  # samples per key, whatever the span
 _CONFIG_HISTORY_AGE = 1e9  # wall s: any cached configuration
 _MAX_PUBLISHERS = 4 * 4096  # declared publishers kept (3 output keys per craft); the oldest undeclared
