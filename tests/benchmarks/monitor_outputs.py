@@ -12,8 +12,9 @@ Each digest is of `nutmon monitor --quiet --input recordings/NAME.mcap` (stdout,
 The digests are of one machine's floating point: on another CPU or libm two of the eight recordings'
 outputs differ in last bits (axial_burn and unstable_appendage, between the host the digests were
 written on and an AMD EPYC one). On a new machine, take `--keep DIR` before a change and compare the
-JSON lines after it. The digests were last written on that AMD EPYC host (AVX-512), when the
-command's lines became msgspec's text (2026-12-20): every document equal, parsed, to the one before.
+JSON lines after it. The digests were last written on an AMD EPYC host with AVX-512 (2026-12-20), on
+which all eight earlier digests differed, when the command's lines became msgspec's text: every
+document parsed equal to the one before.
 """
 
 from __future__ import annotations
