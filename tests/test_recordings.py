@@ -239,7 +239,6 @@ def test_live_replay_through_the_monitor_gives_the_offline_estimates(name: str) 
     assert live == expected
 
 
-
 def test_monitor_input_prints_the_live_payloads_as_json_lines(capsys: pytest.CaptureFixture[str]) -> None:
     """`nutmon monitor --input` prints each output as {"key": ..., "message": ...} whose message is byte
     for byte the payload the live monitor publishes (`encode_fast`), and parses to the plain document."""
@@ -254,10 +253,13 @@ def test_monitor_input_prints_the_live_payloads_as_json_lines(capsys: pytest.Cap
         assert line[len(head) : -1].encode() == codec.encode_fast(msg)
         assert json.loads(line) == {"key": key, "message": codec.to_builtins(msg)}
 
+
 @contextlib.contextmanager
-def _recorder_on_a_bus(path: Path, stop_after: float) -> Iterator[zenoh.Session]:
+def _recorder_on_a_bus(path: Path, stop_after: float, expect: int | None = None) -> Iterator[zenoh.Session]:
     """A recorder node writing `path` on a loopback bus; yields another session on that bus. On exit,
-    `stop_after` s for the last messages to arrive, then the recorder stops and finishes the file."""
+    `stop_after` s for the last messages to arrive (with `expect`, until the recorder has written that
+    many or 60 s passed: a loaded machine's recorder may trail the puts), then the recorder stops and
+    finishes the file."""
     port = free_port()
     with (
         zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as rec_session,
@@ -272,6 +274,11 @@ def _recorder_on_a_bus(path: Path, stop_after: float) -> Iterator[zenoh.Session]
             yield other
         finally:
             time.sleep(stop_after)
+            deadline = time.monotonic() + 60.0
+            while expect is not None and recorder.writer.counts.total() < expect:
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.1)
             recorder.stop()
             thread.join(timeout=30)
 
@@ -279,7 +286,9 @@ def _recorder_on_a_bus(path: Path, stop_after: float) -> Iterator[zenoh.Session]
 def test_recorder_under_load_loses_nothing(tmp_path: Path) -> None:
     path = tmp_path / "load.mcap"
     n = 100_000
-    with _recorder_on_a_bus(path, stop_after=1.0) as pub_session:
+    # the recorder may trail the puts on a loaded machine: the test is that it loses nothing, so it is
+    # stopped once it has written them all (or after 60 s), not 1 s after the last put
+    with _recorder_on_a_bus(path, stop_after=1.0, expect=n) as pub_session:
         pub = pub_session.declare_publisher(
             "nutmon/load/telemetry", congestion_control=zenoh.CongestionControl.BLOCK
         )
