@@ -439,6 +439,14 @@ def _children(pid: int) -> list[int]:
         return []
 
 
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except FileNotFoundError:
+        return "?"
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -478,7 +486,8 @@ def test_nutmon_up_killed_with_sigkill_takes_its_children_with_it(tmp_path: Path
         deadline = time.monotonic() + 20
         while any(_alive(c) for c in children) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert not any(_alive(c) for c in children)
+        survivors = [c for c in children if _alive(c)]
+        assert not survivors, [(c, _cmdline(c)) for c in survivors]  # which node outlived its parent
     finally:
         if proc.poll() is None:
             proc.kill()
