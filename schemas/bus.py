@@ -580,7 +580,7 @@ def run_node_until_signal(session_config: zenoh.Config, make_node: Callable[[zen
             nodes[0].stop()
 
     session = open_session(session_config)
-    with on_stop_signals(on_signal), session, returning_free_memory():
+    with on_stop_signals(on_signal), session:
         connect = _endpoints(session_config.get_json("connect/endpoints"))
         if connect and not wait_for_peers(session, _CONNECT_WARN_AFTER):
             print(
