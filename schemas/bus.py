@@ -48,8 +48,6 @@ __all__ = [
     "read_credentials",
     "reliable_publisher",
     "reliable_subscriber",
-    "return_free_memory",
-    "returning_free_memory",
     "run_node_until_signal",
     "session_config",
     "wait_for_node",
@@ -506,58 +504,6 @@ def wait_for_peers(session: zenoh.Session, timeout: float) -> bool:
 
 _DECLARATIONS_SETTLE = 0.3  # wall s
 _CONNECT_WARN_AFTER = 3.0  # wall s without any peer before a node with --connect endpoints says so
-
-
-_RETURN_MEMORY_EVERY = 60.0  # wall s between returns of the allocator's free pages to the OS
-
-
-def _malloc_trim() -> Callable[[], object] | None:
-    """glibc's malloc_trim(0), or None where there is none (another libc, another OS)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    import ctypes
-
-    try:
-        trim = ctypes.CDLL(None).malloc_trim
-    except AttributeError:
-        return None
-    return lambda: trim(0)  # ctypes releases the GIL for the call
-
-
-def return_free_memory() -> bool:
-    """Give the pages the allocator holds free back to the OS; False where that is not possible."""
-    trim = _malloc_trim()
-    if trim is None:
-        return False
-    trim()
-    return True
-
-
-@contextlib.contextmanager
-def returning_free_memory(every: float = _RETURN_MEMORY_EVERY) -> Iterator[None]:
-    """While the block runs, a thread returns the allocator's free pages to the OS every `every` wall s.
-
-    A long-running node frees as much as it allocates, but glibc keeps freed pages in its arenas (a
-    page is returned only from the top of the heap), and RSS counts them: a monitor of 1,000 craft held
-    57 MB of its 489 MB so after 27 min (malloc_trim returned them, measured), a share that grows with
-    every burst (a fleet met at once, a backlog). malloc_trim(0) walks the arenas and releases the free
-    pages inside them; Python and Zenoh allocate on without noticing."""
-    trim = _malloc_trim()
-    done = threading.Event()
-
-    def loop() -> None:
-        while not done.wait(every):
-            trim()  # type: ignore[misc]
-
-    thread = threading.Thread(target=loop, name="return-free-memory", daemon=True) if trim else None
-    if thread is not None:
-        thread.start()
-    try:
-        yield
-    finally:
-        done.set()
-        if thread is not None:
-            thread.join(timeout=5.0)
 
 
 class _Node(Protocol):

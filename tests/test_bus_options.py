@@ -197,29 +197,3 @@ def test_a_port_whose_session_just_closed_is_free_for_the_next_hub() -> None:
     assert port_free(port)
     with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])):
         assert not port_free(port)
-
-
-def _rss_mb() -> float:
-    with open("/proc/self/status") as f:
-        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim")
-def test_a_node_returns_the_allocators_free_pages_to_the_os() -> None:
-    """Freed memory below the top of the heap stays in glibc's arenas and in RSS until malloc_trim: a
-    node gives it back every minute (`returning_free_memory`, around every node's run)."""
-    from nutmon.schemas.bus import return_free_memory, returning_free_memory
-
-    blocks = [bytearray(4000) for _ in range(40_000)]  # 160 MB of malloc'ed (not mmap'ed) blocks
-    for b in blocks:
-        b[::512] = b"x" * len(b[::512])  # touched: resident
-    pinned = bytearray(4000)  # allocated above them: the heap's top cannot shrink
-    before = _rss_mb()
-    del blocks
-    kept = _rss_mb()
-    with returning_free_memory(every=0.05):
-        time.sleep(0.5)
-    after = _rss_mb()
-    assert before - kept < 40, (before, kept)  # free, but still the process's
-    assert kept - after > 100, (kept, after)  # returned
-    assert return_free_memory() and pinned

@@ -482,8 +482,7 @@ def test_nutmon_up_killed_with_sigkill_takes_its_children_with_it(tmp_path: Path
         assert len(children) >= 3, children
         proc.kill()
         proc.wait(timeout=10)
-        # each child stops on its own SIGTERM, the recorder finishing its file: seconds on a loaded machine
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 5
         while any(_alive(c) for c in children) and time.monotonic() < deadline:
             time.sleep(0.05)
         survivors = [c for c in children if _alive(c)]
