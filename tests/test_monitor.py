@@ -390,3 +390,29 @@ def test_a_spacecraft_file_wins_over_the_bus_description() -> None:
     assert not [e for _, e in monitor.configure({**bus, "seq": 1, "t": 5.0}).events]  # said once
     same = codec.to_builtins(config_message(sim, 2, "query"))
     assert not monitor.configure(same).events and monitor.descriptions["galileo-like"] == from_file
+
+
+@pytest.mark.parametrize("snr_min", [5.0, 1.0])
+def test_no_frequency_scan_once_the_nutation_is_in_the_noise(monkeypatch, snr_min: float) -> None:
+    """A profile scan (O(window x frequencies)) looks for a nutation the fit lost; once the recent cycles
+    are below snr_min there is none to find, and a fleet that damps at once would scan at once. The
+    noisy-sensors craft damps into its gyro noise after about 5,500 s: with the default snr_min it never
+    scans; with snr_min 1 (recent cycles at 1.3-2.9 sigma pass) the same run does, which shows the fit is
+    lost there and the gate is what keeps the scans away."""
+    from nutmon.service import fit_window
+
+    scans: list[float | None] = []
+    original = fit_window.profile_scan
+
+    def counting(*args, **kwargs):
+        import sys
+
+        scans.append(sys._getframe(1).f_locals["self"].snr)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(fit_window, "profile_scan", counting)
+    sc = load_scenario("noisy_sensors")
+    sc = dataclasses.replace(sc, duration=7200.0, sensors=dataclasses.replace(sc.sensors, truth_rate_hz=0.1))
+    monitor_offline(sc, MonitorSettings(snr_min=snr_min))
+    assert all(snr is None or snr >= snr_min for snr in scans), scans
+    assert (len(scans) > 0) == (snr_min < 5.0), scans
