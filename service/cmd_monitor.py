@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         {"settings": settings, "only": only, "static_descriptions": static}
         | ({} if args.output_cache is None else {"output_cache": args.output_cache}),
         log,
+        before_loop=_compile_kernels_apart,
     )
     print(
         f"nutmon monitor: stopped: {counters.received} messages in, {counters.published} out, "
@@ -100,6 +101,24 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _compile_kernels_apart() -> None:
+    """A live monitor lives long: a child compiles its kernels when numba's cache lacks them, and the
+    compiler's memory goes with the child (about 110 MB a monitor compiling in place keeps for life).
+    Run once the node is ready, as the compile in place ran at the first fit: the loop waits the same
+    20 s at a first start, and nothing waiting for the node's readiness waits longer than before."""
+    from nutmon.service.kernel_cache import compile_apart
+
+    def note(message: str) -> None:
+        print(f"nutmon monitor: {message}", file=sys.stderr, flush=True)
+
+    def announce(missing: list[str]) -> None:
+        note(f"compiling {len(missing)} fit kernels in a separate process (a first start: about 20 s)")
+
+    _, still = compile_apart(announce)
+    if still:
+        note(f"could not cache {len(still)} fit kernels: compiling them here (about 110 MB more for life)")
 
 
 def _offline(path: Path, settings, only, static, log) -> int:

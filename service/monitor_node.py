@@ -477,7 +477,19 @@ class MonitorNode:
 
 
 def run_monitor(
-    session_config: zenoh.Config, node_kwargs: dict, log: Callable[[str], None] = print
+    session_config: zenoh.Config,
+    node_kwargs: dict,
+    log: Callable[[str], None] = print,
+    before_loop: Callable[[], None] | None = None,
 ) -> NodeCounters:
-    """Open a session and run the monitor until SIGINT/SIGTERM."""
-    return run_node_until_signal(session_config, lambda session: MonitorNode(session, log=log, **node_kwargs))
+    """Open a session and run the monitor until SIGINT/SIGTERM. `before_loop` runs once the node is
+    ready (subscribed, its token declared) and before its loop: what arrives meanwhile waits in the
+    node's queues."""
+
+    def make(session: zenoh.Session) -> MonitorNode:
+        node = MonitorNode(session, log=log, **node_kwargs)
+        if before_loop is not None:
+            before_loop()
+        return node
+
+    return run_node_until_signal(session_config, make)
