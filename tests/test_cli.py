@@ -219,3 +219,29 @@ def test_design_says_how_far_it_is(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["design", "galileo-like", "-o", str(tmp_path), "--points", "40"]) == 0
     err = capsys.readouterr().err
     assert "design galileo-like: 100.0 %" in err
+
+
+def test_every_verb_is_its_modules_subcommand_and_a_command_builds_only_its_own() -> None:
+    import argparse
+
+    from nutmon.service.cli import VERBS, _verbs_needed, build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert list(sub.choices) == list(VERBS)  # verb V's module cmd_V adds the subcommand V
+    assert _verbs_needed(["record", "-o", "run.mcap", "--connect", "tcp/127.0.0.1:7447"]) == ("record",)
+    assert _verbs_needed(["--help"]) == VERBS and _verbs_needed(["-h", "monitor"]) == VERBS
+    assert _verbs_needed(["nonsense"]) == VERBS and _verbs_needed([]) == VERBS
+    assert _verbs_needed(["--version"]) == ()
+
+
+def test_a_node_does_not_import_what_only_other_verbs_need() -> None:
+    """The recorder (and every other node) imports its own verb's module: not the monitor's numba and
+    scipy, which importing every verb cost each process (107 MB, 0.8 s)."""
+    code = (
+        "import sys\n"
+        "from nutmon.service.cli import _verbs_needed, build_parser\n"
+        "build_parser(_verbs_needed(['record', '-o', 'x.mcap'])).parse_args(['record', '-o', 'x.mcap'])\n"
+        "print(sorted(m for m in ('numba', 'scipy', 'rerun') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -9,9 +9,11 @@ NUTMON_FUZZ_EXAMPLES (e.g. 100000) for a campaign.
 from __future__ import annotations
 
 import json
+import math
 import os
 
 import msgspec
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -25,6 +27,12 @@ from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
 
 EXAMPLES = int(os.environ.get("NUTMON_FUZZ_EXAMPLES", "300"))
+# a campaign runs in batches, each a Hypothesis run of its own: one run's bookkeeping of what it has
+# generated grows with it (5,000 examples cost 15.6 ms each, 1,000 12.5 ms; a single run of 100,000 had
+# not finished one test in 45 min), batches keep the cost per example flat
+BATCH = 5000
+batches = pytest.mark.parametrize("batch", range(max(1, math.ceil(EXAMPLES / BATCH))))
+PER_BATCH = min(EXAMPLES, BATCH)
 FIELDS = sorted(
     {
         f.encode_name
@@ -76,14 +84,15 @@ _SIM = Simulation(load_scenario("galileo_low_spin"))
 _CONFIG = codec.encode(config_message(_SIM, 0, "start"))
 
 
-@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
+@batches
+@settings(max_examples=PER_BATCH, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
     doc=documents,
     raw=st.binary(max_size=64),
     kind=st.sampled_from([0, 1, 2, 2, 2, 2]),
     key=st.sampled_from(KEYS),
 )
-def test_no_payload_crashes_a_decoder(doc: dict, raw: bytes, kind: int, key: str) -> None:
+def test_no_payload_crashes_a_decoder(batch: int, doc: dict, raw: bytes, kind: int, key: str) -> None:
     payload = _payload(doc, raw, kind)
     monitor = Monitor()
     monitor.configure_bytes(_CONFIG, "galileo-like")
@@ -99,7 +108,8 @@ def test_no_payload_crashes_a_decoder(doc: dict, raw: bytes, kind: int, key: str
     ViewState().add(key, msg)  # a valid message of the contract: the viewer draws it
 
 
-@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@batches
+@settings(max_examples=PER_BATCH, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.lists(
         st.tuples(
@@ -110,7 +120,7 @@ def test_no_payload_crashes_a_decoder(doc: dict, raw: bytes, kind: int, key: str
         max_size=60,
     )
 )
-def test_the_sequence_trackers_fast_path_agrees_with_the_general_one(steps: list) -> None:
+def test_the_sequence_trackers_fast_path_agrees_with_the_general_one(batch: int, steps: list) -> None:
     """`SequenceTracker.accept` takes a fast path for the next sample in order; over any sequence of
     repeats, gaps, reordering, time going back and new runs it must decide, report and count exactly as
     the general path (`_accept`) alone does."""
@@ -128,9 +138,10 @@ def test_the_sequence_trackers_fast_path_agrees_with_the_general_one(steps: list
         assert fast == general  # the whole state: counters, last seq and t, rate, candidates
 
 
-@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
+@batches
+@settings(max_examples=PER_BATCH, deadline=None, suppress_health_check=list(HealthCheck))
 @given(doc=documents, craft=st.sampled_from(["galileo-like", "fleet-0001", "a b", "", "x" * 65, 3]))
-def test_a_configured_crafts_decoder_agrees_with_the_contracts(doc: dict, craft: object) -> None:
+def test_a_configured_crafts_decoder_agrees_with_the_contracts(batch: int, doc: dict, craft: object) -> None:
     """The known-craft decoder leaves the id's pattern out; for a message naming the configured craft it
     must accept and reject exactly what the contract's decoder does (the monitor checks the name)."""
     sample = {"t": 1.0, "seq": 2, "rates": [0.0, 0.01, 1.0], "beta": 0.0, "spring": "low", "locked": False}
