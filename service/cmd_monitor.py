@@ -108,17 +108,9 @@ def _compile_kernels_apart() -> None:
     compiler's memory goes with the child (about 110 MB a monitor compiling in place keeps for life).
     Run once the node is ready, as the compile in place ran at the first fit: the loop waits the same
     20 s at a first start, and nothing waiting for the node's readiness waits longer than before."""
-    from nutmon.service.kernel_cache import compile_apart
+    from nutmon.service.kernel_cache import compile_apart_logged
 
-    def note(message: str) -> None:
-        print(f"nutmon monitor: {message}", file=sys.stderr, flush=True)
-
-    def announce(missing: list[str]) -> None:
-        note(f"compiling {len(missing)} fit kernels in a separate process (a first start: about 20 s)")
-
-    _, still = compile_apart(announce)
-    if still:
-        note(f"could not cache {len(still)} fit kernels: compiling them here (about 110 MB more for life)")
+    compile_apart_logged("monitor", lambda m: print(f"nutmon monitor: {m}", file=sys.stderr, flush=True))
 
 
 def _offline(path: Path, settings, only, static, log) -> int:

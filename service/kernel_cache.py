@@ -1,38 +1,45 @@
-"""The fit kernels compiled in a throwaway process when numba's cache lacks them.
+"""numba kernels compiled in a throwaway process when numba's cache lacks them.
 
-numba keeps the compiler's memory once it has compiled: a monitor that compiles its own kernels (its
-first start after an install, or after a change to `estimators.py`) stays about 110 MB larger for its
-whole life than one that loads them from the cache (`nutmon monitor --input` over a recording: 285
-against 175 MB at the peak; a 1,000-craft monitor 463 against 345 MB three minutes in). So the live
-monitor checks the cache first and, when a kernel is missing from it, has a child process compile them
-all (the same 20 s a compile takes in place) and then loads them from the cache.
+numba keeps the compiler's memory once it has compiled: a process that compiles its own kernels (its
+first start after an install, or after a change to their source) stays larger for its whole life than
+one that loads them from the cache. The monitor's fit kernels: about 110 MB (`nutmon monitor --input`
+over a recording: 285 against 175 MB at the peak; a 1,000-craft monitor 463 against 345 MB three
+minutes in); the simulator's dynamics: about 67 MB (247 against 180 MB). So the live monitor and the
+simulator node check the cache first and, when a kernel is missing from it, have a child process
+compile them all (the same 15-20 s a compile takes in place) and then load them from the cache.
 
-    python -m nutmon.service.kernel_cache    # compile the monitor's kernels into numba's cache
+    python -m nutmon.service.kernel_cache monitor|sim    # compile one set into numba's cache
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib
 import subprocess
 import sys
 from collections.abc import Callable
 
-COMPILE_TIMEOUT_S = 300.0  # wall s the child may take (20 s here; a loaded machine is slower)
+COMPILE_TIMEOUT_S = 300.0  # wall s the child may take (15-20 s here; a loaded machine is slower)
+
+# the kernel sets: the module whose numba dispatchers they are, and what they are called in a log
+KERNEL_MODULES = {"monitor": "nutmon.service.estimators", "sim": "nutmon.sim.dynamics"}
+KERNEL_LABELS = {"monitor": "fit", "sim": "dynamics"}
 
 
-def missing_kernels() -> list[str]:
-    """The names of the monitor's numba kernels that numba's cache holds no fresh compilation of.
+def missing_kernels(kind: str) -> list[str]:
+    """The names of a set's numba kernels (`kind`: a key of KERNEL_MODULES) that numba's cache holds no
+    fresh compilation of.
 
     Reads numba's cache index the way numba does (an index of another numba version or of older source
-    is stale). A numba whose internals differ counts every kernel as cached: the monitor then compiles
-    in place, as it would without this module."""
+    is stale). Kernels inlined into their callers (`inline="always"`) are never cached and do not count.
+    A numba whose internals differ counts every kernel as cached: the process then compiles in place,
+    as it would without this module."""
     from numba.core.dispatcher import Dispatcher
 
-    from nutmon.service import estimators
-
+    module = importlib.import_module(KERNEL_MODULES[kind])
     missing = []
-    for name, value in vars(estimators).items():
-        if not isinstance(value, Dispatcher):
+    for name, value in vars(module).items():
+        if not isinstance(value, Dispatcher) or value.targetoptions.get("inline") == "always":
             continue
         try:
             fresh = bool(value._cache._cache_file._load_index())
@@ -44,39 +51,58 @@ def missing_kernels() -> list[str]:
 
 
 def compile_apart(
-    announce: Callable[[list[str]], None] | None = None, timeout_s: float = COMPILE_TIMEOUT_S
+    kind: str, announce: Callable[[list[str]], None] | None = None, timeout_s: float = COMPILE_TIMEOUT_S
 ) -> tuple[list[str], list[str]]:
-    """Compile the missing kernels in a child process; (missing before, still missing after).
+    """Compile a set's missing kernels in a child process; (missing before, still missing after).
     `announce(missing)` is called before the child starts, when there is one to start.
 
     Still missing after means the child could not write the cache (a read-only install, say): the
-    monitor then compiles in place and carries the compiler's memory. The child inherits the
+    caller then compiles in place and carries the compiler's memory. The child inherits the
     environment, NUMBA_CACHE_DIR included."""
-    before = missing_kernels()
+    before = missing_kernels(kind)
     if not before:
         return [], []
     if announce is not None:
         announce(before)
     with contextlib.suppress(subprocess.TimeoutExpired):  # then compiled in place, as before
         subprocess.run(
-            [sys.executable, "-m", "nutmon.service.kernel_cache"],
+            [sys.executable, "-m", "nutmon.service.kernel_cache", kind],
             timeout=timeout_s,
             check=False,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
         )
-    return before, missing_kernels()
+    return before, missing_kernels(kind)
 
 
-def exercise_kernels() -> None:
-    """Run the monitor core over 300 s of a simulated noisy-sensors pass (the linear model: it needs no
-    compiled dynamics), which calls every fit kernel with the argument types the monitor uses."""
+def compile_apart_logged(kind: str, log: Callable[[str], None]) -> None:
+    """`compile_apart`, saying so in `log` when there is a child to start or it could not cache."""
+    label = KERNEL_LABELS[kind]
+
+    def announce(missing: list[str]) -> None:
+        log(f"compiling {len(missing)} {label} kernels in a separate process (a first start: 15-20 s)")
+
+    _, still = compile_apart(kind, announce)
+    if still:
+        log(f"could not cache {len(still)} {label} kernels: compiled here (its memory stays)")
+
+
+def exercise_kernels(kind: str) -> None:
+    """Call every kernel of a set with the argument types its process uses.
+
+    monitor: the monitor core over 300 s of a simulated noisy-sensors pass (the linear model: it needs
+    no compiled dynamics); sim: 30 s of the nonlinear dynamics with stiction (the stuck and slipping
+    hinge) and the outputs the node publishes."""
     import dataclasses
 
-    from nutmon.service.monitor import Monitor
-    from nutmon.sim.messages import config_message, telemetry_messages
     from nutmon.sim.runner import Simulation
     from nutmon.sim.scenario import load_scenario
+
+    if kind == "sim":
+        Simulation(dataclasses.replace(load_scenario("stiction"), duration=30.0)).advance(10**6)
+        return
+    from nutmon.service.monitor import Monitor
+    from nutmon.sim.messages import config_message, telemetry_messages
 
     scenario = load_scenario("noisy_sensors")
     scenario = dataclasses.replace(
@@ -93,11 +119,12 @@ def exercise_kernels() -> None:
             monitor.telemetry(message)
 
 
-def main() -> int:
-    exercise_kernels()
-    missing = missing_kernels()
+def main(argv: list[str] | None = None) -> int:
+    (kind,) = sys.argv[1:] if argv is None else argv
+    exercise_kernels(kind)
+    missing = missing_kernels(kind)
     if missing:
-        print(f"kernel_cache: not cached after a run: {', '.join(missing)}", file=sys.stderr)
+        print(f"kernel_cache: {kind} kernels not cached after a run: {', '.join(missing)}", file=sys.stderr)
         return 1
     return 0
 
