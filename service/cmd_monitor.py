@@ -90,9 +90,9 @@ def run(args: argparse.Namespace) -> int:
     counters = run_monitor(
         config_from_args(args),
         {"settings": settings, "only": only, "static_descriptions": static}
-        | ({} if args.output_cache is None else {"output_cache": args.output_cache}),
+        | ({} if args.output_cache is None else {"output_cache": args.output_cache})
+        | {"before_loop": _compile_kernels_apart},
         log,
-        before_loop=_compile_kernels_apart,
     )
     print(
         f"nutmon monitor: stopped: {counters.received} messages in, {counters.published} out, "
@@ -103,14 +103,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _compile_kernels_apart() -> None:
+def _compile_kernels_apart(stopping) -> None:
     """A live monitor lives long: a child compiles its kernels when numba's cache lacks them, and the
     compiler's memory goes with the child (about 110 MB a monitor compiling in place keeps for life).
     Run once the node is ready, as the compile in place ran at the first fit: the loop waits the same
-    20 s at a first start, and nothing waiting for the node's readiness waits longer than before."""
+    20 s at a first start; a stop ends the child at once."""
     from nutmon.service.kernel_cache import compile_apart_logged
 
-    compile_apart_logged("monitor", lambda m: print(f"nutmon monitor: {m}", file=sys.stderr, flush=True))
+    log = lambda m: print(f"nutmon monitor: {m}", file=sys.stderr, flush=True)  # noqa: E731
+    compile_apart_logged("monitor", log, stopping)
 
 
 def _offline(path: Path, settings, only, static, log) -> int:

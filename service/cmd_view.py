@@ -87,16 +87,17 @@ def _from_recording(args: argparse.Namespace) -> int:
     from nutmon.service.viewer import convert_recording
 
     out = args.output
+    if out is None and not (args.web or has_display()):
+        raise InputFileError(["no display: give -o RUN.rrd or --web"], "nutmon view")
     temp = None
-    if out is None:
-        if not (args.web or has_display()):
-            raise InputFileError(["no display: give -o RUN.rrd or --web"], "nutmon view")
-        temp = tempfile.TemporaryDirectory(prefix="nutmon-view-")
-        out = Path(temp.name) / f"{args.recording.stem}.rrd"
-    # SIGTERM ends the command like Ctrl-C does: the viewer is stopped and the temporary .rrd removed
-    previous = signal.signal(signal.SIGTERM, _interrupt) if _main_thread() else None
     viewer = None
+    # SIGTERM ends the command like Ctrl-C does: the viewer is stopped and the temporary .rrd removed
+    # (the handler first and everything after it in the try: a signal at any moment finds both)
+    previous = signal.signal(signal.SIGTERM, _interrupt) if _main_thread() else None
     try:
+        if out is None:
+            temp = tempfile.TemporaryDirectory(prefix="nutmon-view-")
+            out = Path(temp.name) / f"{args.recording.stem}.rrd"
         try:
             with Progress(f"nutmon view: converting {args.recording.name}", 1) as progress:
 

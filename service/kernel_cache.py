@@ -13,13 +13,14 @@ compile them all (the same 15-20 s a compile takes in place) and then load them 
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 
 COMPILE_TIMEOUT_S = 300.0  # wall s the child may take (15-20 s here; a loaded machine is slower)
+_POLL_S = 0.05  # wall s between looks at the child and at a stop
 
 # the kernel sets: the module whose numba dispatchers they are, and what they are called in a log
 KERNEL_MODULES = {"monitor": "nutmon.service.estimators", "sim": "nutmon.sim.dynamics"}
@@ -51,10 +52,14 @@ def missing_kernels(kind: str) -> list[str]:
 
 
 def compile_apart(
-    kind: str, announce: Callable[[list[str]], None] | None = None, timeout_s: float = COMPILE_TIMEOUT_S
+    kind: str,
+    announce: Callable[[list[str]], None] | None = None,
+    stopping: Callable[[], bool] = lambda: False,
+    timeout_s: float = COMPILE_TIMEOUT_S,
 ) -> tuple[list[str], list[str]]:
     """Compile a set's missing kernels in a child process; (missing before, still missing after).
-    `announce(missing)` is called before the child starts, when there is one to start.
+    `announce(missing)` is called before the child starts, when there is one to start; the child is
+    killed as soon as `stopping()` (a node asked to stop does not wait out a compile).
 
     Still missing after means the child could not write the cache (a read-only install, say): the
     caller then compiles in place and carries the compiler's memory. The child inherits the
@@ -64,26 +69,32 @@ def compile_apart(
         return [], []
     if announce is not None:
         announce(before)
-    with contextlib.suppress(subprocess.TimeoutExpired):  # then compiled in place, as before
-        subprocess.run(
-            [sys.executable, "-m", "nutmon.service.kernel_cache", kind],
-            timeout=timeout_s,
-            check=False,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-        )
+    child = subprocess.Popen(
+        [sys.executable, "-m", "nutmon.service.kernel_cache", kind],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + timeout_s
+    while child.poll() is None:
+        if stopping() or time.monotonic() > deadline:  # then compiled in place, as before, if at all
+            child.kill()
+            child.wait()
+            break
+        time.sleep(_POLL_S)
     return before, missing_kernels(kind)
 
 
-def compile_apart_logged(kind: str, log: Callable[[str], None]) -> None:
+def compile_apart_logged(
+    kind: str, log: Callable[[str], None], stopping: Callable[[], bool] = lambda: False
+) -> None:
     """`compile_apart`, saying so in `log` when there is a child to start or it could not cache."""
     label = KERNEL_LABELS[kind]
 
     def announce(missing: list[str]) -> None:
         log(f"compiling {len(missing)} {label} kernels in a separate process (a first start: 15-20 s)")
 
-    _, still = compile_apart(kind, announce)
-    if still:
+    _, still = compile_apart(kind, announce, stopping)
+    if still and not stopping():
         log(f"could not cache {len(still)} {label} kernels: compiled here (its memory stays)")
 
 

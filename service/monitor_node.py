@@ -89,8 +89,12 @@ class MonitorNode:
         log: Callable[[str], None] | None = None,
         output_cache: float = OUTPUT_CACHE_S,
         history_age: float | None = HISTORY_AGE,
+        before_loop: Callable[[Callable[[], bool]], None] | None = None,
     ) -> None:
+        """`before_loop(stopping)` runs once the node is ready (subscribed, its token declared) and before
+        its loop; what arrives meanwhile waits in the channels; `stopping()` says a stop was asked."""
         self.session = session
+        self._before_loop = before_loop
         self.monitor = Monitor(settings, only)
         self.only = self.monitor.only
         self.counters = NodeCounters()
@@ -429,6 +433,8 @@ class MonitorNode:
         cfg = reliable_subscriber(s, codec.key(chunk, "config"), 1024, _CONFIG_HISTORY_AGE)
         self._configs = cfg
         node_token = s.liveliness().declare_token(node_alive_key("monitor"))
+        if self._before_loop is not None:
+            self._before_loop(self._stop.is_set)
         for craft_id, craft in self._static:
             self._publish(self.monitor.pin(craft_id, craft))
             self._serve(craft_id)
@@ -477,19 +483,7 @@ class MonitorNode:
 
 
 def run_monitor(
-    session_config: zenoh.Config,
-    node_kwargs: dict,
-    log: Callable[[str], None] = print,
-    before_loop: Callable[[], None] | None = None,
+    session_config: zenoh.Config, node_kwargs: dict, log: Callable[[str], None] = print
 ) -> NodeCounters:
-    """Open a session and run the monitor until SIGINT/SIGTERM. `before_loop` runs once the node is
-    ready (subscribed, its token declared) and before its loop: what arrives meanwhile waits in the
-    node's queues."""
-
-    def make(session: zenoh.Session) -> MonitorNode:
-        node = MonitorNode(session, log=log, **node_kwargs)
-        if before_loop is not None:
-            before_loop()
-        return node
-
-    return run_node_until_signal(session_config, make)
+    """Open a session and run the monitor until SIGINT/SIGTERM."""
+    return run_node_until_signal(session_config, lambda session: MonitorNode(session, log=log, **node_kwargs))
