@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from nutmon.schemas.bus import add_bus_arguments, config_from_args
@@ -103,15 +104,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _compile_kernels_apart(stopping) -> None:
+def _compile_kernels_apart(stopping: Callable[[], bool]) -> None:
     """A live monitor lives long: a child compiles its kernels when numba's cache lacks them, and the
     compiler's memory goes with the child (about 110 MB a monitor compiling in place keeps for life).
     Run once the node is ready, as the compile in place ran at the first fit: the loop waits the same
     20 s at a first start; a stop ends the child at once."""
     from nutmon.service.kernel_cache import compile_apart_logged
 
-    log = lambda m: print(f"nutmon monitor: {m}", file=sys.stderr, flush=True)  # noqa: E731
-    compile_apart_logged("monitor", log, stopping)
+    compile_apart_logged("monitor", "nutmon monitor", stopping)
 
 
 def _offline(path: Path, settings, only, static, log) -> int:

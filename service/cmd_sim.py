@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     if scenario.model == "nonlinear":  # the dynamics compiled apart (67 MB the node would keep)
-        compile_apart_logged("sim", lambda m: print(f"nutmon sim: {m}", file=sys.stderr, flush=True))
+        compile_apart_logged("sim", "nutmon sim")
     try:
         stats = run_node(config_from_args(args), scenario, speed, log=lambda m: print(m, file=sys.stderr))
     except NodeError as exc:

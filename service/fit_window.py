@@ -300,14 +300,14 @@ class FitWindow:
         fit, Y, weights = self._fit(tb, Yb, alpha0, self.fit_lam)
         # a scan needs a nutation above the noise in the recent cycles: one damped into the noise has
         # nothing left to find (every such scan in a 2-hour run found nothing), and a fleet whose craft
-        # all damp at once would scan all at once (1,000 x 25-125 ms in one second: the loop stalled)
+        # all damp at once would scan all at once (1,000 x 65-125 ms in one second: the loop stalled)
         signal = self.snr is None or self.snr >= s.snr_min
         if (
             (fit is None or abs(fit.lam / self.fit_lam - 1) > s.rescan_lambda_change)
             and signal
             and t >= self.next_rescan
         ):
-            # a profile scan costs O(window x frequencies) (25-35 ms at 2,000-2,700 blocks): at most once
+            # a profile scan costs O(window x frequencies) (19-35 ms at 2,100-2,700 blocks): at most once
             # a period, and each one that finds nothing doubles the wait, to 64 periods
             self.next_rescan = t + self.rescan_wait
             span = max(tb[-1] - tb[0], 1e-3)

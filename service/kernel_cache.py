@@ -84,11 +84,13 @@ def compile_apart(
     return before, missing_kernels(kind)
 
 
-def compile_apart_logged(
-    kind: str, log: Callable[[str], None], stopping: Callable[[], bool] = lambda: False
-) -> None:
-    """`compile_apart`, saying so in `log` when there is a child to start or it could not cache."""
+def compile_apart_logged(kind: str, prog: str, stopping: Callable[[], bool] = lambda: False) -> None:
+    """`compile_apart`, saying so on stderr (as `prog: ...`) when there is a child to start or it could
+    not cache."""
     label = KERNEL_LABELS[kind]
+
+    def log(message: str) -> None:
+        print(f"{prog}: {message}", file=sys.stderr, flush=True)
 
     def announce(missing: list[str]) -> None:
         log(f"compiling {len(missing)} {label} kernels in a separate process (a first start: 15-20 s)")
