@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         config_from_args(args),
         {"settings": settings, "only": only, "static_descriptions": static}
         | ({} if args.output_cache is None else {"output_cache": args.output_cache})
-        | {"before_loop": _compile_kernels_apart},
+        | {"before_loop": _prepare_kernels},
         log,
     )
     print(
@@ -104,14 +104,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _compile_kernels_apart(stopping: Callable[[], bool]) -> None:
+def _prepare_kernels(stopping: Callable[[], bool]) -> None:
     """A live monitor lives long: a child compiles its kernels when numba's cache lacks them, and the
-    compiler's memory goes with the child (about 110 MB a monitor compiling in place keeps for life).
-    Run once the node is ready, as the compile in place ran at the first fit: the loop waits the same
-    20 s at a first start; a stop ends the child at once."""
-    from nutmon.service.kernel_cache import compile_apart_logged
+    compiler's memory goes with the child (about 110 MB a monitor compiling in place keeps for life);
+    then they are loaded here (0.6 s), not in the loop's first fit. Run once the node is ready, as the
+    compile in place ran at the first fit: the loop waits the same 20 s at a first start; a stop ends
+    the child at once."""
+    from nutmon.service.kernel_cache import prepare_kernels
 
-    compile_apart_logged("monitor", "nutmon monitor", stopping)
+    prepare_kernels("monitor", "nutmon monitor", stopping)
 
 
 def _offline(path: Path, settings, only, static, log) -> int:

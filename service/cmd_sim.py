@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         scenario = dataclasses.replace(scenario, duration=args.duration)
     if not (args.as_fast_as_possible or args.speed > 0):
         raise InputFileError([f"--speed: must be positive, got {args.speed}"], args.scenario)
-    from nutmon.service.kernel_cache import compile_apart_logged
+    from nutmon.service.kernel_cache import prepare_kernels
     from nutmon.sim.node import NodeError, run_node  # zenoh only when a node runs
 
     speed = None if args.as_fast_as_possible else args.speed
@@ -68,8 +68,8 @@ def run(args: argparse.Namespace) -> int:
         f"{'as fast as possible' if speed is None else f'speed x{speed:g}'}",
         file=sys.stderr,
     )
-    if scenario.model == "nonlinear":  # the dynamics compiled apart (67 MB the node would keep)
-        compile_apart_logged("sim", "nutmon sim")
+    if scenario.model == "nonlinear":  # the dynamics compiled apart (67 MB the node would keep), loaded
+        prepare_kernels("sim", "nutmon sim")
     try:
         stats = run_node(config_from_args(args), scenario, speed, log=lambda m: print(m, file=sys.stderr))
     except NodeError as exc:

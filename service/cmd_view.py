@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import tempfile
 import threading
@@ -27,6 +26,7 @@ VIEWER_MEMORY_LIMIT = "2GB"
 SERVER_MEMORY_LIMIT = "1GB"
 LIVE_BATCH_S = 2.0  # s of message time between sends to a viewer (and at least 1 s of wall time)
 FILE_BATCH_S = 10.0  # the same for a live .rrd file (-o)
+_VIEWER_POLL_S = 0.1  # wall s between looks at a stop while a recording's viewer runs
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -79,8 +79,8 @@ def run(args: argparse.Namespace) -> int:
     return _live(args)
 
 
-def _interrupt(*_: object) -> None:
-    raise KeyboardInterrupt
+class _StoppedError(Exception):
+    """SIGINT or SIGTERM during a recording's conversion: it is given up at its next progress report."""
 
 
 def _from_recording(args: argparse.Namespace) -> int:
@@ -91,54 +91,56 @@ def _from_recording(args: argparse.Namespace) -> int:
         raise InputFileError(["no display: give -o RUN.rrd or --web"], "nutmon view")
     temp = None
     viewer = None
-    # SIGTERM ends the command like Ctrl-C does: the viewer is stopped and the temporary .rrd removed
-    # (the handler first and everything after it in the try: a signal at any moment finds both)
-    previous = signal.signal(signal.SIGTERM, _interrupt) if _main_thread() else None
-    try:
-        if out is None:
-            temp = tempfile.TemporaryDirectory(prefix="nutmon-view-")
-            out = Path(temp.name) / f"{args.recording.stem}.rrd"
+    # SIGTERM ends the command like Ctrl-C does: the viewer is stopped and the temporary .rrd removed.
+    # The signals set a flag, looked at where stopping is safe (each progress report, the wait for the
+    # viewer): an exception raised by a handler at any bytecode could escape the try (exit -2, the file
+    # left behind).
+    stop = threading.Event()
+    with on_stop_signals(stop.set):
         try:
-            with Progress(f"nutmon view: converting {args.recording.name}", 1) as progress:
+            if out is None:
+                temp = tempfile.TemporaryDirectory(prefix="nutmon-view-")
+                out = Path(temp.name) / f"{args.recording.stem}.rrd"
+            try:
+                with Progress(f"nutmon view: converting {args.recording.name}", 1) as progress:
 
-                def tell(done: float, total: float) -> None:
-                    progress.total = max(total, 1.0)
-                    progress.update(done)
+                    def tell(done: float, total: float) -> None:
+                        if stop.is_set():
+                            raise _StoppedError
+                        progress.total = max(total, 1.0)
+                        progress.update(done)
 
-                stats = convert_recording(args.recording, out, tell)
-        except RecordingError as exc:
-            raise InputFileError([str(exc)], str(args.recording)) from None
-        print(
-            f"nutmon view: {args.recording} -> {out} in {stats['seconds']:.2f} s "
-            f"({stats['scalar_rows']} scalar rows, {stats['events']} events, {stats['truth']} 3D frames"
-            f"{', monitor run offline' if stats['monitor_offline'] else ''})",
-            file=sys.stderr,
-        )
-        if args.output is not None:
-            return 0
-        if args.web:
+                    stats = convert_recording(args.recording, out, tell)
+            except RecordingError as exc:
+                raise InputFileError([str(exc)], str(args.recording)) from None
             print(
-                f"nutmon view: web viewer at http://{args.bind}:{args.web_port} (Ctrl-C to stop)",
+                f"nutmon view: {args.recording} -> {out} in {stats['seconds']:.2f} s "
+                f"({stats['scalar_rows']} scalar rows, {stats['events']} events, {stats['truth']} 3D frames"
+                f"{', monitor run offline' if stats['monitor_offline'] else ''})",
                 file=sys.stderr,
             )
-            cmd = [*_serve_web(args), str(out)]
-        else:
-            cmd = [rerun_cli(), "--memory-limit", args.memory_limit, str(out)]
-        viewer = start_child(cmd)
-        return viewer.wait()
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        if viewer is not None:
-            stop_child(viewer)
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-        if temp is not None:
-            temp.cleanup()
-
-
-def _main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
+            if args.output is not None or stop.is_set():
+                return 0
+            if args.web:
+                print(
+                    f"nutmon view: web viewer at http://{args.bind}:{args.web_port} (Ctrl-C to stop)",
+                    file=sys.stderr,
+                )
+                cmd = [*_serve_web(args), str(out)]
+            else:
+                cmd = [rerun_cli(), "--memory-limit", args.memory_limit, str(out)]
+            viewer = start_child(cmd)
+            while viewer.poll() is None:
+                if stop.wait(_VIEWER_POLL_S):
+                    return 0
+            return viewer.returncode
+        except _StoppedError:
+            return 0
+        finally:
+            if viewer is not None:
+                stop_child(viewer)
+            if temp is not None:
+                temp.cleanup()
 
 
 def _live(args: argparse.Namespace) -> int:

@@ -84,6 +84,17 @@ def compile_apart(
     return before, missing_kernels(kind)
 
 
+def prepare_kernels(kind: str, prog: str, stopping: Callable[[], bool] = lambda: False) -> None:
+    """A node's kernels made ready before it serves: compiled apart when the cache lacks them (see
+    `compile_apart`, said on stderr as `prog: ...`), then loaded into this process.
+
+    numba loads a cached kernel at its first call, and the first calls of a set cost 0.6 s (fit) and
+    0.9 s (dynamics) here with a warm cache: in a live monitor that was a loop turn that read no
+    telemetry, its first fit inside a meeting of new craft. They are paid here, once, instead."""
+    compile_apart_logged(kind, prog, stopping)
+    exercise_kernels(kind, stopping)
+
+
 def compile_apart_logged(kind: str, prog: str, stopping: Callable[[], bool] = lambda: False) -> None:
     """`compile_apart`, saying so on stderr (as `prog: ...`) when there is a child to start or it could
     not cache."""
@@ -100,8 +111,9 @@ def compile_apart_logged(kind: str, prog: str, stopping: Callable[[], bool] = la
         log(f"could not cache {len(still)} {label} kernels: compiled here (its memory stays)")
 
 
-def exercise_kernels(kind: str) -> None:
-    """Call every kernel of a set with the argument types its process uses.
+def exercise_kernels(kind: str, stopping: Callable[[], bool] = lambda: False) -> None:
+    """Call every kernel of a set with the argument types its process uses (given up, part done, as
+    soon as `stopping()`: a node asked to stop does not finish its warm-up).
 
     monitor: the monitor core over 300 s of a simulated noisy-sensors pass (the linear model: it needs
     no compiled dynamics); sim: 30 s of the nonlinear dynamics with stiction (the stuck and slipping
@@ -112,7 +124,9 @@ def exercise_kernels(kind: str) -> None:
     from nutmon.sim.scenario import load_scenario
 
     if kind == "sim":
-        Simulation(dataclasses.replace(load_scenario("stiction"), duration=30.0)).advance(10**6)
+        sim = Simulation(dataclasses.replace(load_scenario("stiction"), duration=30.0))
+        while not sim.done and not stopping():
+            sim.advance(100)
         return
     from nutmon.service.monitor import Monitor
     from nutmon.sim.messages import config_message, telemetry_messages
@@ -127,7 +141,7 @@ def exercise_kernels(kind: str) -> None:
     sim = Simulation(scenario)
     monitor = Monitor()
     monitor.configure(config_message(sim, 0, "start"))
-    while not sim.done:
+    while not sim.done and not stopping():
         for message in telemetry_messages(scenario.craft_id, sim.advance(1000)):
             monitor.telemetry(message)
 

@@ -16,6 +16,7 @@ import zenoh
 
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
+from nutmon.service.kernel_cache import prepare_kernels
 from nutmon.service.monitor import MonitorSettings
 from nutmon.service.monitor_node import MonitorNode
 from nutmon.sim.messages import config_message, telemetry_messages
@@ -158,6 +159,9 @@ def test_a_fleet_met_at_once_is_met_a_slice_a_turn_and_loses_no_sample() -> None
     config_doc = codec.decode(codec.encode(config_message(sim, 0, "start")))
     block = sim.advance(10**9)
     crafts = [f"met-{i:03d}" for i in range(n_craft)]
+    # the kernels made ready first, as `nutmon monitor` does before its loop: else this process's first fit,
+    # numba loading its kernels (0.6 s here, 0.9 s with a cold cache), falls in a meeting turn
+    prepare_kernels("monitor", "test")
     with _bus() as (_hub, mon_session, client):
         monitor = MonitorNode(mon_session, MonitorSettings())
         mon_thread = threading.Thread(target=monitor.run, daemon=True)
