@@ -488,11 +488,13 @@ class CacheHistory:
         return True
 
 
-def wait_for_peers(session: zenoh.Session, timeout: float) -> bool:
-    """Wait until the session has a peer or router (True) or `timeout` s passed (False). Subscribers
-    declared before then would ask their history of nobody."""
+def wait_for_peers(
+    session: zenoh.Session, timeout: float, stopping: Callable[[], bool] = lambda: False
+) -> bool:
+    """Wait until the session has a peer or router (True) or `timeout` s passed or `stopping()` (False).
+    Subscribers declared before then would ask their history of nobody."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and not stopping():
         if session.info.peers_zid() or session.info.routers_zid():
             # connected; the peers' declarations (publishers, caches, tokens) follow the link by a few
             # ms: a history query sent before them finds no cache to ask (seen here 1 run in 4)
@@ -525,10 +527,13 @@ def run_node_until_signal(session_config: zenoh.Config, make_node: Callable[[zen
         if nodes:
             nodes[0].stop()
 
-    session = open_session(session_config)
-    with on_stop_signals(on_signal), session:
+    # the handlers before the session: opening it takes 0.5 s with an unreachable --connect, and a SIGTERM
+    # then killed the node outright (a recorder's file left unfinished)
+    with on_stop_signals(on_signal), open_session(session_config) as session:
         connect = _endpoints(session_config.get_json("connect/endpoints"))
-        if connect and not wait_for_peers(session, _CONNECT_WARN_AFTER):
+        # a stop while waiting (a node of `nutmon up` whose parent died) ends the wait: the node then
+        # stops at once, its file finished (the recorder's outlived a killed `nutmon up` by 3 s)
+        if connect and not wait_for_peers(session, _CONNECT_WARN_AFTER, stop.is_set) and not stop.is_set():
             print(
                 f"nutmon: warning: nothing reachable at {', '.join(connect)} after "
                 f"{_CONNECT_WARN_AFTER:.0f} s; still trying (the node runs and connects when it can)",

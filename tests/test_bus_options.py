@@ -94,6 +94,39 @@ def test_an_unreachable_connect_endpoint_is_reported_within_a_few_seconds() -> N
         proc.communicate(timeout=20)
 
 
+def test_a_stop_while_waiting_for_an_unreachable_peer_ends_the_wait(capsys) -> None:
+    """A node of `nutmon up` whose parent was SIGKILLed gets SIGTERM (its parent-death signal), often
+    while it still waits for a peer that is gone: the wait (3 s) outlived the parent and the test that
+    killed it. A stop now ends the wait, the node stops at once, and no 'nothing reachable' is said."""
+    import os
+    import threading
+
+    from nutmon.schemas.bus import run_node_until_signal
+
+    class Node:
+        def __init__(self) -> None:
+            self.stopped = threading.Event()
+
+        def stop(self) -> None:
+            self.stopped.set()
+
+        def run(self) -> bool:
+            return self.stopped.is_set()
+
+    config = session_config(connect=[f"tcp/127.0.0.1:{free_port()}"])  # nothing listens there
+    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    t0 = time.monotonic()
+    timer.start()
+    try:
+        stopped = run_node_until_signal(config, lambda _session: Node())
+    finally:
+        timer.cancel()
+    took = time.monotonic() - t0
+    assert stopped  # the node was built, told to stop, and ran no longer
+    assert took < 2.5, took  # 3.5 s and more before (0.5 s to open, 3 s of wait): the wait ran out
+    assert "nothing reachable" not in capsys.readouterr().err
+
+
 def _client(port: int):
     import zenoh
 
