@@ -17,10 +17,12 @@ from dataclasses import asdict
 from nutmon.service.progress import Progress
 from nutmon.service.scorecard import (
     CLASSES,
+    COVERAGE_BAR,
     NOISE_LEVELS,
     CaseScore,
     ClassSummary,
     classes_for,
+    coverage_upper_bound,
     run_case,
     summarise,
     verdict,
@@ -108,6 +110,9 @@ def table(rows: list[ClassSummary]) -> str:
     for r in rows:
         fa = ", ".join(f"{k} {v}" for k, v in r.false_alarms.items() if v) or "0"
         cov = f"{r.coverage:.1%} of {r.scored}" if r.coverage is not None else "-"
+        upper = coverage_upper_bound(r.coverage_runs)
+        if r.coverage is not None and r.coverage < COVERAGE_BAR and upper is not None:
+            cov += f" (runs' bound {min(upper, 1.0):.0%})"  # what the runs allow: the bar is on it
         lat = f"{_fmt(r.latency_median)} ({r.missed})" if r.latency_median is not None or r.missed else "-"
         if r.false_clears or r.extra_raises:
             lat += f", {r.false_clears} false clears, {r.extra_raises} re-raises"

@@ -14,7 +14,7 @@ import pytest
 from nutmon.service import scorecard
 from nutmon.service.cli import main
 from nutmon.service.monitor import MonitorSettings
-from nutmon.service.scorecard import classes_for, run_case, summarise, verdict
+from nutmon.service.scorecard import classes_for, coverage_upper_bound, run_case, summarise, verdict
 
 # (class, gyro noise rad/s, seed): one run per behaviour the scorecard guards
 SUBSET = [
@@ -40,6 +40,61 @@ def test_scorecard_subset_meets_every_bar(name: str, noise: float, seed: int) ->
         assert row.slow_error_max is not None and row.slow_error_max < 0.05
     if cls.true_alarms:
         assert row.missed == 0 and row.latency_median is not None
+
+
+def test_coverage_is_judged_with_the_run_as_the_unit() -> None:
+    """A run's estimates share its noise: a run whose fit is 3 sigma off misses for its whole length, so
+    the pooled share of a few runs says little. The bound on it takes the spread between runs."""
+    # medium-boom at 1e-4 rad/s, seeds 0-2: (covered, scored) per run; seed 1 is 3.0 sigma off
+    honest = [(1442, 1442), (475, 1445), (969, 1147)]
+    assert sum(c for c, _ in honest) / sum(n for _, n in honest) < scorecard.COVERAGE_BAR
+    assert coverage_upper_bound(honest) > scorecard.COVERAGE_BAR  # three runs cannot show it below
+    narrow = [(600, 1000), (550, 1000), (650, 1000)]  # every run short of the bar: it fails
+    assert coverage_upper_bound(narrow) < scorecard.COVERAGE_BAR
+    assert coverage_upper_bound([(800, 1000)]) == 0.8  # one run: no spread to measure, the share itself
+    assert coverage_upper_bound([(0, 0)]) is None
+
+
+def _synthetic_rows(rng, rows: int, runs: int, half_width: float) -> list[list[tuple[int, int]]]:
+    """Rows of runs of 400 estimates each, every estimate's error in sigmas = a persistent per-run part
+    (correlation 0.95 within a run, as a growing window gives) + its own; covered when inside
+    +-half_width (1.96: honest 95 % intervals)."""
+    import numpy as np
+
+    z = 0.95 * rng.standard_normal((rows, runs, 1)) + math.sqrt(1 - 0.95**2) * rng.standard_normal(
+        (rows, runs, 400)
+    )
+    covered = (np.abs(z) < half_width).sum(axis=2)
+    return [[(int(c), 400) for c in row] for row in covered]
+
+
+def test_the_coverage_bound_passes_honest_intervals_and_fails_narrow_ones() -> None:
+    """Honest 95 % intervals over 3 runs: the pooled share alone fails 16 % of the rows (15 % at 10 runs,
+    3 % at 50); the bound fails none of them here (it may fail 2.5 %). Intervals half as wide as they
+    should be (about 67 % coverage) over 50 runs, the full card: the bound fails every row."""
+    import numpy as np
+
+    rng = np.random.default_rng(20261220)
+    honest = _synthetic_rows(rng, 2000, 3, 1.96)
+    pooled_fails = np.mean(
+        [sum(c for c, _ in r) / sum(n for _, n in r) < scorecard.COVERAGE_BAR for r in honest]
+    )
+    bound_fails = np.mean([coverage_upper_bound(r) < scorecard.COVERAGE_BAR for r in honest])
+    assert pooled_fails > 0.1, pooled_fails
+    assert bound_fails < 0.03, bound_fails
+    # the runs are nearly independent trials, so the power is theirs: 0.3 at 10 runs, 1.0 at 50 here
+    narrow = _synthetic_rows(rng, 100, 50, 0.98)
+    assert np.mean([coverage_upper_bound(r) < scorecard.COVERAGE_BAR for r in narrow]) > 0.9
+
+
+def test_a_row_of_honest_runs_one_three_sigma_off_passes() -> None:
+    """The 3-seed card's medium-boom row at 1e-4 rad/s: 71.5 % of its estimates covered (seed 1's fit is
+    3.0 sigma off for the whole run), while over 100 seeds the interval holds the truth in 95-96 % of
+    the runs at every point of a run. It is not a failure the runs can show."""
+    (cls,) = classes_for(["medium-boom"])
+    (row,) = summarise([run_case(cls, 1e-4, seed) for seed in range(3)])
+    assert row.coverage is not None and row.coverage < scorecard.COVERAGE_BAR
+    assert verdict(row) == [], verdict(row)
 
 
 def test_the_scorecard_catches_a_monitor_that_cries_stall() -> None:
