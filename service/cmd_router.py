@@ -48,8 +48,9 @@ def run(args: argparse.Namespace) -> int:
     )
     cfg.insert_json5("mode", '"router"')
     stop = threading.Event()
-    session = open_session(cfg)  # a port in use, an address not here: exit 2 with the reason
-    with on_stop_signals(stop.set), session:
+    # the handlers first: opening takes 0.5 s with an unreachable --connect, and a stop then is honoured
+    # (a port in use, an address not here: exit 2 with the reason)
+    with on_stop_signals(stop.set), open_session(cfg) as session:
         token = session.liveliness().declare_token(node_alive_key("router"))
         endpoints = cfg.get_json("listen/endpoints")
         print(f"nutmon router: {session.info.zid()} listening on {endpoints}", file=sys.stderr, flush=True)

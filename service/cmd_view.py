@@ -151,57 +151,58 @@ def _live(args: argparse.Namespace) -> int:
     from nutmon.service.viewer import SHOWN, LiveLogger, blueprint
 
     rec = rr.RecordingStream("nutmon", recording_id=f"live-{int(time.time())}")
-    server = None
-    if args.output is not None:
-        rec.save(str(args.output), default_blueprint=blueprint())
-    elif args.web:
-        # the server drops the oldest data rather than grow without bound
-        server = start_child([*_serve_web(args), "--server-memory-limit", args.server_memory_limit])
-        try:
-            time.sleep(2.0)  # the server's start
-        except KeyboardInterrupt:  # stopped before anything was shown
-            stop_child(server)
-            return 0
-        rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
-        print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)
-    elif has_display():
-        rec.spawn(default_blueprint=blueprint(), memory_limit=args.memory_limit)
-    else:
-        raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
     stop = threading.Event()
-    # a file has no one watching: larger chunks, as an .rrd file's index keeps ~0.25 KB per chunk in memory
-    logger = LiveLogger(rec, rate_hz=args.rate, batch_s=FILE_BATCH_S if args.output else LIVE_BATCH_S)
-    t_end = None if args.duration is None else time.monotonic() + args.duration
-    try:
-        with on_stop_signals(stop.set), open_session(config_from_args(args)) as session:
-            # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of slowing
-            # the bus (publishers BLOCK) or pinning receive buffers; the recorder keeps everything.
-            sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))
-            keys = DeclaredKeys(session)  # a fleet's recurring keys, routed in constant time
-            while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
-                busy = False
-                while (s := sub.try_recv()) is not None:
-                    busy = True
-                    key = str(s.key_expr)
-                    keys.seen(key)
-                    if codec.schema_for_key(key) in SHOWN:
-                        try:
-                            logger.add(key, codec.decode_for_key(key, s.payload.to_bytes()))
-                        except codec.MessageError:
-                            continue  # the viewer shows what it can; the monitor reports bad input
-                if not busy:
-                    logger.idle()
-                    stop.wait(0.01)
-            keys.close()
-            sub.undeclare()
-    finally:
+    # the stop signals set a flag from the start, as for a recording (an exception raised anywhere could
+    # escape; a SIGTERM before the handlers killed the command and left nothing flushed)
+    with on_stop_signals(stop.set):
+        server = None
+        if args.output is not None:
+            rec.save(str(args.output), default_blueprint=blueprint())
+        elif args.web:
+            # the server drops the oldest data rather than grow without bound
+            server = start_child([*_serve_web(args), "--server-memory-limit", args.server_memory_limit])
+            if stop.wait(2.0):  # the server's start; stopped before anything was shown
+                stop_child(server)
+                return 0
+            rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
+            print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)
+        elif has_display():
+            rec.spawn(default_blueprint=blueprint(), memory_limit=args.memory_limit)
+        else:
+            raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
+        # a file has no one watching: larger chunks, as an .rrd file's index keeps ~0.25 KB per chunk
+        logger = LiveLogger(rec, rate_hz=args.rate, batch_s=FILE_BATCH_S if args.output else LIVE_BATCH_S)
+        t_end = None if args.duration is None else time.monotonic() + args.duration
         try:
-            logger.flush()
-            rec.flush()
-            rec.disconnect()
-        except RuntimeError as exc:  # the viewer went away first: what was sent is kept
-            print(f"nutmon view: viewer connection lost: {exc}", file=sys.stderr)
-        if server is not None:
-            stop_child(server)
+            with open_session(config_from_args(args)) as session:
+                # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of
+                # slowing the bus (publishers BLOCK) or pinning receive buffers; the recorder keeps all.
+                sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))
+                keys = DeclaredKeys(session)  # a fleet's recurring keys, routed in constant time
+                while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+                    busy = False
+                    while (s := sub.try_recv()) is not None:
+                        busy = True
+                        key = str(s.key_expr)
+                        keys.seen(key)
+                        if codec.schema_for_key(key) in SHOWN:
+                            try:
+                                logger.add(key, codec.decode_for_key(key, s.payload.to_bytes()))
+                            except codec.MessageError:
+                                continue  # the viewer shows what it can; the monitor reports bad input
+                    if not busy:
+                        logger.idle()
+                        stop.wait(0.01)
+                keys.close()
+                sub.undeclare()
+        finally:
+            try:
+                logger.flush()
+                rec.flush()
+                rec.disconnect()
+            except RuntimeError as exc:  # the viewer went away first: what was sent is kept
+                print(f"nutmon view: viewer connection lost: {exc}", file=sys.stderr)
+            if server is not None:
+                stop_child(server)
     print(f"nutmon view: {logger.rows} rows logged", file=sys.stderr)
     return 0
