@@ -15,6 +15,7 @@ import argparse
 import contextlib
 import json
 import os
+import queue
 import re
 import signal
 import socket
@@ -137,16 +138,36 @@ def wait_for_node(
 @contextlib.contextmanager
 def on_stop_signals(callback: Callable[[], None]) -> Iterator[None]:
     """Call `callback` on SIGINT or SIGTERM inside the block (main thread only); restore the handlers
-    after it, so that a second signal during a shutdown does not interrupt it."""
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: callback())
+    after it, so that a second signal during a shutdown does not interrupt it.
+
+    The callback runs on a helper thread, never in the handler: a handler runs in the main thread
+    between any two bytecodes, also inside `threading.Event.wait` while it holds the event's lock, and
+    a callback that sets that event (every node's `stop`) then waits for its own thread's lock for
+    ever. Seen: `nutmon up`'s recorder, SIGTERMed by its parent's death while waiting on its stop
+    event, hung 1 run in 13. The handler only puts the signal on a `queue.SimpleQueue`, whose put is
+    reentrant (safe in a signal handler)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    signals: queue.SimpleQueue[int | None] = queue.SimpleQueue()
+
+    def deliver() -> None:
+        while signals.get() is not None:
+            callback()
+
+    helper = threading.Thread(target=deliver, name="nutmon-stop-signals", daemon=True)
+    helper.start()
+    previous = {sig: signal.signal(sig, lambda signum, _frame: signals.put(signum)) for sig in _STOP_SIGNALS}
     try:
         yield
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        signals.put(None)
+        helper.join()
+
+
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")

@@ -66,21 +66,44 @@ def _verbs_needed(argv: Sequence[str]) -> Sequence[str]:
     return VERBS
 
 
+class StopSignal(KeyboardInterrupt):
+    """SIGTERM before a command has its own stop handling (its imports, its set-up): raised like Ctrl-C's
+    KeyboardInterrupt, so that the command ends there quietly instead of being killed."""
+
+    signum = int(signal.SIGTERM)
+
+
+def _stop_signal(*_: object) -> None:
+    raise StopSignal
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; its exit code. A stop signal that comes before the command handles stops itself
+    (a node takes them as a flag once its set-up is done) ends it with 128 + the signal's number, the
+    shell's convention, without a traceback: found by tests/test_stop_anytime.py (Ctrl-C while the
+    simulator imported numba printed 40 lines of traceback; SIGTERM then killed it)."""
+    previous = None
     if threading.current_thread() is threading.main_thread():
         # a command started from a background job inherits SIGINT ignored (a shell without job control
         # does that to `cmd &`), and Python keeps it so: a supervisor's SIGINT (nutmon up's, a test's)
         # would then be lost. Ctrl-C and SIGINT always stop a nutmon command.
         signal.signal(signal.SIGINT, signal.default_int_handler)
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(_verbs_needed(argv)).parse_args(argv)
+        previous = signal.signal(signal.SIGTERM, _stop_signal)
     try:
-        return int(args.run(args))
-    except NutmonError as exc:
-        print(f"nutmon {args.verb}: error: {exc}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # `nutmon predict ... | head`
-        return 0
+        argv = sys.argv[1:] if argv is None else list(argv)
+        args = build_parser(_verbs_needed(argv)).parse_args(argv)
+        try:
+            return int(args.run(args))
+        except NutmonError as exc:
+            print(f"nutmon {args.verb}: error: {exc}", file=sys.stderr)
+            return 2
+        except BrokenPipeError:  # `nutmon predict ... | head`
+            return 0
+    except KeyboardInterrupt as exc:
+        return 128 + getattr(exc, "signum", int(signal.SIGINT))
+    finally:
+        if previous is not None:  # main() called in a process that lives on (a test)
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

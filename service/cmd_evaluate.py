@@ -75,10 +75,16 @@ def run(args: argparse.Namespace) -> int:
         for s in range(args.first_seed, args.first_seed + args.seeds)
     ]
     scores = []
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool, Progress("runs", len(work)) as meter:
-        for i, score in enumerate(pool.map(_job, work), 1):
-            scores.append(score)
-            meter.update(i)
+    pool = ProcessPoolExecutor(max_workers=max(1, args.jobs))
+    try:
+        with Progress("runs", len(work)) as meter:
+            for i, score in enumerate(pool.map(_job, work), 1):
+                scores.append(score)
+                meter.update(i)
+    except BaseException:  # a stop (Ctrl-C, SIGTERM): the queued runs are dropped, not all run first
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     rows = summarise(scores)
     print(table(rows))
     if args.json:

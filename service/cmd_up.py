@@ -292,7 +292,9 @@ def run(args: argparse.Namespace) -> int:
             _watch(session, scenario.craft_id, procs, stop, seen)
     finally:
         _stop_all(procs)
-    failures = {k: p.returncode for k, p in procs.items() if p.returncode not in (0, None)}
+    # a node stopped by us during its set-up ends with 128 + the signal (nutmon's cli): not a failure
+    stopped = (128 + signal.SIGINT, 128 + signal.SIGTERM) if stop.is_set() else ()
+    failures = {k: p.returncode for k, p in procs.items() if p.returncode not in (0, None, *stopped)}
     for key, code in failures.items():
         err = procs[key].stderr.read() if procs[key].stderr else ""
         print(f"nutmon up: {key} exited with {code}:\n{err[-2000:]}", file=sys.stderr)

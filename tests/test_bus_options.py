@@ -127,6 +127,33 @@ def test_a_stop_while_waiting_for_an_unreachable_peer_ends_the_wait(capsys) -> N
     assert "nothing reachable" not in capsys.readouterr().err
 
 
+_SIGNAL_STORM = """
+import os, signal, threading
+from nutmon.schemas.bus import on_stop_signals
+stop, done = threading.Event(), threading.Event()
+def storm():
+    while not done.is_set():
+        os.kill(os.getpid(), signal.SIGTERM)
+shooter = threading.Thread(target=storm)
+with on_stop_signals(stop.set):
+    shooter.start()
+    for _ in range(100_000):  # a node's loop: waits on its stop event, which the signals set
+        stop.wait(0)
+    done.set()
+    shooter.join()
+print("ok")
+"""
+
+
+def test_stop_signals_never_deadlock_a_thread_waiting_on_its_stop_event() -> None:
+    """A handler runs in the main thread between bytecodes, also inside `Event.wait` while that holds
+    the event's lock: a handler that set the event itself waited for ever on its own thread (`nutmon
+    up`'s recorder hung so, 1 SIGKILL test in 13). A storm of SIGTERMs at a thread that waits on its
+    stop event: it hung within a second when the handler called the callback; it now gets through."""
+    out = subprocess.run([sys.executable, "-c", _SIGNAL_STORM], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
 def _client(port: int):
     import zenoh
 

@@ -33,7 +33,7 @@ from nutmon.sim.messages import config_message, telemetry_messages
 from nutmon.sim.node import SimNode
 from nutmon.sim.runner import Simulation
 from nutmon.sim.scenario import load_scenario
-from support import free_port
+from support import child_pids, free_port, process_alive
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 
@@ -431,28 +431,12 @@ def test_a_flooded_recorder_stays_within_its_memory_and_stops_promptly(tmp_path:
     assert sum(recording_info(out).channels.values()) > 10_000
 
 
-def _children(pid: int) -> list[int]:
-    try:
-        with open(f"/proc/{pid}/task/{pid}/children") as f:
-            return [int(p) for p in f.read().split()]
-    except FileNotFoundError:
-        return []
-
-
 def _cmdline(pid: int) -> str:
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
             return f.read().replace(b"\0", b" ").decode(errors="replace")
     except FileNotFoundError:
         return "?"
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def test_nutmon_up_killed_with_sigkill_takes_its_children_with_it(tmp_path: Path) -> None:
@@ -476,16 +460,16 @@ def test_nutmon_up_killed_with_sigkill_takes_its_children_with_it(tmp_path: Path
     )
     try:
         deadline = time.monotonic() + 60
-        while len(_children(proc.pid)) < 3 and time.monotonic() < deadline:
+        while len(child_pids(proc.pid)) < 3 and time.monotonic() < deadline:
             time.sleep(0.2)
-        children = _children(proc.pid)
+        children = child_pids(proc.pid)
         assert len(children) >= 3, children
         proc.kill()
         proc.wait(timeout=10)
         deadline = time.monotonic() + 5
-        while any(_alive(c) for c in children) and time.monotonic() < deadline:
+        while any(process_alive(c) for c in children) and time.monotonic() < deadline:
             time.sleep(0.05)
-        survivors = [c for c in children if _alive(c)]
+        survivors = [c for c in children if process_alive(c)]
         assert not survivors, [(c, _cmdline(c)) for c in survivors]  # which node outlived its parent
     finally:
         if proc.poll() is None:
