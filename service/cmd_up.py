@@ -187,11 +187,13 @@ def _watch(
 
 
 def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
-    """SIGINT to each node in order (sim, monitor, view, recorder), SIGKILL after 20 s."""
+    """SIGTERM to each node in order (sim, monitor, view, recorder), SIGKILL after 20 s. SIGTERM, not
+    SIGINT: a node stopped while its Python still starts (the site module's imports) dies of SIGTERM
+    quietly, where SIGINT is a fatal init error (exit 1, a traceback), taken for a failure."""
     for key in ("sim", "monitor", "view", "record"):
         proc = procs.get(key)
         if proc is not None and proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
+            proc.send_signal(signal.SIGTERM)
             try:
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
@@ -292,8 +294,10 @@ def run(args: argparse.Namespace) -> int:
             _watch(session, scenario.craft_id, procs, stop, seen)
     finally:
         _stop_all(procs)
-    # a node stopped by us during its set-up ends with 128 + the signal (nutmon's cli): not a failure
-    stopped = (128 + signal.SIGINT, 128 + signal.SIGTERM) if stop.is_set() else ()
+    # a node we stopped during its set-up ends with 128 + the signal (nutmon's cli), or by the signal
+    # itself during Python's own start (its imports of site-packages, before nutmon runs): not failures
+    ours = (signal.SIGINT, signal.SIGTERM)
+    stopped = (*(128 + s for s in ours), *(-s for s in ours)) if stop.is_set() else ()
     failures = {k: p.returncode for k, p in procs.items() if p.returncode not in (0, None, *stopped)}
     for key, code in failures.items():
         err = procs[key].stderr.read() if procs[key].stderr else ""

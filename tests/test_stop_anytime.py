@@ -1,11 +1,11 @@
 """Every long-running command stopped at any moment of its life exits promptly and cleanly.
 
-A fault campaign over the stop signal's timing: each command is started and sent SIGTERM (or SIGINT)
-after a delay drawn over its start-up and its steady state. Three failures of this class were found one
-at a time by chance in CI before this suite existed: `nutmon view RUN.mcap --web` exited -2 (an
-exception raised by the signal handler escaped its try), `nutmon up`'s recorder outlived its killed
-parent by 3 s (a wait for an unreachable peer ignored the stop), and a recorder stopped while its
-session opened was killed outright. What every stop must give, whenever it comes:
+A fault campaign over the stop signal's timing: each command (`nutmon up` too) is started and sent
+SIGTERM (or SIGINT) after a delay drawn over its start-up and its steady state. Three failures of this
+class were found one at a time by chance in CI before this suite existed: `nutmon view RUN.mcap --web`
+exited -2 (an exception raised by the signal handler escaped its try), `nutmon up`'s recorder outlived
+its killed parent by 3 s (a wait for an unreachable peer ignored the stop), and a recorder stopped
+while its session opened was killed outright. What every stop must give, whenever it comes:
 
 - the process exits within `EXIT_WITHIN_S`: with 0 once the command takes stops itself, with 128 + the
   signal before then (its imports, its set-up: nothing made yet), killed by the signal only before
@@ -63,6 +63,11 @@ def _view_live(tmp: Path) -> tuple[list[str], Path | None]:
     return ["view", "-o", str(tmp / "live.rrd"), "--listen", _loopback()], None
 
 
+def _up(tmp: Path) -> tuple[list[str], Path | None]:
+    out = tmp / "up.mcap"
+    return ["up", "--speed", "20", "-o", str(out), "--port", str(free_port())], out
+
+
 def _view_recording(tmp: Path) -> tuple[list[str], Path | None]:
     grpc, web = free_port(), free_port()
     rec = str(RECORDINGS / "galileo_high_spin.mcap")
@@ -76,12 +81,14 @@ COMMANDS: dict[str, Callable[[Path], tuple[list[str], Path | None]]] = {
     "sim": _sim,
     "view-live": _view_live,
     "view-recording": _view_recording,
+    "up": _up,
 }
+MAX_DELAY_S_OF = {"up": 8.0}  # its nodes start one after the other: its steady state comes later
 
 
 def _delays(name: str) -> list[float]:
     rng = random.Random(f"stop-{name}")  # the same delays every run: a failure can be rerun
-    return [rng.uniform(0.05, MAX_DELAY_S) for _ in range(TRIALS)]
+    return [rng.uniform(0.05, MAX_DELAY_S_OF.get(name, MAX_DELAY_S)) for _ in range(TRIALS)]
 
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
