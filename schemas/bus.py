@@ -135,6 +135,9 @@ def wait_for_node(
     return False
 
 
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
 @contextlib.contextmanager
 def on_stop_signals(callback: Callable[[], None]) -> Iterator[None]:
     """Call `callback` on SIGINT or SIGTERM inside the block (main thread only); restore the handlers
@@ -165,9 +168,6 @@ def on_stop_signals(callback: Callable[[], None]) -> Iterator[None]:
             signal.signal(sig, handler)
         signals.put(None)
         helper.join()
-
-
-_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")

@@ -187,17 +187,16 @@ def _watch(
 
 
 def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
-    """SIGTERM to each node in order (sim, monitor, view, recorder), SIGKILL after 20 s. SIGTERM, not
-    SIGINT: a node stopped while its Python still starts (the site module's imports) dies of SIGTERM
-    quietly, where SIGINT is a fatal init error (exit 1, a traceback), taken for a failure."""
+    """SIGTERM to each node's process group in order (sim, monitor, view, recorder), SIGKILL after
+    20 s. SIGTERM, not SIGINT: a node stopped while its Python still starts (the site module's imports)
+    dies of SIGTERM quietly, where SIGINT is a fatal init error (exit 1, a traceback), taken for a
+    failure. The group: a node's kernel-compiling child goes with it."""
+    from nutmon.service.processes import stop_child
+
     for key in ("sim", "monitor", "view", "record"):
         proc = procs.get(key)
-        if proc is not None and proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        if proc is not None:
+            stop_child(proc, timeout=20.0)
 
 
 def _summary(output: Path, seen: _Watch) -> None:
