@@ -442,7 +442,7 @@ class Estimate(msgspec.Struct, **_STRUCT):
 class EventMessage(msgspec.Struct, **_STRUCT):
     """An event, key nutmon/<craft>/monitor/event: raised/cleared conditions (with
     persistence and hysteresis) and one-shot reports. Severities after F Prime; the events are declared
-    in nutmon.service.events."""
+    in nutmon.service.monitor.events."""
 
     craft: Annotated[str, Meta(description="Spacecraft id (as it came, for a message that was rejected).")]
     t: Annotated[float, Meta(ge=0.0, le=T_MAX, description="Message time, s.")]

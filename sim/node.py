@@ -29,9 +29,9 @@ import zenoh
 from nutmon.schemas import codec
 from nutmon.schemas.bus import node_alive_key, reliable_publisher, run_node_until_signal
 from nutmon.schemas.messages import COMMANDS, SpringCommand
-from nutmon.sim.messages import ack_message, config_message, telemetry_messages, truth_messages
-from nutmon.sim.runner import CommandResult, Simulation
-from nutmon.sim.scenario import Scenario
+from nutmon.sim.dynamics.messages import ack_message, config_message, telemetry_messages, truth_messages
+from nutmon.sim.dynamics.runner import CommandResult, Simulation
+from nutmon.sim.files.scenario import Scenario
 
 _MAX_BLOCK_SAMPLES = 2000  # samples computed and published per loop turn when running flat out
 _POLL_S = 0.02  # longest sleep between looks at commands and queries, wall seconds

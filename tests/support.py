@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nutmon.sim.spacecraft import Body1, Body2, MassProperties, mass_properties
+from nutmon.sim.model.spacecraft import Body1, Body2, MassProperties, mass_properties
 
 REFERENCE = Path(__file__).parent / "reference" / "basilisk_hinged_boom.json"
 
@@ -80,8 +80,8 @@ def monitor_offline(scenario, settings=None):
     the JSON documents a subscriber receives."""
     from nutmon.schemas.codec import to_builtins
     from nutmon.service.monitor import Monitor
-    from nutmon.sim.messages import config_message, telemetry_messages
-    from nutmon.sim.runner import Simulation
+    from nutmon.sim.dynamics.messages import config_message, telemetry_messages
+    from nutmon.sim.dynamics.runner import Simulation
 
     sim = Simulation(scenario)
     monitor = Monitor(settings)

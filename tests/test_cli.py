@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from nutmon.service.cli import main
-from nutmon.sim.predict import predict_phase
-from nutmon.sim.spacecraft_file import load_spacecraft, parse_spacecraft_toml, preset_text
+from nutmon.sim.analysis.predict import predict_phase
+from nutmon.sim.files.spacecraft_file import load_spacecraft, parse_spacecraft_toml, preset_text
 
 
 def strict_json(text: str):
@@ -138,9 +138,9 @@ def test_console_entry_point_help_and_clean_error() -> None:
 
 def test_up_status_line_says_held_tau_and_its_age_once() -> None:
     """The live status line of `nutmon up` on a stalled estimate: tau held, its age with one unit."""
-    from nutmon.service.cmd_up import _status
+    from nutmon.service.cli.up import _status
     from nutmon.service.monitor import MonitorSettings
-    from nutmon.service.offline import monitor_recording
+    from nutmon.service.recording.offline import monitor_recording
 
     recording = Path(__file__).resolve().parents[1] / "recordings" / "stiction.mcap"
     last = None
@@ -156,7 +156,7 @@ def test_up_status_line_says_held_tau_and_its_age_once() -> None:
 def test_up_status_line_in_a_log_is_not_repeated_while_the_estimates_pause() -> None:
     """In a log (no terminal) `nutmon up` prints a status line every 5 s for a newer estimate only; on a
     terminal the line is redrawn every 0.25 s whatever."""
-    from nutmon.service.cmd_up import _status_due
+    from nutmon.service.cli.up import _status_due
 
     first, second = object(), object()
     assert not _status_due(None, None, 100.0, tty=False)
@@ -199,7 +199,7 @@ def test_report_is_one_self_contained_html_file(tmp_path: Path, capsys: pytest.C
 def test_progress_is_rewritten_in_place_at_most_twice_a_second_and_ends_at_100() -> None:
     import io
 
-    from nutmon.service.progress import Progress
+    from nutmon.service.cli.progress import Progress
 
     now = [0.0]
     out = io.StringIO()
@@ -224,14 +224,14 @@ def test_design_says_how_far_it_is(tmp_path: Path, capsys: pytest.CaptureFixture
 def test_every_verb_is_its_modules_subcommand_and_a_command_builds_only_its_own() -> None:
     import argparse
 
-    from nutmon.service.cli import VERBS, _verbs_needed, build_parser
+    from nutmon.service.cli import VERBS, build_parser, verbs_needed
 
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     assert list(sub.choices) == list(VERBS)  # verb V's module cmd_V adds the subcommand V
-    assert _verbs_needed(["record", "-o", "run.mcap", "--connect", "tcp/127.0.0.1:7447"]) == ("record",)
-    assert _verbs_needed(["--help"]) == VERBS and _verbs_needed(["-h", "monitor"]) == VERBS
-    assert _verbs_needed(["nonsense"]) == VERBS and _verbs_needed([]) == VERBS
-    assert _verbs_needed(["--version"]) == ()
+    assert verbs_needed(["record", "-o", "run.mcap", "--connect", "tcp/127.0.0.1:7447"]) == ("record",)
+    assert verbs_needed(["--help"]) == VERBS and verbs_needed(["-h", "monitor"]) == VERBS
+    assert verbs_needed(["nonsense"]) == VERBS and verbs_needed([]) == VERBS
+    assert verbs_needed(["--version"]) == ()
 
 
 def test_a_node_does_not_import_what_only_other_verbs_need() -> None:
@@ -239,8 +239,8 @@ def test_a_node_does_not_import_what_only_other_verbs_need() -> None:
     scipy, which importing every verb cost each process (107 MB, 0.8 s)."""
     code = (
         "import sys\n"
-        "from nutmon.service.cli import _verbs_needed, build_parser\n"
-        "build_parser(_verbs_needed(['record', '-o', 'x.mcap'])).parse_args(['record', '-o', 'x.mcap'])\n"
+        "from nutmon.service.cli import verbs_needed, build_parser\n"
+        "build_parser(verbs_needed(['record', '-o', 'x.mcap'])).parse_args(['record', '-o', 'x.mcap'])\n"
         "print(sorted(m for m in ('numba', 'scipy', 'rerun') if m in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

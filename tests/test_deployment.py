@@ -20,13 +20,13 @@ import zenoh
 from nutmon.schemas import codec
 from nutmon.schemas.bus import read_credentials, session_config, wait_for_peers
 from nutmon.schemas.errors import UsageError
-from nutmon.service.cmd_cmd import command_message
-from nutmon.service.cmd_deploy import init
-from nutmon.service.deploy import GROUND, SPACECRAFT, Deployment, node_config, router_config
+from nutmon.service.cli.cmd import command_message
+from nutmon.service.cli.deploy import init
+from nutmon.service.deploy.config import GROUND, SPACECRAFT, Deployment, node_config, router_config
 from nutmon.service.monitor import MonitorSettings
-from nutmon.service.monitor_node import MonitorNode
+from nutmon.service.nodes.monitor_node import MonitorNode
+from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
-from nutmon.sim.scenario import load_scenario
 from support import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -256,13 +256,13 @@ def test_the_whole_demo_runs_across_the_two_sites(sites: Sites) -> None:
 
 
 def test_the_shipped_example_is_the_generators_output() -> None:
-    example = ROOT / "service" / "deployment"
+    example = ROOT / "service" / "deploy" / "deployment"
     dep = Deployment(("galileo-like",), "tls/ground.example.org:7450", files="/etc/nutmon")
     for site in (GROUND, SPACECRAFT):
         for name, doc in (("router.json5", router_config(dep, site)), ("node.json5", node_config(dep, site))):
             assert json.loads((example / site / name).read_text()) == doc, (
-                "regenerate: nutmon deploy init service/deployment --configs-only --force --spacecraft "
-                "galileo-like --site-endpoint tls/ground.example.org:7450 --files /etc/nutmon"
+                "regenerate: nutmon deploy init service/deploy/deployment --configs-only --force "
+                "--spacecraft galileo-like --site-endpoint tls/ground.example.org:7450 --files /etc/nutmon"
             )
 
 

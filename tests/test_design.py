@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from nutmon.sim import theory
-from nutmon.sim.design import design, k_min_for_wobble, tradeoff_curve
-from nutmon.sim.exact import exact_modes
-from nutmon.sim.predict import predict
-from nutmon.sim.spacecraft import Requirements, Spacecraft
-from nutmon.sim.spacecraft_file import load_spacecraft
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.design import design, k_min_for_wobble, tradeoff_curve
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.analysis.predict import predict
+from nutmon.sim.files.spacecraft_file import load_spacecraft
+from nutmon.sim.model.spacecraft import Requirements, Spacecraft
 from support import IDENTITY_REL, SOLVER_LOOSE_REL, SOLVER_REL
 
 

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from nutmon.sim import dynamics as dyn
-from nutmon.sim import theory
-from nutmon.sim.exact import exact_modes
-from nutmon.sim.linear import LinearStepper
-from nutmon.sim.spacecraft import Body2, composite_inertia
-from nutmon.sim.spacecraft_file import load_spacecraft
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.dynamics import nonlinear as dyn
+from nutmon.sim.dynamics.linear import LinearStepper
+from nutmon.sim.files.spacecraft_file import load_spacecraft
+from nutmon.sim.model.spacecraft import Body2, composite_inertia
 from support import REFERENCE_CASES, bodies_from_case, fit_damped_sinusoid
 
 NONLINEAR_VS_REFERENCE_REL = 5e-3  # tau, lambda fitted to our nonlinear run vs Basilisk's and the exact ones

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from nutmon.sim import theory
-from nutmon.sim.exact import Regime, exact_modes
-from nutmon.sim.predict import predict, requirement_checks
-from nutmon.sim.report import prediction_text
-from nutmon.sim.spacecraft import Loads, Phase, Requirements
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import Regime, exact_modes
+from nutmon.sim.analysis.predict import predict, requirement_checks
+from nutmon.sim.analysis.report import prediction_text
+from nutmon.sim.model.spacecraft import Loads, Phase, Requirements
 from support import IDENTITY_REL, boom_spacecraft
 
 OMEGA = 3 * 2 * np.pi / 60
@@ -107,7 +107,7 @@ def test_with_moderate_damping_past_the_boundary_the_nutation_decays_and_the_boo
     the other real root, the boom's creep against its weak spring (51 %)."""
     from importlib import resources
 
-    from nutmon.sim.spacecraft_file import parse_spacecraft_toml
+    from nutmon.sim.files.spacecraft_file import parse_spacecraft_toml
 
     text = resources.files("nutmon.sim.scenarios").joinpath("big_boom.toml").read_text()
     craft = parse_spacecraft_toml(text)

@@ -26,13 +26,13 @@ import zenoh
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config, wait_for_node
 from nutmon.service.monitor import BoundedDict, Monitor, MonitorSettings
-from nutmon.service.monitor_node import MonitorNode
-from nutmon.service.recorder_node import RecorderNode
-from nutmon.service.recording import RecordingWriter, read_messages, recording_info, repair
-from nutmon.sim.messages import config_message, telemetry_messages
+from nutmon.service.nodes.monitor_node import MonitorNode
+from nutmon.service.nodes.recorder_node import RecorderNode
+from nutmon.service.recording.mcap import RecordingWriter, read_messages, recording_info, repair
+from nutmon.sim.dynamics.messages import config_message, telemetry_messages
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import load_scenario
 from support import child_pids, free_port, process_alive
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
@@ -525,7 +525,7 @@ def test_in_nutmon_up_s_mesh_no_node_s_death_cuts_the_monitor_off(tmp_path: Path
     restarted simulator linked to no one, and once it was killed the monitor got nothing more (the old
     layout, same steps: 0 estimates in the 10 s after the kill). In `up`'s mesh each node dials every
     earlier one on its own port, so the new simulator reaches the monitor directly."""
-    from nutmon.service.cmd_up import _mesh
+    from nutmon.service.cli.up import _mesh
 
     hub = f"tcp/127.0.0.1:{free_port()}"
     mesh = _mesh(hub, ["record", "monitor", "sim"])

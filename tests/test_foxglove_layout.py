@@ -16,10 +16,10 @@ from typing import Any
 import pytest
 
 from nutmon.schemas import codec
-from nutmon.service.foxglove_layout import foxglove_layout, layout_json, message_paths
 from nutmon.service.monitor import MonitorSettings
-from nutmon.service.offline import monitor_recording
-from nutmon.service.recording import RecordingWriter, frame_topic, read_messages
+from nutmon.service.recording.mcap import RecordingWriter, frame_topic, read_messages
+from nutmon.service.recording.offline import monitor_recording
+from nutmon.service.view.foxglove_layout import foxglove_layout, layout_json, message_paths
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "recordings" / "foxglove" / "galileo-like.layout.json"

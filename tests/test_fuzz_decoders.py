@@ -20,11 +20,11 @@ from hypothesis import strategies as st
 from nutmon.schemas import codec
 from nutmon.schemas.messages import MESSAGE_TYPES, Telemetry
 from nutmon.service.monitor import Monitor
-from nutmon.service.telemetry_input import decode_telemetry
-from nutmon.service.viewer import ViewState
-from nutmon.sim.messages import config_message
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import load_scenario
+from nutmon.service.monitor.telemetry_input import decode_telemetry
+from nutmon.service.view.rerun_view import ViewState
+from nutmon.sim.dynamics.messages import config_message
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import load_scenario
 
 EXAMPLES = int(os.environ.get("NUTMON_FUZZ_EXAMPLES", "300"))
 # a campaign runs in batches, each a Hypothesis run of its own: one run's bookkeeping of what it has
@@ -125,7 +125,7 @@ def test_the_sequence_trackers_fast_path_agrees_with_the_general_one(batch: int,
     repeats, gaps, reordering, time going back and new runs it must decide, report and count exactly as
     the general path (`_accept`) alone does."""
     from nutmon.schemas.messages import Spring
-    from nutmon.service.telemetry_input import SequenceTracker
+    from nutmon.service.monitor.telemetry_input import SequenceTracker
 
     fast, general = SequenceTracker(), SequenceTracker()
     seq, t = 10, 5.0

@@ -20,9 +20,9 @@ from nutmon.schemas import codec
 from nutmon.schemas.errors import RecordingError
 from nutmon.service.cli import main
 from nutmon.service.monitor import Monitor, MonitorSettings
-from nutmon.service.offline import monitor_recording
-from nutmon.service.recording import read_messages, recording_info
-from nutmon.service.viewer import SHOWN, ViewState
+from nutmon.service.recording.mcap import read_messages, recording_info
+from nutmon.service.recording.offline import monitor_recording
+from nutmon.service.view.rerun_view import SHOWN, ViewState
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 SMALL = RECORDINGS / "unstable_appendage.mcap"  # 6601 messages, 600 s

@@ -9,13 +9,13 @@ import os
 import subprocess
 import sys
 
-from nutmon.service.kernel_cache import KERNEL_MODULES
+from nutmon.service.nodes.kernel_cache import KERNEL_MODULES
 
 COMPILER_MEMORY_MIN_MB = 50.0  # peak RSS a compile of the fit kernels in place costs (110 here)
 
 _CHILD = """
 import json, sys
-from nutmon.service import kernel_cache
+from nutmon.service.nodes import kernel_cache
 kind, mode = sys.argv[1:]
 before, after = kernel_cache.compile_apart(kind) if mode == "apart" else ([], [])
 kernel_cache.exercise_kernels(kind)

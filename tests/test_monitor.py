@@ -11,11 +11,11 @@ import pytest
 
 from nutmon.schemas import codec
 from nutmon.service.monitor import Monitor, MonitorSettings, check_telemetry
-from nutmon.sim import theory
-from nutmon.sim.exact import exact_modes
-from nutmon.sim.messages import config_message
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import load_scenario
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.dynamics.messages import config_message
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import load_scenario
 from support import monitor_offline, without_stiction
 
 # Tolerances, per quantity (the truth is the exact linear analysis of Eqs. 7-9 or the nonlinear simulation)
@@ -399,7 +399,7 @@ def test_no_frequency_scan_once_the_nutation_is_in_the_noise(monkeypatch, snr_mi
     noisy-sensors craft damps into its gyro noise after about 5,500 s: with the default snr_min it never
     scans; with snr_min 1 (recent cycles at 1.3-2.9 sigma pass) the same run does, which shows the fit is
     lost there and the gate is what keeps the scans away."""
-    from nutmon.service import fit_window
+    from nutmon.service.monitor import fit_window
 
     scans: list[float | None] = []
     original = fit_window.profile_scan

@@ -16,13 +16,13 @@ import zenoh
 
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
-from nutmon.service.kernel_cache import prepare_kernels
 from nutmon.service.monitor import MonitorSettings
-from nutmon.service.monitor_node import MonitorNode
-from nutmon.sim.messages import config_message, telemetry_messages
+from nutmon.service.nodes.kernel_cache import prepare_kernels
+from nutmon.service.nodes.monitor_node import MonitorNode
+from nutmon.sim.dynamics.messages import config_message, telemetry_messages
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import load_scenario
 from support import free_port
 
 CRAFT = "galileo-like"

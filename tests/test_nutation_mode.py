@@ -8,10 +8,16 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from nutmon.sim import theory
-from nutmon.sim.exact import GOVERNING_SHARE, Regime, exact_modes, exact_optimal_damping, state_matrix
-from nutmon.sim.predict import predict
-from nutmon.sim.spacecraft_file import load_spacecraft, parse_spacecraft_toml
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import (
+    GOVERNING_SHARE,
+    Regime,
+    exact_modes,
+    exact_optimal_damping,
+    state_matrix,
+)
+from nutmon.sim.analysis.predict import predict
+from nutmon.sim.files.spacecraft_file import load_spacecraft, parse_spacecraft_toml
 from support import boom_spacecraft
 
 OMEGA = 3 * 2 * np.pi / 60
@@ -211,7 +217,7 @@ def test_past_the_boundary_the_optima_are_not_defined_and_say_why() -> None:
 def test_the_shortcut_well_inside_the_boundary_is_what_continuation_gives(name: str) -> None:
     """`exact_modes` follows the path only near the boundary or where no oscillatory mode is nearly all
     rigid-body motion; elsewhere it takes the most rigid oscillatory mode. Both agree there."""
-    from nutmon.sim.exact import _PLAIN_SHARE, _PLAIN_ZETA, _follow_nutation
+    from nutmon.sim.analysis.exact import _PLAIN_SHARE, _PLAIN_ZETA, _follow_nutation
 
     mp, b, Omega = CRAFT[name]()
     K = np.geomspace(1e3 * mp.J * Omega**2, 1e-3 * mp.J * Omega**2, 200)

@@ -23,12 +23,11 @@ from mcap.reader import make_reader
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
 from nutmon.service.cli import main
-from nutmon.service.cmd_replay import replay
+from nutmon.service.cli.replay import replay
 from nutmon.service.monitor import MonitorSettings
-from nutmon.service.monitor_node import MonitorNode
-from nutmon.service.offline import monitor_recording
-from nutmon.service.recorder_node import RecorderNode
-from nutmon.service.recording import (
+from nutmon.service.nodes.monitor_node import MonitorNode
+from nutmon.service.nodes.recorder_node import RecorderNode
+from nutmon.service.recording.mcap import (
     ReadReport,
     RecordingError,
     RecordingWriter,
@@ -36,11 +35,12 @@ from nutmon.service.recording import (
     recording_info,
     repair,
 )
-from nutmon.sim import theory
-from nutmon.sim.exact import exact_modes
-from nutmon.sim.messages import scenario_traffic
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import load_scenario, shipped_scenarios
+from nutmon.service.recording.offline import monitor_recording
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.dynamics.messages import scenario_traffic
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import load_scenario, shipped_scenarios
 from support import free_port
 
 TAU_REL = 0.02  # a converged tau from a reference recording (the preset has 0.02 N m of stiction) vs exact
@@ -561,7 +561,7 @@ def test_recordings_carry_foxglove_frame_transforms_valid_against_the_well_known
     Schema; the transforms are the truth's. Readers and replay leave the derived channel out."""
     import jsonschema
 
-    from nutmon.service.recording import FRAME_TRANSFORM, frame_transform_schema
+    from nutmon.service.recording.mcap import FRAME_TRANSFORM, frame_transform_schema
 
     path = RECORDINGS / "galileo_low_spin.mcap"
     schema = json.loads(frame_transform_schema())

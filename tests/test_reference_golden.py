@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nutmon.sim import theory
-from nutmon.sim.exact import Regime, exact_modes
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import Regime, exact_modes
 from support import REFERENCE_CASES, SOLVER_REL, case_mass_properties
 
 MASS_PROPERTIES_REL = 1e-4  # composite A, B, C, J, J', J* vs the reference file (its printed digits)

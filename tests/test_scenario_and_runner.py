@@ -12,10 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nutmon.sim import dynamics as dyn
-from nutmon.sim import theory
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import Event, ScenarioFileError, load_scenario, scenario_from_dict, shipped_scenarios
+from nutmon.sim.analysis import theory
+from nutmon.sim.dynamics import nonlinear as dyn
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import (
+    Event,
+    ScenarioFileError,
+    load_scenario,
+    scenario_from_dict,
+    shipped_scenarios,
+)
 from support import IDENTITY_REL
 
 SHIPPED = {
@@ -246,7 +252,7 @@ def test_spin_torque_event_changes_the_spin_rate_in_both_models() -> None:
 
 
 def test_wobble_split_leaves_a_nutation_that_obeys_eqs_7_to_9() -> None:
-    from nutmon.sim.linear import LinearStepper, wobble_split
+    from nutmon.sim.dynamics.linear import LinearStepper, wobble_split
 
     craft = load_scenario("galileo_low_spin").spacecraft
     mp, K, b, Om = (

@@ -12,9 +12,9 @@ import pytest
 from nutmon.schemas import codec
 from nutmon.schemas.generate import generated_text
 from nutmon.schemas.messages import MESSAGE_TYPES, LockoutCommand, SpringCommand
-from nutmon.sim.messages import scenario_traffic
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import load_scenario
+from nutmon.sim.dynamics.messages import scenario_traffic
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import load_scenario
 
 
 @pytest.mark.parametrize("name", list(MESSAGE_TYPES))
@@ -69,7 +69,7 @@ def test_the_readme_events_table_is_the_declared_one() -> None:
     import re
     from pathlib import Path
 
-    from nutmon.service.events import EVENTS
+    from nutmon.service.monitor.events import EVENTS
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
     rows = {

@@ -11,10 +11,10 @@ import math
 
 import pytest
 
-from nutmon.service import scorecard
 from nutmon.service.cli import main
+from nutmon.service.evaluate import scorecard
+from nutmon.service.evaluate.scorecard import classes_for, coverage_upper_bound, run_case, summarise, verdict
 from nutmon.service.monitor import MonitorSettings
-from nutmon.service.scorecard import classes_for, coverage_upper_bound, run_case, summarise, verdict
 
 # (class, gyro noise rad/s, seed): one run per behaviour the scorecard guards
 SUBSET = [

@@ -19,9 +19,9 @@ import zenoh
 
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
+from nutmon.sim.files.scenario import load_scenario
+from nutmon.sim.files.spacecraft_file import spacecraft_from_dict
 from nutmon.sim.node import NodeError, SimNode
-from nutmon.sim.scenario import load_scenario
-from nutmon.sim.spacecraft_file import spacecraft_from_dict
 from support import free_port
 
 CRAFT = "galileo-like"

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from nutmon.service.estimators import fit_damped_mode
-from nutmon.service.fit_window import Baseline, FitWindow
-from nutmon.service.monitor_settings import MonitorSettings
-from nutmon.sim.predict import predict
-from nutmon.sim.spacecraft_file import load_spacecraft
+from nutmon.service.monitor.fit_window import Baseline, FitWindow
+from nutmon.service.monitor.settings import MonitorSettings
+from nutmon.sim.analysis.predict import predict
+from nutmon.sim.files.spacecraft_file import load_spacecraft
 
 ALPHA, LAM, RATE = 1.0 / 20.0, 0.6, -1.0 / 70.0  # 1/s, rad/s, 1/s: the near-boundary class's shape
 GYRO_NOISE, BETA_NOISE = 1e-4, 2e-4  # rad/s, rad per block mean
@@ -92,7 +92,7 @@ def test_the_blockwise_gauss_newton_gives_the_full_jacobian_s_fit(
     it must give the full-Jacobian fit, on a short window as on a long one. The blockwise fit ends at
     the point of its last, tiny step (no projection more), so the two agree to 1e-3 sigma in the
     nonlinear parameters and the amplitudes follow (explicit tolerances: far below any reported digit)."""
-    import nutmon.service.estimators as est
+    import nutmon.service.estimators.damped as est
 
     t, Y = _signal(11, n=n, dt=0.25 * 1200 / n)
     if not with_slow_mode:
@@ -120,34 +120,34 @@ def test_the_blockwise_gauss_newton_gives_the_full_jacobian_s_fit(
 def test_the_compiled_small_matrix_algebra_is_lapack_s() -> None:
     """The kernel's eigenvalue range (Jacobi) and inverse (Cholesky) of the 2 x 2 to 4 x 4 symmetric
     positive definite matrices it meets, against numpy's LAPACK, to rounding of the matrix's norm."""
-    from nutmon.service.estimators import _eigen_range, _spd_inverse
+    from nutmon.service.estimators.kernels import eigen_range, spd_inverse
 
     rng = np.random.default_rng(5)
     for q in (2, 3, 4):
         for cond in (1.0, 1e2, 1e4):
             Q, _ = np.linalg.qr(rng.normal(size=(q, q)))
             X = Q @ np.diag(np.geomspace(1.0, 1.0 / cond, q)) @ Q.T
-            lo, hi = _eigen_range(X.copy())
+            lo, hi = eigen_range(X.copy())
             ev = np.linalg.eigvalsh(X)
             assert abs(lo - ev[0]) < 1e-14 and abs(hi - ev[-1]) < 1e-14
             inverse = np.linalg.inv(X)
-            np.testing.assert_allclose(_spd_inverse(X), inverse, rtol=1e-10 * cond, atol=1e-13 * cond)
+            np.testing.assert_allclose(spd_inverse(X), inverse, rtol=1e-10 * cond, atol=1e-13 * cond)
 
 
 def test_a_numerically_singular_long_fit_takes_the_reference_path() -> None:
     """A frequency near 0 over the window makes the oscillation's columns nearly collinear with the
     constant: the blockwise algebra would not see the system is singular, so such a fit goes through the
     full Jacobian's SVD (here it is refused, as it always was)."""
-    from nutmon.service.estimators import _project
+    from nutmon.service.estimators.damped import project
 
     t = np.arange(2048) * 0.5
     rng = np.random.default_rng(3)
     Y = 1e-3 + 1e-5 * rng.normal(size=(len(t), 2))  # no oscillation at all
     tt = t - t[-1]
-    assert _project(tt, Y, np.ones(2), 1e-6, 1e-9, None) is None  # the basis itself is collinear
+    assert project(tt, Y, np.ones(2), 1e-6, 1e-9, None) is None  # the basis itself is collinear
     good_t, good = _signal(4, n=2048, dt=0.1)
     good, tt = good[:, :2], good_t - good_t[-1]
-    projection = _project(tt, good, np.ones(2), ALPHA, LAM, None)
+    projection = project(tt, good, np.ones(2), ALPHA, LAM, None)
     assert projection is not None and projection.well_conditioned()
 
 
@@ -156,7 +156,7 @@ def test_the_batched_profile_scan_picks_the_frequency_a_solve_per_frequency_pick
     """profile_scan builds every candidate's normal equations from batched complex sums; it must choose
     the frequency the reference (a least-squares solve per candidate) chooses. A grid through 0 (a
     singular candidate, no oscillation at all) falls back to that reference."""
-    from nutmon.service.estimators import _profile_scan_each, profile_scan
+    from nutmon.service.estimators.scan import profile_scan, profile_scan_each
 
     rng = np.random.default_rng(8)
     t = np.arange(3000) * 0.5
@@ -167,7 +167,7 @@ def test_the_batched_profile_scan_picks_the_frequency_a_solve_per_frequency_pick
     gyro += 2e-4 * rng.normal(size=gyro.shape) + 1e-4
     lams = np.arange(0.0 if with_zero else 0.29, 0.53, math.pi / (4 * (t[-1] - t[0])))
     picked = profile_scan(t, gyro, 1 / 900, lams, -1.0)
-    assert picked == _profile_scan_each(tt, gyro, 1 / 900, lams, -1.0)
+    assert picked == profile_scan_each(tt, gyro, 1 / 900, lams, -1.0)
     assert abs(picked - 0.41) < 2 * (lams[1] - lams[0])
 
 
@@ -176,7 +176,7 @@ def test_one_blockwise_gauss_newton_step_is_the_full_jacobian_s_to_rounding(with
     """The algebra itself, at one point: the Schur complement's step S^-1 g and inverse are the full
     Jacobian's step and nonlinear block of (J^T J)^-1, to rounding (the fits may end a step apart, so
     the fit-level test above allows 1e-3 sigma; this one does not)."""
-    from nutmon.service.estimators import _full_jacobian, _full_model, _project
+    from nutmon.service.estimators.damped import full_jacobian, full_model, project
 
     t, Y = _signal(11, n=1200)
     if not with_slow_mode:
@@ -185,11 +185,11 @@ def test_one_blockwise_gauss_newton_step_is_the_full_jacobian_s_to_rounding(with
     w = np.ones(Y.shape[1])
     rate = RATE * 1.02 if with_slow_mode else None
     point = (ALPHA * 1.01, LAM * 1.001, rate)
-    proj = _project(tt, Y, w, *point)
+    proj = project(tt, Y, w, *point)
     assert proj is not None and proj.well_conditioned()
     S_inv = np.linalg.inv(proj.S)
-    B, lin, R, derivs = _full_model(tt, Y, *point)
-    J, r = _full_jacobian(derivs, B, np.sqrt(w), R)
+    B, lin, R, derivs = full_model(tt, Y, *point)
+    J, r = full_jacobian(derivs, B, np.sqrt(w), R)
     k = 3 if with_slow_mode else 2
     full_step = np.linalg.solve(J.T @ J, J.T @ r)[:k]
     full_inv = np.linalg.inv(J.T @ J)[:k, :k]
@@ -211,7 +211,7 @@ def test_the_divergence_fit_finds_the_rate_an_independent_search_finds(
     its own sigma, and the true rate is within 3 sigma."""
     from scipy.optimize import minimize_scalar
 
-    from nutmon.service.estimators import _real_basis, fit_real_mode
+    from nutmon.service.estimators.real_mode import fit_real_mode, real_basis
 
     rng = np.random.default_rng(seed)
     t = 500.0 + 10.0 * np.arange(16)
@@ -223,7 +223,7 @@ def test_the_divergence_fit_finds_the_rate_an_independent_search_finds(
     Y += rng.normal(0.0, 2e-4, Y.shape)
 
     def rss(r: float) -> float:
-        B = _real_basis(tt, r, oscillation)
+        B = real_basis(tt, r, oscillation)
         coef, *_ = np.linalg.lstsq(B, Y, rcond=None)
         return float(np.sum((Y - B @ coef) ** 2))
 

@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from nutmon.sim.spacecraft import RPM
-from nutmon.sim.spacecraft_file import (
+from nutmon.sim.files.spacecraft_file import (
     SpacecraftFileError,
     load_spacecraft,
     parse_spacecraft_toml,
     preset_text,
     spacecraft_from_dict,
 )
+from nutmon.sim.model.spacecraft import RPM
 
 PRESET = tomllib.loads(preset_text("galileo-like"))
 

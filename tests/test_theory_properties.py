@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nutmon.sim import theory
-from nutmon.sim.exact import Regime, exact_modes, exact_optimal_damping
-from nutmon.sim.spacecraft import MassProperties
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import Regime, exact_modes, exact_optimal_damping
+from nutmon.sim.model.spacecraft import MassProperties
 from support import IDENTITY_REL, SOLVER_REL, boom_spacecraft
 
 RPM = 2 * np.pi / 60

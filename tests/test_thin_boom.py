@@ -12,9 +12,14 @@ from importlib import resources
 import pytest
 
 from nutmon.service.cli import main
-from nutmon.sim.exact import exact_modes
-from nutmon.sim.scenario import scenario_from_dict
-from nutmon.sim.spacecraft_file import SpacecraftFileError, load_spacecraft, preset_text, spacecraft_from_dict
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.files.scenario import scenario_from_dict
+from nutmon.sim.files.spacecraft_file import (
+    SpacecraftFileError,
+    load_spacecraft,
+    preset_text,
+    spacecraft_from_dict,
+)
 from support import monitor_offline, without_stiction
 
 TAU_REL = 0.01  # the monitor's converged tau vs the exact nutation tau, noise-free, by 3 tau

@@ -25,9 +25,9 @@ from pathlib import Path
 import pytest
 
 from nutmon.schemas import codec
-from nutmon.service.cmd_deploy import init
-from nutmon.service.deploy import GROUND, SPACECRAFT, Deployment
-from nutmon.service.recording import read_messages
+from nutmon.service.cli.deploy import init
+from nutmon.service.deploy.config import GROUND, SPACECRAFT, Deployment
+from nutmon.service.recording.mcap import read_messages
 
 pytestmark = pytest.mark.long
 

@@ -16,11 +16,11 @@ from rerun.chunk import RrdReader
 
 from nutmon.schemas.bus import session_config
 from nutmon.schemas.messages import Spring, Telemetry
-from nutmon.service.monitor_node import MonitorNode
-from nutmon.service.viewer import SHOWN
-from nutmon.service.viewer import convert_recording as convert
+from nutmon.service.nodes.monitor_node import MonitorNode
+from nutmon.service.view.rerun_view import SHOWN
+from nutmon.service.view.rerun_view import convert_recording as convert
+from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
-from nutmon.sim.scenario import load_scenario
 from support import free_port
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
@@ -96,7 +96,7 @@ def test_live_view_writes_rrd(tmp_path: Path) -> None:
     import rerun as rr
 
     from nutmon.schemas import codec
-    from nutmon.service.viewer import LiveLogger, blueprint
+    from nutmon.service.view.rerun_view import LiveLogger, blueprint
 
     port = free_port()
     out = tmp_path / "live.rrd"
@@ -138,7 +138,7 @@ def _live_rrd(path: Path, speed: float, seconds: float = 1000.0) -> dict[str, li
     """Synthetic 10-Hz telemetry through a LiveLogger whose wall clock runs at 1/speed of message time."""
     import rerun as rr
 
-    from nutmon.service.viewer import LiveLogger
+    from nutmon.service.view.rerun_view import LiveLogger
 
     wall = [0.0]
     rec = rr.RecordingStream("nutmon", recording_id=f"speed-{speed:g}")
@@ -302,7 +302,7 @@ def _texts(chunks: list, column: str) -> list[tuple[float, str]]:
 @pytest.fixture(scope="module")
 def fleet_rrd(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     """galileo_low_spin and unstable_appendage on one bus: one recording, two spacecraft."""
-    from nutmon.service.recording import RecordingWriter, read_messages
+    from nutmon.service.recording.mcap import RecordingWriter, read_messages
 
     tmp = tmp_path_factory.mktemp("fleet")
     both = sorted(
@@ -354,7 +354,7 @@ def test_each_spacecraft_has_its_own_tree_and_the_fleet_one_row_each(fleet_rrd) 
 def test_the_blueprint_has_a_fleet_tab_and_a_tab_per_spacecraft() -> None:
     import rerun.blueprint as rrb
 
-    from nutmon.service.viewer import blueprint
+    from nutmon.service.view.rerun_view import blueprint
 
     def tab_names(bp: rrb.Blueprint) -> list[str]:
         tabs = bp.root_container
@@ -416,9 +416,9 @@ def test_a_viewer_started_before_nutmon_up_sees_the_system(tmp_path: Path) -> No
 def test_every_presets_3d_sketch_fits_the_blueprints_camera() -> None:
     """The 3D view's eye is fixed in the blueprint; the scene is in units of the boom's reach, so every
     spacecraft fills it alike (the Galileo-like one was clipped at 15 m scale, a small one was a dot)."""
-    from nutmon.service.viewer import _geometry
-    from nutmon.sim.scenario import load_scenario, shipped_scenarios
-    from nutmon.sim.spacecraft_file import PRESETS, load_spacecraft
+    from nutmon.service.view.rerun_view import _geometry
+    from nutmon.sim.files.scenario import load_scenario, shipped_scenarios
+    from nutmon.sim.files.spacecraft_file import PRESETS, load_spacecraft
 
     crafts = [(name, load_spacecraft(name)) for name in PRESETS]
     crafts += [(name, load_scenario(name).spacecraft) for name in shipped_scenarios()]

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nutmon.sim import theory
-from nutmon.sim.spacecraft import Body2, composite_inertia
-from nutmon.sim.spacecraft_file import load_spacecraft
+from nutmon.sim.analysis import theory
+from nutmon.sim.files.spacecraft_file import load_spacecraft
+from nutmon.sim.model.spacecraft import Body2, composite_inertia
 from support import IDENTITY_REL, SOLVER_REL, boom_spacecraft
 
 torque = st.floats(-5.0, 5.0)

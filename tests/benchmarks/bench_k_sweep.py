@@ -14,10 +14,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nutmon.sim import theory
-from nutmon.sim.design import design
-from nutmon.sim.exact import exact_modes
-from nutmon.sim.spacecraft_file import load_spacecraft
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.design import design
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.files.spacecraft_file import load_spacecraft
 from support import median_time
 
 N = 10_000

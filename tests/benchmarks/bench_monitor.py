@@ -29,11 +29,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nutmon.schemas import codec
 from nutmon.schemas.bus import DeclaredKeys, session_config
-from nutmon.service.estimators import _basis, fit_damped_mode
+from nutmon.service.estimators import fit_damped_mode
+from nutmon.service.estimators.damped import damped_basis
 from nutmon.service.monitor import Monitor, MonitorSettings
-from nutmon.sim.messages import config_message, telemetry_messages
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import load_scenario
+from nutmon.sim.dynamics.messages import config_message, telemetry_messages
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import load_scenario
 from support import free_port, without_stiction
 
 SIGMA = 1e-4  # rad/s per sample, gyro white noise (the noisy_sensors scenario's level)
@@ -48,7 +49,7 @@ def _timed_run(period: float, path: Path) -> tuple[float, list[tuple[int, float]
     """The monitor core over a recording's messages (decoded bytes, as live): (wall s of the whole run,
     [(window blocks, wall s) for every telemetry message that produced an estimate])."""
     from nutmon.service.monitor import MonitorSettings
-    from nutmon.service.recording import read_messages
+    from nutmon.service.recording.mcap import read_messages
 
     msgs = [(m.key, m.data) for m in read_messages(path)]
     monitor = Monitor(MonitorSettings(estimate_period=period))
@@ -177,7 +178,7 @@ def crb(runs: int = 200) -> None:
     assert true_fit is not None
     tt = t[keep] - t[keep][-1]
     alpha, lam = true_fit.alpha, true_fit.lam
-    ec, es = _basis(tt, alpha, lam)
+    ec, es = damped_basis(tt, alpha, lam)
     ar, ai = true_fit.amp.real, true_fit.amp.imag
     n = len(tt)
     J = np.zeros((2 * n, 8))

@@ -21,10 +21,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nutmon.sim import dynamics as dyn
-from nutmon.sim.exact import exact_modes
-from nutmon.sim.runner import Simulation
-from nutmon.sim.scenario import load_scenario
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.dynamics import nonlinear as dyn
+from nutmon.sim.dynamics.runner import Simulation
+from nutmon.sim.files.scenario import load_scenario
 from support import REFERENCE_CASES, bodies_from_case, case_mass_properties, fit_damped_sinusoid, median_time
 
 THREE_HOURS = 3 * 3600.0

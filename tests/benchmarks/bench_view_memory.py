@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
-from nutmon.service.cmd_up import spawn_nutmon
-from nutmon.service.cmd_view import SERVER_MEMORY_LIMIT
+from nutmon.service.cli.up import spawn_nutmon
+from nutmon.service.cli.view import SERVER_MEMORY_LIMIT
 from support import free_port
 
 PAGE = 4096

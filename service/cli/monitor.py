@@ -1,0 +1,134 @@
+"""`nutmon monitor`: the real-time nutation monitor on Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from nutmon.schemas.bus import add_bus_arguments, config_from_args
+from nutmon.schemas.errors import InputFileError, RecordingError, UsageError
+from nutmon.sim.files.spacecraft_file import load_spacecraft
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "monitor",
+        help="real-time monitor: nutation, tau, wobble estimates vs predictions, events",
+        description="Subscribes to nutmon/<craft>/telemetry and .../config, estimates nutation angle, "
+        "frequency, decay time constant and wobble, compares them with the paper's and the exact "
+        "predictions, and publishes nutmon/<craft>/monitor/{estimate,event,housekeeping}.",
+    )
+    p.add_argument(
+        "--spacecraft",
+        default="all",
+        metavar="ID|PATTERN|all",
+        help="serve one spacecraft id, the ids a pattern matches ('fleet-a-*': a shard of a fleet, "
+        "routed by Zenoh), or all (default)",
+    )
+    p.add_argument(
+        "--spacecraft-file",
+        metavar="TOML",
+        help="take the description from this file (or preset) instead of the bus; needs --spacecraft ID",
+    )
+    p.add_argument(
+        "--estimate-period", type=float, default=1.0, metavar="S", help="s of message time (default 1)"
+    )
+    p.add_argument(
+        "--stale-after", type=float, default=5.0, metavar="S", help="wall s without telemetry (default 5)"
+    )
+    p.add_argument(
+        "--margin-warning", type=float, default=0.1, help="Eq. 39 margin warning threshold (default 0.1)"
+    )
+    p.add_argument(
+        "--output-cache",
+        type=float,
+        metavar="S",
+        help="message s of outputs each output key keeps for a paused recorder or viewer to recover "
+        "(default 32; about 1.5 KB per estimate kept: 0.05 MB a craft at the defaults)",
+    )
+    p.add_argument("--quiet", action="store_true", help="do not print events")
+    p.add_argument(
+        "--input",
+        type=Path,
+        metavar="RUN.mcap",
+        help="offline: run the monitor over a recording and print its outputs as JSON lines "
+        '({"key": ..., "message": ...}) on stdout; the same estimates as live',
+    )
+    add_bus_arguments(p)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from nutmon.schemas.codec import CraftPattern, MessageError
+    from nutmon.service.monitor import MonitorSettings
+
+    try:
+        only = None if args.spacecraft == "all" else CraftPattern(args.spacecraft)
+    except MessageError as exc:
+        raise UsageError([f"--spacecraft: {exc}"], "nutmon monitor") from None
+    static = []
+    if args.spacecraft_file:
+        if only is None or not only.is_id:
+            raise UsageError(["--spacecraft-file: also give --spacecraft ID (one id)"], "nutmon monitor")
+        static.append((only.text, load_spacecraft(args.spacecraft_file)))
+    if args.output_cache is not None and not args.output_cache >= 0:
+        raise UsageError([f"--output-cache: must be 0 or more, got {args.output_cache}"], "nutmon monitor")
+    if not args.estimate_period > 0:
+        raise UsageError(
+            [f"--estimate-period: must be positive, got {args.estimate_period}"], "nutmon monitor"
+        )
+    settings = MonitorSettings(
+        estimate_period=args.estimate_period, stale_after=args.stale_after, margin_warning=args.margin_warning
+    )
+    log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    if args.input is not None:
+        return _offline(args.input, settings, only, static, log)
+    from nutmon.service.nodes.monitor_node import run_monitor
+
+    print(f"nutmon monitor: serving {args.spacecraft}", file=sys.stderr, flush=True)
+    counters = run_monitor(
+        config_from_args(args),
+        {"settings": settings, "only": only, "static_descriptions": static}
+        | ({} if args.output_cache is None else {"output_cache": args.output_cache})
+        | {"before_loop": _prepare_kernels},
+        log,
+    )
+    print(
+        f"nutmon monitor: stopped: {counters.received} messages in, {counters.published} out, "
+        f"{counters.decode_errors} undecodable; longest meeting of new craft in a turn "
+        f"{1e3 * counters.longest_meeting:.0f} ms",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _prepare_kernels(stopping: Callable[[], bool]) -> None:
+    """A live monitor lives long: a child compiles its kernels when numba's cache lacks them, and the
+    compiler's memory goes with the child (about 110 MB a monitor compiling in place keeps for life);
+    then they are loaded here (0.6 s), not in the loop's first fit. Run once the node is ready, as the
+    compile in place ran at the first fit: the loop waits the same 20 s at a first start; a stop ends
+    the child at once."""
+    from nutmon.service.nodes.kernel_cache import prepare_kernels
+
+    prepare_kernels("monitor", "nutmon monitor", stopping)
+
+
+def _offline(path: Path, settings, only, static, log) -> int:
+    """The outputs as JSON lines {"key": ..., "message": ...} on stdout; events also to `log`."""
+    from nutmon.schemas.codec import output_line
+    from nutmon.schemas.messages import EventMessage
+    from nutmon.service.monitor.events import event_line
+    from nutmon.service.recording.offline import monitor_recording
+
+    try:
+        for key, msg in monitor_recording(path, settings, only, static):
+            print(output_line(key, msg))
+            if isinstance(msg, EventMessage):
+                log(event_line(msg))
+    except RecordingError as exc:
+        raise InputFileError([str(exc)], str(path)) from None
+    except BrokenPipeError:
+        pass
+    return 0

@@ -1,0 +1,208 @@
+"""`nutmon view [RUN.mcap]`: Rerun visualisation, live from the bus or from a recording."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from nutmon.schemas.bus import (
+    DeclaredKeys,
+    add_bus_arguments,
+    config_from_args,
+    on_stop_signals,
+    open_session,
+)
+from nutmon.schemas.errors import InputFileError, RecordingError
+from nutmon.service.cli.progress import Progress
+from nutmon.service.nodes.processes import has_display, rerun_cli, start_child, stop_child
+
+# Rerun drops the oldest data beyond these, so a long live run levels off instead of growing (the browser's
+# web viewer has its own fixed budget of about 2.5 GB, wasm32).
+VIEWER_MEMORY_LIMIT = "2GB"
+SERVER_MEMORY_LIMIT = "1GB"
+LIVE_BATCH_S = 2.0  # s of message time between sends to a viewer (and at least 1 s of wall time)
+FILE_BATCH_S = 10.0  # the same for a live .rrd file (-o)
+_VIEWER_POLL_S = 0.1  # wall s between looks at a stop while a recording's viewer runs
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "view",
+        help="Rerun view of the bus (live) or of a recording: viewer, .rrd or web",
+        description="Time series of rates, hinge angle, nutation (with the envelopes of the exact "
+        "and Eq. 30 time constants), tau against its prediction, wobble, margin, events, and a 3D "
+        "view of the spacecraft, boom, H and the nutation cone, laid out by a blueprint.",
+    )
+    p.add_argument("recording", nargs="?", type=Path, help="an MCAP recording (default: live from the bus)")
+    p.add_argument("-o", "--output", type=Path, help="write an .rrd file instead of opening a viewer")
+    p.add_argument("--web", action="store_true", help="serve the web viewer (http://BIND:WEB_PORT)")
+    p.add_argument("--bind", default="127.0.0.1", help="address for --web (default 127.0.0.1)")
+    p.add_argument("--web-port", type=int, default=9090)
+    p.add_argument("--grpc-port", type=int, default=9876)
+    p.add_argument("--rate", type=float, default=10.0, help="live: rows per entity per message-time second")
+    p.add_argument(
+        "--memory-limit",
+        default=VIEWER_MEMORY_LIMIT,
+        help=f"native viewer: drop the oldest data beyond this (default {VIEWER_MEMORY_LIMIT}; or 25%%)",
+    )
+    p.add_argument(
+        "--server-memory-limit",
+        default=SERVER_MEMORY_LIMIT,
+        help=f"--web: the server's buffer for late-joining viewers (default {SERVER_MEMORY_LIMIT})",
+    )
+    p.add_argument("--duration", type=float, help="live: stop after this many wall seconds")
+    add_bus_arguments(p)
+    p.set_defaults(run=run)
+
+
+def _serve_web(args: argparse.Namespace) -> list[str]:
+    """The `rerun --serve-web` command line: web viewer on BIND:WEB_PORT, gRPC on GRPC_PORT."""
+    return [
+        rerun_cli(),
+        "--serve-web",
+        "--bind",
+        args.bind,
+        "--web-viewer-port",
+        str(args.web_port),
+        "--port",
+        str(args.grpc_port),
+    ]
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.recording is not None:
+        return _from_recording(args)
+    return _live(args)
+
+
+class _StoppedError(Exception):
+    """SIGINT or SIGTERM during a recording's conversion: it is given up at its next progress report."""
+
+
+def _from_recording(args: argparse.Namespace) -> int:
+    from nutmon.service.view.rerun_view import convert_recording
+
+    out = args.output
+    if out is None and not (args.web or has_display()):
+        raise InputFileError(["no display: give -o RUN.rrd or --web"], "nutmon view")
+    temp = None
+    viewer = None
+    # SIGTERM ends the command like Ctrl-C does: the viewer is stopped and the temporary .rrd removed.
+    # The signals set a flag, looked at where stopping is safe (each progress report, the wait for the
+    # viewer): an exception raised by a handler at any bytecode could escape the try (exit -2, the file
+    # left behind).
+    stop = threading.Event()
+    with on_stop_signals(stop.set):
+        try:
+            if out is None:
+                temp = tempfile.TemporaryDirectory(prefix="nutmon-view-")
+                out = Path(temp.name) / f"{args.recording.stem}.rrd"
+            try:
+                with Progress(f"nutmon view: converting {args.recording.name}", 1) as progress:
+
+                    def tell(done: float, total: float) -> None:
+                        if stop.is_set():
+                            raise _StoppedError
+                        progress.total = max(total, 1.0)
+                        progress.update(done)
+
+                    stats = convert_recording(args.recording, out, tell)
+            except RecordingError as exc:
+                raise InputFileError([str(exc)], str(args.recording)) from None
+            print(
+                f"nutmon view: {args.recording} -> {out} in {stats['seconds']:.2f} s "
+                f"({stats['scalar_rows']} scalar rows, {stats['events']} events, {stats['truth']} 3D frames"
+                f"{', monitor run offline' if stats['monitor_offline'] else ''})",
+                file=sys.stderr,
+            )
+            if args.output is not None or stop.is_set():
+                return 0
+            if args.web:
+                print(
+                    f"nutmon view: web viewer at http://{args.bind}:{args.web_port} (Ctrl-C to stop)",
+                    file=sys.stderr,
+                )
+                cmd = [*_serve_web(args), str(out)]
+            else:
+                cmd = [rerun_cli(), "--memory-limit", args.memory_limit, str(out)]
+            viewer = start_child(cmd)
+            while viewer.poll() is None:
+                if stop.wait(_VIEWER_POLL_S):
+                    return 0
+            return viewer.returncode
+        except _StoppedError:
+            return 0
+        finally:
+            if viewer is not None:
+                stop_child(viewer)
+            if temp is not None:
+                temp.cleanup()
+
+
+def _live(args: argparse.Namespace) -> int:
+    import rerun as rr
+    import zenoh
+
+    from nutmon.schemas import codec
+    from nutmon.service.view.rerun_view import SHOWN, LiveLogger, blueprint
+
+    rec = rr.RecordingStream("nutmon", recording_id=f"live-{int(time.time())}")
+    stop = threading.Event()
+    # the stop signals set a flag from the start, as for a recording (an exception raised anywhere could
+    # escape; a SIGTERM before the handlers killed the command and left nothing flushed)
+    with on_stop_signals(stop.set):
+        server = None
+        if args.output is not None:
+            rec.save(str(args.output), default_blueprint=blueprint())
+        elif args.web:
+            # the server drops the oldest data rather than grow without bound
+            server = start_child([*_serve_web(args), "--server-memory-limit", args.server_memory_limit])
+            if stop.wait(2.0):  # the server's start; stopped before anything was shown
+                stop_child(server)
+                return 0
+            rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
+            print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)
+        elif has_display():
+            rec.spawn(default_blueprint=blueprint(), memory_limit=args.memory_limit)
+        else:
+            raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
+        # a file has no one watching: larger chunks, as an .rrd file's index keeps ~0.25 KB per chunk
+        logger = LiveLogger(rec, rate_hz=args.rate, batch_s=FILE_BATCH_S if args.output else LIVE_BATCH_S)
+        t_end = None if args.duration is None else time.monotonic() + args.duration
+        try:
+            with open_session(config_from_args(args)) as session:
+                # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of
+                # slowing the bus (publishers BLOCK) or pinning receive buffers; the recorder keeps all.
+                sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))
+                keys = DeclaredKeys(session)  # a fleet's recurring keys, routed in constant time
+                while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+                    busy = False
+                    while (s := sub.try_recv()) is not None:
+                        busy = True
+                        key = str(s.key_expr)
+                        keys.seen(key)
+                        if codec.schema_for_key(key) in SHOWN:
+                            try:
+                                logger.add(key, codec.decode_for_key(key, s.payload.to_bytes()))
+                            except codec.MessageError:
+                                continue  # the viewer shows what it can; the monitor reports bad input
+                    if not busy:
+                        logger.idle()
+                        stop.wait(0.01)
+                keys.close()
+                sub.undeclare()
+        finally:
+            try:
+                logger.flush()
+                rec.flush()
+                rec.disconnect()
+            except RuntimeError as exc:  # the viewer went away first: what was sent is kept
+                print(f"nutmon view: viewer connection lost: {exc}", file=sys.stderr)
+            if server is not None:
+                stop_child(server)
+    print(f"nutmon view: {logger.rows} rows logged", file=sys.stderr)
+    return 0

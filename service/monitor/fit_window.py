@@ -1,0 +1,373 @@
+"""The fit's data for one spacecraft: what the estimators see since the last restart, and the baseline.
+
+`Baseline` is what the theory predicts for the current spin rate and spring (re-made on a change).
+`FitWindow` holds the block means since the last restart (after the settling wait), the recent cycles
+(for the wobble and the stall check) and the estimator's warm start; a restart is a new `FitWindow`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from nutmon.schemas.messages import FitState
+from nutmon.service.estimators import (
+    BlockAverager,
+    FitResult,
+    RecentCycles,
+    fit_damped_mode,
+    profile_scan,
+    with_model_error,
+)
+from nutmon.service.monitor.settings import Z95, MonitorSettings
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.analysis.predict import Prediction, predict
+from nutmon.sim.model.spacecraft import MassProperties, Spacecraft
+
+__all__ = ["Baseline", "FitWindow", "Recent", "RecentCycles", "make_baseline"]
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """The predictions the estimates are compared with, for one spin rate (rad/s) and hinge state."""
+
+    spin: float
+    prediction: Prediction
+    lam_pred: float  # rad/s: the frequency the gyros see oscillate (the rigid body's if there is none)
+    alpha_seen: float  # 1/s: that oscillation's decay rate (0 if it does not decay): the fit's first guess
+    settle: float  # s to wait after a restart for the fast modes to die out
+    slow_rate: float | None  # 1/s (< 0): a slow real mode to fit beside the oscillation, None if none
+
+    @property
+    def period(self) -> float:
+        return 2 * math.pi / self.lam_pred
+
+
+def make_baseline(
+    craft: Spacecraft, K: float, locked: bool, spin: float, settings: MonitorSettings
+) -> Baseline:
+    h = craft.hinge
+    mp = craft.mass_properties
+    prediction = predict(mp, K, 0.0 if locked else h.damping, spin, craft.j0, h.stiction_torque, optima=False)
+    modes = exact_modes(mp, K, h.damping, spin)
+    # the fit follows what the gyros see oscillate: the oscillatory mode with the most rigid-body energy
+    # (past the boundary the nutation root itself is real; the oscillation left is this mode)
+    seen = complex(modes.oscillatory_eigenvalue)
+    alpha = -seen.real if math.isfinite(seen.real) and seen.real < 0 else 0.0
+    tau_seen = 1.0 / alpha if alpha > 0 else math.inf
+    others = [
+        z
+        for z in modes.eigenvalues
+        if z.real < 0 and abs(z - seen) > 1e-12 and abs(z - np.conj(seen)) > 1e-12
+    ]
+    # modes much faster than the oscillation are waited out; a slower real one is fitted beside it
+    # (waiting it out would wait out the signal)
+    fast = [-1.0 / z.real for z in others if -1.0 / z.real < settings.fast_mode_share * tau_seen]
+    slow = [z.real for z in others if z.imag == 0 and -1.0 / z.real >= settings.fast_mode_share * tau_seen]
+    settle = min(settings.settle_time_constants * max(fast, default=0.0), settings.settle_cap)
+    lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
+    slow_rate = max(slow) if slow and math.isfinite(tau_seen) else None  # the slowest
+    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle, slow_rate)
+
+
+class Recent(NamedTuple):
+    """What the recent cycles say: the wobble (dc), the nutation's size and the hinge's response. (A
+    NamedTuple, not a frozen dataclass: one is made every estimate, and its construction cost a tenth of
+    the recent cycles' time.)"""
+
+    dc: tuple[float, float, float]  # w_x, w_y rad/s, beta rad
+    dc_sigma: tuple[float, float, float]
+    nutation_angle: float | None  # rad, Eq. 19 semi-major axis form
+    beta_ratio: float | None  # hinge motion / Eq. 11's forced response
+    beta_ratio_sigma: float  # its 1-sigma (hinge and gyro noise)
+    a_y: float  # rad/s, w_y nutation amplitude
+    noise_y: float  # rad/s, its noise
+
+    @staticmethod
+    def none() -> Recent:
+        return _NO_RECENT
+
+
+_NO_RECENT = Recent((math.nan,) * 3, (math.inf,) * 3, None, None, math.inf, 0.0, 0.0)
+
+
+class FitWindow:
+    """Everything a restart clears: the fit's block means, the recent cycles, the warm start; and the
+    two fits over them (the damped mode over the window, a harmonic fit over the recent cycles)."""
+
+    def __init__(self, t: float, baseline: Baseline, sample_rate: float, settings: MonitorSettings) -> None:
+        period = baseline.period
+        self.baseline = baseline
+        self.settings = settings
+        length = max(1, int(period / settings.blocks_per_period * sample_rate))
+        self.start = t  # s: the restart
+        self.settle = baseline.settle
+        self.blocks = BlockAverager(length, 3, settings.max_blocks)
+        recent_span = settings.recent_periods * period
+        if baseline.alpha_seen > 0:  # a nutation that dies within two periods: its own life is enough
+            recent_span = min(recent_span, settings.min_decay_times / baseline.alpha_seen)
+        # the span holds recent_periods x blocks_per_period blocks at most; twice that bounds the ring
+        recent_blocks = 2 * math.ceil(settings.recent_periods * settings.blocks_per_period) + 16
+        self.recent = RecentCycles(recent_span, length, recent_blocks)
+        self.fit: FitResult | None = None
+        self.fit_lam = baseline.lam_pred
+        self.fit_alpha: float | None = None
+        self.fit_t = t  # s: when the last fit was made
+        self._model_rel: float | None = None  # the last model-error judgement, 1-sigma over alpha
+        self._real_model_rel: float | None = None  # the same for the slow real mode's rate
+        self.fit_rate: float | None = baseline.slow_rate
+        self.channel_sigma: np.ndarray | None = None  # the last slow-mode fit's residual rms per channel
+        self.snr: float | None = None  # the recent cycles' nutation over noise; None until they fill
+        self.next_rescan = t
+        self.rescan_wait = baseline.period  # s between profile scans (doubled by each fruitless one)
+        self.stalled = False
+        # the last converged fit and when it was made (s): what is shown, held, during a stall; a restart
+        # that leaves the dynamics alone hands it to the next window as `held`
+        self.last_converged: tuple[FitResult, float] | None = None
+        self.held: tuple[FitResult, float] | None = None
+        self._last: tuple[tuple[int, bool], tuple[FitState, FitResult | None]] | None = None
+        self._harmonic: tuple[tuple, tuple[tuple[float, ...], list[complex], list[float]]] | None = None
+        # recent wobble estimates, to compare the newest with that of a window earlier (a wobble step)
+        self.dc_history: deque = deque(
+            maxlen=4 * int(settings.recent_periods * period / settings.estimate_period) + 8
+        )
+
+    def add(self, t: float, w_x: float, w_y: float, beta: float) -> None:
+        self.recent.add(t, w_x, w_y, beta)
+        if t - self.start >= self.settle:
+            self.blocks.add(t, (w_x, w_y, beta))
+
+    def keep(self, fit: FitResult, t: float) -> None:
+        self.fit, self.fit_lam, self.fit_alpha, self.fit_t = fit, fit.lam, fit.alpha, t
+        if fit.real_rate is not None:
+            self.fit_rate = fit.real_rate
+
+    def best_held(self) -> tuple[FitResult, float] | None:
+        """The converged fit to hand on (at a restart) or to show held (in a stall), with its time (s)."""
+        return self.last_converged or self.held
+
+    def recent_cycles(self, mp: MassProperties, locked: bool, spin: float) -> Recent:
+        """A harmonic fit of the recent cycles at the fit's frequency and decay (the prediction's until
+        there is a fit): the wobble, the nutation angle and the hinge's response to the nutation.
+        spin: rad/s."""
+        base, s = self.baseline, self.settings
+        recent_blocks = self.recent
+        n = len(recent_blocks)
+        if not (n >= 8 and recent_blocks.time_span() >= s.recent_min_share * recent_blocks.span):
+            return Recent.none()
+        lam_h = self.fit.lam if self.fit is not None else base.lam_pred
+        alpha_h = self.fit.alpha if self.fit is not None else base.alpha_seen
+        if self.stalled:
+            alpha_h = 0.0  # a stalled damper no longer damps: the nutation left stays as it is
+        # the same blocks at the same frequency and decay give the same fit: once per new block, not
+        # once per estimate (blocks longer than the estimate period)
+        key = (recent_blocks.added, n, lam_h, alpha_h)
+        if self._harmonic is None or self._harmonic[0] != key:
+            dc3, amp3, resid3 = self.recent.harmonic(lam_h, alpha_h)
+            self._harmonic = (key, (tuple(dc3), amp3, resid3))
+        dc, (a_x, a_y_c, a_b), (r_x, r_y, r_b) = self._harmonic[1]
+        a_y = abs(a_y_c)
+        # H_t,n phasor (Eq. 19); beta_dot_n = i lam beta_n
+        hx = mp.A * a_x + mp.Jp * 1j * lam_h * a_b
+        hy = mp.B * a_y_c - mp.J * a_b * spin
+        semi_major = math.sqrt(max((abs(hx) ** 2 + abs(hy) ** 2 + abs(hx * hx + hy * hy)) / 2.0, 0.0))
+        pred = base.prediction
+        # Eq. 11's forced hinge response per unit w_y: |g| / |u + i v|
+        expected = abs(pred.g) / math.hypot(pred.u_improved, pred.v_improved) if not locked else 0
+        noise_y = r_y / math.sqrt(n)
+        self.snr = a_y / max(noise_y, 1e-15)
+        beta_ratio = ratio_sigma = None
+        # amplitude 1-sigmas ~ rms sqrt(2/N) (a sinusoid's amplitude from N points); the same for a mean
+        # beside a sinusoid
+        root = math.sqrt(2.0 / n)
+        if a_y > s.snr_min * noise_y and expected > 0:
+            beta_ratio = (abs(a_b) / a_y) / expected
+            sigma_b, sigma_y = r_b * root, r_y * root
+            ratio_sigma = math.hypot(sigma_b / (a_y * expected), beta_ratio * sigma_y / a_y)
+        return Recent(  # dc, dc_sigma, nutation_angle, beta_ratio, beta_ratio_sigma, a_y, noise_y
+            dc,
+            (r_x * root, r_y * root, r_b * root),
+            math.atan2(semi_major, mp.C * spin),
+            beta_ratio,
+            ratio_sigma if ratio_sigma is not None else math.inf,
+            a_y,
+            noise_y,
+        )
+
+    def wobble_stepped(self, t: float, recent: Recent) -> bool:
+        """A new constant torque (thruster, burn) shifts the wobble: compare the recent cycles' mean with
+        that of the window before them; True for a shift far beyond both uncertainties."""
+        s = self.settings
+        dx, dy = recent.dc[:2]
+        sx, sy = recent.dc_sigma[:2]
+        history = self.dc_history
+        history.append((t, dx, dy, sx, sy))
+        # the newest entry at least a span old is the comparison: older ones are never needed again
+        # (times only grow), so the history holds about a span's worth and the search is O(1)
+        cutoff = t - self.recent.span
+        while len(history) > 1 and history[1][0] <= cutoff:
+            history.popleft()
+        if history[0][0] > cutoff:
+            return False
+        _, dx0, dy0, sx0, sy0 = history[0]
+        for d, d0, sd, sd0 in ((dx, dx0, sx, sx0), (dy, dy0, sy, sy0)):
+            shift = abs(d - d0)
+            scale = math.sqrt(sd * sd + sd0 * sd0) + 1e-15
+            size = s.step_share * (abs(d) + recent.a_y) + 1e-12
+            if shift / scale > s.step_sigmas and shift > size:
+                return True
+        return False
+
+    def _fit(
+        self, tb: np.ndarray, Yb: np.ndarray, alpha0: float, lam0: float
+    ) -> tuple[FitResult | None, np.ndarray, np.ndarray]:
+        """The damped-mode fit, with its data and channel weights: (fit, Y, weights).
+
+        Where the baseline has a slow real mode it is fitted beside the oscillation over the rates and
+        the hinge angle (the slow mode is mostly the boom's: beta carries it best), each channel weighted
+        by 1/sigma^2 of its last residuals. Without a slow mode, or when the data cannot support it (a
+        slow mode not excited, or one that grows), the oscillation alone over the two gyro axes."""
+        gyro = Yb[:, :2]
+        if self.fit_rate is not None:
+            weights = self._channel_weights(tb, Yb, alpha0, lam0)
+            fit = fit_damped_mode(tb, Yb, weights, alpha0, lam0, rate0=self.fit_rate)
+            if fit is not None and fit.real_rate is not None and fit.real_rate < 0:
+                self.channel_sigma = fit.sigma
+                return fit, Yb, weights
+        return fit_damped_mode(tb, gyro, np.ones(2), alpha0, lam0), gyro, np.ones(2)
+
+    def _channel_weights(self, tb: np.ndarray, Yb: np.ndarray, alpha0: float, lam0: float) -> np.ndarray:
+        """1/sigma_c^2 for w_x, w_y, beta, normalised to the gyros' mean: from the last slow-mode fit's
+        residual rms per channel (iteratively reweighted, one step per refit); the first time, from a
+        fit weighted by each channel's own spread. A floor keeps a noise-free channel from taking all the
+        weight (its residual is then the linear model's error, not noise)."""
+        sigma = self.channel_sigma
+        if sigma is None or len(sigma) != Yb.shape[1]:
+            spread = np.std(Yb, axis=0) + 1e-15
+            first = fit_damped_mode(tb, Yb, 1.0 / spread**2, alpha0, lam0, rate0=self.fit_rate)
+            sigma = first.sigma if first is not None else spread
+        sigma = np.maximum(sigma, self.settings.channel_sigma_floor * (np.std(Yb, axis=0) + 1e-15))
+        w = 1.0 / sigma**2
+        return w / float(np.mean(w[:2]))
+
+    def _linearisation(self, tb: np.ndarray, Yb: np.ndarray, fit: FitResult) -> float:
+        """eps^2, the relative accuracy of the linear model over the window: eps the largest of the
+        transverse rate over the spin rate (the nutation at the window start, and the wobble) and the
+        hinge angle (rad)."""
+        spin = max(self.baseline.spin, 1e-9)
+        growth = math.exp(min(fit.alpha * (tb[-1] - tb[0]), 50.0))
+        rates = float(np.max(np.abs(fit.amp[:2]))) * growth + float(np.max(np.abs(fit.dc[:2])))
+        eps = max(rates / spin, float(np.max(np.abs(Yb[:, 2]))))
+        return eps**2
+
+    def advance_fit(self, t: float) -> tuple[FitState, FitResult | None]:
+        """Advance the damped-mode fit over the window: (its state, the fit or None). Without a new block
+        since the last call the data are the same, and so is the answer."""
+        if self.stalled:
+            return FitState.STALLED, self.fit
+        # refit when the window has grown by 1/refit_divisor of itself (at least a block): new data
+        # worth that little information cannot move the answer, and the cost per block stays bounded
+        # however long the window (O(window) per refit, a refit per window/refit_divisor blocks)
+        due = max(1, len(self.blocks) // self.settings.refit_divisor)
+        snr_ok = self.snr is None or self.snr >= self.settings.snr_min
+        if self._last is not None:
+            (added, was_ok), result = self._last
+            if self.blocks.added - added < due and was_ok == snr_ok:
+                return result
+        result = self._advance_fit(t)
+        self._last = ((self.blocks.added, snr_ok), result)
+        return result
+
+    def _advance_fit(self, t: float) -> tuple[FitState, FitResult | None]:
+        s, base = self.settings, self.baseline
+        period = base.period
+        if self.fit is None and self.snr is not None and self.snr < s.snr_min:
+            return FitState.NOT_ENOUGH_DATA, None  # no nutation above the noise: nothing to fit yet
+        tb, Yb = self.blocks.arrays()
+        # 1.5 periods, or 3 predicted decay times if the nutation dies sooner (the two gyro axes are in
+        # quadrature, so a fraction of a cycle still shows the phase; waiting longer waits out the signal)
+        span_needed = s.min_cycles * period
+        if base.alpha_seen > 0:
+            span_needed = min(span_needed, s.min_decay_times / base.alpha_seen)
+        if len(tb) < 8 or tb[-1] - tb[0] < span_needed:
+            return FitState.NOT_ENOUGH_DATA, None
+        alpha0 = self.fit_alpha if self.fit_alpha is not None else base.alpha_seen
+        fit, Y, weights = self._fit(tb, Yb, alpha0, self.fit_lam)
+        # a scan needs a nutation above the noise in the recent cycles: one damped into the noise has
+        # nothing left to find (every such scan in a 2-hour run found nothing), and a fleet whose craft
+        # all damp at once would scan all at once (1,000 x 65-125 ms in one second: the loop stalled)
+        signal = self.snr is None or self.snr >= s.snr_min
+        if (
+            (fit is None or abs(fit.lam / self.fit_lam - 1) > s.rescan_lambda_change)
+            and signal
+            and t >= self.next_rescan
+        ):
+            # a profile scan costs O(window x frequencies) (19-35 ms at 2,100-2,700 blocks): at most once
+            # a period, and each one that finds nothing doubles the wait, to 64 periods
+            self.next_rescan = t + self.rescan_wait
+            span = max(tb[-1] - tb[0], 1e-3)
+            lo, hi = s.rescan_range
+            lams = np.arange(lo * base.lam_pred, hi * base.lam_pred, math.pi / (4.0 * span))[
+                : s.rescan_max_points
+            ]
+            lam_scan = profile_scan(tb, Yb[:, :2], alpha0, lams, base.lam_pred)
+            fit, Y, weights = self._fit(tb, Yb, alpha0, lam_scan)
+            self.rescan_wait = period if fit is not None else min(2.0 * self.rescan_wait, 64.0 * period)
+        if fit is None:
+            return FitState.NOT_ENOUGH_DATA, None
+        eps2 = self._linearisation(tb, Yb, fit)
+        # once the recent cycles are in the noise, new data cannot change the model verdict: it is held
+        judge = self._model_rel is None or self.snr is None or self.snr >= s.snr_min
+        fit = with_model_error(
+            tb, Y, weights, fit, s.model_check_share, eps2, self._model_rel, judge, self._real_model_rel
+        )
+        # the parts beyond the linearisation term: what the next fit falls back on
+        if fit.model_var is not None and fit.alpha:
+            self._model_rel = math.sqrt(max(fit.model_var / fit.alpha**2 - eps2**2, 0.0))
+        if fit.real_model_var is not None and fit.real_rate:
+            self._real_model_rel = math.sqrt(max(fit.real_model_var / fit.real_rate**2 - eps2**2, 0.0))
+        self.keep(fit, t)
+        state = self._state(tb, fit)
+        if state == FitState.CONVERGED:
+            self.last_converged = (fit, t)
+        return state, fit
+
+    def _converged_span(self) -> float:
+        """s of data before a fit may be called converged: `converged_min_cycles` periods, or twice the
+        decay times the fit may start after when the nutation dies sooner."""
+        s, base = self.settings, self.baseline
+        span = s.converged_min_cycles * base.period
+        if base.alpha_seen > 0:
+            span = min(span, 2.0 * s.min_decay_times / base.alpha_seen)
+        return span
+
+    def _state(self, tb: np.ndarray, fit: FitResult) -> FitState:
+        s = self.settings
+        sigma_alpha = math.sqrt(fit.var_alpha)
+        # does the mode explain the data? residual against the mode's rms over the window (not against
+        # its newest amplitude, which the decay makes small while the fit stays good)
+        tt = tb - fit.t_ref
+        mode_rms = np.abs(fit.amp[:2]) * math.sqrt(float(np.mean(np.exp(-2.0 * fit.alpha * tt))) / 2.0)
+        quality = float(np.mean(fit.sigma[:2] / np.maximum(mode_rms, 1e-15)))
+        if quality > s.fit_quality_limit:  # the model does not explain the data (yet): no verdict on tau
+            return FitState.CONVERGING
+        if (
+            fit.alpha < 0
+            and fit.alpha + Z95 * sigma_alpha < 0
+            and sigma_alpha < s.growing_max_rel_sigma * abs(fit.alpha)
+        ):
+            return FitState.GROWING
+        if fit.model_var is None:
+            return FitState.CONVERGING  # the model check has not been possible yet
+        if math.sqrt(fit.model_var) > s.converged_rel_sigma * abs(fit.alpha):
+            return FitState.MODEL_MISMATCH  # model error alone keeps tau from converging
+        if fit.t_span < self._converged_span():
+            return FitState.CONVERGING  # too few cycles for the covariance to be the whole story
+        if fit.alpha > 0 and sigma_alpha / fit.alpha < s.converged_rel_sigma:
+            return FitState.CONVERGED
+        return FitState.CONVERGING

@@ -1,0 +1,265 @@
+"""`nutmon report RUN.mcap`: a post-pass report for an engineer, one self-contained HTML file.
+
+Per spacecraft: the nutation decay with the fitted envelope, the time constant's convergence with its
+95 % interval against the predictions, the wobble, the events on a timeline and the summary numbers.
+The gathering (`gather`) is pure: message structs in, a `RunSummary` out; the figures (matplotlib, Agg)
+and the HTML are the thin shell around it. A recording without monitor outputs gets them from the
+monitor run offline, as `nutmon view` does.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from nutmon.schemas.messages import Estimate, EventMessage, EventState, Severity, Truth
+
+DEG = 180.0 / math.pi
+_SEVERITY_ORDER = list(Severity)  # DIAGNOSTIC ... FATAL
+
+
+@dataclass
+class CraftRun:
+    """What a run showed of one spacecraft, in message time (s)."""
+
+    craft: str
+    estimates: list[Estimate] = field(default_factory=list)
+    events: list[EventMessage] = field(default_factory=list)
+    truth_t: list[float] = field(default_factory=list)
+    truth_nutation: list[float] = field(default_factory=list)  # rad
+
+    @property
+    def last(self) -> Estimate | None:
+        return self.estimates[-1] if self.estimates else None
+
+    @property
+    def converged(self) -> Estimate | None:
+        """The last converged estimate, if any."""
+        return next((e for e in reversed(self.estimates) if e.state == "converged"), None)
+
+    def summary(self) -> list[tuple[str, str]]:
+        """The numbers an engineer looks for first, as (name, value) rows."""
+        last, conv = self.last, self.converged
+        rows = [("estimates", str(len(self.estimates)))]
+        if last is None:
+            return rows
+        p = last.predicted
+        rows += [
+            ("message time", f"{self.estimates[0].t:.1f} .. {last.t:.1f} s"),
+            ("final state", last.state),
+            ("regime (exact, Eqs. 7-9)", p.regime),
+            ("predicted tau, exact", _fmt(p.tau_exact, "s")),
+            ("predicted tau, Eq. 30 (lambda0)", _fmt(p.tau_eq30_lambda0, "s")),
+            ("stability margin, Eq. 39", _fmt(p.stability_margin, "")),
+            ("wobble amplification A_w11, Eq. 38", _fmt(p.wobble_amplification, "")),
+        ]
+        if conv is not None:
+            lo, hi = conv.tau_95
+            error = conv.tau / p.tau_exact - 1 if conv.tau and p.tau_exact and p.tau_exact > 0 else None
+            rows += [
+                ("last converged tau", f"{_fmt(conv.tau, 's')} at t = {conv.t:.1f} s"),
+                ("its 95 % interval", f"[{_fmt(lo, '')}, {_fmt(hi, '')}] s"),
+                ("against the exact prediction", "-" if error is None else f"{100 * error:+.2f} %"),
+                ("prediction inside the interval", _inside(p.tau_exact, lo, hi)),
+            ]
+        if last.nutation_angle is not None:
+            rows.append(("final nutation angle", f"{last.nutation_angle * DEG:.4g} deg"))
+        raised: dict[str, int] = {}
+        for e in self.events:
+            if e.state != EventState.CLEARED:
+                raised[e.name] = raised.get(e.name, 0) + 1
+        rows.append(("events", ", ".join(f"{k} x{v}" for k, v in sorted(raised.items())) or "none"))
+        return rows
+
+
+def _fmt(x: float | None, unit: str) -> str:
+    if x is None or not math.isfinite(x):
+        return "-"
+    return f"{x:.4g}{' ' + unit if unit else ''}"
+
+
+def _inside(x: float | None, lo: float | None, hi: float | None) -> str:
+    if x is None or not math.isfinite(x) or lo is None:
+        return "-"
+    return "yes" if lo <= x <= (math.inf if hi is None else hi) else "NO"
+
+
+def gather(messages: Iterable[Any]) -> dict[str, CraftRun]:
+    """Estimates, events and truth per spacecraft, in message order."""
+    runs: dict[str, CraftRun] = {}
+    for msg in messages:
+        craft = getattr(msg, "craft", None)
+        if not isinstance(craft, str):
+            continue
+        run = runs.setdefault(craft, CraftRun(craft))
+        if isinstance(msg, Estimate):
+            run.estimates.append(msg)
+        elif isinstance(msg, EventMessage):
+            run.events.append(msg)
+        elif isinstance(msg, Truth):
+            run.truth_t.append(msg.t)
+            run.truth_nutation.append(msg.nutation_angle)
+    return runs
+
+
+def _series(run: CraftRun, get) -> tuple[list[float], list[float]]:
+    ts, vs = [], []
+    for e in run.estimates:
+        v = get(e)
+        if v is not None and math.isfinite(v):
+            ts.append(e.t)
+            vs.append(v)
+    return ts, vs
+
+
+def _figure(run: CraftRun):
+    """Four panels: nutation with the fitted envelope, tau with its interval and the predictions, the
+    wobble, the events on a timeline."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(4, 1, figsize=(10, 13), sharex=True, height_ratios=[3, 3, 2, 2])
+    ax = axes[0]
+    t, nut = _series(run, lambda e: None if e.nutation_angle is None else e.nutation_angle * DEG)
+    ax.semilogy(t, nut, color="C0", lw=1.5, label="nutation angle, estimate")
+    if run.truth_t:
+        ax.semilogy(run.truth_t, [x * DEG for x in run.truth_nutation], color="C2", lw=0.8, label="truth")
+    conv = run.converged
+    if conv is not None and conv.tau and conv.tau > 0 and conv.nutation_angle:
+        # the fitted envelope through the last converged estimate, back over the run
+        env = [conv.nutation_angle * DEG * math.exp(-(x - conv.t) / conv.tau) for x in t]
+        ax.semilogy(t, env, color="k", ls="--", lw=1, label=f"fitted envelope, tau {conv.tau:.4g} s")
+    ax.set_ylabel("deg")
+    ax.set_title(f"{run.craft}: nutation decay")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+
+    ax = axes[1]
+    t_tau, tau = _series(run, lambda e: e.tau)
+    lo = [e.tau_95[0] if e.tau_95[0] is not None else math.nan for e in run.estimates]
+    hi = [e.tau_95[1] if e.tau_95[1] is not None else math.nan for e in run.estimates]
+    te = [e.t for e in run.estimates]
+    ax.fill_between(te, lo, hi, color="C0", alpha=0.15, label="95 % interval")
+    ax.plot(t_tau, tau, color="C0", lw=1.5, label="tau, estimate")
+    for get, style, label in (
+        (lambda e: e.predicted.tau_exact, dict(color="k", lw=1.2), "predicted, exact"),
+        (lambda e: e.predicted.tau_eq30_lambda0, dict(color="0.5", ls=":", lw=1.2), "predicted, Eq. 30"),
+    ):
+        tp, vp = _series(run, get)
+        if vp:
+            ax.plot(tp, vp, label=label, **style)
+    # the scale of what matters: the estimates' interval and the predictions, not the early wild values
+    scale = sorted(v for v in [*tau, *lo, *hi] if math.isfinite(v) and v > 0)
+    predicted = [
+        e.predicted.tau_exact for e in run.estimates if e.predicted.tau_exact and e.predicted.tau_exact > 0
+    ]
+    if scale:
+        lower = min(scale[len(scale) // 10], *(predicted or [math.inf]))
+        upper = max(scale[(9 * len(scale)) // 10], *(predicted or [0.0]))
+        pad = 0.1 * (upper - lower) or 0.1 * upper
+        ax.set_ylim(max(lower - pad, 0.0), upper + pad)
+    ax.set_ylabel("s")
+    ax.set_title("time constant tau: convergence against the predictions")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(True, alpha=0.3)
+
+    ax = axes[2]
+    for get, label, color in (
+        (lambda e: e.wobble.w_x, "w_x wobble (rad/s)", "C0"),
+        (lambda e: e.wobble.w_y, "w_y wobble (rad/s)", "C1"),
+    ):
+        tw, vw = _series(run, get)
+        ax.plot(tw, vw, label=label, color=color)
+    ax.set_ylabel("rad/s")
+    twin = ax.twinx()
+    tw, vw = _series(run, lambda e: None if e.wobble.angle is None else e.wobble.angle * DEG)
+    twin.plot(tw, vw, color="C3", ls="--", label="wobble angle Z to H (deg)")
+    twin.set_ylabel("deg")
+    ax.set_title("wobble")
+    lines = ax.get_legend_handles_labels()
+    more = twin.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper right", fontsize=8)
+    ax.grid(True, alpha=0.3)
+
+    ax = axes[3]
+    names = sorted({e.name for e in run.events}, key=lambda n: n)
+    for e in run.events:
+        y = names.index(e.name)
+        rank = _SEVERITY_ORDER.index(e.severity)
+        color = ("0.6", "0.6", "C0", "C1", "C3", "k")[rank]
+        marker = {"raised": "^", "cleared": "v", "report": "o"}[str(e.state)]
+        ax.scatter([e.t], [y], color=color, marker=marker, s=30)
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.set_ylim(-0.5, max(len(names), 1) - 0.5)
+    ax.set_xlabel("message time (s)")
+    ax.set_title("events (^ raised, v cleared, o report; colour by severity)")
+    ax.grid(True, axis="x", alpha=0.3)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=90)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def render_html(source: str, runs: dict[str, CraftRun], monitor_offline: bool) -> str:
+    """The report as one HTML document (figures inline as PNG data)."""
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'>",
+        f"<title>nutmon report: {html.escape(source)}</title>",
+        "<style>body{font-family:sans-serif;max-width:1000px;margin:auto}"
+        "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 8px;text-align:left}"
+        "img{max-width:100%}</style></head><body>",
+        f"<h1>nutmon report</h1><p>{html.escape(source)}"
+        + (" (monitor outputs computed offline: the recording has none)" if monitor_offline else "")
+        + "</p>",
+    ]
+    for craft, run in runs.items():
+        parts.append(f"<h2>{html.escape(craft)}</h2><table>")
+        parts += [f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in run.summary()]
+        parts.append("</table>")
+        if run.estimates:
+            png = base64.b64encode(_figure(run)).decode()
+            parts.append(f"<p><img alt='{html.escape(craft)}' src='data:image/png;base64,{png}'></p>")
+        if run.events:
+            parts.append(
+                "<h3>events</h3><table><tr><th>t (s)</th><th>event</th><th>severity</th>"
+                "<th>state</th><th>text</th></tr>"
+            )
+            parts += [
+                f"<tr><td>{e.t:.1f}</td><td>{e.name}</td><td>{e.severity}</td><td>{e.state}</td>"
+                f"<td>{html.escape(e.text)}</td></tr>"
+                for e in run.events
+            ]
+            parts.append("</table>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def report_recording(path: Path) -> tuple[str, dict[str, CraftRun], bool]:
+    """(HTML, the runs, whether the monitor was run offline) for a recording."""
+    from nutmon.schemas import codec
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.recording.mcap import read_messages
+    from nutmon.service.recording.offline import monitor_recording
+
+    messages = []
+    has_monitor = False
+    for m in read_messages(path):
+        if m.schema in ("estimate", "event", "truth"):
+            has_monitor |= m.schema != "truth"
+            try:
+                messages.append(codec.decode_for_key(m.key, m.data))
+            except codec.MessageError:
+                continue  # `nutmon recording info` names bad payloads
+    if not has_monitor:
+        messages += [msg for _, msg in monitor_recording(path, MonitorSettings())]
+    runs = gather(messages)
+    return render_html(str(path), runs, not has_monitor), runs, not has_monitor
