@@ -4,3 +4,5 @@ The contract's structs (`types`, `documents`, `messages`), their generated JSON 
 the codec, the project's errors, and `bus/` (the Zenoh plumbing every node uses). It imports nothing
 else of nutmon; everything else may import it.
 """
+
+__all__ = []

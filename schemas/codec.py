@@ -21,7 +21,8 @@ from typing import Any, TypeVar
 import msgspec
 
 from nutmon.schemas.errors import MessageError
-from nutmon.schemas.messages import MESSAGE_TYPES
+from nutmon.schemas.events import EVENT_MESSAGES
+from nutmon.schemas.messages import MESSAGE_TYPES, EventMessage
 
 __all__ = [
     "ROOT",
@@ -93,7 +94,7 @@ def encode(msg: msgspec.Struct | dict[str, Any]) -> bytes:
 def encode_fast(msg: msgspec.Struct) -> bytes:
     """The same document as `encode`, by msgspec's C encoder alone: floats in its shortest round-trip
     form (1e-5 where Python writes 1e-05: the same numbers), non-finite ones as null. A twentieth of the
-    cost (5 against 117 us for an estimate): the monitor's outputs, one per craft per estimate period."""
+    cost: the monitor's outputs, one per craft per estimate period."""
     return _ENCODER.encode(msg)
 
 
@@ -104,8 +105,8 @@ class _Output(msgspec.Struct):
 
 def output_line(key: str, msg: msgspec.Struct) -> str:
     """One output as the JSON line `nutmon monitor --input` prints, {"key": ..., "message": ...}: the
-    message's text is `encode_fast`'s, byte for byte the payload the live monitor publishes (5 us for
-    an estimate, against 130 us for Python's json over the plain types)."""
+    message's text is `encode_fast`'s, byte for byte the payload the live monitor publishes (and a
+    fraction of the cost of Python's json over the plain types)."""
     return _ENCODER.encode(_Output(key, msg)).decode()
 
 
@@ -118,9 +119,24 @@ def _decoder(cls: Any) -> msgspec.json.Decoder:
     return msgspec.json.Decoder(cls)
 
 
+class _EventName(msgspec.Struct):
+    name: Any = None
+
+
+def _event_struct(name: Any) -> type[EventMessage]:
+    """The message struct of the event `name` (each event's values are its own struct)."""
+    struct = EVENT_MESSAGES.get(name) if isinstance(name, str) else None
+    if struct is None:
+        raise MessageError(f"not an event message: no event named {name!r}")
+    return struct
+
+
 def decode_as(payload: bytes | bytearray | memoryview | str, cls: type[T]) -> T:
-    """Decode and validate a payload as message struct `cls`; MessageError says why it is not one."""
+    """Decode and validate a payload as message struct `cls`; MessageError says why it is not one. An
+    `EventMessage` is decoded as the struct of the event its name says (its values typed)."""
     try:
+        if cls is EventMessage:
+            cls = _event_struct(_decoder(_EventName).decode(payload).name)  # type: ignore[assignment]
         return _decoder(cls).decode(payload)
     except msgspec.ValidationError as exc:
         raise MessageError(f"not a {cls.__name__.lower()} message: {_readable(exc)}") from None
@@ -161,8 +177,11 @@ def command_id_of(payload: bytes | bytearray | memoryview | str) -> str | None:
 
 
 def convert_as(doc: Any, cls: type[T]) -> T:
-    """Validate an already parsed document (a recording, a test) as message struct `cls`."""
+    """Validate an already parsed document (a recording, a test) as message struct `cls` (an event: as its
+    own struct, see `decode_as`)."""
     try:
+        if cls is EventMessage:
+            cls = _event_struct(doc.get("name") if isinstance(doc, dict) else None)  # type: ignore[assignment]
         return msgspec.convert(doc, cls, strict=True)
     except msgspec.ValidationError as exc:
         raise MessageError(f"not a {cls.__name__.lower()} message: {_readable(exc)}") from None

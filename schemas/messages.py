@@ -12,11 +12,32 @@ writes a message. Units are SI and in each field's description.
 
 from __future__ import annotations
 
-from enum import StrEnum
 from typing import Annotated, Any, Literal
 
 import msgspec
 from msgspec import Meta
+
+from nutmon.schemas.documents import ScenarioDocument, SpacecraftDocument
+from nutmon.schemas.types import (
+    SEQ_MAX,
+    T_MAX,
+    CraftId,
+    EventState,
+    FitState,
+    HingeAngle,
+    HingeMode,
+    MessageTime,
+    Model,
+    NonNegative,
+    OptFloat,
+    Quaternion,
+    Rate,
+    RunId,
+    Seq,
+    Severity,
+    Spring,
+    Vector3,
+)
 
 __all__ = [
     "MESSAGE_TYPES",
@@ -26,16 +47,11 @@ __all__ = [
     "Counters",
     "Estimate",
     "EventMessage",
-    "EventState",
-    "FitState",
-    "HingeMode",
+    "EventValues",
     "Housekeeping",
     "LockoutCommand",
-    "Model",
     "Predicted",
     "ProcessStats",
-    "Severity",
-    "Spring",
     "SpringCommand",
     "Stamp",
     "Telemetry",
@@ -44,96 +60,9 @@ __all__ = [
     "Wobble",
 ]
 
-# --- field types with their constraints --------------------------------------------------------------
-
-CRAFT_ID_PATTERN = "^[A-Za-z0-9_-]+$"
-ABSURD_RATE = 10.0  # rad/s: no spinning spacecraft of this class turns this fast
-ABSURD_BETA = 3.141592653589793  # rad: a hinge angle beyond +/- pi is not an angle
-# seq is an unsigned integer; 2**63 - 1 is the largest bound the decoder can enforce (msgspec checks
-# bounds in int64), and at 1 kHz it lasts 292 million years
-SEQ_MAX = 2**63 - 1
-# message time is finite: bounded by 10^12 s (31,700 years of mission), which also keeps it out of
-# overflow in every consumer (nanosecond log times, plots)
-T_MAX = 1e12
-
-CraftId = Annotated[
-    str, Meta(pattern=CRAFT_ID_PATTERN, min_length=1, max_length=64, description="Spacecraft id.")
-]
-Seq = Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Message number on its key, +1 per message.")]
-MessageTime = Annotated[
-    float, Meta(ge=0.0, le=T_MAX, description="Message time, s since the start of the run.")
-]
-Rate = Annotated[float, Meta(ge=-ABSURD_RATE, le=ABSURD_RATE)]
-Rates = Annotated[tuple[Rate, Rate, Rate], Meta(description="[w_x, w_y, w_z], rad/s, body 1 axes.")]
-HingeAngle = Annotated[float, Meta(ge=-ABSURD_BETA, le=ABSURD_BETA)]
-NonNegative = Annotated[float, Meta(ge=0.0)]
-Vector3 = tuple[float, float, float]
-Quaternion = tuple[float, float, float, float]
-OptFloat = float | None
-
-
-class Spring(StrEnum):
-    """Position of the two-position spring."""
-
-    LOW = "low"
-    HIGH = "high"
-
-
-class Model(StrEnum):
-    NONLINEAR = "nonlinear"
-    LINEAR = "linear"
-
-
-class HingeMode(StrEnum):
-    """Hinge state in the simulator: moving, held by stiction, or locked out."""
-
-    SLIP = "slip"
-    STUCK = "stuck"
-    LOCKED = "locked"
-
-
-class FitState(StrEnum):
-    """The monitor's estimator state (estimate.state)."""
-
-    NOT_ENOUGH_DATA = "not_enough_data"
-    CONVERGING = "converging"
-    CONVERGED = "converged"
-    GROWING = "growing"
-    STALLED = "stalled"
-    MODEL_MISMATCH = "model_mismatch"
-
-
-class Severity(StrEnum):
-    """Event severities, after F Prime."""
-
-    DIAGNOSTIC = "DIAGNOSTIC"
-    ACTIVITY_LO = "ACTIVITY_LO"
-    ACTIVITY_HI = "ACTIVITY_HI"
-    WARNING_LO = "WARNING_LO"
-    WARNING_HI = "WARNING_HI"
-    FATAL = "FATAL"
-
-
-class EventState(StrEnum):
-    RAISED = "raised"
-    CLEARED = "cleared"
-    REPORT = "report"
-
-
 _STRUCT = {"forbid_unknown_fields": True, "frozen": True}
 
 # --- simulator -> bus --------------------------------------------------------------------------------
-
-
-RunId = Annotated[
-    str,
-    Meta(
-        pattern=CRAFT_ID_PATTERN,
-        max_length=64,
-        description="Identity of the run (one start of the simulator or flight software): a new run id "
-        "restarts sequence tracking and the estimators at once. Absent in the reference recordings.",
-    ),
-]
 
 
 class Telemetry(msgspec.Struct, omit_defaults=True, **_STRUCT):
@@ -213,13 +142,16 @@ class Config(msgspec.Struct, omit_defaults=True, **_STRUCT):
     seq: Annotated[int, Meta(ge=0, le=SEQ_MAX, description="Configuration number, +1 per change.")]
     reason: Annotated[ConfigReason, Meta(description="Why it was published.")]
     spacecraft: Annotated[
-        dict[str, Any],
+        SpacecraftDocument,
         Meta(
             description="The spacecraft description in the TOML format of `nutmon presets` (SI units; "
             "spin rates in rpm, residual nutation in deg)."
         ),
     ]
-    scenario: Annotated[dict[str, Any], Meta(description="The scenario document as run.")]
+    scenario: Annotated[
+        ScenarioDocument | None,
+        Meta(description="The scenario document as run, defaults in place; null for a run built in code."),
+    ]
     spring: Annotated[Spring, Meta(description="Selected spring.")]
     locked: Annotated[bool, Meta(description="Damper lockout engaged.")]
     K: Annotated[NonNegative, Meta(description="Spring constant now in effect, N m/rad.")]
@@ -439,20 +371,26 @@ class Estimate(msgspec.Struct, **_STRUCT):
     ] = (None, None)
 
 
+class EventValues(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Base of the numbers behind an event (SI): each event's own struct is declared with it in
+    nutmon.schemas.events."""
+
+
 class EventMessage(msgspec.Struct, **_STRUCT):
     """An event, key nutmon/<craft>/monitor/event: raised/cleared conditions (with
     persistence and hysteresis) and one-shot reports. Severities after F Prime; the events are declared
-    in nutmon.service.monitor.events."""
+    in nutmon.schemas.events, where each event's message is this struct with its own values (decode
+    an event with `codec.decode_as(payload, EventMessage)`: it takes the struct its name says)."""
 
     craft: Annotated[str, Meta(description="Spacecraft id (as it came, for a message that was rejected).")]
     t: Annotated[float, Meta(ge=0.0, le=T_MAX, description="Message time, s.")]
     seq: Annotated[int, Meta(ge=0, le=SEQ_MAX)]
     id: Annotated[int, Meta(description="Event id (0x1xx physics, 0x2xx input, 0x3xx activity).")]
-    name: str
+    name: Annotated[str, Meta(description="The event's name: it says which struct `values` is.")]
     severity: Severity
     state: EventState
     text: str
-    values: Annotated[dict[str, Any], Meta(description="The numbers behind the event (SI).")]
+    values: Annotated[EventValues, Meta(description="The numbers behind the event (SI).")]
 
 
 class Counters(msgspec.Struct, **_STRUCT):

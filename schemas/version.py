@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from functools import cache
 
+__all__ = ["nutmon_version"]
+
 
 @cache
 def nutmon_version() -> str:

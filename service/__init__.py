@@ -12,3 +12,5 @@ Layers, each a folder; imports point down only (`tests/test_layers.py` holds it)
     monitor/      the pure monitor core, on message time                   estimators, sim, schemas
     estimators/   the fits: numerics over numpy arrays (numba kernels)     numpy, numba
 """
+
+__all__ = []

@@ -10,3 +10,5 @@ Layers, each a folder; imports point down only, and never into nutmon.service:
     model/        the spacecraft: bodies, hinge, phases, mass properties   schemas
     presets/, scenarios/   data: built-in spacecraft and shipped scenarios
 """
+
+__all__ = []

@@ -33,11 +33,13 @@ from nutmon.sim.dynamics.messages import ack_message, config_message, telemetry_
 from nutmon.sim.dynamics.runner import CommandResult, Simulation
 from nutmon.sim.files.scenario import Scenario
 
+__all__ = ["NodeError", "NodeStats", "SimNode", "run_node"]
+
 _MAX_BLOCK_SAMPLES = 2000  # samples computed and published per loop turn when running flat out
 _POLL_S = 0.02  # longest sleep between looks at commands and queries, wall seconds
 # the publishers' caches: a subscriber paused this long (wall s) recovers everything it missed
 _CACHE_WALL_S = 60.0
-_CACHE_MIN, _CACHE_MAX = 4096, 1 << 17  # samples (~300 bytes each: at most ~40 MB per key)
+_CACHE_MIN, _CACHE_MAX = 4096, 1 << 17  # samples (a few hundred bytes each: tens of MB per key at most)
 _CONFIG_CACHE = 4  # the last configurations: a late joiner's history gets the one in effect
 _ACK_CACHE = 64
 

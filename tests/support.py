@@ -98,8 +98,10 @@ def monitor_offline(scenario, settings=None):
 def without_stiction(scenario):
     import dataclasses
 
+    import msgspec
+
     craft = scenario.spacecraft
-    hinge = dataclasses.replace(craft.hinge, stiction_torque=0.0)
+    hinge = msgspec.structs.replace(craft.hinge, stiction_torque=0.0)
     return dataclasses.replace(scenario, spacecraft=dataclasses.replace(craft, hinge=hinge))
 
 

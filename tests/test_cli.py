@@ -227,10 +227,11 @@ def test_every_verb_is_its_modules_subcommand_and_a_command_builds_only_its_own(
     from nutmon.service.cli import VERBS, build_parser, verbs_needed
 
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    assert list(sub.choices) == list(VERBS)  # verb V's module cmd_V adds the subcommand V
+    assert list(sub.choices) == list(VERBS)  # verb V's module (VERBS[V]) adds the subcommand V
     assert verbs_needed(["record", "-o", "run.mcap", "--connect", "tcp/127.0.0.1:7447"]) == ("record",)
-    assert verbs_needed(["--help"]) == VERBS and verbs_needed(["-h", "monitor"]) == VERBS
-    assert verbs_needed(["nonsense"]) == VERBS and verbs_needed([]) == VERBS
+    every = tuple(VERBS)
+    assert verbs_needed(["--help"]) == every and verbs_needed(["-h", "monitor"]) == every
+    assert verbs_needed(["nonsense"]) == every and verbs_needed([]) == every
     assert verbs_needed(["--version"]) == ()
 
 

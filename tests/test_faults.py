@@ -111,8 +111,8 @@ def measure_silent_queryable(ghosts: int = 2000) -> dict[str, float | int | None
         "queried": int(queried),
         "unknown": len(node.monitor.unknown),
         "evicted": node.monitor.unknown.evicted,
-        "queried_table": len(node._queried),
-        "pending": len(node._pending),
+        "queried_table": len(node.questions.asked),
+        "pending": len(node.questions.pending),
     }
 
 
@@ -138,7 +138,7 @@ def test_state_per_spacecraft_id_is_bounded_and_the_least_recently_heard_goes_fi
         monitor.telemetry_bytes(ghost.replace(b'"x0"', f'"x{i}"'.encode()), f"x{i}")
     assert time.perf_counter() - t0 < 10.0
     assert len(monitor.unknown) == 50 and monitor.unknown.evicted == 10_000 - 50
-    assert len(monitor._event_seq._next) <= 3 + 50
+    assert len(monitor.crafts) + len(monitor.unknown) <= 3 + 50  # one record per id, every one bounded
     sc = dataclasses.replace(load_scenario("galileo_low_spin"), duration=5.0)
     configs = {}
     for name in ("a", "b", "c", "d"):

@@ -124,7 +124,7 @@ def test_the_sequence_trackers_fast_path_agrees_with_the_general_one(batch: int,
     """`SequenceTracker.accept` takes a fast path for the next sample in order; over any sequence of
     repeats, gaps, reordering, time going back and new runs it must decide, report and count exactly as
     the general path (`_accept`) alone does."""
-    from nutmon.schemas.messages import Spring
+    from nutmon.schemas.types import Spring
     from nutmon.service.monitor.telemetry_input import SequenceTracker
 
     fast, general = SequenceTracker(), SequenceTracker()

@@ -81,11 +81,15 @@ def test_a_damaged_chunk_is_detected_by_its_crc_and_the_good_part_is_kept(
 
 
 def test_a_deeply_nested_payload_is_a_bad_message_not_a_recursion_error() -> None:
+    """The typed contract refuses a nesting at its first field out of place; the untyped decoder (any
+    JSON object: `recording info`, the recorder's other keys) at its depth limit."""
     deep = b'{"craft":"x","spacecraft":' + b'{"a":' * 200_000 + b"1" + b"}" * 200_000 + b"}"
     monitor = Monitor()
     (event,) = [e for _, e in monitor.configure_bytes(deep, "x").events]
-    assert event.name == "BAD_MESSAGE" and "nested too deeply" in event.text
-    with pytest.raises(codec.MessageError):
+    assert event.name == "BAD_MESSAGE" and "config not decodable" in event.text
+    with pytest.raises(codec.MessageError, match="nested too deeply"):
+        codec.decode(deep)
+    with pytest.raises(codec.MessageError, match="nested too deeply"):
         codec.decode(b"[" * 200_000 + b"]" * 200_000)
     (event,) = [e for _, e in monitor.telemetry_bytes(deep, "x").events]
     assert event.name == "BAD_MESSAGE"

@@ -7,6 +7,7 @@ import dataclasses
 import math
 
 import jsonschema
+import msgspec
 import pytest
 
 from nutmon.schemas import codec
@@ -270,7 +271,7 @@ def test_unknown_spacecraft_is_reported_once_and_held() -> None:
     first = [e.name for _, e in monitor.telemetry(doc).events]
     second = monitor.telemetry({**doc, "seq": 2, "t": 0.2})
     assert first == ["UNKNOWN_SPACECRAFT"] and not second.events and not second.estimates
-    assert monitor.unknown["stranger"] == 2
+    assert monitor.unknown["stranger"].samples == 2
 
 
 def test_unusable_config_is_an_event_not_a_crash() -> None:
@@ -368,7 +369,7 @@ def test_a_second_source_on_the_same_key_is_one_report_with_a_count_not_a_flood(
         names += _names_of(monitor.telemetry(_good(1000 + i, t=100.0 + 0.1 * i)))
         out = monitor.telemetry(_good(i, t=0.1 * i))
         names += _names_of(out)
-        held += [e.values["suppressed"] for _, e in out.events if e.name == "SEQUENCE_REPEATED"]
+        held += [e.values.suppressed for _, e in out.events if e.name == "SEQUENCE_REPEATED"]
     assert names.count("SEQUENCE_REPEATED") == 3  # one per 10 s of message time, not 300
     assert held[1:] == [99, 99] and "SEQUENCE_RESYNCED" not in names  # the live source keeps the tracking
     assert monitor.crafts["galileo-like"].counters.repeated == 300
@@ -386,10 +387,10 @@ def test_a_spacecraft_file_wins_over_the_bus_description() -> None:
     assert first == ["configuration received"]
     texts = [e.text for _, e in monitor.configure(bus).events]
     assert texts == ["the bus's spacecraft description differs from --spacecraft-file's: the file's is kept"]
-    assert monitor.descriptions["galileo-like"] == from_file
+    assert monitor.crafts["galileo-like"].craft == from_file
     assert not [e for _, e in monitor.configure({**bus, "seq": 1, "t": 5.0}).events]  # said once
     same = codec.to_builtins(config_message(sim, 2, "query"))
-    assert not monitor.configure(same).events and monitor.descriptions["galileo-like"] == from_file
+    assert not monitor.configure(same).events and monitor.crafts["galileo-like"].craft == from_file
 
 
 @pytest.mark.parametrize("snr_min", [5.0, 1.0])
@@ -412,7 +413,9 @@ def test_no_frequency_scan_once_the_nutation_is_in_the_noise(monkeypatch, snr_mi
 
     monkeypatch.setattr(fit_window, "profile_scan", counting)
     sc = load_scenario("noisy_sensors")
-    sc = dataclasses.replace(sc, duration=7200.0, sensors=dataclasses.replace(sc.sensors, truth_rate_hz=0.1))
+    sc = dataclasses.replace(
+        sc, duration=7200.0, sensors=msgspec.structs.replace(sc.sensors, truth_rate_hz=0.1)
+    )
     monitor_offline(sc, MonitorSettings(snr_min=snr_min))
     assert all(snr is None or snr >= snr_min for snr in scans), scans
     assert (len(scans) > 0) == (snr_min < 5.0), scans

@@ -183,7 +183,7 @@ def test_a_fleet_met_at_once_is_met_a_slice_a_turn_and_loses_no_sample() -> None
             assert time.monotonic() < deadline, "samples missing"
             time.sleep(0.1)
         # every served craft's telemetry key declared: Zenoh routes it in constant time (DeclaredKeys)
-        assert all(codec.telemetry_key(c) in monitor._keys for c in crafts)
+        assert all(codec.telemetry_key(c) in monitor.keys for c in crafts)
         monitor.stop()
         mon_thread.join(timeout=10)
     assert set(monitor.monitor.crafts) == set(crafts) and not monitor.monitor.unknown
@@ -191,7 +191,8 @@ def test_a_fleet_met_at_once_is_met_a_slice_a_turn_and_loses_no_sample() -> None
         c = monitor.monitor.crafts[craft].counters
         assert (c.received, c.rejected) == (len(block), 0), craft
         assert c.estimates > 0, craft
-    assert monitor.counters.decode_errors == 0 and not monitor._held and monitor._held_count == 0
+    assert monitor.counters.decode_errors == 0 and not monitor.admission.held
+    assert monitor.admission.held_count == 0
     # met at once, 300 took 0.5-1.6 s of one turn (and 1,000: 3.3 s, a publisher blocked 5 s, its link
     # closed and 90 % of the samples lost); a slice a turn, these 500 take 40-100 ms at most here
     assert monitor.counters.longest_meeting < 0.4, monitor.counters
@@ -208,24 +209,24 @@ def test_the_meeting_queue_is_bounded_and_its_held_samples_are_never_lost_silent
     crafts = [f"q-{i}" for i in range(6)]
     with _bus() as (_hub, mon_session, _client):
         node = MonitorNode(mon_session, MonitorSettings(max_crafts=4))
-        node._meet_deadline = -math.inf  # a turn whose meeting budget is spent: everything waits
+        node.admission.deadline = -math.inf  # a turn whose meeting budget is spent: everything waits
         for craft in crafts:
             node.process(codec.config_key(craft), codec.encode({**config_doc, "craft": craft}))
             for msg in telemetry_messages(craft, block):
                 node.process(codec.telemetry_key(craft), codec.encode(msg))
-        assert list(node._meeting) == crafts[2:] and not node.monitor.crafts
-        assert node._held_count == 4 * len(block)
-        node._meet_deadline = math.inf  # the next turns
-        node._meet()
+        assert list(node.admission.waiting) == crafts[2:] and not node.monitor.crafts
+        assert node.admission.held_count == 4 * len(block)
+        node.admission.deadline = math.inf  # the next turns
+        node.admission.meet_some()
         assert set(node.monitor.crafts) == set(crafts[2:])
         for craft in crafts[2:]:
             c = node.monitor.crafts[craft].counters
             assert (c.received, c.rejected) == (len(block), 0)
-            assert codec.telemetry_key(craft) in node._keys
+            assert codec.telemetry_key(craft) in node.keys
         assert set(node.monitor.unknown) == set(crafts[:2])  # pushed out: reported, not held
-        assert all(codec.telemetry_key(c) not in node._keys for c in crafts[:2])
-        assert not node._held and node._held_count == 0 and not node._meeting
-        node._keys.close()
+        assert all(codec.telemetry_key(c) not in node.keys for c in crafts[:2])
+        assert not node.admission.held and node.admission.held_count == 0 and not node.admission.waiting
+        node.keys.close()
 
 
 def _cached(session: zenoh.Session, key: str) -> int:

@@ -23,7 +23,7 @@ from mcap.reader import make_reader
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
 from nutmon.service.cli import main
-from nutmon.service.cli.replay import replay
+from nutmon.service.cli.recording import replay
 from nutmon.service.monitor import MonitorSettings
 from nutmon.service.nodes.monitor_node import MonitorNode
 from nutmon.service.nodes.recorder_node import RecorderNode

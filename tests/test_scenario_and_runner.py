@@ -9,6 +9,7 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -147,7 +148,7 @@ def test_scenario_file_paths(tmp_path: Path) -> None:
 
 def _short(name: str, duration: float = 60.0, **sensors) -> Simulation:
     sc = load_scenario(name)
-    sc = dataclasses.replace(sc, duration=duration, sensors=dataclasses.replace(sc.sensors, **sensors))
+    sc = dataclasses.replace(sc, duration=duration, sensors=msgspec.structs.replace(sc.sensors, **sensors))
     return Simulation(sc)
 
 
@@ -160,12 +161,7 @@ def test_run_is_reproducible_bit_for_bit_however_it_is_chunked() -> None:
         assert np.array_equal(joined, getattr(whole, field)), field
     again = _short("noisy_sensors").advance(10**6)
     assert np.array_equal(again.rates_meas, whole.rates_meas)
-    other_seed = Simulation(
-        dataclasses.replace(
-            _short("noisy_sensors").scenario,
-            sensors=dataclasses.replace(_short("noisy_sensors").scenario.sensors, seed=99),
-        )
-    )
+    other_seed = Simulation(dataclasses.replace(_short("noisy_sensors").scenario, seed=99))
     assert not np.array_equal(other_seed.advance(10**6).rates_meas, whole.rates_meas)
 
 
@@ -221,7 +217,10 @@ def test_linear_model_run_matches_the_nonlinear_run_at_small_amplitude() -> None
     sc = _short("thruster_step", duration=300.0).scenario
     craft = sc.spacecraft  # the linear model has no stiction: compare without it
     sc = dataclasses.replace(
-        sc, spacecraft=dataclasses.replace(craft, hinge=dataclasses.replace(craft.hinge, stiction_torque=0.0))
+        sc,
+        spacecraft=dataclasses.replace(
+            craft, hinge=msgspec.structs.replace(craft.hinge, stiction_torque=0.0)
+        ),
     )
     nonlinear = Simulation(sc).advance(10**6)
     linear = Simulation(dataclasses.replace(sc, model="linear")).advance(10**6)

@@ -11,7 +11,7 @@ import pytest
 
 from nutmon.schemas import codec
 from nutmon.schemas.generate import generated_text
-from nutmon.schemas.messages import MESSAGE_TYPES, LockoutCommand, SpringCommand
+from nutmon.schemas.messages import MESSAGE_TYPES, EventMessage, LockoutCommand, SpringCommand
 from nutmon.sim.dynamics.messages import scenario_traffic
 from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario
@@ -64,29 +64,49 @@ def test_a_key_outside_the_contract_is_a_message_error() -> None:
         codec.decode_for_key("other/thing", b"{}")
 
 
-def test_the_readme_events_table_is_the_declared_one() -> None:
-    """Every event of `EVENTS` is in the README's table with its id, severity and persistence."""
-    import re
+def test_the_contracts_reference_is_generated_from_the_structs_and_lists_every_event() -> None:
+    """schemas/README.md is the generator's (the structs' descriptions, every event's id, severity and
+    persistence); an event declared but missing from it, or a stale file, fails."""
     from pathlib import Path
 
-    from nutmon.service.monitor.events import EVENTS
+    from nutmon.schemas.events import EVENTS
+    from nutmon.schemas.generate import generated_readme
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
-    rows = {
-        m.group(2): (int(m.group(1), 16), m.group(3), m.group(4))
-        for m in re.finditer(r"^\| (0x[0-9a-f]{3}) \| (\w+) \| (\w+) \| ([^|]+) \|", readme, re.M)
+    committed = (Path(__file__).resolve().parents[1] / "schemas" / "README.md").read_text(encoding="utf-8")
+    assert committed == generated_readme(), "run: python -m nutmon.schemas.generate"
+    for e in EVENTS.values():
+        assert f"| 0x{e.id:03x} | {e.name} | {e.severity} |" in committed
+
+
+def test_an_event_decodes_as_its_own_struct_and_its_schema_tags_values_by_name() -> None:
+    """The contract types an event's values: decoding takes the struct its name says, a name outside the
+    declarations is not an event, and the schema's values follow the name (JSON Schema's if/then)."""
+    from nutmon.schemas.events import EVENTS, ReasonValues
+
+    doc = {
+        "craft": "x",
+        "t": 1.0,
+        "seq": 0,
+        "id": 0x301,
+        "name": "ESTIMATOR_RESTARTED",
+        "severity": "ACTIVITY_LO",
+        "state": "report",
+        "text": "estimators restarted: first telemetry",
+        "values": {"reason": "first telemetry"},
     }
-    assert set(rows) == set(EVENTS)
-    for name, e in EVENTS.items():
-        event_id, severity, persistence = rows[name]
-        assert (event_id, severity) == (e.id, e.severity.value), name
-        if e.persistence is None:
-            assert persistence.strip() == "one-shot", name
-        else:
-            assert persistence.strip().endswith(f"/ {e.persistence.clear_after}"), name
-            assert (
-                persistence.strip().startswith(str(e.persistence.raise_after)) or "period" in persistence
-            ), name
+    event = codec.decode_as(json.dumps(doc), EventMessage)
+    assert isinstance(event.values, ReasonValues) and event.values.reason == "first telemetry"
+    with pytest.raises(codec.MessageError, match="no event named"):
+        codec.decode_as(json.dumps({**doc, "name": "NOT_AN_EVENT"}), EventMessage)
+    with pytest.raises(codec.MessageError):
+        codec.decode_as(json.dumps({**doc, "values": {"reason": 3}}), EventMessage)
+    schema = codec.schema("event")
+    jsonschema.validate(doc, schema)
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({**doc, "values": {"missing": 1}}, schema)
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({**doc, "id": 0x100}, schema)  # the id is the name's
+    assert len(schema["allOf"]) == len(EVENTS)
 
 
 def test_to_builtins_is_json_safe_of_msgspec_s_builtins() -> None:

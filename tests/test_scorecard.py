@@ -1,6 +1,6 @@
 """The scorecard as a regression test: a small fixed subset of `nutmon evaluate` must meet every bar.
 
-Truth is the exact linear analysis and the nonlinear simulation (see service/scorecard.py). The full
+Truth is the exact linear analysis and the nonlinear simulation (see service/evaluate/). The full
 scorecard (all classes x 3 noise levels x 50 seeds) is tests/benchmarks/bench_scorecard.py.
 """
 
@@ -11,9 +11,9 @@ import math
 
 import pytest
 
+from nutmon.service import evaluate as scorecard
 from nutmon.service.cli import main
-from nutmon.service.evaluate import scorecard
-from nutmon.service.evaluate.scorecard import classes_for, coverage_upper_bound, run_case, summarise, verdict
+from nutmon.service.evaluate import classes_for, coverage_upper_bound, run_case, summarise, verdict
 from nutmon.service.monitor import MonitorSettings
 
 # (class, gyro noise rad/s, seed): one run per behaviour the scorecard guards

@@ -15,7 +15,8 @@ import zenoh
 from rerun.chunk import RrdReader
 
 from nutmon.schemas.bus import session_config
-from nutmon.schemas.messages import Spring, Telemetry
+from nutmon.schemas.messages import Telemetry
+from nutmon.schemas.types import Spring
 from nutmon.service.nodes.monitor_node import MonitorNode
 from nutmon.service.view.rerun_view import SHOWN
 from nutmon.service.view.rerun_view import convert_recording as convert

@@ -313,12 +313,11 @@ class DeclaredKeys:
 
     Zenoh 1.10 works out the route of a received sample whose key it holds no resource for by matching the
     key against every resource it knows, on its receive thread, for every sample. With a fleet's per-craft
-    declarations on the bus (a monitor's output publishers and tokens, the caches' queryables) that was
-    176 us a sample at 1,000 craft against 2.3 us without (`bench_bus_scale.py`, (3)): the receive
-    thread saturated near 6,000 msg/s, the publishers fell behind and their links were closed. A declared
-    key's route is cached: 2.6 us a sample. Declaring the key on the publishing side does not help
-    (measured: 138 us). The declared keys are a bounded table like `service.monitor.BoundedDict`, which
-    this layer cannot import.
+    declarations on the bus (a monitor's output publishers and tokens, the caches' queryables) that cost
+    grows with the fleet (`bench_bus_scale.py` measures it): the receive thread saturated, the publishers
+    fell behind and their links were closed. A declared key's route is cached, in constant time.
+    Declaring the key on the publishing side does not help. The declared keys are a bounded table like
+    `service.monitor.BoundedDict`, which this layer cannot import.
 
     `declare(key)` declares at once (a key known to recur: a configured craft's telemetry); `seen(key)`
     declares a key once it has been seen `after` times, so that a flood of invented ids, each seen once,
@@ -548,12 +547,12 @@ def run_node_until_signal(session_config: zenoh.Config, make_node: Callable[[zen
         if nodes:
             nodes[0].stop()
 
-    # the handlers before the session: opening it takes 0.5 s with an unreachable --connect, and a SIGTERM
+    # the handlers before the session: opening it waits on an unreachable --connect, and a SIGTERM
     # then killed the node outright (a recorder's file left unfinished)
     with on_stop_signals(on_signal), open_session(session_config) as session:
         connect = _endpoints(session_config.get_json("connect/endpoints"))
         # a stop while waiting (a node of `nutmon up` whose parent died) ends the wait: the node then
-        # stops at once, its file finished (the recorder's outlived a killed `nutmon up` by 3 s)
+        # stops at once, its file finished (the recorder's outlived a killed `nutmon up` by the wait)
         if connect and not wait_for_peers(session, _CONNECT_WARN_AFTER, stop.is_set) and not stop.is_set():
             print(
                 f"nutmon: warning: nothing reachable at {', '.join(connect)} after "

@@ -16,7 +16,10 @@ import uuid
 from nutmon.schemas import codec
 from nutmon.schemas.bus import add_bus_arguments, config_from_args, open_session, wait_for_peers
 from nutmon.schemas.errors import UsageError
-from nutmon.schemas.messages import Ack, LockoutCommand, Spring, SpringCommand
+from nutmon.schemas.messages import Ack, LockoutCommand, SpringCommand
+from nutmon.schemas.types import Spring
+
+__all__ = ["PARSERS", "ack_text", "add_parser", "command_message", "run"]
 
 ACCEPTED, REJECTED, NO_ACK = 0, 1, 3
 _LOCKOUT = {"on": True, "off": False}
@@ -97,3 +100,6 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return NO_ACK
+
+
+PARSERS = {"cmd": add_parser}  # verb -> its parser's maker

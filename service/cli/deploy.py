@@ -1,5 +1,5 @@
-"""`nutmon deploy init DIR`: the configuration, users, passwords and certificates of a two-site deployment
-(spacecraft side and ground side, one Zenoh router each; see `nutmon.service.deploy.config`)."""
+"""The deployment's verbs: `nutmon deploy init DIR` (the configuration, users, passwords and certificates of
+a two-site deployment) and `nutmon router` (a Zenoh router of a site)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,18 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
+from nutmon.schemas.bus import (
+    HUB,
+    add_bus_arguments,
+    node_alive_key,
+    on_stop_signals,
+    open_session,
+    read_credentials,
+    session_config,
+)
 from nutmon.schemas.errors import UsageError
 from nutmon.service.deploy.config import (
     GROUND,
@@ -25,8 +35,21 @@ from nutmon.service.deploy.config import (
     site_users,
 )
 
+__all__ = [
+    "PARSERS",
+    "add_deploy_parser",
+    "add_router_parser",
+    "init",
+    "make_certificates",
+    "run_deploy",
+    "run_router",
+    "write_configs",
+]
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+# --- nutmon deploy -----------------------------------------------------------------------------------------
+
+
+def add_deploy_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "deploy",
         help="deploy init: configs, users and certificates of a spacecraft site and a ground site",
@@ -63,7 +86,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="only the routers' and nodes' configuration files: no users, passwords or certificates "
         "(what service/deploy/deployment ships)",
     )
-    p.set_defaults(run=run)
+    p.set_defaults(run=run_deploy)
 
 
 def _write(path: Path, text: str, secret: bool = False) -> None:
@@ -193,7 +216,7 @@ def init(dep: Deployment, out: Path) -> list[Path]:
     return creds
 
 
-def run(args: argparse.Namespace) -> int:
+def run_deploy(args: argparse.Namespace) -> int:
     out: Path = args.dir
     if out.exists() and any(out.iterdir()) and not args.force:
         raise UsageError([f"{out} is not empty (--force to overwrite)"], "nutmon deploy init")
@@ -226,3 +249,48 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+# --- nutmon router -----------------------------------------------------------------------------------------
+
+
+def add_router_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "router",
+        help="run a Zenoh router (a site's hub; the same protocol as zenohd)",
+        description="A Zenoh router on loopback (default tcp/127.0.0.1:7447, the nodes' default hub) or "
+        "on the endpoints given. --connect joins another router (another site). A --zenoh-config file "
+        "gives everything else (authentication, access control, TLS); listening beyond loopback is "
+        "said on stderr. SIGINT/SIGTERM stop it.",
+        epilog="examples: nutmon router | nutmon router --listen tcp/127.0.0.1:7500 --connect "
+        "tcp/127.0.0.1:7447 | nutmon router --zenoh-config site.json5",
+    )
+    add_bus_arguments(p)
+    p.set_defaults(run=run_router)
+
+
+def run_router(args: argparse.Namespace) -> int:
+    listen = args.listen or ([] if args.zenoh_config else [HUB])
+    cfg = session_config(
+        args.zenoh_config,
+        args.connect,
+        listen,
+        warn=lambda m: print(f"nutmon router: {m}", file=sys.stderr),
+        credentials=read_credentials(args.credentials),  # its own, to the routers it connects to
+    )
+    cfg.insert_json5("mode", '"router"')
+    stop = threading.Event()
+    # the handlers first: opening waits on an unreachable --connect, and a stop then is honoured
+    # (a port in use, an address not here: exit 2 with the reason)
+    with on_stop_signals(stop.set), open_session(cfg) as session:
+        token = session.liveliness().declare_token(node_alive_key("router"))
+        endpoints = cfg.get_json("listen/endpoints")
+        print(f"nutmon router: {session.info.zid()} listening on {endpoints}", file=sys.stderr, flush=True)
+        while not stop.wait(0.5):
+            pass
+        token.undeclare()
+    print("nutmon router: stopped", file=sys.stderr)
+    return 0
+
+
+PARSERS = {"deploy": add_deploy_parser, "router": add_router_parser}  # verb -> its parser's maker

@@ -1,4 +1,6 @@
-"""`nutmon design SPACECRAFT [-o DIR]`: the paper's Sec. VI design procedure, with plots."""
+"""The design tool's verbs: `nutmon predict` (the paper's predictions and the exact analysis per phase,
+judged against the requirements), `nutmon design` (the Sec. VI procedure and the Fig. 2 trade-off) and
+`nutmon presets` (the built-in spacecraft)."""
 
 from __future__ import annotations
 
@@ -10,11 +12,89 @@ from pathlib import Path
 from nutmon.schemas.errors import InputFileError
 from nutmon.service.cli.progress import Progress
 from nutmon.sim.analysis.design import DEFAULT_POINTS, design
-from nutmon.sim.analysis.report import design_document, design_text
-from nutmon.sim.files.spacecraft_file import PRESETS, load_spacecraft
+from nutmon.sim.analysis.predict import predict_phase, requirement_checks
+from nutmon.sim.analysis.report import (
+    design_document,
+    design_text,
+    prediction_document,
+    prediction_text,
+    spacecraft_header,
+)
+from nutmon.sim.files.spacecraft_file import PRESETS, load_spacecraft, preset_text
+
+__all__ = [
+    "PARSERS",
+    "add_design_parser",
+    "add_predict_parser",
+    "add_presets_parser",
+    "run_design",
+    "run_predict",
+    "run_presets",
+]
+
+# --- nutmon predict ----------------------------------------------------------------------------------------
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_predict_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "predict",
+        help="predictions per phase: closed form (paper) vs exact linear analysis, pass/fail",
+        description="Every closed-form prediction of the paper for each mission phase, beside the exact "
+        "eigen-analysis of the linear equations (Eqs. 7-9), and pass/fail against the requirements.",
+    )
+    p.add_argument("spacecraft", help=f"spacecraft TOML file or preset ({', '.join(PRESETS)})")
+    p.add_argument("--phase", help="only this phase (default: all)")
+    p.add_argument("--json", action="store_true", help="machine-readable output (SI units, null = none)")
+    p.add_argument(
+        "-K",
+        "--spring",
+        type=float,
+        metavar="N_M_PER_RAD",
+        help="what-if: use this spring constant instead of the phase's selected spring",
+    )
+    p.add_argument(
+        "-b",
+        "--damping",
+        type=float,
+        metavar="N_M_S_PER_RAD",
+        help="what-if: use this dashpot constant instead of the hinge's",
+    )
+    p.add_argument("--strict", action="store_true", help="exit 1 if any requirement fails")
+    p.set_defaults(run=run_predict)
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    craft = load_spacecraft(args.spacecraft)
+    if args.phase is not None:
+        try:
+            phases = [craft.phase(args.phase)]
+        except KeyError as exc:
+            raise InputFileError([f"--phase: {exc.args[0]}"], args.spacecraft) from None
+    else:
+        phases = list(craft.phases)
+    for name, value in (("--spring", args.spring), ("--damping", args.damping)):
+        if value is not None and not value >= 0:
+            raise InputFileError([f"{name}: must be a non-negative number, got {value}"], args.spacecraft)
+    items = []
+    for phase in phases:
+        pred = predict_phase(craft, phase, K=args.spring, b=args.damping)
+        items.append((phase, pred, requirement_checks(pred, phase)))
+    if args.json:
+        json.dump(prediction_document(craft, items), sys.stdout, indent=2)
+        print()
+    else:
+        print(spacecraft_header(craft))
+        for phase, pred, checks in items:
+            print()
+            print(prediction_text(phase, pred, checks))
+    all_met = all(c.passed for _, _, checks in items for c in checks)
+    return 1 if (args.strict and not all_met) else 0
+
+
+# --- nutmon design -----------------------------------------------------------------------------------------
+
+
+def add_design_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "design",
         help="Sec. VI design: tau vs wobble trade-off (Fig. 2), K ranges, springs, damping, stiction",
@@ -32,10 +112,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--points", type=int, default=DEFAULT_POINTS, help="K sweep points (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-plots", action="store_true", help="summary only")
-    p.set_defaults(run=run)
+    p.set_defaults(run=run_design)
 
 
-def run(args: argparse.Namespace) -> int:
+def run_design(args: argparse.Namespace) -> int:
     craft = load_spacecraft(args.spacecraft)
     if args.points < 10:
         raise InputFileError([f"--points: need at least 10, got {args.points}"], args.spacecraft)
@@ -61,3 +141,34 @@ def run(args: argparse.Namespace) -> int:
             for path in paths:
                 print(f"  {path}")
     return 0
+
+
+# --- nutmon presets ----------------------------------------------------------------------------------------
+
+
+def add_presets_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "presets",
+        help="list built-in spacecraft, or print one as TOML",
+        description="Without NAME: list the presets. With NAME: print its TOML "
+        "(e.g. `nutmon presets galileo-like > my.toml`).",
+    )
+    p.add_argument("name", nargs="?", help="preset to print")
+    p.set_defaults(run=run_presets)
+
+
+def run_presets(args: argparse.Namespace) -> int:
+    if args.name:
+        print(preset_text(args.name), end="")
+        return 0
+    for name in PRESETS:
+        craft = load_spacecraft(name)
+        print(f"{name}: {craft.name}")
+    return 0
+
+
+PARSERS = {
+    "predict": add_predict_parser,
+    "design": add_design_parser,
+    "presets": add_presets_parser,
+}  # verb -> its parser's maker

@@ -15,7 +15,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 
 from nutmon.service.cli.progress import Progress
-from nutmon.service.evaluate.scorecard import (
+from nutmon.service.evaluate import (
     CLASSES,
     COVERAGE_BAR,
     NOISE_LEVELS,
@@ -27,6 +27,8 @@ from nutmon.service.evaluate.scorecard import (
     summarise,
     verdict,
 )
+
+__all__ = ["PARSERS", "add_parser", "run", "table"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -138,3 +140,6 @@ def table(rows: list[ClassSummary]) -> str:
             f"{_fmt(r.converge_median, '.0f')} ({r.never_converged}) |"
         )
     return "\n".join(lines)
+
+
+PARSERS = {"evaluate": add_parser}  # verb -> its parser's maker

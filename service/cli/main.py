@@ -1,4 +1,4 @@
-"""The `nutmon` command: one verb, one module. `nutmon --help` lists the verbs."""
+"""The `nutmon` command: `main` runs one verb, importing only its own module. `nutmon --help` lists them."""
 
 from __future__ import annotations
 
@@ -13,33 +13,36 @@ from types import ModuleType
 from nutmon.schemas.errors import NutmonError
 from nutmon.schemas.version import nutmon_version
 
-# the verbs in `nutmon --help`'s order; verb V is module nutmon.service.cli.V. A command imports its own
-# module only: `nutmon record` does not load the monitor's numba and scipy that `nutmon evaluate` needs
-# (all verbs: 0.8 s and 107 MB of imports; the recorder's alone 0.06 s and 11 MB)
-VERBS = (
-    "up",
-    "predict",
-    "design",
-    "evaluate",
-    "presets",
-    "sim",
-    "monitor",
-    "record",
-    "replay",
-    "recording",
-    "view",
-    "report",
-    "cmd",
-    "router",
-    "deploy",
-)
+__all__ = ["VERBS", "StopSignal", "build_parser", "main", "verb_module", "verbs_needed"]
+
+# the verbs in `nutmon --help`'s order, each with the module (nutmon.service.cli.<module>) that adds its
+# subcommand. A command imports its own module only: `nutmon record` does not load the monitor's numba and
+# scipy that `nutmon evaluate` needs
+VERBS = {
+    "up": "up",
+    "predict": "design",
+    "design": "design",
+    "evaluate": "evaluate",
+    "presets": "design",
+    "sim": "sim",
+    "monitor": "monitor",
+    "record": "recording",
+    "replay": "recording",
+    "recording": "recording",
+    "view": "view",
+    "report": "view",
+    "cmd": "cmd",
+    "router": "deploy",
+    "deploy": "deploy",
+}
 
 
 def verb_module(verb: str) -> ModuleType:
-    return importlib.import_module(f"nutmon.service.cli.{verb}")
+    """The module of a verb's subcommand (it has `PARSERS[verb]`)."""
+    return importlib.import_module(f"nutmon.service.cli.{VERBS[verb]}")
 
 
-def build_parser(verbs: Sequence[str] = VERBS) -> argparse.ArgumentParser:
+def build_parser(verbs: Sequence[str] = tuple(VERBS)) -> argparse.ArgumentParser:
     """The `nutmon` parser with the subcommands of `verbs` (all of them by default)."""
     parser = argparse.ArgumentParser(
         prog="nutmon",
@@ -49,7 +52,7 @@ def build_parser(verbs: Sequence[str] = VERBS) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"nutmon {nutmon_version()}")
     sub = parser.add_subparsers(dest="verb", metavar="COMMAND", required=True)
     for verb in verbs:
-        verb_module(verb).add_parser(sub)
+        verb_module(verb).PARSERS[verb](sub)
     return parser
 
 
@@ -58,12 +61,12 @@ def verbs_needed(argv: Sequence[str]) -> Sequence[str]:
     a value), or all of them for `nutmon --help`, no verb, or an unknown one (whose error lists all)."""
     for arg in argv:
         if not arg.startswith("-"):
-            return (arg,) if arg in VERBS else VERBS
+            return (arg,) if arg in VERBS else tuple(VERBS)
         if arg in ("-h", "--help"):  # the top level's help, before any verb
             break
         if arg == "--version":  # printed before any verb is looked for
             return ()
-    return VERBS
+    return tuple(VERBS)
 
 
 class StopSignal(KeyboardInterrupt):

@@ -11,6 +11,8 @@ from nutmon.schemas.bus import add_bus_arguments, config_from_args
 from nutmon.schemas.errors import InputFileError, RecordingError, UsageError
 from nutmon.sim.files.spacecraft_file import load_spacecraft
 
+__all__ = ["PARSERS", "add_parser", "run"]
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -46,7 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=float,
         metavar="S",
         help="message s of outputs each output key keeps for a paused recorder or viewer to recover "
-        "(default 32; about 1.5 KB per estimate kept: 0.05 MB a craft at the defaults)",
+        "(default 32; a fleet's memory is mostly these caches: see service/nodes/README.md)",
     )
     p.add_argument("--quiet", action="store_true", help="do not print events")
     p.add_argument(
@@ -106,8 +108,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _prepare_kernels(stopping: Callable[[], bool]) -> None:
     """A live monitor lives long: a child compiles its kernels when numba's cache lacks them, and the
-    compiler's memory goes with the child (about 110 MB a monitor compiling in place keeps for life);
-    then they are loaded here (0.6 s), not in the loop's first fit. Run once the node is ready, as the
+    compiler's memory goes with the child (a monitor compiling in place keeps it for life);
+    then they are loaded here, not in the loop's first fit. Run once the node is ready, as the
     compile in place ran at the first fit: the loop waits the same 20 s at a first start; a stop ends
     the child at once."""
     from nutmon.service.nodes.kernel_cache import prepare_kernels
@@ -132,3 +134,6 @@ def _offline(path: Path, settings, only, static, log) -> int:
     except BrokenPipeError:
         pass
     return 0
+
+
+PARSERS = {"monitor": add_parser}  # verb -> its parser's maker

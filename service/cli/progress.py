@@ -12,6 +12,8 @@ import time
 from collections.abc import Callable
 from typing import TextIO
 
+__all__ = ["Progress"]
+
 
 class Progress:
     def __init__(

@@ -6,9 +6,13 @@ import argparse
 import dataclasses
 import sys
 
+import msgspec
+
 from nutmon.schemas.bus import add_bus_arguments, config_from_args
 from nutmon.schemas.errors import InputFileError
 from nutmon.sim.files.scenario import MODELS, load_scenario, shipped_scenarios
+
+__all__ = ["PARSERS", "add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -48,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputFileError([f"--rate: must be positive, got {args.rate}"], args.scenario)
         truth = min(scenario.sensors.truth_rate_hz, args.rate)
         scenario = dataclasses.replace(
-            scenario, sensors=dataclasses.replace(scenario.sensors, rate_hz=args.rate, truth_rate_hz=truth)
+            scenario,
+            sensors=msgspec.structs.replace(scenario.sensors, rate_hz=args.rate, truth_rate_hz=truth),
         )
     if args.model:
         scenario = dataclasses.replace(scenario, model=args.model)
@@ -68,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
         f"{'as fast as possible' if speed is None else f'speed x{speed:g}'}",
         file=sys.stderr,
     )
-    if scenario.model == "nonlinear":  # the dynamics compiled apart (67 MB the node would keep), loaded
+    if (
+        scenario.model == "nonlinear"
+    ):  # the dynamics compiled apart (the compiler's memory stays there), loaded
         prepare_kernels("sim", "nutmon sim")
     try:
         stats = run_node(config_from_args(args), scenario, speed, log=lambda m: print(m, file=sys.stderr))
@@ -81,3 +88,6 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+PARSERS = {"sim": add_parser}  # verb -> its parser's maker

@@ -17,6 +17,8 @@ from typing import Any
 
 from nutmon.schemas.errors import UsageError
 
+__all__ = ["DEFAULT_SCENARIO", "DEFAULT_SPEED", "PARSERS", "add_parser", "run", "spawn_nutmon"]
+
 DEFAULT_SCENARIO = "galileo_low_spin"
 DEFAULT_SPEED = 20.0
 
@@ -200,7 +202,7 @@ def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
 
 
 def _summary(output: Path, seen: _Watch) -> None:
-    from nutmon.schemas.messages import EventState
+    from nutmon.schemas.types import EventState
     from nutmon.service.recording.mcap import recording_info
 
     print("\nSummary")
@@ -303,3 +305,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"nutmon up: {key} exited with {code}:\n{err[-2000:]}", file=sys.stderr)
     _summary(output, seen)
     return 1 if failures else 0
+
+
+PARSERS = {"up": add_parser}  # verb -> its parser's maker

@@ -1,4 +1,5 @@
-"""`nutmon view [RUN.mcap]`: Rerun visualisation, live from the bus or from a recording."""
+"""What an operator looks at: `nutmon view` (the Rerun view, live or of a recording) and `nutmon report`
+(a recording's post-pass report, one HTML file)."""
 
 from __future__ import annotations
 
@@ -20,8 +21,23 @@ from nutmon.schemas.errors import InputFileError, RecordingError
 from nutmon.service.cli.progress import Progress
 from nutmon.service.nodes.processes import has_display, rerun_cli, start_child, stop_child
 
+__all__ = [
+    "FILE_BATCH_S",
+    "LIVE_BATCH_S",
+    "PARSERS",
+    "SERVER_MEMORY_LIMIT",
+    "VIEWER_MEMORY_LIMIT",
+    "add_report_parser",
+    "add_view_parser",
+    "run_report",
+    "run_view",
+]
+
+# --- nutmon view -------------------------------------------------------------------------------------------
+
+
 # Rerun drops the oldest data beyond these, so a long live run levels off instead of growing (the browser's
-# web viewer has its own fixed budget of about 2.5 GB, wasm32).
+# web viewer has its own fixed budget, wasm32).
 VIEWER_MEMORY_LIMIT = "2GB"
 SERVER_MEMORY_LIMIT = "1GB"
 LIVE_BATCH_S = 2.0  # s of message time between sends to a viewer (and at least 1 s of wall time)
@@ -29,7 +45,7 @@ FILE_BATCH_S = 10.0  # the same for a live .rrd file (-o)
 _VIEWER_POLL_S = 0.1  # wall s between looks at a stop while a recording's viewer runs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_view_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "view",
         help="Rerun view of the bus (live) or of a recording: viewer, .rrd or web",
@@ -56,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration", type=float, help="live: stop after this many wall seconds")
     add_bus_arguments(p)
-    p.set_defaults(run=run)
+    p.set_defaults(run=run_view)
 
 
 def _serve_web(args: argparse.Namespace) -> list[str]:
@@ -73,7 +89,7 @@ def _serve_web(args: argparse.Namespace) -> list[str]:
     ]
 
 
-def run(args: argparse.Namespace) -> int:
+def run_view(args: argparse.Namespace) -> int:
     if args.recording is not None:
         return _from_recording(args)
     return _live(args)
@@ -170,7 +186,7 @@ def _live(args: argparse.Namespace) -> int:
             rec.spawn(default_blueprint=blueprint(), memory_limit=args.memory_limit)
         else:
             raise InputFileError(["no display: give -o LIVE.rrd or --web"], "nutmon view")
-        # a file has no one watching: larger chunks, as an .rrd file's index keeps ~0.25 KB per chunk
+        # a file has no one watching: larger chunks, as an .rrd file's index keeps a fixed cost per chunk
         logger = LiveLogger(rec, rate_hz=args.rate, batch_s=FILE_BATCH_S if args.output else LIVE_BATCH_S)
         t_end = None if args.duration is None else time.monotonic() + args.duration
         try:
@@ -206,3 +222,43 @@ def _live(args: argparse.Namespace) -> int:
                 stop_child(server)
     print(f"nutmon view: {logger.rows} rows logged", file=sys.stderr)
     return 0
+
+
+# --- nutmon report -----------------------------------------------------------------------------------------
+
+
+def add_report_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "report",
+        help="a post-pass report of a recording (one self-contained HTML file)",
+        description="Per spacecraft: the nutation decay with the fitted envelope, tau's convergence with its "
+        "95 %% interval against the predictions, the wobble, the events on a timeline and the summary "
+        "numbers (also printed). A recording without monitor outputs gets them from the monitor run "
+        "offline.",
+        epilog="example: nutmon report run-galileo_low_spin.mcap -o report.html",
+    )
+    p.add_argument("recording", type=Path)
+    p.add_argument("-o", "--output", type=Path, help="the HTML file (default: RUN-report.html here)")
+    p.set_defaults(run=run_report)
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from nutmon.service.view.report import report_recording
+
+    out = args.output or Path(f"{args.recording.stem}-report.html")
+    try:
+        text, runs, offline = report_recording(args.recording)
+    except RecordingError as exc:
+        raise InputFileError([str(exc)], str(args.recording)) from None
+    out.write_text(text, encoding="utf-8")
+    if offline:
+        print("nutmon report: the recording has no monitor outputs: the monitor ran offline", file=sys.stderr)
+    for craft, craft_run in runs.items():
+        print(craft)
+        for name, value in craft_run.summary():
+            print(f"  {name:34s} {value}")
+    print(f"nutmon report: {out} ({len(text) / 1e3:.0f} kB)", file=sys.stderr)
+    return 0
+
+
+PARSERS = {"view": add_view_parser, "report": add_report_parser}  # verb -> its parser's maker

@@ -3,3 +3,5 @@ certificates (`config`); the files it writes for the shipped example are in `dep
 
 May import: nutmon.schemas.
 """
+
+__all__ = []

@@ -24,7 +24,7 @@ class BlockAverager:
 
     Keeps at most `max_blocks` blocks (the oldest drop out; 0 keeps none: the averaging only) in fixed
     numpy ring buffers: the memory is (channels + 1) x max_blocks floats from the start, whatever the run
-    length (4096 blocks of 3 channels: 131 KB, where a deque of tuples took 0.9 MB). Per-sample work is
+    length (`tests/test_faults.py` holds a craft's state to a fixed size). Per-sample work is
     a few float additions."""
 
     def __init__(self, length: int, channels: int = 3, max_blocks: int = MAX_BLOCKS) -> None:

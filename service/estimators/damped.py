@@ -44,13 +44,13 @@ _GN_ITERATIONS = 30
 
 # the scaled condition number (of B^T B and of the Schur complement) beyond which the fast (blockwise)
 # Gauss-Newton algebra gives way to the SVD of the full Jacobian: galileo_high_spin's long fits, the
-# reference recording's that take this path, stay below 1.1 (measured, 1,838 projections)
+# reference recording's that take this path, stay close to 1
 _MAX_SCALED_COND = 1e4
 
 
-# points from which the blockwise algebra is used: all, since it is compiled (`projection_kernel`: a
-# whole fit takes 0.2-0.45 x the numpy version's time at 32 to 4,096 points, A/B in one process); the
-# full Jacobian stays the reference path, for numerically singular systems (and for the tests)
+# points from which the blockwise algebra is used: all, since it is compiled (`projection_kernel` is
+# faster than the numpy version at every window length); the full Jacobian stays the reference path,
+# for numerically singular systems (and for the tests)
 _BLOCKWISE_MIN_POINTS = 0
 
 
@@ -211,6 +211,161 @@ def project(
     return Projection._make(out)
 
 
+class _Evaluation(NamedTuple):
+    """The model at one point of the nonlinear parameters: the blockwise projection (`proj`), or the
+    full Jacobian's reference path (its basis B, linear solution, residuals and inv(J^T J))."""
+
+    proj: Projection | None
+    B: np.ndarray | None = None
+    lin: np.ndarray | None = None
+    R: np.ndarray | None = None
+    JTJ_inv: np.ndarray | None = None
+
+
+class _DampedProblem:
+    """One damped-mode fit's data and the evaluations Gauss-Newton needs (see `fit_damped_mode`)."""
+
+    def __init__(self, t: np.ndarray, Y: np.ndarray, weights: np.ndarray, t_ref: float, k: int) -> None:
+        n, m = Y.shape
+        self.t, self.Y, self.k, self.t_ref = t, Y, k, t_ref
+        self.tt = t - t_ref  # reference at the newest sample: amplitudes are "now"
+        self.sw = np.sqrt(weights)
+        self.weights = np.asarray(weights, dtype=float)
+        self.span = max(float(t[-1] - t[0]), 1e-9)
+        self.limit_rate = 30.0 / self.span  # e^30 over the window: beyond it the basis is meaningless
+        p_lin = 3 if k == 2 else 4
+        self.dof = max(n * m - (k + p_lin * m), 1)
+        self.blockwise = n >= _BLOCKWISE_MIN_POINTS
+        # the compiled projection's inputs, contiguous once for every step
+        self.tt_c, self.Y_c, self.w_c = (np.ascontiguousarray(x, dtype=float) for x in (self.tt, Y, weights))
+
+    def rates(self, theta: list[float]) -> tuple[float, float, float | None]:
+        return theta[0], theta[1], (theta[2] if self.k == 3 else None)
+
+    def sane(self, theta: list[float]) -> bool:
+        return (
+            all(map(math.isfinite, theta))
+            and abs(theta[0]) <= self.limit_rate
+            and (self.k == 2 or abs(theta[2]) <= self.limit_rate)
+        )
+
+    def _projected(self, theta: list[float]) -> Projection | None:
+        """The projection at theta when the blockwise algebra holds there, else None."""
+        if not self.blockwise:
+            return None
+        proj = project(self.tt_c, self.Y_c, self.w_c, *self.rates(theta))
+        return proj if proj is not None and proj.well else None
+
+    def step(self, theta: list[float]) -> tuple[list[float], list[float], _Evaluation]:
+        """The Gauss-Newton step at theta, each parameter's variance scale, and the evaluation there.
+        Raises LinAlgError."""
+        k = self.k
+        proj = self._projected(theta)
+        if proj is not None:
+            return proj.step.tolist(), (proj.sinv_diag * proj.rss / self.dof).tolist(), _Evaluation(proj)
+        B, lin, R, derivs = full_model(self.tt, self.Y, *self.rates(theta))
+        J, r = full_jacobian(derivs, B, self.sw, R)
+        JTJ = J.T @ J
+        step_v = np.linalg.solve(JTJ, J.T @ r)[:k]
+        JTJ_inv = np.linalg.inv(JTJ)
+        scale2_v = np.diag(JTJ_inv)[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
+        return step_v.tolist(), scale2_v.tolist(), _Evaluation(None, B, lin, R, JTJ_inv)
+
+    def evaluate(self, theta: list[float]) -> _Evaluation:
+        """The evaluation at theta for the result (no step). Raises LinAlgError."""
+        proj = self._projected(theta)
+        if proj is not None:
+            return _Evaluation(proj)
+        B, lin, R, derivs = full_model(self.tt, self.Y, *self.rates(theta))
+        J, _ = full_jacobian(derivs, B, self.sw, R)
+        return _Evaluation(None, B, lin, R, np.linalg.inv(J.T @ J))
+
+    def result(self, theta: list[float], ev: _Evaluation, converged: bool) -> FitResult:
+        n, m = self.Y.shape
+        k = self.k
+        weights = self.weights
+        if ev.proj is not None:
+            proj = ev.proj
+            lin, rss, Sinv, Ginv = proj.lin, proj.rss, proj.Sinv, proj.Ginv
+            # common noise scale from the weighted residuals; per-channel rms for reporting; the residuals'
+            # correlation in the weighted (noise-normalised) channels: a channel on another scale (the
+            # hinge angle beside the rates) must not dominate it
+            scale = rss / self.dof * inflation(proj.lag, rss)
+            sigma = np.sqrt(proj.ss / n)
+            cov_nl = scale * Sinv
+            # each channel's dc variance: the (0, 0) element of its block of inv(J^T J),
+            # G^-1 / w_c + G^-1 (D_c^T B)^T S^-1 (D_c^T B) G^-1 (the second term from the kernel)
+            cov_dc = scale * (Ginv[0, 0] / weights + proj.dc_terms)
+        else:
+            R, lin, B = ev.R, ev.lin, ev.B
+            assert R is not None and lin is not None and B is not None and ev.JTJ_inv is not None
+            s2 = float(np.sum((R**2) * weights)) / self.dof
+            cov_all = s2 * ev.JTJ_inv * correlation_inflation(R * self.sw)
+            cov_nl = cov_all[:k, :k]
+            p_cols = B.shape[1]
+            cov_dc = np.array([cov_all[k + p_cols * c, k + p_cols * c] for c in range(m)])
+            sigma = np.sqrt(np.mean(R**2, axis=0))
+        alpha, lam, rate = self.rates(theta)
+        return FitResult(
+            alpha=alpha,
+            lam=abs(lam),
+            dc=lin[0].copy(),
+            amp=lin[1] + 1j * lin[2],
+            cov=cov_nl[:2, :2],
+            cov_dc=cov_dc,
+            sigma=sigma,
+            t_ref=self.t_ref,
+            t_span=float(self.t[-1] - self.t[0]),
+            n=n,
+            converged=converged,
+            real_rate=rate,
+            real_var=float(cov_nl[2, 2]) if k == 3 else None,
+            real_amp=lin[3].copy() if k == 3 else None,
+        )
+
+
+def _iterate(
+    problem: _DampedProblem, theta: list[float]
+) -> tuple[list[float], bool, _Evaluation | None] | None:
+    """Gauss-Newton from theta: (theta, converged, the evaluation at theta when the fit ended at the
+    point its last step was taken from, else None); None when the data cannot support a fit."""
+    k, span = problem.k, problem.span
+    last_size = 0.0  # the last step's size in sigmas (0: none yet, or a limited one)
+    for _ in range(_GN_ITERATIONS):
+        if not problem.sane(theta):
+            return None
+        try:
+            step, scale2, ev = problem.step(theta)
+        except np.linalg.LinAlgError:
+            return None
+        # keep the frequency step within a fraction of lam (no jumping to another mode), and the real
+        # rate's within one e-fold over the window
+        limit = 0.2 * max(abs(theta[1]), 1e-6)
+        shrink = min(1.0, limit / abs(step[1]) if step[1] else 1.0)
+        if k == 3 and step[2]:
+            shrink = min(shrink, (1.0 / span) / abs(step[2]))
+        step = [x * shrink for x in step]
+        # converged when the step is far inside the parameters' own uncertainty (or at machine precision):
+        # the fit ends at the point it was taken from, with that point's model and covariance (no
+        # evaluation more: a third of a warm-started refit's cost, for a change of at most 1e-3 sigma)
+        tiny = abs(step[0]) < 1e-12 * max(abs(theta[0] + step[0]), 1e-9) + 1e-15 and abs(
+            step[1]
+        ) < 1e-13 * abs(theta[1] + step[1])
+        if tiny or all(x * x < 1e-6 * v for x, v in zip(step, scale2, strict=True)):
+            return theta, True, ev
+        # the step in sigmas; with the last one's, the contraction r of the iteration. Its remaining
+        # steps sum to at most this one's r / (1 - r): below the same 1e-3 sigma, the step is taken and
+        # the fit ends with the model and covariance of the point it was taken from (0.02 sigma away,
+        # typically: one evaluation fewer, a third of a long refit)
+        size = math.sqrt(max(x * x / max(v, 1e-300) for x, v in zip(step, scale2, strict=True)))
+        rate_seen = size / last_size if shrink == 1.0 and last_size > 0 else 1.0
+        theta = [x + d for x, d in zip(theta, step, strict=True)]
+        if rate_seen < 0.5 and size * rate_seen / (1.0 - rate_seen) < 1e-3:
+            return theta, True, ev
+        last_size = size if shrink == 1.0 else 0.0
+    return theta, False, None
+
+
 def fit_damped_mode(
     t: np.ndarray,
     Y: np.ndarray,
@@ -227,144 +382,24 @@ def fit_damped_mode(
     weights (m,): 1/sigma_c^2 up to a common factor. Gauss-Newton from (alpha0, lam0[, rate0]) with the
     linear parameters solved exactly at each step (so only the nonlinear ones need a start).
     Returns None if the data cannot support a fit."""
-    n, m = Y.shape
+    n, _ = Y.shape
     k = 2 if rate0 is None else 3
     if n < 8 + (k - 2) * 4:
         return None
-    t_ref = float(t[-1]) if t_ref is None else t_ref
-    tt = t - t_ref  # reference at the newest sample: amplitudes are "now"
-    sw = np.sqrt(weights)
+    problem = _DampedProblem(t, Y, weights, float(t[-1]) if t_ref is None else t_ref, k)
     # the nonlinear parameters as Python floats: the loop's scalar logic costs a tenth of numpy's
-    theta = [float(alpha0), float(lam0)] + ([float(rate0)] if rate0 is not None else [])
-    converged = False
-    span = max(float(t[-1] - t[0]), 1e-9)
-    limit_rate = 30.0 / span  # e^30 over the window: beyond it the basis is numerically meaningless
-
-    def rates(theta: list[float]) -> tuple[float, float, float | None]:
-        return theta[0], theta[1], (theta[2] if k == 3 else None)
-
-    def sane(theta: list[float]) -> bool:
-        return (
-            all(map(math.isfinite, theta))
-            and abs(theta[0]) <= limit_rate
-            and (k == 2 or abs(theta[2]) <= limit_rate)
-        )
-
-    weights = np.asarray(weights, dtype=float)
-    p_lin = 3 if k == 2 else 4
-    dof = max(n * m - (k + p_lin * m), 1)
-    blockwise = n >= _BLOCKWISE_MIN_POINTS
-    iterated = False
-    # a step far inside the uncertainty ends the fit at the point it was taken from, with that point's
-    # model and covariance: no evaluation more (a third of a warm-started refit's cost), for a change of
-    # at most 1e-3 sigma
-    at_last_point = False
-    last_size = 0.0  # the last step's size in sigmas (0: none yet, or a limited one)
-    # the compiled projection's inputs, contiguous once for every step
-    tt_c, Y_c, w_c = (np.ascontiguousarray(x, dtype=float) for x in (tt, Y, weights))
-
-    def projected(theta: list[float]) -> Projection | None:
-        """The projection at theta when the blockwise algebra holds there, else None."""
-        if not blockwise:
-            return None
-        proj = project(tt_c, Y_c, w_c, *rates(theta))
-        return proj if proj is not None and proj.well else None
-
-    for _ in range(_GN_ITERATIONS):
-        if not sane(theta):
-            return None
-        try:
-            iterated = True
-            proj = projected(theta)
-            fast = proj is not None
-            if fast:
-                assert proj is not None
-                step_v = proj.step
-                scale2_v = proj.sinv_diag * proj.rss / dof
-            else:
-                B, lin_full, R_full, derivs = full_model(tt, Y, *rates(theta))
-                J, r = full_jacobian(derivs, B, sw, R_full)
-                JTJ = J.T @ J
-                step_v = np.linalg.solve(JTJ, J.T @ r)[:k]
-                JTJ_inv = np.linalg.inv(JTJ)
-                scale2_v = np.diag(JTJ_inv)[:k] * float(r @ r) / max(len(r) - J.shape[1], 1)
-        except np.linalg.LinAlgError:
-            return None
-        step, scale2 = step_v.tolist(), scale2_v.tolist()
-        # keep the frequency step within a fraction of lam (no jumping to another mode), and the real
-        # rate's within one e-fold over the window
-        limit = 0.2 * max(abs(theta[1]), 1e-6)
-        shrink = min(1.0, limit / abs(step[1]) if step[1] else 1.0)
-        if k == 3 and step[2]:
-            shrink = min(shrink, (1.0 / span) / abs(step[2]))
-        step = [x * shrink for x in step]
-        # converged when the step is far inside the parameters' own uncertainty (or at machine precision)
-        tiny = abs(step[0]) < 1e-12 * max(abs(theta[0] + step[0]), 1e-9) + 1e-15 and abs(
-            step[1]
-        ) < 1e-13 * abs(theta[1] + step[1])
-        if tiny or all(x * x < 1e-6 * v for x, v in zip(step, scale2, strict=True)):
-            converged = at_last_point = True
-            break
-        # the step in sigmas; with the last one's, the contraction r of the iteration. Its remaining
-        # steps sum to at most this one's r / (1 - r): below the same 1e-3 sigma, the step is taken and
-        # the fit ends with the model and covariance of the point it was taken from (0.02 sigma away,
-        # typically: one evaluation fewer, a third of a long refit)
-        size = math.sqrt(max(x * x / max(v, 1e-300) for x, v in zip(step, scale2, strict=True)))
-        rate_seen = size / last_size if shrink == 1.0 and last_size > 0 else 1.0
-        theta = [x + d for x, d in zip(theta, step, strict=True)]
-        if rate_seen < 0.5 and size * rate_seen / (1.0 - rate_seen) < 1e-3:
-            converged = at_last_point = True
-            break
-        last_size = size if shrink == 1.0 else 0.0
-    if not iterated or not sane(theta):
+    theta0 = [float(alpha0), float(lam0)] + ([float(rate0)] if rate0 is not None else [])
+    iterated = _iterate(problem, theta0)
+    if iterated is None:
+        return None
+    theta, converged, ev = iterated
+    if not problem.sane(theta):
         return None
     try:
-        if not at_last_point:
-            proj = projected(theta)
-            fast = proj is not None
-            if not fast:
-                B, lin_full, R_full, derivs = full_model(tt, Y, *rates(theta))
-                J, _ = full_jacobian(derivs, B, sw, R_full)
-                JTJ_inv = np.linalg.inv(J.T @ J)
+        ev = ev if ev is not None else problem.evaluate(theta)
     except np.linalg.LinAlgError:
         return None
-    if fast:
-        assert proj is not None
-        lin, rss, Sinv, Ginv = proj.lin, proj.rss, proj.Sinv, proj.Ginv
-        # common noise scale from the weighted residuals; per-channel rms for reporting; the residuals'
-        # correlation in the weighted (noise-normalised) channels: a channel on another scale (the
-        # hinge angle beside the rates) must not dominate it
-        scale = rss / dof * inflation(proj.lag, rss)
-        sigma = np.sqrt(proj.ss / n)
-        cov_nl = scale * Sinv
-        # each channel's dc variance: the (0, 0) element of its block of inv(J^T J),
-        # G^-1 / w_c + G^-1 (D_c^T B)^T S^-1 (D_c^T B) G^-1 (the second term from the kernel)
-        cov_dc = scale * (Ginv[0, 0] / weights + proj.dc_terms)
-    else:
-        R, lin = R_full, lin_full
-        s2 = float(np.sum((R**2) * weights)) / dof
-        cov_all = s2 * JTJ_inv * correlation_inflation(R * sw)
-        cov_nl = cov_all[:k, :k]
-        p_cols = B.shape[1]
-        cov_dc = np.array([cov_all[k + p_cols * c, k + p_cols * c] for c in range(m)])
-        sigma = np.sqrt(np.mean(R**2, axis=0))
-    alpha, lam, rate = rates(theta)
-    return FitResult(
-        alpha=alpha,
-        lam=abs(lam),
-        dc=lin[0].copy(),
-        amp=lin[1] + 1j * lin[2],
-        cov=cov_nl[:2, :2],
-        cov_dc=cov_dc,
-        sigma=sigma,
-        t_ref=t_ref,
-        t_span=float(t[-1] - t[0]),
-        n=n,
-        converged=converged,
-        real_rate=rate,
-        real_var=float(cov_nl[2, 2]) if k == 3 else None,
-        real_amp=lin[3].copy() if k == 3 else None,
-    )
+    return problem.result(theta, ev, converged)
 
 
 # a sub-window fit whose decay rate is less certain than this (relative 1-sigma) is outside the Gaussian

@@ -144,20 +144,11 @@ def spd_inverse(X: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
-    """`project`'s algebra, compiled: every derivative of the model is a combination of the same k
-    columns, E = (tt e cos, tt e sin(, tt e^(rate t))), with the amplitudes as coefficients (D_c = E C_c),
-    so the window's work is the basis V = [B, E], the products V^T V, V^T Y and V^T R (BLAS) and the
-    residuals R with their squares and lag-1 products, and everything else is algebra on (p + k)-square
-    matrices, in plain loops (numba compiles those in a second; np.outer and matrix products of every
-    layout took half a minute). Returns (status, lin (p, m), R (n, m), S (k, k), g (k,), G (p, p),
-    A (k, k), G^-1, DB (m, k, p), rss, S well conditioned, S^-1, sum R_c^2 (m,), sum_c w_c sum R R_lag1,
-    the step S^-1 g, diag S^-1, and the dc variances' second terms (m,))."""
-    n, m = Y.shape
-    p = 4 if has_rate else 3
-    k = 3 if has_rate else 2
-    q = p + k
-    V = np.empty((n, q))  # [1, e cos, -e sin(, e^(rate t)), tt e cos, tt e sin(, tt e^(rate t))]
+def _design(tt, alpha, lam, rate, has_rate, p, k):
+    """The window's basis V = [B, E]: B = [1, e cos, -e sin(, e^(rate t))], E = (tt e cos, tt e sin(,
+    tt e^(rate t))), e = e^(-alpha t): every derivative of the model is a combination of E's columns."""
+    n = len(tt)
+    V = np.empty((n, p + k))
     for i in range(n):
         t = tt[i]
         e = math.exp(-alpha * t)
@@ -172,20 +163,13 @@ def projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
             er = math.exp(rate * t)
             V[i, 3] = er
             V[i, p + 2] = t * er
-    Vt = V.T  # the products over the window are BLAS's (loops were 5 times slower at 4,096 points)
-    VV = Vt @ V
-    VY = Vt @ Y
-    G = VV[:p, :p].copy()
-    empty_k = np.zeros((k, k))
-    lin = np.zeros((p, m))
-    R = np.zeros((n, m))
-    DB = np.zeros((m, k, p))
-    ss = np.zeros(m)
-    ok, dg = scaled_condition_ok(G, G, max_cond)
-    if not ok:
-        zk = np.zeros(k)
-        return COLLINEAR, lin, R, empty_k, zk, G, empty_k, G, DB, 0.0, False, empty_k, ss, 0.0, zk, zk, ss
-    # well conditioned, so the normal equations lose at most ~1e-12 relative: no QR of B
+    return V
+
+
+@njit(cache=True)
+def _linear_solution(G, VY, dg, p, m):
+    """G^-1 (from its unit-diagonal scaling by dg) and the linear parameters lin = G^-1 B^T Y (p, m):
+    G is well conditioned, so the normal equations lose at most ~1e-12 relative (no QR of B)."""
     Gs = np.empty((p, p))
     for a in range(p):
         for b in range(p):
@@ -194,13 +178,22 @@ def projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
     for a in range(p):
         for b in range(p):
             Ginv[a, b] *= dg[a] * dg[b]
+    lin = np.zeros((p, m))
     for a in range(p):
         for ch in range(m):
             v = 0.0
             for b in range(p):
                 v += Ginv[a, b] * VY[b, ch]
             lin[a, ch] = v
-    rss = 0.0
+    return Ginv, lin
+
+
+@njit(cache=True)
+def _residuals(Y, V, lin, w, p):
+    """The residuals R (n, m), their squares per channel, the weighted RSS and the weighted lag-1 sum."""
+    n, m = Y.shape
+    R = np.zeros((n, m))
+    ss = np.zeros(m)
     lag = 0.0
     for i in range(n):
         for ch in range(m):
@@ -211,12 +204,20 @@ def projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
             ss[ch] += r * r
             if i > 0:
                 lag += w[ch] * r * R[i - 1, ch]
-    VR = Vt @ R  # B^T R (zero in exact arithmetic, not quite when nearly collinear), E^T R
+    rss = 0.0
     for ch in range(m):
         rss += w[ch] * ss[ch]
-    # per channel: C_c (k, k), the derivatives' coefficients on E; columns d/d alpha, d/d lam(, d/d rate):
-    # -tt (e cos ar - e sin ai) = -ar (tt e cos) + ai (tt e sin); -tt (e sin ar + e cos ai) likewise.
-    # Then D_c^T B = C_c^T E^T B, D_c^T D_c = C_c^T E^T E C_c, D_c^T R_c = C_c^T E^T R_c.
+    return R, ss, rss, lag
+
+
+@njit(cache=True)
+def _schur(lin, VV, VR, Ginv, w, p, k, has_rate):
+    """A = sum_c w_c D_c^T D_c, the Schur complement S (before A is added), g = J^T r on the nonlinear
+    parameters, and D_c^T B (m, k, p). Per channel C_c (k, k) holds the derivatives' coefficients on E:
+    d/d alpha = -ar (tt e cos) + ai (tt e sin), d/d lam = -ai (tt e cos) - ar (tt e sin)(, d/d rate);
+    D_c^T B = C_c^T E^T B, D_c^T D_c = C_c^T E^T E C_c, D_c^T R_c = C_c^T E^T R_c."""
+    m = lin.shape[1]
+    DB = np.zeros((m, k, p))
     A = np.zeros((k, k))
     S = np.zeros((k, k))
     g = np.zeros(k)
@@ -263,6 +264,63 @@ def projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
             for a in range(p):
                 v -= DB[ch, j, a] * GBR[a]
             g[j] += w[ch] * v  # D_c^T R_c, less its part along B
+    return A, S, g, DB
+
+
+@njit(cache=True)
+def _step_terms(Sinv, g, DB, Ginv, k, p):
+    """What a Gauss-Newton step and the covariance take from S^-1: the step S^-1 g, diag S^-1, and per
+    channel GD S^-1 GD^T with GD = row 0 of G^-1 (D_c^T B)^T (the dc variance's second term)."""
+    m = DB.shape[0]
+    step = np.zeros(k)
+    sdiag = np.zeros(k)
+    dcq = np.zeros(m)
+    for j in range(k):
+        sdiag[j] = Sinv[j, j]
+        for jj in range(k):
+            step[j] += Sinv[j, jj] * g[jj]
+    gd = np.zeros(k)
+    for ch in range(m):
+        for j in range(k):
+            v = 0.0
+            for b in range(p):
+                v += DB[ch, j, b] * Ginv[0, b]
+            gd[j] = v
+        v = 0.0
+        for j in range(k):
+            for jj in range(k):
+                v += gd[j] * Sinv[j, jj] * gd[jj]
+        dcq[ch] = v
+    return step, sdiag, dcq
+
+
+@njit(cache=True)
+def projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
+    """`damped.project`'s algebra, compiled: every derivative of the model is a combination of the same
+    k columns E (`_design`), with the amplitudes as coefficients, so the window's work is the basis
+    V = [B, E], the products V^T V, V^T Y and V^T R (BLAS) and the residuals R with their squares and
+    lag-1 products, and everything else is algebra on (p + k)-square matrices, in plain loops. Returns
+    (status, lin (p, m), R (n, m), S (k, k), g (k,), G (p, p), A (k, k), G^-1, DB (m, k, p), rss,
+    S well conditioned, S^-1, sum R_c^2 (m,), sum_c w_c sum R R_lag1, the step S^-1 g, diag S^-1, and
+    the dc variances' second terms (m,))."""
+    n, m = Y.shape
+    p = 4 if has_rate else 3
+    k = 3 if has_rate else 2
+    V = _design(tt, alpha, lam, rate, has_rate, p, k)
+    Vt = V.T  # the products over the window are BLAS's (faster than loops at long windows)
+    VV = Vt @ V
+    VY = Vt @ Y
+    G = VV[:p, :p].copy()
+    empty_k = np.zeros((k, k))
+    ok, dg = scaled_condition_ok(G, G, max_cond)
+    if not ok:
+        zk = np.zeros(k)
+        lin, R, DB, ss = np.zeros((p, m)), np.zeros((n, m)), np.zeros((m, k, p)), np.zeros(m)
+        return COLLINEAR, lin, R, empty_k, zk, G, empty_k, G, DB, 0.0, False, empty_k, ss, 0.0, zk, zk, ss
+    Ginv, lin = _linear_solution(G, VY, dg, p, m)
+    R, ss, rss, lag = _residuals(Y, V, lin, w, p)
+    VR = Vt @ R  # B^T R (zero in exact arithmetic, not quite when nearly collinear), E^T R
+    A, S, g, DB = _schur(lin, VV, VR, Ginv, w, p, k, has_rate)
     total = rss
     for j in range(k):
         total += g[j]
@@ -277,30 +335,12 @@ def projection_kernel(tt, Y, w, alpha, lam, rate, has_rate, max_cond):
     # the projected nonlinear directions far from collinear: S scaled by A's diagonal (how much of each
     # direction survives the projection off the linear basis)
     well, _ = scaled_condition_ok(S, A, max_cond)
-    Sinv = spd_inverse(S) if well else empty_k
-    # what a Gauss-Newton step and the covariance take from it: the step S^-1 g, diag S^-1, and per
-    # channel GD S^-1 GD^T with GD = row 0 of G^-1 (D_c^T B)^T (the dc variance's second term)
-    step = np.zeros(k)
-    sdiag = np.zeros(k)
-    dcq = np.zeros(m)
-    if well:
-        for j in range(k):
-            sdiag[j] = Sinv[j, j]
-            for jj in range(k):
-                step[j] += Sinv[j, jj] * g[jj]
-        gd = np.zeros(k)
-        for ch in range(m):
-            for j in range(k):
-                v = 0.0
-                for b in range(p):
-                    v += DB[ch, j, b] * Ginv[0, b]
-                gd[j] = v
-            v = 0.0
-            for j in range(k):
-                for jj in range(k):
-                    v += gd[j] * Sinv[j, jj] * gd[jj]
-            dcq[ch] = v
-    return OK, lin, R, S, g, G, A, Ginv, DB, rss, well, Sinv, ss, lag, step, sdiag, dcq
+    if not well:
+        zk = np.zeros(k)
+        return OK, lin, R, S, g, G, A, Ginv, DB, rss, False, empty_k, ss, lag, zk, zk, np.zeros(m)
+    Sinv = spd_inverse(S)
+    step, sdiag, dcq = _step_terms(Sinv, g, DB, Ginv, k, p)
+    return OK, lin, R, S, g, G, A, Ginv, DB, rss, True, Sinv, ss, lag, step, sdiag, dcq
 
 
 @njit(cache=True)

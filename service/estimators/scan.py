@@ -20,8 +20,8 @@ def profile_scan(tb: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarr
 
     Every candidate's least squares comes from its 3 x 3 normal equations, whose sums are
     sum e^(i lam t) (e, e y_c) and sum e^(2 i lam t) e^2 (e = e^(-alpha0 t)): complex matrix products over
-    blocks of 64 frequencies, not a solve per frequency (a scan of 2,000 over 4,096 points took 0.5 s
-    that way; it stalled the loop)."""
+    blocks of 64 frequencies, not a solve per frequency (a solve per frequency over a long window
+    stalled the loop)."""
     if len(lams) == 0:
         return default
     tt = tb - tb[-1]
@@ -34,7 +34,7 @@ def profile_scan(tb: np.ndarray, gyro: np.ndarray, alpha0: float, lams: np.ndarr
     step = np.diff(lams)
     uniform = len(lams) > 1 and bool(np.allclose(step, step[0], rtol=1e-9, atol=0.0))
     # on a uniform grid a block's e^(i lam t) are e^(i lam_0 t) times one fixed block of e^(i k dlam t):
-    # a product, where an exponential per entry costs 20 times more
+    # a product, where an exponential per entry costs many times more
     shifts = np.exp(1j * np.outer(np.arange(_SCAN_BLOCK) * step[0], tt)) if uniform else None
     for start in range(0, len(lams), _SCAN_BLOCK):
         block = lams[start : start + _SCAN_BLOCK]

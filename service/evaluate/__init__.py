@@ -3,3 +3,23 @@ exact analysis and the simulator's truth.
 
 May import: nutmon.service.monitor, nutmon.sim, nutmon.schemas.
 """
+
+from nutmon.service.evaluate.classes import ALARMS, CLASSES, NOISE_LEVELS, CaseClass, classes_for
+from nutmon.service.evaluate.runs import CaseScore, Truth, run_case
+from nutmon.service.evaluate.table import COVERAGE_BAR, ClassSummary, coverage_upper_bound, summarise, verdict
+
+__all__ = [
+    "ALARMS",
+    "CLASSES",
+    "COVERAGE_BAR",
+    "NOISE_LEVELS",
+    "CaseClass",
+    "CaseScore",
+    "ClassSummary",
+    "Truth",
+    "classes_for",
+    "coverage_upper_bound",
+    "run_case",
+    "summarise",
+    "verdict",
+]

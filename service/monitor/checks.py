@@ -12,18 +12,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nutmon.service.estimators import fit_real_mode
-from nutmon.service.monitor.events import (
+from nutmon.schemas.events import (
+    DAMPER_STALLED,
     EVENTS,
-    Condition,
+    NUTATION_GROWING,
+    RESIDUAL_NUTATION_HIGH,
+    STABILITY_MARGIN_GONE,
+    STABILITY_MARGIN_LOW,
+    TAU_INCONSISTENT,
+    TELEMETRY_STALE,
+    WOBBLE_DIVERGING,
     DamperStalledValues,
-    Event,
+    EventType,
     MarginValues,
     NutationGrowingValues,
     ResidualNutationValues,
     TauInconsistentValues,
     WobbleDivergingValues,
 )
+from nutmon.service.estimators import fit_real_mode
+from nutmon.service.monitor.events import Condition, Event
 from nutmon.service.monitor.settings import Z95, MonitorSettings
 from nutmon.sim.analysis.exact import REGIME_TEXT, Regime
 from nutmon.sim.analysis.predict import Prediction
@@ -40,10 +48,8 @@ __all__ = [
 ]
 
 # the conditions a restart of the estimators leaves alone: they do not depend on the fit
-_KEPT_ACROSS_RESTARTS = ("STABILITY_MARGIN_LOW", "STABILITY_MARGIN_GONE", "WOBBLE_DIVERGING")
-CONDITIONS = tuple(
-    name for name, e in EVENTS.items() if e.persistence is not None and name != "TELEMETRY_STALE"
-)
+_KEPT_ACROSS_RESTARTS = (STABILITY_MARGIN_LOW, STABILITY_MARGIN_GONE, WOBBLE_DIVERGING)
+CONDITIONS = tuple(e for e in EVENTS.values() if e.persistence is not None and e is not TELEMETRY_STALE)
 
 
 def json_float(x: float | None) -> float | None:
@@ -51,29 +57,29 @@ def json_float(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-class Conditions(dict[str, Condition]):
-    """One spacecraft's conditions, by event name."""
+class Conditions(dict[EventType, Condition]):
+    """One spacecraft's conditions, by their declaration."""
 
     def __init__(self) -> None:
-        super().__init__((name, Condition(name)) for name in CONDITIONS)
+        super().__init__((e, Condition(e)) for e in CONDITIONS)
 
     def restart(self, period: float, settings: MonitorSettings, drift_block: float) -> None:
         """After an estimator restart: forget the fit-based evidence; growth must persist a period, a
         divergence (evaluated once per drift block of `drift_block` s) half a period: the first
         half-cycle of a torque's forced response rises like one."""
-        self["NUTATION_GROWING"].raise_after = max(
+        self[NUTATION_GROWING].raise_after = max(
             settings.growing_min_estimates, math.ceil(period / settings.estimate_period)
         )
-        self["WOBBLE_DIVERGING"].raise_after = max(
-            EVENTS["WOBBLE_DIVERGING"].persistence.raise_after,  # type: ignore[union-attr]
+        self[WOBBLE_DIVERGING].raise_after = max(
+            WOBBLE_DIVERGING.persistence.raise_after,  # type: ignore[union-attr]
             math.ceil(settings.divergence_persist_periods * period / drift_block),
         )
-        for name, c in self.items():
-            if name not in _KEPT_ACROSS_RESTARTS:
+        for event, c in self.items():
+            if event not in _KEPT_ACROSS_RESTARTS:
                 c.reset()
 
     def active_names(self) -> list[str]:
-        return sorted(n for n, c in self.items() if c.active)
+        return sorted(e.name for e, c in self.items() if c.active)
 
 
 def fit_checks(
@@ -104,29 +110,20 @@ def fit_checks(
         growing = True
     elif alpha - Z95 * sigma_alpha > 0:
         growing = False
-    e = conditions["TAU_INCONSISTENT"].update(
+    e = conditions[TAU_INCONSISTENT].update(
         t,
         inconsistent,
-        lambda: (
-            f"measured tau {1 / alpha if alpha > 0 else math.inf:.4g} s, 95 % [{tau_lo or 0:.4g}, "
-            f"{tau_hi if tau_hi is not None else math.inf:.4g}] s vs predicted {exact:.4g} s",
-            TauInconsistentValues(
-                json_float(1 / alpha if alpha > 0 else None),
-                json_float(tau_lo),
-                json_float(tau_hi),
-                json_float(exact),
-            ),
+        lambda: TauInconsistentValues(
+            json_float(1 / alpha if alpha > 0 else None),
+            json_float(tau_lo),
+            json_float(tau_hi),
+            json_float(exact),
         ),
     )
     if e:
         out.append(e)
-    e = conditions["NUTATION_GROWING"].update(
-        t,
-        growing,
-        lambda: (
-            f"nutation grows, e-folding time {(-1 / alpha) if alpha < 0 else math.inf:.4g} s",
-            NutationGrowingValues(json_float(-1 / alpha if alpha < 0 else None), alpha),
-        ),
+    e = conditions[NUTATION_GROWING].update(
+        t, growing, lambda: NutationGrowingValues(json_float(-1 / alpha if alpha < 0 else None), alpha)
     )
     if e:
         out.append(e)
@@ -160,31 +157,22 @@ def stall_checks(
         locked or (known and beta_ratio + k * beta_ratio_sigma < settings.stall_ratio)  # type: ignore[operator]
     )
     moving = (not locked) and known and beta_ratio - k * beta_ratio_sigma > settings.moving_ratio  # type: ignore[operator]
-    cond = conditions["DAMPER_STALLED"]
+    cond = conditions[DAMPER_STALLED]
     why = "lockout" if locked else "stiction"
     if cond.active:
         evaluation: bool | None = False if moving else (True if stalling else None)
     else:
         evaluation = True if stalling else (False if moving or not nutating else None)
     e = cond.update(
-        t,
-        evaluation,
-        lambda: (
-            f"damper stalled ({why}) with {math.degrees(nutation or 0):.3g} deg of nutation",
-            DamperStalledValues(why, json_float(nutation), json_float(beta_ratio)),
-        ),
+        t, evaluation, lambda: DamperStalledValues(why, json_float(nutation), json_float(beta_ratio))
     )
     if e:
         out.append(e)
         stalled = e.state == "raised"
-    e = conditions["RESIDUAL_NUTATION_HIGH"].update(
+    e = conditions[RESIDUAL_NUTATION_HIGH].update(
         t,
         (nutation is not None and nutation > requirement) if stalled else False,
-        lambda: (
-            f"residual nutation {math.degrees(nutation or 0):.3g} deg > requirement "
-            f"{math.degrees(requirement):.3g} deg",
-            ResidualNutationValues(json_float(nutation), requirement),
-        ),
+        lambda: ResidualNutationValues(json_float(nutation), requirement),
     )
     if e:
         out.append(e)
@@ -233,7 +221,7 @@ def divergence_check(
     angle, and better explained so than by a step to a new constant (a new torque's wobble). Evaluated
     once per new block. Latched: once raised it clears only on evidence that the growth ended (a rate
     that many sigmas below zero: the hinge settling at a new angle), not because a fit is unsure."""
-    cond = conditions["WOBBLE_DIVERGING"]
+    cond = conditions[WOBBLE_DIVERGING]
     blocks = drift.blocks
     if drift.added == drift.evaluated:
         return []  # nothing new to judge
@@ -262,17 +250,7 @@ def divergence_check(
                 beta_now, w_y_now = (fit.d + fit.a) * scale
                 values = WobbleDivergingValues(float(beta_now), float(w_y_now), 1.0 / fit.rate)
             evaluation = True if diverging else (False if ended or not cond.active else None)
-    e = cond.update(
-        t,
-        evaluation,
-        lambda: (
-            f"wobble diverging: beta mean {math.degrees(values.beta_mean):.3g} deg, e-folding "  # type: ignore[arg-type]
-            f"{values.growth_time or 0:.3g} s (static divergence)"
-            if evaluation
-            else "wobble no longer diverging (the hinge angle settles)",
-            values,
-        ),
-    )
+    e = cond.update(t, evaluation, lambda: values)
     return [e] if e else []
 
 
@@ -304,17 +282,16 @@ def margin_checks(
     out = []
     m = prediction.stability_margin
 
-    def describe() -> tuple[str, MarginValues]:
-        values = MarginValues(
+    def values() -> MarginValues:
+        return MarginValues(
             json_float(m), json_float(prediction.zeta), spin, K, REGIME_TEXT[Regime(prediction.regime)]
         )
-        return f"predicted stability margin {m:.3g} (Eq. 39)", values
 
-    for name, cond in (
-        ("STABILITY_MARGIN_GONE", m <= 0),
-        ("STABILITY_MARGIN_LOW", 0 < m < settings.margin_warning),
+    for event, cond in (
+        (STABILITY_MARGIN_GONE, m <= 0),
+        (STABILITY_MARGIN_LOW, 0 < m < settings.margin_warning),
     ):
-        e = conditions[name].update(t, bool(cond), describe)
+        e = conditions[event].update(t, bool(cond), values)
         if e:
             out.append(e)
     return out

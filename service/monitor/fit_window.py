@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nutmon.schemas.messages import FitState
+from nutmon.schemas.types import FitState
 from nutmon.service.estimators import (
     BlockAverager,
     FitResult,
@@ -172,13 +172,9 @@ class FitWindow:
             self._harmonic = (key, (tuple(dc3), amp3, resid3))
         dc, (a_x, a_y_c, a_b), (r_x, r_y, r_b) = self._harmonic[1]
         a_y = abs(a_y_c)
-        # H_t,n phasor (Eq. 19); beta_dot_n = i lam beta_n
-        hx = mp.A * a_x + mp.Jp * 1j * lam_h * a_b
-        hy = mp.B * a_y_c - mp.J * a_b * spin
-        semi_major = math.sqrt(max((abs(hx) ** 2 + abs(hy) ** 2 + abs(hx * hx + hy * hy)) / 2.0, 0.0))
         pred = base.prediction
-        # Eq. 11's forced hinge response per unit w_y: |g| / |u + i v|
-        expected = abs(pred.g) / math.hypot(pred.u_improved, pred.v_improved) if not locked else 0
+        # Eq. 11's forced hinge response per unit w_y
+        expected = theory.forced_hinge_response(pred.g, pred.u_improved, pred.v_improved) if not locked else 0
         noise_y = r_y / math.sqrt(n)
         self.snr = a_y / max(noise_y, 1e-15)
         beta_ratio = ratio_sigma = None
@@ -192,7 +188,7 @@ class FitWindow:
         return Recent(  # dc, dc_sigma, nutation_angle, beta_ratio, beta_ratio_sigma, a_y, noise_y
             dc,
             (r_x * root, r_y * root, r_b * root),
-            math.atan2(semi_major, mp.C * spin),
+            theory.nutation_cone_angle(mp, spin, lam_h, a_x, a_y_c, a_b),  # Eq. 19
             beta_ratio,
             ratio_sigma if ratio_sigma is not None else math.inf,
             a_y,
@@ -300,14 +296,14 @@ class FitWindow:
         fit, Y, weights = self._fit(tb, Yb, alpha0, self.fit_lam)
         # a scan needs a nutation above the noise in the recent cycles: one damped into the noise has
         # nothing left to find (every such scan in a 2-hour run found nothing), and a fleet whose craft
-        # all damp at once would scan all at once (1,000 x 65-125 ms in one second: the loop stalled)
+        # all damp at once would scan all at once (the loop stalled: bench_monitor.py fleet)
         signal = self.snr is None or self.snr >= s.snr_min
         if (
             (fit is None or abs(fit.lam / self.fit_lam - 1) > s.rescan_lambda_change)
             and signal
             and t >= self.next_rescan
         ):
-            # a profile scan costs O(window x frequencies) (19-35 ms at 2,100-2,700 blocks): at most once
+            # a profile scan costs O(window x frequencies) (bench_monitor.py cost): at most once
             # a period, and each one that finds nothing doubles the wait, to 64 periods
             self.next_rescan = t + self.rescan_wait
             span = max(tb[-1] - tb[0], 1e-3)

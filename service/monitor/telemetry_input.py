@@ -14,15 +14,19 @@ from typing import Any, get_type_hints
 import msgspec
 
 from nutmon.schemas.codec import MessageError, convert_as, decode_as
-from nutmon.schemas.messages import Counters, Telemetry
-from nutmon.service.monitor.events import (
+from nutmon.schemas.events import (
+    SEQUENCE_GAP,
+    SEQUENCE_REPEATED,
+    SEQUENCE_RESYNCED,
+    TIME_BACKWARDS,
     BackwardsValues,
-    Event,
+    EventType,
     GapValues,
     RepeatedValues,
     ResyncValues,
-    report,
 )
+from nutmon.schemas.messages import Counters, Telemetry
+from nutmon.service.monitor.events import Event, report
 
 __all__ = ["InputCounters", "SequenceTracker", "decode_telemetry", "parse_telemetry"]
 
@@ -48,7 +52,7 @@ def _without_id_pattern(cls: Any) -> Any:
 
 
 # for a sample on the key of a spacecraft already configured: the id's pattern is most of the cost of
-# a decode (1.4 of 2.6 us), and the message must name that craft, an id validated at its configuration
+# a decode, and the message must name that craft, an id validated at its configuration
 _KNOWN_CRAFT_TELEMETRY = _without_id_pattern(Telemetry)
 
 
@@ -157,14 +161,7 @@ class SequenceTracker:
                 missing = seq - self.last_seq - 1 - came
                 c.gaps += 1
                 c.missing_samples += missing
-                events.append(
-                    report(
-                        t,
-                        "SEQUENCE_GAP",
-                        f"{missing} sample(s) missing before {seq}",
-                        GapValues(missing, self.last_seq + 1, seq - 1),
-                    )
-                )
+                events.append(report(SEQUENCE_GAP, t, GapValues(missing, self.last_seq + 1, seq - 1)))
         if self.last_t is not None and seq == (self.last_seq or 0) + 1 and t > self.last_t:
             self.sample_rate = 1.0 / (t - self.last_t)
         self.last_seq, self.last_t = seq, t
@@ -189,31 +186,29 @@ class SequenceTracker:
         assert last_seq is not None and last_t is not None
         if seq <= last_seq:
             c.repeated += 1
-            text = f"sample {seq} after {last_seq}: dropped"
-            events = self._throttled(t, "SEQUENCE_REPEATED", text, lambda n: RepeatedValues(seq, last_seq, n))
+            events = self._throttled(t, SEQUENCE_REPEATED, lambda n: RepeatedValues(seq, last_seq, n))
             return False, events, False
         c.backwards += 1
         if len(self._dropped_ahead) < 64:  # bounded; beyond it a gap may count a dropped sample again
             self._dropped_ahead.add(seq)
-        text = f"t = {t} after {last_t}: dropped"
-        events = self._throttled(t, "TIME_BACKWARDS", text, lambda n: BackwardsValues(t, last_t, n))
+        events = self._throttled(t, TIME_BACKWARDS, lambda n: BackwardsValues(t, last_t, n))
         return False, events, False
 
-    def _throttled(self, t: float, name: str, text: str, values: Callable[[int], Any]) -> list[Event]:
-        """The report, unless one of its kind went out less than THROTTLE_S ago (then it is counted)."""
+    def _throttled(self, t: float, event: EventType, values: Callable[[int], Any]) -> list[Event]:
+        """The report, unless one of its kind went out less than THROTTLE_S ago (then it is counted and
+        the next report says how many were held back)."""
+        name = event.name
         last = self._last_report.get(name)
         if last is not None and abs(t - last) < THROTTLE_S:
             self._held[name] = self._held.get(name, 0) + 1
             return []
         held = self._held.pop(name, 0)
         self._last_report[name] = t
-        suffix = f" ({held} more since the last report)" if held else ""
-        return [report(t, name, text + suffix, values(held))]
+        return [report(event, t, values(held))]
 
     def _resync(self, msg: Telemetry, reason: str) -> Event:
         values = ResyncValues(reason, msg.seq, self.last_seq, msg.run)
-        text = f"telemetry sequence resynchronised at sample {msg.seq} ({reason}): estimators restarted"
         self.last_seq, self.last_t, self.run = msg.seq, msg.t, msg.run if msg.run is not None else self.run
         self._candidate, self._streak = None, 0
         self._dropped_ahead.clear()
-        return report(msg.t, "SEQUENCE_RESYNCED", text, values)
+        return report(SEQUENCE_RESYNCED, msg.t, values)

@@ -4,3 +4,5 @@ before serving, and child processes that die with their parent.
 May import: nutmon.service.monitor, nutmon.service.recording, nutmon.service.estimators, nutmon.sim,
 nutmon.schemas (its bus included).
 """
+
+__all__ = []

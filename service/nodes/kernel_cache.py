@@ -2,11 +2,10 @@
 
 numba keeps the compiler's memory once it has compiled: a process that compiles its own kernels (its
 first start after an install, or after a change to their source) stays larger for its whole life than
-one that loads them from the cache. The monitor's fit kernels: about 110 MB (`nutmon monitor --input`
-over a recording: 285 against 175 MB at the peak; a 1,000-craft monitor 463 against 345 MB three
-minutes in); the simulator's dynamics: about 67 MB (247 against 180 MB). So the live monitor and the
-simulator node check the cache first and, when a kernel is missing from it, have a child process
-compile them all (the same 15-20 s a compile takes in place) and then load them from the cache.
+one that loads them from the cache (`tests/test_kernel_cache.py` measures how much). So the live
+monitor and the simulator node check the cache first and, when a kernel is missing from it, have a
+child process compile them all (as long as a compile takes in place) and then load them from the
+cache.
 
     python -m nutmon.service.nodes.kernel_cache monitor|sim    # compile one set into numba's cache
 """
@@ -19,7 +18,19 @@ import sys
 import time
 from collections.abc import Callable
 
-COMPILE_TIMEOUT_S = 300.0  # wall s the child may take (15-20 s here; a loaded machine is slower)
+__all__ = [
+    "COMPILE_TIMEOUT_S",
+    "KERNEL_LABELS",
+    "KERNEL_MODULES",
+    "compile_apart",
+    "compile_apart_logged",
+    "exercise_kernels",
+    "main",
+    "missing_kernels",
+    "prepare_kernels",
+]
+
+COMPILE_TIMEOUT_S = 300.0  # wall s the child may take: many times a compile, for a loaded machine
 _POLL_S = 0.05  # wall s between looks at the child and at a stop
 
 # the kernel sets: the module whose numba dispatchers they are, and what they are called in a log
@@ -88,9 +99,9 @@ def prepare_kernels(kind: str, prog: str, stopping: Callable[[], bool] = lambda:
     """A node's kernels made ready before it serves: compiled apart when the cache lacks them (see
     `compile_apart`, said on stderr as `prog: ...`), then loaded into this process.
 
-    numba loads a cached kernel at its first call, and the first calls of a set cost 0.6 s (fit) and
-    0.9 s (dynamics) here with a warm cache: in a live monitor that was a loop turn that read no
-    telemetry, its first fit inside a meeting of new craft. They are paid here, once, instead."""
+    numba loads a cached kernel at its first call, and the first calls of a set take most of a second
+    even with a warm cache: in a live monitor that was a loop turn that read no telemetry, its first fit
+    inside a meeting of new craft. They are paid here, once, instead."""
     compile_apart_logged(kind, prog, stopping)
     exercise_kernels(kind, stopping)
 
@@ -104,7 +115,7 @@ def compile_apart_logged(kind: str, prog: str, stopping: Callable[[], bool] = la
         print(f"{prog}: {message}", file=sys.stderr, flush=True)
 
     def announce(missing: list[str]) -> None:
-        log(f"compiling {len(missing)} {label} kernels in a separate process (a first start: 15-20 s)")
+        log(f"compiling {len(missing)} {label} kernels in a separate process (a first start only)")
 
     _, still = compile_apart(kind, announce, stopping)
     if still and not stopping():
@@ -119,6 +130,8 @@ def exercise_kernels(kind: str, stopping: Callable[[], bool] = lambda: False) ->
     no compiled dynamics); sim: 30 s of the nonlinear dynamics with stiction (the stuck and slipping
     hinge) and the outputs the node publishes."""
     import dataclasses
+
+    import msgspec
 
     from nutmon.sim.dynamics.runner import Simulation
     from nutmon.sim.files.scenario import load_scenario
@@ -136,7 +149,7 @@ def exercise_kernels(kind: str, stopping: Callable[[], bool] = lambda: False) ->
         scenario,
         duration=300.0,
         model="linear",
-        sensors=dataclasses.replace(scenario.sensors, truth_rate_hz=0.1),
+        sensors=msgspec.structs.replace(scenario.sensors, truth_rate_hz=0.1),
     )
     sim = Simulation(scenario)
     monitor = Monitor()

@@ -23,7 +23,9 @@ from nutmon.schemas.bus import (
 )
 from nutmon.service.recording.mcap import RecordingWriter
 
-_CHANNEL = 1 << 13  # samples per channel (~4 MB): a full one holds the sender back, who caches
+__all__ = ["RecorderNode", "publish_ns", "run_recorder"]
+
+_CHANNEL = 1 << 13  # samples per channel (bounded memory): a full one holds the sender back, who caches
 _BATCH = 8192
 
 

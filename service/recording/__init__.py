@@ -3,3 +3,5 @@ over a recording offline.
 
 May import: nutmon.service.monitor, nutmon.sim, nutmon.schemas.
 """
+
+__all__ = []

@@ -43,6 +43,29 @@ from nutmon.schemas.errors import RecordingError
 from nutmon.schemas.messages import Config, Stamp, Truth
 from nutmon.schemas.version import nutmon_version
 
+__all__ = [
+    "CHUNK_SIZE",
+    "FLUSH_INTERVAL",
+    "FRAME_TRANSFORM",
+    "INVALID_PREFIX",
+    "LIBRARY",
+    "MAX_CHUNK_BYTES",
+    "MAX_RECORD_BYTES",
+    "RECORDING_METADATA",
+    "RUN_METADATA",
+    "ReadReport",
+    "RecordedMessage",
+    "RecordingInfo",
+    "RecordingWriter",
+    "frame_topic",
+    "frame_transform_schema",
+    "frame_transforms",
+    "payload_problem",
+    "read_messages",
+    "recording_info",
+    "repair",
+]
+
 CHUNK_SIZE = 64 * 1024
 FLUSH_INTERVAL = 0.5  # s of wall time
 LIBRARY = f"nutmon {nutmon_version()}"
@@ -261,10 +284,7 @@ class RecordingWriter:
     def _config(self, payload: bytes) -> None:
         """Keep the hinge position (for the boom frame); describe the run the first time."""
         config = codec.decode_as(payload, Config)
-        body1 = config.spacecraft.get("body1") if isinstance(config.spacecraft, dict) else None
-        hinge = body1.get("hinge_position") if isinstance(body1, dict) else None
-        if isinstance(hinge, list) and len(hinge) == 3 and all(isinstance(v, int | float) for v in hinge):
-            self._hinges[config.craft] = (float(hinge[0]), float(hinge[1]), float(hinge[2]))
+        self._hinges[config.craft] = config.spacecraft.body1.hinge_position
         if self._describes_runs:
             self._describe_run(config)
 
@@ -274,16 +294,14 @@ class RecordingWriter:
         if (config.craft, run) in self._runs:
             return
         self._runs.add((config.craft, run))
-        scenario = config.scenario.get("scenario") if isinstance(config.scenario, dict) else None
-        name = scenario.get("name") if isinstance(scenario, dict) else None
-        spacecraft = config.spacecraft.get("spacecraft") if isinstance(config.spacecraft, dict) else None
+        name = config.spacecraft.spacecraft.name
         self.add_metadata(
             RUN_METADATA,
             {
                 "craft": config.craft,
                 "run": run,
-                "scenario": name if isinstance(name, str) else "",
-                "spacecraft_name": str(spacecraft.get("name", "")) if isinstance(spacecraft, dict) else "",
+                "scenario": config.scenario.scenario.name if config.scenario is not None else "",
+                "spacecraft_name": name if name is not None else "",
                 "model": str(config.model),
                 "first_message_time_s": repr(config.t),
             },
@@ -539,8 +557,7 @@ def recording_info(path: str | Path) -> RecordingInfo:
             except codec.MessageError:
                 invalid[m.key] += 1
             else:  # the scenario document as run: its [scenario] table's name
-                table = config.scenario.get("scenario")
-                scenario = table.get("name") if isinstance(table, dict) else None
+                scenario = config.scenario.scenario.name if config.scenario is not None else None
     for key, n in report.invalid.items():
         invalid[key] += n
     return RecordingInfo(

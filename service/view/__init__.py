@@ -3,3 +3,5 @@ the Foxglove layout.
 
 May import: nutmon.service.recording, nutmon.service.monitor, nutmon.sim, nutmon.schemas.
 """
+
+__all__ = []

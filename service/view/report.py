@@ -18,7 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from nutmon.schemas.messages import Estimate, EventMessage, EventState, Severity, Truth
+from nutmon.schemas.messages import Estimate, EventMessage, Truth
+from nutmon.schemas.types import EventState, Severity
+
+__all__ = ["DEG", "CraftRun", "gather", "render_html", "report_recording"]
 
 DEG = 180.0 / math.pi
 _SEVERITY_ORDER = list(Severity)  # DIAGNOSTIC ... FATAL

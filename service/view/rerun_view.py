@@ -33,9 +33,29 @@ import rerun.blueprint as rrb
 
 from nutmon.schemas import codec
 from nutmon.schemas.errors import MessageError
-from nutmon.schemas.messages import Config, Estimate, EventMessage, EventState, Severity, Telemetry, Truth
+from nutmon.schemas.messages import Config, Estimate, EventMessage, Telemetry, Truth
+from nutmon.schemas.types import EventState, Severity
 from nutmon.service.monitor.settings import MonitorSettings
 from nutmon.sim.model.spacecraft import Spacecraft
+
+__all__ = [
+    "DEG",
+    "EXAGGERATION",
+    "FAST_MODE_SHARE",
+    "FLEET_PERIOD",
+    "SHOWN",
+    "TIMELINE",
+    "TRACE_SECONDS",
+    "CraftView",
+    "LiveLogger",
+    "ViewState",
+    "blueprint",
+    "convert_recording",
+    "fleet_table",
+    "log_3d",
+    "root",
+    "write_columns",
+]
 
 TIMELINE = "message_time"
 EXAGGERATION = 50.0  # beta exaggeration in the 3D view
@@ -286,9 +306,9 @@ class ViewState:
             if msg.quaternion is not None and msg.h_inertial is not None:
                 view.truth.append(msg)
         elif isinstance(msg, Config):
-            from nutmon.sim.files.spacecraft_file import spacecraft_from_dict
+            from nutmon.sim.files.spacecraft_file import spacecraft_from_document
 
-            view.spacecraft = description = spacecraft_from_dict(msg.spacecraft)
+            view.spacecraft = description = spacecraft_from_document(msg.spacecraft)
             mp = description.mass_properties
             view.j0_ratio = description.j0 / (mp.C - mp.B)
         elif isinstance(msg, Estimate):
@@ -458,8 +478,8 @@ class LiveLogger:
     for: Rerun's web viewer (headless Chromium, software rendering) took in about 57 chunks per wall second
     here (inferred from how far it lagged at x20 and x100) and fell behind at 4 sends a second (25
     entities each), and it, the web server and an .rrd
-    file's index all keep a fixed overhead per chunk (web viewer, 20 scalar entities: ~1.2 KB per row in
-    5-row chunks, 0.6 KB in 20-row chunks, 0.4 KB in 200-row chunks).
+    file's index all keep a fixed overhead per chunk (bench_view_memory.py measures it), so fewer,
+    larger chunks cost less memory for the same rows.
 
     A spacecraft seen for the first time gets its styles and a tab: the blueprint is sent again."""
 

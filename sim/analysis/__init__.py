@@ -4,3 +4,5 @@ text (`report`) and plots (`plots`).
 
 Pure functions over numpy. May import: nutmon.sim.model, nutmon.schemas.
 """
+
+__all__ = []

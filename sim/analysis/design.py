@@ -22,6 +22,20 @@ from nutmon.sim.analysis.exact import exact_modes, exact_optimal_damping
 from nutmon.sim.analysis.predict import Prediction, predict_phase
 from nutmon.sim.model.spacecraft import MassProperties, Phase, Spacecraft
 
+__all__ = [
+    "DEFAULT_POINTS",
+    "DampingDesign",
+    "DesignResult",
+    "KInterval",
+    "PhaseDesign",
+    "StictionDesign",
+    "TradeoffCurve",
+    "design",
+    "k_grid",
+    "k_min_for_wobble",
+    "tradeoff_curve",
+]
+
 DEFAULT_POINTS = 2000
 _REFINE_STEPS = 40  # bisection steps on each end of an admissible K interval (2^-40 of a grid cell)
 

@@ -21,6 +21,18 @@ from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.numerics import golden_minimize_log
 from nutmon.sim.model.spacecraft import MassProperties
 
+__all__ = [
+    "GOVERNING_SHARE",
+    "REGIME_TEXT",
+    "ExactModes",
+    "Regime",
+    "exact_modes",
+    "exact_optimal_damping",
+    "exact_tau",
+    "linear_matrices",
+    "state_matrix",
+]
+
 
 class Regime(IntEnum):
     """What the linear system does, from its eigenvalues."""

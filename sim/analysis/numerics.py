@@ -6,6 +6,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+__all__ = ["golden_minimize_log"]
+
 _GOLDEN = 0.5 * (np.sqrt(5.0) - 1.0)
 
 

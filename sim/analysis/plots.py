@@ -16,6 +16,8 @@ from nutmon.sim.analysis.design import DesignResult, PhaseDesign
 from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.model.spacecraft import Spacecraft
 
+__all__ = ["plot_damping", "plot_tradeoff", "write_design_plots"]
+
 
 def _tradeoff_axes(ax: plt.Axes, pd: PhaseDesign) -> None:
     c = pd.curve

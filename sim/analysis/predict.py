@@ -17,6 +17,16 @@ from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import REGIME_TEXT, Regime, exact_modes, exact_optimal_damping
 from nutmon.sim.model.spacecraft import MassProperties, Phase, Spacecraft
 
+__all__ = [
+    "PAST_BOUNDARY",
+    "VALIDITY_LIMIT",
+    "Prediction",
+    "RequirementCheck",
+    "predict",
+    "predict_phase",
+    "requirement_checks",
+]
+
 VALIDITY_LIMIT = 0.1  # the paper's check 1 - exp(-2 pi/(lambda tau)) "<< 1": flagged above this
 PAST_BOUNDARY = "past the stability boundary (zeta >= 1, Eq. 40) the spacecraft diverges at every b"
 _UNDEFINED = {  # why a quantity has no value when `predict` gives no specific reason
@@ -178,26 +188,9 @@ def predict(
     b0 = theory.damping_b0(mp, K, Omega, lam1)
     zeta = theory.stability_zeta(mp, K, Omega)
     past_boundary = bool(zeta >= 1.0)  # Eq. 40: a static divergence that no dashpot removes
-    reasons: list[tuple[str, str]] = []
-    if past_boundary:
-        # Eq. 31's "optimum" there is only where Gamma crosses zero; no b makes the spacecraft settle
-        b_opt = math.nan
-        reasons += [
-            (k, PAST_BOUNDARY)
-            for k in ("b_opt_eq30", "tau_eq30_at_b_opt", "b_opt_exact", "tau_exact_at_b_opt")
-        ]
-    elif not optima:  # Eq. 31's search too: 10 ms, and the monitor makes a prediction per spacecraft
-        b_opt = math.nan
-        reasons += [("b_opt_eq30", "not searched (optima=False)"), ("tau_eq30_at_b_opt", "not searched")]
-    else:
-        b_opt = theory.damping_optimal_closed_form(mp, K, Omega, lam1)
+    b_opt, b_opt_exact, reasons = _optimal_damping(mp, K, Omega, lam1, past_boundary, optima)
     modes = exact_modes(mp, K, b, Omega)
     undamped = exact_modes(mp, K, 0.0, Omega)
-    if optima:
-        b_opt_exact = exact_optimal_damping(mp, K, Omega)
-    else:
-        b_opt_exact = math.nan
-        reasons += [("b_opt_exact", "not searched (optima=False)"), ("tau_exact_at_b_opt", "not searched")]
     tau_nut = _x(modes.tau)
     split = "the nutation pair has split in two real roots: it does not oscillate"
     lambda_exact, lambda_undamped = _x(modes.frequency), _x(undamped.frequency)
@@ -207,9 +200,6 @@ def predict(
     if lambda_undamped == 0.0:
         lambda_undamped = math.nan
         reasons.append(("lambda_exact_undamped", split + " at b = 0"))
-    Tx, Ty = transverse_torque
-    bft = theory.bft_wobble(mp, K, Omega, Tx, Ty)
-    tal = theory.tal_wobble(mp, K, Omega, axial_acceleration)
     return Prediction(
         Omega=float(Omega),
         K=float(K),
@@ -256,18 +246,61 @@ def predict(
         if max_residual_nutation is None
         else _x(theory.stiction_torque_spec(mp, Omega, max_residual_nutation)),
         trap_dIyz_per_rad=_x(theory.trap_state_product_of_inertia(mp, 1.0)),
-        bft_w_xw=_x(bft[0]),
-        bft_w_yw=_x(bft[1]),
-        bft_beta_w=_x(bft[2]),
-        bft_wobble_angle=_x(theory.wobble_angle(mp, Omega, *bft)),
-        bft_dIyz=_x(theory.trap_state_product_of_inertia(mp, bft[2])),
-        tal_torque=_x(theory.tal_torque(mp, axial_acceleration)),
-        tal_w_yw=_x(tal[1]),
-        tal_beta_w=_x(tal[2]),
-        tal_wobble_angle=_x(theory.wobble_angle(mp, Omega, *tal)),
-        tal_dIyz=_x(theory.trap_state_product_of_inertia(mp, tal[2])),
+        **_load_responses(mp, K, Omega, transverse_torque, axial_acceleration),
         reasons=tuple(reasons),
     )
+
+
+def _optimal_damping(
+    mp: MassProperties, K: float, Omega: float, lam1: np.ndarray, past_boundary: bool, optima: bool
+) -> tuple[np.ndarray | float, float, list[tuple[str, str]]]:
+    """(Eq. 31's optimum b, the exact optimum b, the reasons for those that have no value), N m s/rad:
+    none past the boundary (no b makes the spacecraft settle); not searched when `optima` is False."""
+    reasons: list[tuple[str, str]] = []
+    if past_boundary:
+        # Eq. 31's "optimum" there is only where Gamma crosses zero; no b makes the spacecraft settle
+        b_opt: np.ndarray | float = math.nan
+        reasons += [
+            (k, PAST_BOUNDARY)
+            for k in ("b_opt_eq30", "tau_eq30_at_b_opt", "b_opt_exact", "tau_exact_at_b_opt")
+        ]
+    elif not optima:  # Eq. 31's search too: the monitor makes a prediction per spacecraft it meets
+        b_opt = math.nan
+        reasons += [("b_opt_eq30", "not searched (optima=False)"), ("tau_eq30_at_b_opt", "not searched")]
+    else:
+        b_opt = theory.damping_optimal_closed_form(mp, K, Omega, lam1)
+    if optima:
+        b_opt_exact = exact_optimal_damping(mp, K, Omega)
+    else:
+        b_opt_exact = math.nan
+        reasons += [("b_opt_exact", "not searched (optima=False)"), ("tau_exact_at_b_opt", "not searched")]
+    return b_opt, b_opt_exact, reasons
+
+
+def _load_responses(
+    mp: MassProperties,
+    K: float,
+    Omega: float,
+    transverse_torque: tuple[float, float],
+    axial_acceleration: float,
+) -> dict[str, float]:
+    """The BFT wobble (Eq. 46) of the body-fixed torque and the TAL wobble (Eqs. 47-48) of the axial
+    acceleration, with their wobble angles and trap-state products of inertia (Eq. 45)."""
+    Tx, Ty = transverse_torque
+    bft = theory.bft_wobble(mp, K, Omega, Tx, Ty)
+    tal = theory.tal_wobble(mp, K, Omega, axial_acceleration)
+    return {
+        "bft_w_xw": _x(bft[0]),
+        "bft_w_yw": _x(bft[1]),
+        "bft_beta_w": _x(bft[2]),
+        "bft_wobble_angle": _x(theory.wobble_angle(mp, Omega, *bft)),
+        "bft_dIyz": _x(theory.trap_state_product_of_inertia(mp, bft[2])),
+        "tal_torque": _x(theory.tal_torque(mp, axial_acceleration)),
+        "tal_w_yw": _x(tal[1]),
+        "tal_beta_w": _x(tal[2]),
+        "tal_wobble_angle": _x(theory.wobble_angle(mp, Omega, *tal)),
+        "tal_dIyz": _x(theory.trap_state_product_of_inertia(mp, tal[2])),
+    }
 
 
 def predict_phase(

@@ -10,6 +10,18 @@ from nutmon.sim.analysis.design import DesignResult, KInterval
 from nutmon.sim.analysis.predict import Prediction, RequirementCheck
 from nutmon.sim.model.spacecraft import Phase, Spacecraft
 
+__all__ = [
+    "DEG",
+    "design_document",
+    "design_text",
+    "fmt",
+    "pct",
+    "prediction_document",
+    "prediction_rows",
+    "prediction_text",
+    "spacecraft_header",
+]
+
 DEG = 180.0 / math.pi
 
 

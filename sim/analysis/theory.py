@@ -18,6 +18,38 @@ from nutmon.sim.model.spacecraft import MassProperties
 
 Array = np.ndarray
 
+__all__ = [
+    "bft_wobble",
+    "closed_form_validity",
+    "coupling_g",
+    "damping_b0",
+    "damping_optimal_closed_form",
+    "damping_v",
+    "forced_hinge_response",
+    "gamma",
+    "lambda_converged",
+    "lambda_improved",
+    "lambda_rigid",
+    "nutation_axis_ratio",
+    "nutation_cone_angle",
+    "residual_nutation_cone",
+    "residual_nutation_stiction",
+    "stability_margin",
+    "stability_zeta",
+    "stiction_torque_spec",
+    "stiffness_u",
+    "tal_torque",
+    "tal_wobble",
+    "tau0",
+    "tau_closed_form",
+    "tau_ratio",
+    "trap_state_product_of_inertia",
+    "wobble_amplification",
+    "wobble_angle",
+    "wobble_dc",
+    "zeta_from_wobble",
+]
+
 
 def _f(x: ArrayLike) -> Array:
     return np.asarray(x, dtype=float)
@@ -274,6 +306,35 @@ def wobble_angle(
     return atan2(hypot(hx, hy), mp.C * Omega)
 
 
+def zeta_from_wobble(mp: MassProperties, Omega: float, beta_w: float, w_yw: float) -> float:
+    """The stability parameter zeta (Eq. 40) measured from a body-fixed torque's wobble, without knowing
+    the torque: Eq. 46 gives beta_w / w_yw = -J Omega / (K + J Omega^2), so
+    zeta = J^2 Omega^2 / ((K + J Omega^2)(C - B)) = -J Omega (beta_w / w_yw) / (C - B).
+    Omega rad/s, beta_w rad, w_yw rad/s (Python floats: the monitor's per-estimate case)."""
+    return -mp.J * Omega * (beta_w / w_yw) / (mp.C - mp.B)
+
+
+def nutation_cone_angle(
+    mp: MassProperties, Omega: float, lam: float, a_x: complex, a_y: complex, a_beta: complex
+) -> float:
+    """The nutation's half-cone angle of body 1's Z axis about H, rad, from the complex amplitudes of the
+    nutation mode at frequency lam (rad/s): w_xn, w_yn (rad/s) and beta_n (rad).
+
+    H's transverse part due to the nutation (Eq. 19, first order): H_t,n = (A w_xn + J' beta_dot_n,
+    B w_yn - J beta_n Omega), beta_dot_n = i lam beta_n; it traces an ellipse, whose semi-major axis is
+    the largest angle between Z and H: theta = atan(|H_t,n|_max / (C Omega))."""
+    hx = mp.A * a_x + mp.Jp * 1j * lam * a_beta
+    hy = mp.B * a_y - mp.J * a_beta * Omega
+    semi_major = math.sqrt(max((abs(hx) ** 2 + abs(hy) ** 2 + abs(hx * hx + hy * hy)) / 2.0, 0.0))
+    return math.atan2(semi_major, mp.C * Omega)
+
+
+def forced_hinge_response(g: float, u: float, v: float) -> float:
+    """The hinge's forced response to the nutation per unit w_yn, |beta_n| / |w_yn| = |g| / |u + i v|,
+    rad per rad/s (Eq. 11, with g, u, v of Eqs. 12-14)."""
+    return abs(g) / math.hypot(u, v)
+
+
 # --- Sec. V.A-B: stiction and trap states -------------------------------------------------------------
 
 
@@ -290,6 +351,12 @@ def nutation_axis_ratio(mp: MassProperties) -> Array:
     theta_xnR (the axis the paper uses) into the cone's half-angle, the nutation angle the monitor
     reports. 1 for an axisymmetric spacecraft; > 1 when A > B."""
     return np.sqrt(mp.A * (mp.C - mp.B) / (mp.B * (mp.C - mp.A)))
+
+
+def residual_nutation_cone(mp: MassProperties, Omega: ArrayLike, stiction_torque: ArrayLike) -> Array:
+    """The stiction residual as a cone half-angle, rad: Eq. 44's theta_xnR (one axis of the cone) times
+    the cone's axis ratio (`nutation_axis_ratio`), the nutation angle the monitor measures."""
+    return residual_nutation_stiction(mp, Omega, stiction_torque) * nutation_axis_ratio(mp)
 
 
 def stiction_torque_spec(mp: MassProperties, Omega: ArrayLike, max_residual_nutation: ArrayLike) -> Array:

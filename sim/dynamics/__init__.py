@@ -3,3 +3,5 @@ the sensors, the runner (a deterministic state machine over a scenario) and its 
 
 May import: nutmon.sim.files, nutmon.sim.analysis, nutmon.sim.model, nutmon.schemas.
 """
+
+__all__ = []

@@ -20,6 +20,8 @@ from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import linear_matrices
 from nutmon.sim.model.spacecraft import MassProperties
 
+__all__ = ["LinearStepper", "angular_momentum_eq19", "continuous_system", "discretize", "wobble_split"]
+
 _INPUT_MAP = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 0], [0, 0, 1.0]])  # rows of Eqs. 3, 4, -, 5
 _MAX_CONDITION = 1e8  # above this the eigenvectors of Phi are too close to parallel: step instead
 

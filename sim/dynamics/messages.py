@@ -8,10 +8,13 @@ from typing import Any
 
 import msgspec
 
-from nutmon.schemas.messages import Ack, Config, HingeMode, Spring, Telemetry, Truth
+from nutmon.schemas.messages import Ack, Config, Telemetry, Truth
+from nutmon.schemas.types import HingeMode, Spring
 from nutmon.sim.dynamics.nonlinear import MODE_NAMES
 from nutmon.sim.dynamics.runner import Block, Simulation
-from nutmon.sim.files.spacecraft_file import spacecraft_to_dict
+from nutmon.sim.files.spacecraft_file import spacecraft_to_document
+
+__all__ = ["ack_message", "config_message", "scenario_traffic", "telemetry_messages", "truth_messages"]
 
 
 def _finite_or_none(values) -> tuple[float, ...] | None:
@@ -79,7 +82,7 @@ def config_message(sim: Simulation, seq: int, reason: str, run: str | None = Non
         t=sim.time,
         seq=seq,
         reason=reason,  # type: ignore[arg-type]
-        spacecraft=spacecraft_to_dict(craft),
+        spacecraft=spacecraft_to_document(craft),
         scenario=sc.document,
         spring=Spring(sim.spring),
         locked=sim.locked,

@@ -38,6 +38,24 @@ from numba import njit
 
 from nutmon.sim.model.spacecraft import Body1, Body2
 
+__all__ = [
+    "MODE_NAMES",
+    "N_STATE",
+    "Geometry",
+    "Trajectory",
+    "angular_momentum_body",
+    "batch_outputs",
+    "body_parameters",
+    "initial_state",
+    "make_inputs",
+    "mass_matrix_ww",
+    "mechanical_energy",
+    "propagate",
+    "quaternion_to_matrix",
+    "simulate",
+    "system_cm_point",
+]
+
 # Parameter vector layout (float64): masses, inertias (row-major), hinge point, R2.
 _M1, _M2, _I1, _I2, _HP, _R2, N_PARAMS = 0, 1, 2, 11, 20, 23, 26
 # Input vector layout (constant over a segment).

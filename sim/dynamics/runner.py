@@ -14,13 +14,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nutmon.schemas.messages import Spring
+from nutmon.schemas.types import Spring
 from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.dynamics import nonlinear as dyn
 from nutmon.sim.dynamics.linear import LinearStepper, angular_momentum_eq19
 from nutmon.sim.dynamics.sensors import Sensors
 from nutmon.sim.files.scenario import Scenario
-from nutmon.sim.model.spacecraft import SpringSetting
+
+__all__ = ["STIFFNESS_STEP_FACTOR", "Block", "CommandResult", "Simulation"]
 
 STIFFNESS_STEP_FACTOR = 0.3  # integration step <= this / |fastest eigenvalue| of Eqs. 7-9
 
@@ -73,11 +74,11 @@ class Simulation:
         self.dt = self.sample_period / self.substeps
         self.total_samples = math.floor(scenario.duration * scenario.sensors.rate_hz + 1e-9)
         self.truth_every = max(1, round(scenario.sensors.rate_hz / scenario.sensors.truth_rate_hz))
-        self.sensors = Sensors(scenario.sensors)
+        self.sensors = Sensors(scenario.sensors, scenario.seed)
         self.params = dyn.body_parameters(craft.body1, craft.body2)
         self._thrust_point = dyn.system_cm_point(craft.body1, craft.body2)  # burns: c.m.-aligned thrust
         init = scenario.initial
-        self.spring: SpringSetting = init.spring
+        self.spring: Spring = init.spring
         self.locked = init.locked
         self.samples_done = 0
         self.spin_rate = init.spin_rate  # linear model only: Omega, changed by spin torques

@@ -3,3 +3,5 @@ said (`field: message [rule]`).
 
 May import: nutmon.sim.analysis, nutmon.sim.model, nutmon.schemas.
 """
+
+__all__ = []

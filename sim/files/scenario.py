@@ -29,18 +29,40 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import msgspec
-from msgspec import Meta
 
+from nutmon.schemas.documents import (
+    BurnEvent,
+    HingeOverrides,
+    ScenarioDocument,
+    ScenarioEvent,
+    SpinEvent,
+    SpringEvent,
+    TorqueEvent,
+)
+from nutmon.schemas.documents import Sensors as SensorSpec
 from nutmon.schemas.errors import InputFileError
-from nutmon.schemas.messages import Model, Spring
+from nutmon.schemas.types import Model, Spring
 from nutmon.sim.analysis import theory
-from nutmon.sim.dynamics.sensors import SensorSpec
 from nutmon.sim.files.spacecraft_file import PRESETS, load_spacecraft, parse_spacecraft_toml
 from nutmon.sim.files.tables import Problems, problem, read_input_text, read_table, value_or_none
-from nutmon.sim.model.spacecraft import RPM, Spacecraft, SpringSetting
+from nutmon.sim.model.spacecraft import RPM, Spacecraft
+
+__all__ = [
+    "MODELS",
+    "SCENARIO_PACKAGE",
+    "SCENARIO_RULES",
+    "Event",
+    "InitialState",
+    "Scenario",
+    "ScenarioFileError",
+    "load_scenario",
+    "scenario_from_dict",
+    "shipped_scenarios",
+    "transverse_rates_for_nutation",
+]
 
 SCENARIO_PACKAGE = "nutmon.sim.scenarios"
 MODELS = tuple(m.value for m in Model)
@@ -63,7 +85,7 @@ class Event:
     acceleration: float = 0.0
     cm_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     torque_z: float = 0.0
-    setting: SpringSetting | None = None
+    setting: Spring | None = None
     locked: bool | None = None
 
     @property
@@ -76,7 +98,7 @@ class InitialState:
     """spin_rate: rad/s. transverse_rates: (w_x, w_y) rad/s. beta: rad. beta_rate: rad/s."""
 
     spin_rate: float
-    spring: SpringSetting
+    spring: Spring
     locked: bool
     transverse_rates: tuple[float, float]
     beta: float
@@ -95,7 +117,8 @@ class Scenario:
     initial: InitialState
     sensors: SensorSpec
     events: tuple[Event, ...]
-    document: dict[str, Any]  # the scenario as parsed, for the config message and recordings
+    document: ScenarioDocument | None  # the scenario as read, for the config message (None: built in code)
+    seed: int = 0  # the sensor noise streams
 
     @property
     def craft_id(self) -> str:
@@ -113,100 +136,7 @@ def transverse_rates_for_nutation(
     return h_t * math.cos(phase) / mp.A, h_t * math.sin(phase) / mp.B
 
 
-# --- the tables: shape, types and ranges --------------------------------------------------------------
-
-NonNegative = Annotated[float, Meta(ge=0.0)]
-Positive = Annotated[float, Meta(gt=0.0)]
-Vector3 = tuple[float, float, float]
 _TOP_KEYS = frozenset({"scenario", "hinge", "initial", "sensors", "events"})
-_STRUCT = {"frozen": True, "forbid_unknown_fields": True}
-
-
-class ScenarioTable(msgspec.Struct, **_STRUCT):
-    name: Annotated[str, Meta(min_length=1)]
-    spacecraft: Annotated[
-        str, Meta(min_length=1, extra={"expect": f"a preset name ({', '.join(PRESETS)}) or a file path"})
-    ]
-    duration: Positive  # s
-    description: str = ""
-    phase: str | None = None
-    model: Model = Model.NONLINEAR
-    max_step: Positive = 0.05  # s
-    seed: Annotated[int, Meta(ge=0, extra={"expect": "a non-negative integer"})] = 0
-
-
-class HingeOverrides(msgspec.Struct, **_STRUCT):
-    k_low: NonNegative | None = None  # N m/rad
-    k_high: NonNegative | None = None
-    damping: (
-        Annotated[NonNegative | Literal["b0"], Meta(extra={"expect": 'a number (N m s/rad) or "b0"'})] | None
-    ) = None
-    stiction_torque: NonNegative | None = None  # N m
-
-
-class InitialTable(msgspec.Struct, **_STRUCT):
-    spin_rate_rpm: Positive | None = None  # default: the phase's
-    spring: Spring | None = None  # default: the phase's, else low
-    locked: bool = False
-    nutation_angle_deg: Annotated[float, Meta(ge=0.0, lt=60.0)] | None = None
-    nutation_phase_deg: float = 0.0
-    beta_deg: float = 0.0
-    beta_rate: float = 0.0  # rad/s
-    transverse_rates: tuple[float, float] | None = None  # rad/s, instead of the nutation angle
-
-
-class SensorsTable(msgspec.Struct, **_STRUCT):
-    rate_hz: Positive = 10.0
-    truth_rate_hz: Positive = 1.0
-    gyro_noise_density: NonNegative = 0.0  # rad/s/sqrt(Hz)
-    gyro_bias: Vector3 = (0.0, 0.0, 0.0)  # rad/s
-    gyro_quantization: NonNegative = 0.0  # rad/s
-    hinge_noise: NonNegative = 0.0  # rad
-    hinge_quantization: NonNegative = 0.0  # rad
-
-
-_EVENT = {"tag_field": "type", **_STRUCT}
-
-
-class TorqueEvent(msgspec.Struct, tag="torque", **_EVENT):
-    t: NonNegative
-    torque: Vector3  # N m, body 1
-    duration: Positive | None = None  # s; None: stays on
-
-
-class BurnEvent(msgspec.Struct, tag="burn", **_EVENT):
-    t: NonNegative
-    acceleration: float  # m/s^2 along +Z
-    duration: Positive
-    torque: Vector3 = (0.0, 0.0, 0.0)
-    cm_offset: Vector3 = (0.0, 0.0, 0.0)  # m
-
-
-class SpinEvent(msgspec.Struct, tag="spin", **_EVENT):
-    t: NonNegative
-    torque_z: float  # N m
-    duration: Positive
-
-
-class SpringEvent(msgspec.Struct, tag="spring", **_EVENT):
-    t: NonNegative
-    setting: Spring
-
-
-class LockoutEvent(msgspec.Struct, tag="lockout", **_EVENT):
-    t: NonNegative
-    locked: bool
-
-
-EventTable = TorqueEvent | BurnEvent | SpinEvent | SpringEvent | LockoutEvent
-
-
-class ScenarioDocument(msgspec.Struct, **_STRUCT):
-    scenario: ScenarioTable
-    hinge: HingeOverrides | None = None
-    initial: InitialTable = InitialTable()
-    sensors: SensorsTable = SensorsTable()
-    events: list[EventTable] = []
 
 
 # --- the rules between fields ---------------------------------------------------------------------------
@@ -250,7 +180,7 @@ def _with_hinge(craft: Spacecraft, h: HingeOverrides | None, problems: Problems)
     values = {k: getattr(h, k) for k in ("k_low", "k_high", "stiction_torque") if getattr(h, k) is not None}
     if isinstance(h.damping, float):
         values["damping"] = h.damping
-    hinge = dataclasses.replace(craft.hinge, **values)
+    hinge = msgspec.structs.replace(craft.hinge, **values)
     if hinge.k_high < hinge.k_low:
         problems.append(
             problem("hinge.k_high", f"must be at least k_low ({hinge.k_high:g} < {hinge.k_low:g})")
@@ -258,7 +188,7 @@ def _with_hinge(craft: Spacecraft, h: HingeOverrides | None, problems: Problems)
     return dataclasses.replace(craft, hinge=hinge)
 
 
-def _event(e: EventTable) -> Event:
+def _event(e: ScenarioEvent) -> Event:
     kind = e.__struct_config__.tag
     if isinstance(e, TorqueEvent):
         return Event(e.t, kind, e.duration, torque=e.torque)
@@ -269,7 +199,7 @@ def _event(e: EventTable) -> Event:
     if isinstance(e, SpinEvent):
         return Event(e.t, kind, e.duration, torque_z=e.torque_z)
     if isinstance(e, SpringEvent):
-        return Event(e.t, kind, setting=e.setting.value)  # type: ignore[arg-type]
+        return Event(e.t, kind, setting=e.setting)
     return Event(e.t, kind, locked=e.locked)
 
 
@@ -313,15 +243,15 @@ def scenario_from_dict(
         raise ScenarioFileError(problems, source)
     assert craft is not None and rpm is not None
     init = d.initial
-    spring = init.spring.value if init.spring is not None else (phase.spring if phase else "low")
+    spring = init.spring if init.spring is not None else (phase.spring if phase else Spring.LOW)
     spin = rpm * RPM
     if (
         d.hinge is not None and d.hinge.damping == "b0"
     ):  # Eq. 32 with the improved lambda, at the initial spring and spin
         mp = craft.mass_properties
-        K = craft.hinge.spring(spring)  # type: ignore[arg-type]
+        K = craft.hinge.spring(spring)
         b0 = float(theory.damping_b0(mp, K, spin, theory.lambda_improved(mp, K, spin)))
-        craft = dataclasses.replace(craft, hinge=dataclasses.replace(craft.hinge, damping=b0))
+        craft = dataclasses.replace(craft, hinge=msgspec.structs.replace(craft.hinge, damping=b0))
     if init.transverse_rates is None:
         wx, wy = transverse_rates_for_nutation(
             craft, spin, math.radians(init.nutation_angle_deg or 0.0), math.radians(init.nutation_phase_deg)
@@ -339,19 +269,11 @@ def scenario_from_dict(
         max_step=meta.max_step,
         initial=InitialState(
             spin, spring, init.locked, (wx, wy), math.radians(init.beta_deg), init.beta_rate
-        ),  # type: ignore[arg-type]
-        sensors=SensorSpec(
-            rate_hz=sens.rate_hz,
-            truth_rate_hz=sens.truth_rate_hz,
-            gyro_noise_density=sens.gyro_noise_density,
-            gyro_bias=sens.gyro_bias,
-            gyro_quantization=sens.gyro_quantization,
-            hinge_noise=sens.hinge_noise,
-            hinge_quantization=sens.hinge_quantization,
-            seed=meta.seed,
         ),
+        sensors=sens,
         events=tuple(sorted((_event(e) for e in d.events), key=lambda e: e.t)),
-        document=doc,
+        document=d,
+        seed=meta.seed,
     )
 
 

@@ -25,27 +25,47 @@ import tomllib
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
-import msgspec
 import numpy as np
-from msgspec import Meta
 
+from nutmon.schemas.documents import (
+    Body1Table,
+    Body2Table,
+    Inertia,
+    Loads,
+    PhaseTable,
+    RequirementsOverride,
+    RequirementsTable,
+    SpacecraftDocument,
+    SpacecraftTable,
+)
 from nutmon.schemas.errors import InputFileError
-from nutmon.schemas.messages import CRAFT_ID_PATTERN, Spring
+from nutmon.schemas.types import Vector3
 from nutmon.sim.files.tables import Problems, problem, read_input_text, read_table, value_or_none
 from nutmon.sim.model.spacecraft import (
     RPM,
     Body1,
     Body2,
-    Hinge,
-    Loads,
     Phase,
     Requirements,
     Spacecraft,
     composite_inertia,
     mass_properties,
 )
+
+__all__ = [
+    "PAPER_RULES",
+    "PRESETS",
+    "SpacecraftFileError",
+    "inertia_matrix",
+    "load_spacecraft",
+    "parse_spacecraft_toml",
+    "preset_text",
+    "spacecraft_from_dict",
+    "spacecraft_from_document",
+    "spacecraft_to_document",
+]
 
 PRESETS = {"galileo-like": "galileo_like.toml", "thin-boom": "thin_boom.toml"}
 _TOP_KEYS = frozenset({"spacecraft", "body1", "body2", "hinge", "j0", "requirements", "phases"})
@@ -56,93 +76,6 @@ _R7_RATIO = 0.05  # R7: |I_xy| << C - A, C - B; warn above this ratio
 
 class SpacecraftFileError(InputFileError):
     """A spacecraft description that cannot be used."""
-
-
-# --- the tables: shape, types and ranges --------------------------------------------------------------
-
-Mass = Annotated[float, Meta(gt=0.0)]  # kg
-NonNegative = Annotated[float, Meta(ge=0.0)]
-Positive = Annotated[float, Meta(gt=0.0)]
-Vector3 = tuple[float, float, float]
-CRAFT_ID = "a non-empty string of letters, digits, '-' or '_'"
-
-
-class SpacecraftTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    id: Annotated[
-        str,
-        Meta(
-            pattern=CRAFT_ID_PATTERN, extra={"expect": CRAFT_ID, "missing": f"must be {CRAFT_ID}, got None"}
-        ),
-    ]
-    name: str | None = None
-    description: str = ""
-
-
-class Body1Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    mass: Mass
-    inertia: Any  # kg m^2: 3 principal moments or a 3x3 table (checked by `inertia_matrix`)
-    hinge_position: Vector3  # m, from body 1's c.m.
-
-
-class Body2Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    mass: Mass
-    inertia: Any
-    cm_from_hinge: Vector3  # m, R2
-
-
-class HingeTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    k_low: NonNegative  # N m/rad
-    k_high: NonNegative
-    damping: NonNegative  # N m s/rad
-    stiction_torque: NonNegative  # N m
-
-
-class RequirementsTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    max_wobble_amplification: Annotated[float, Meta(gt=1.0)]
-    max_time_constant: Positive  # s
-    max_residual_nutation_deg: Positive  # deg
-
-
-class RequirementsOverride(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """A phase's [phases.requirements]: missing fields inherit the spacecraft's."""
-
-    max_wobble_amplification: Annotated[float, Meta(gt=1.0)] | None = None
-    max_time_constant: Positive | None = None
-    max_residual_nutation_deg: Positive | None = None
-
-
-class LoadsTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    transverse_torque: tuple[float, float] = (0.0, 0.0)  # N m, [T_x, T_y]
-    axial_acceleration: float = 0.0  # m/s^2
-
-
-class PhaseTable(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    name: Annotated[str, Meta(min_length=1)]
-    spin_rate_rpm: Positive
-    spring: Spring
-    optimize_damping: bool = False
-    requirements: RequirementsOverride | None = None
-    loads: LoadsTable | None = None
-
-
-class SpacecraftDocument(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """A spacecraft file: the tables above; j0 (kg m^2, Eq. 38) before the first [table]."""
-
-    spacecraft: SpacecraftTable
-    body1: Body1Table
-    body2: Body2Table
-    hinge: HingeTable
-    requirements: RequirementsTable
-    phases: Annotated[
-        list[PhaseTable],
-        Meta(
-            extra={
-                "missing": "required: at least one [[phases]] entry",
-                "non_empty": "must be a non-empty array of tables ([[phases]])",
-            }
-        ),
-    ]
-    j0: NonNegative = 0.0
 
 
 # --- the paper's rules: what a type cannot say ----------------------------------------------------------
@@ -276,26 +209,9 @@ def _as_matrix(arr: np.ndarray) -> tuple[tuple[float, float, float], ...]:
     return tuple(tuple(float(x) for x in row) for row in arr)  # type: ignore[return-value]
 
 
-def spacecraft_from_dict(doc: dict[str, Any], source: str = "spacecraft description") -> Spacecraft:
-    """Validate a parsed spacecraft document and build the `Spacecraft`; raises `SpacecraftFileError`
-    listing every problem as `field: message [rule]`."""
-    problems: Problems = []
-    if not isinstance(doc, dict):
-        raise SpacecraftFileError(["(document): must be a TOML table"], source)
-    d = read_table(doc, SpacecraftDocument, "", problems, _TOP_KEYS)
-    values: dict[str, np.ndarray] = {}
-    for key in ("body1", "body2"):  # inertias of the tables that were readable
-        table = doc.get(key)
-        if isinstance(table, dict) and "inertia" in table:
-            arr, why = inertia_matrix(table["inertia"])
-            if why:
-                problems.append(problem(f"{key}.inertia", why))
-            else:
-                values["I1" if key == "body1" else "I2"] = arr  # type: ignore[assignment]
-    for name, where in (("hinge", ("body1", "hinge_position")), ("R2", ("body2", "cm_from_hinge"))):
-        vector = value_or_none(doc, where, Vector3)
-        if vector is not None:
-            values[name] = np.asarray(vector)
+def _rule_problems(values: dict[str, np.ndarray], problems: Problems) -> None:
+    """The paper's rules (PAPER_RULES) over the values that could be read; the first failure of a field
+    is reported."""
     failed: set[str] = set()
     for rule, field, check in PAPER_RULES:
         needs = {"body1.hinge_position": "hinge", "body2.cm_from_hinge": "R2", "body2.inertia": "I2"}[field]
@@ -305,11 +221,60 @@ def spacecraft_from_dict(doc: dict[str, Any], source: str = "spacecraft descript
         if why:
             failed.add(field)
             problems.append(problem(field, why, rule))
+
+
+def _inertia_value(key: str, inertia: Any, values: dict[str, np.ndarray], problems: Problems) -> None:
+    arr, why = inertia_matrix(inertia)
+    if why:
+        problems.append(problem(f"{key}.inertia", why))
+    else:
+        values["I1" if key == "body1" else "I2"] = arr  # type: ignore[assignment]
+
+
+def spacecraft_from_dict(doc: dict[str, Any], source: str = "spacecraft description") -> Spacecraft:
+    """A parsed spacecraft file (TOML as a dict) validated and built into the `Spacecraft`; raises
+    `SpacecraftFileError` listing every problem as `field: message [rule]`, those of the tables that
+    could not be read as a whole included."""
+    problems: Problems = []
+    if not isinstance(doc, dict):
+        raise SpacecraftFileError(["(document): must be a TOML table"], source)
+    d = read_table(doc, SpacecraftDocument, "", problems, _TOP_KEYS)
+    values: dict[str, np.ndarray] = {}
+    for key in ("body1", "body2"):  # the inertias that were readable (a type problem is said already)
+        inertia = value_or_none(doc, (key, "inertia"), Inertia)
+        if inertia is not None:
+            _inertia_value(key, inertia, values, problems)
+    for name, where in (("hinge", ("body1", "hinge_position")), ("R2", ("body2", "cm_from_hinge"))):
+        vector = value_or_none(doc, where, Vector3)
+        if vector is not None:
+            values[name] = np.asarray(vector)
+    _rule_problems(values, problems)
     if d is not None:
         _between_fields(d, problems)
     if problems or d is None:
         raise SpacecraftFileError(problems, source)
+    return _build(d, values, source)
 
+
+def spacecraft_from_document(d: SpacecraftDocument, source: str = "spacecraft description") -> Spacecraft:
+    """A spacecraft document already typed (from the wire: a configuration message) validated by the same
+    rules as a file and built into the `Spacecraft`; raises `SpacecraftFileError` naming every problem."""
+    problems: Problems = []
+    values: dict[str, np.ndarray] = {}
+    _inertia_value("body1", d.body1.inertia, values, problems)
+    _inertia_value("body2", d.body2.inertia, values, problems)
+    values["hinge"] = np.asarray(d.body1.hinge_position, dtype=float)
+    values["R2"] = np.asarray(d.body2.cm_from_hinge, dtype=float)
+    _rule_problems(values, problems)
+    _between_fields(d, problems)
+    if problems:
+        raise SpacecraftFileError(problems, source)
+    return _build(d, values, source)
+
+
+def _build(d: SpacecraftDocument, values: dict[str, np.ndarray], source: str) -> Spacecraft:
+    """The `Spacecraft` of a document whose fields and rules have passed: the composite's own checks
+    (D3, a positive definite inertia) and the R7 warnings."""
     body1 = Body1(d.body1.mass, _as_matrix(values["I1"]), d.body1.hinge_position)
     body2 = Body2(d.body2.mass, _as_matrix(values["I2"]), d.body2.cm_from_hinge)
     # D3: the spin axis Z must be the composite maximum-inertia axis (beta = 0).
@@ -346,9 +311,9 @@ def spacecraft_from_dict(doc: dict[str, Any], source: str = "spacecraft descript
         Phase(
             p.name,
             p.spin_rate_rpm * RPM,
-            p.spring.value,  # type: ignore[arg-type]
+            p.spring,
             _requirements(p.requirements, requirements) if p.requirements else requirements,
-            Loads(p.loads.transverse_torque, p.loads.axial_acceleration) if p.loads else Loads(),
+            p.loads if p.loads is not None else Loads(),
             p.optimize_damping,
         )
         for p in d.phases
@@ -360,7 +325,7 @@ def spacecraft_from_dict(doc: dict[str, Any], source: str = "spacecraft descript
         description=t.description,
         body1=body1,
         body2=body2,
-        hinge=Hinge(d.hinge.k_low, d.hinge.k_high, d.hinge.damping, d.hinge.stiction_torque),
+        hinge=d.hinge,
         j0=d.j0,
         phases=phases,
         requirements=requirements,
@@ -394,48 +359,41 @@ def load_spacecraft(spec: str | Path) -> Spacecraft:
     return parse_spacecraft_toml(text, str(path))
 
 
-def spacecraft_to_dict(craft: Spacecraft) -> dict[str, Any]:
-    """The spacecraft as a document of the TOML format (round-trips through `spacecraft_from_dict`)."""
+def spacecraft_to_document(craft: Spacecraft) -> SpacecraftDocument:
+    """The spacecraft as a document of the file format (what a configuration message carries; it
+    round-trips through `spacecraft_from_document`)."""
 
-    def req(r: Requirements) -> dict[str, float]:
-        return {
-            "max_wobble_amplification": r.max_wobble_amplification,
-            "max_time_constant": r.max_time_constant,
-            "max_residual_nutation_deg": math.degrees(r.max_residual_nutation),
-        }
+    def req(r: Requirements) -> RequirementsTable:
+        return RequirementsTable(
+            r.max_wobble_amplification, r.max_time_constant, math.degrees(r.max_residual_nutation)
+        )
 
     phases = []
     for p in craft.phases:
-        entry: dict[str, Any] = {"name": p.name, "spin_rate_rpm": p.spin_rate_rpm, "spring": p.spring}
-        if p.optimize_damping:
-            entry["optimize_damping"] = True
+        override = None
         if p.requirements != craft.requirements:
-            entry["requirements"] = req(p.requirements)
-        if p.loads != Loads():
-            entry["loads"] = {
-                "transverse_torque": list(p.loads.transverse_torque),
-                "axial_acceleration": p.loads.axial_acceleration,
-            }
-        phases.append(entry)
-    return {
-        "j0": craft.j0,
-        "spacecraft": {"id": craft.id, "name": craft.name, "description": craft.description},
-        "body1": {
-            "mass": craft.body1.mass,
-            "inertia": [list(row) for row in craft.body1.inertia],
-            "hinge_position": list(craft.body1.hinge_position),
-        },
-        "body2": {
-            "mass": craft.body2.mass,
-            "inertia": [list(row) for row in craft.body2.inertia],
-            "cm_from_hinge": list(craft.body2.cm_from_hinge),
-        },
-        "hinge": {
-            "k_low": craft.hinge.k_low,
-            "k_high": craft.hinge.k_high,
-            "damping": craft.hinge.damping,
-            "stiction_torque": craft.hinge.stiction_torque,
-        },
-        "requirements": req(craft.requirements),
-        "phases": phases,
-    }
+            r = req(p.requirements)
+            override = RequirementsOverride(
+                r.max_wobble_amplification, r.max_time_constant, r.max_residual_nutation_deg
+            )
+        phases.append(
+            PhaseTable(
+                p.name,
+                p.spin_rate_rpm,
+                p.spring,
+                p.optimize_damping,
+                override,
+                p.loads if p.loads != Loads() else None,
+            )
+        )
+    return SpacecraftDocument(
+        j0=craft.j0,
+        spacecraft=SpacecraftTable(craft.id, craft.name, craft.description),
+        body1=Body1Table(
+            craft.body1.mass, _as_matrix(craft.body1.inertia), tuple(craft.body1.hinge_position)
+        ),
+        body2=Body2Table(craft.body2.mass, _as_matrix(craft.body2.inertia), tuple(craft.body2.cm_from_hinge)),
+        hinge=craft.hinge,
+        requirements=req(craft.requirements),
+        phases=phases,
+    )

@@ -4,9 +4,10 @@
 fields, required fields, and each field's type and range (its `Annotated[..., Meta(...)]`) through
 `msgspec.convert`, so that every problem of a file is collected (not only the first) and said as
 `field: message [rule]`. Nested tables, arrays of tables and tagged unions of tables (`[[events]]`
-with a `type`) are read the same way. A field's `Meta(extra={"expect": "..."})` replaces the generic
-wording ("must be <expect>, got <value>"), `extra={"rule": "R3"}` adds the paper's rule, `"missing"`
-words a missing field, `"non_empty"` makes an empty array of tables a problem.
+with a `type`) are read the same way. A field's `Meta(extra={"x-expect": "..."})` replaces the generic
+wording ("must be <expect>, got <value>"), `extra={"x-rule": "R3"}` adds the paper's rule, `"x-missing"`
+words a missing field, `"x-non-empty"` makes an empty array of tables a problem (the structs are in
+`nutmon.schemas.documents`; the x- keys are ignored by JSON Schema).
 
 What a type cannot say (the paper's restrictions between fields) stays with the file formats, as named
 rules: `spacecraft_file.PAPER_RULES`, `scenario.SCENARIO_RULES`.
@@ -164,9 +165,9 @@ def _read_value(value: Any, tp: Any, where: str, problems: Problems, hint_keys: 
         _struct_of(typing.get_args(base)[0]) or _tagged_union(typing.get_args(base)[0])
     ):
         item_type = typing.get_args(base)[0]
-        if not isinstance(value, list) or (not value and "non_empty" in _extra(tp)):
+        if not isinstance(value, list) or (not value and "x-non-empty" in _extra(tp)):
             problems.append(
-                problem(where, _extra(tp).get("non_empty", "must be an array of tables ([[...]])"))
+                problem(where, _extra(tp).get("x-non-empty", "must be an array of tables ([[...]])"))
             )
             return _BAD
         items = [_read_value(v, item_type, f"{where}[{i}]", problems, hint_keys) for i, v in enumerate(value)]
@@ -191,18 +192,19 @@ def _read_value(value: Any, tp: Any, where: str, problems: Problems, hint_keys: 
         out = msgspec.convert(value, tp, strict=True)
     except msgspec.ValidationError as exc:
         why = _explain(exc, value, _required_part(tp))
-        message = f"must be {extra['expect']}, got {value!r}" if "expect" in extra else why
-        problems.append(problem(where, message, extra.get("rule")))
+        message = f"must be {extra['x-expect']}, got {value!r}" if "x-expect" in extra else why
+        problems.append(problem(where, message, extra.get("x-rule")))
         return _BAD
     if tp is not Any and not finite(out):  # Any: a field its format checks itself
-        problems.append(problem(where, f"must be finite, got {value!r}", extra.get("rule")))
+        message = f"must be {extra['x-expect']}" if "x-expect" in extra else "must be finite"
+        problems.append(problem(where, f"{message}, got {value!r}", extra.get("x-rule")))
         return _BAD
     return out
 
 
 @cache
 def _fields(cls: type) -> tuple[msgspec.structs.FieldInfo, ...]:
-    """A table struct's fields: msgspec works them out from the annotations on every call (0.5 ms), and a
+    """A table struct's fields: msgspec works them out from the annotations on every call, and a
     monitor reads a description per spacecraft it meets."""
     return msgspec.structs.fields(cls)
 
@@ -236,7 +238,7 @@ def read_table(
         if f.encode_name not in data:
             if f.required:
                 default = "required table missing" if _struct_of(f.type) else "required field missing"
-                problems.append(problem(where, _extra(f.type).get("missing", default)))
+                problems.append(problem(where, _extra(f.type).get("x-missing", default)))
                 ok = False
             continue
         value = _read_value(data[f.encode_name], f.type, where, problems, hint_keys)

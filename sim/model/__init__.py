@@ -2,3 +2,5 @@
 
 Pure frozen data in SI units. May import: nutmon.schemas.
 """
+
+__all__ = []

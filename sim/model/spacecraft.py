@@ -12,13 +12,28 @@ body 1's centre of mass, R2 from the hinge point to body 2's centre of mass.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 
-SpringSetting = Literal["low", "high"]
-Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
-Vector3 = tuple[float, float, float]
+from nutmon.schemas.documents import Hinge, Loads
+from nutmon.schemas.types import Spring, Vector3
+
+__all__ = [
+    "RPM",
+    "Body1",
+    "Body2",
+    "Hinge",
+    "Loads",
+    "MassProperties",
+    "Matrix3",
+    "Phase",
+    "Requirements",
+    "Spacecraft",
+    "composite_inertia",
+    "mass_properties",
+]
+
+Matrix3 = tuple[Vector3, Vector3, Vector3]
 
 RPM = 2.0 * np.pi / 60.0  # rad/s per rpm
 
@@ -59,24 +74,6 @@ class Body2:
 
 
 @dataclass(frozen=True)
-class Hinge:
-    """Hinge of the damper: two-position spring, dashpot and stiction.
-
-    k_low, k_high: N m/rad, the two commandable spring constants (spring torque -K beta).
-    damping: N m s/rad, dashpot b (torque -b beta_dot). stiction_torque: N m, T_ST.
-    """
-
-    k_low: float
-    k_high: float
-    damping: float
-    stiction_torque: float
-
-    def spring(self, setting: SpringSetting) -> float:
-        """Spring constant K for a spring setting, N m/rad."""
-        return self.k_low if setting == "low" else self.k_high
-
-
-@dataclass(frozen=True)
 class Requirements:
     """Design requirements (Sec. VI): wobble amplification A_w11 (-), time constant (s),
     residual nutation (rad)."""
@@ -87,24 +84,12 @@ class Requirements:
 
 
 @dataclass(frozen=True)
-class Loads:
-    """Design loads of a phase for the BFT and TAL wobble (Eqs. 46-48).
-
-    transverse_torque: N m, body-fixed [T_x, T_y] (thruster misalignment, c.m. offset).
-    axial_acceleration: m/s^2, Vdot_z during a burn.
-    """
-
-    transverse_torque: tuple[float, float] = (0.0, 0.0)
-    axial_acceleration: float = 0.0
-
-
-@dataclass(frozen=True)
 class Phase:
     """A mission phase: spin rate (rad/s), spring setting, and the phase's own requirements."""
 
     name: str
     spin_rate: float
-    spring: SpringSetting
+    spring: Spring
     requirements: Requirements
     loads: Loads = field(default_factory=Loads)
     optimize_damping: bool = False
@@ -175,7 +160,7 @@ class Spacecraft:
             if p.optimize_damping:
                 return p
         for p in self.phases:
-            if p.spring == "low":
+            if p.spring == Spring.LOW:
                 return p
         return self.phases[0]
 

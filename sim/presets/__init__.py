@@ -1,1 +1,3 @@
 """Built-in spacecraft descriptions (TOML)."""
+
+__all__ = []

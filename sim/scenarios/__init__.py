@@ -1,1 +1,3 @@
 """Shipped scenarios (TOML) and the spacecraft files they use."""
+
+__all__ = []

@@ -18,6 +18,7 @@ from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.design import design
 from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.files.spacecraft_file import load_spacecraft
+from records import Record
 from support import median_time
 
 N = 10_000
@@ -57,6 +58,11 @@ def main() -> None:
         f"(vectorised is {t_loop / t_vec:.0f}x faster)"
     )
     print(f"full design() on the preset, {N}-point grid, 2 phases:     median {t_design * 1e3:.0f} ms")
+    record = Record("k_sweep", {"points": N})
+    record.add("K sweep, closed forms + 2 exact eigen-solves", t_vec * 1e3, "ms", "median")
+    record.anchor("the same as a scalar loop (extrapolated)", t_loop * 1e3, "ms", "")
+    record.add("design() on the preset, 2 phases", t_design * 1e3, "ms", "median")
+    record.write()
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim.dynamics.messages import config_message, telemetry_messages
 from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario
+from records import Record
 from support import free_port, without_stiction
 
 SIGMA = 1e-4  # rad/s per sample, gyro white noise (the noisy_sensors scenario's level)
@@ -113,6 +114,13 @@ def cost(recording: str = "galileo_high_spin") -> None:
         f"    the core alone, in process: {wall[1.0]:.2f} s at the 1-s period, {wall[10.0]:.2f} s at 10 s: "
         f"ratio {wall[1.0] / wall[10.0]:.2f}"
     )
+    record = Record("monitor_cost", {"recording": recording})
+    record.add("`nutmon monitor --input`, 1-s estimate period", cmd[1.0], "s", "median of 3, interleaved")
+    record.add("`nutmon monitor --input`, 10-s estimate period", cmd[10.0], "s", "median of 3, interleaved")
+    record.add("the command's 1-s vs 10-s ratio", cmd[1.0] / cmd[10.0], "", "")
+    record.add("the core alone, 1-s period", wall[1.0], "s", "in process")
+    record.add("the core alone, 10-s period", wall[10.0], "s", "in process")
+    record.add("the core's 1-s vs 10-s ratio", wall[1.0] / wall[10.0], "", "")
     per = runs[1.0][0][1]
     print("    window blocks | estimates | median ms | mean ms (refits included) | p99 ms | max ms")
     for lo, hi in ((0, 256), (256, 1024), (1024, 2048), (2048, 4096), (4096, 4097)):
@@ -122,6 +130,13 @@ def cost(recording: str = "galileo_high_spin") -> None:
                 f"    {lo:>5}-{hi - 1:<5}   | {len(dts):>9} | {np.median(dts):9.3f} | {dts.mean():9.3f} "
                 f"                | {np.percentile(dts, 99):6.2f} | {dts.max():6.2f}"
             )
+            record.add(
+                f"per estimate at {lo}-{hi - 1} blocks",
+                float(np.median(dts)),
+                "ms",
+                f"mean {dts.mean():.3f}, p99 {np.percentile(dts, 99):.2f}, {len(dts)} estimates",
+            )
+    record.write()
 
 
 # --- (1) Cramer-Rao ----------------------------------------------------------------------------------
@@ -210,6 +225,13 @@ def crb(runs: int = 200) -> None:
         f"{statistics.median(e['tau_sigma'] for e in estimates):.4f} s"
     )
     print(f"    monitor time per run: median {statistics.median(wall) * 1e3:.0f} ms")
+    record = Record("monitor_crb", {"runs": runs, "sigma": SIGMA})
+    record.add("tau estimator std", float(np.std(taus, ddof=1)), "s", f"{runs} Monte Carlo runs")
+    record.anchor("Cramer-Rao bound on tau", crb_tau, "s", "at the truth")
+    record.add("std over the bound", float(np.std(taus, ddof=1) / crb_tau), "", "goal <= 1.1")
+    record.add("bias", float(np.mean(taus) - tau_exact), "s", f"exact tau {tau_exact:.3f} s")
+    record.add("95 % interval coverage", covered * 100, "%", "")
+    record.write()
 
 
 # --- (2) and (3): one monitor process on loopback ------------------------------------------------------
@@ -240,7 +262,9 @@ def _monitor_process(port: int, spacecraft: str = "all", listen: bool = True) ->
 
 def _telemetry_100hz(duration: float) -> tuple[dict, list[dict]]:
     sc = load_scenario("noisy_sensors")
-    sc = dataclasses.replace(sc, duration=duration, sensors=dataclasses.replace(sc.sensors, rate_hz=100.0))
+    sc = dataclasses.replace(
+        sc, duration=duration, sensors=msgspec.structs.replace(sc.sensors, rate_hz=100.0)
+    )
     sim = Simulation(sc)
     # plain documents (the structs as JSON types): the benchmarks rename the craft and read t and seq
     cfg = codec.to_builtins(config_message(sim, 0, "start"))
@@ -433,6 +457,16 @@ def latency(warm_s: float = 1800.0, measure_s: float = 120.0) -> None:
             f"    p50 {np.percentile(lat, 50):.2f} ms, p90 {np.percentile(lat, 90):.2f} ms, "
             f"p99 {np.percentile(lat, 99):.2f} ms, max {lat[-1]:.2f} ms"
         )
+        record = Record("monitor_latency", {"warm_s": warm_s, "measure_s": measure_s})
+        for q in (50, 90, 99):
+            record.add(
+                f"telemetry put -> estimate, p{q}",
+                float(np.percentile(lat, q)),
+                "ms",
+                f"{len(lat)} estimates",
+            )
+        record.add("telemetry put -> estimate, max", float(lat[-1]), "ms", "")
+        record.write()
     finally:
         proc.terminate()
         proc.wait(timeout=20)
@@ -470,7 +504,7 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
     sc = dataclasses.replace(
         sc,
         duration=message_s,
-        sensors=dataclasses.replace(sc.sensors, rate_hz=rate_hz, truth_rate_hz=rate_hz),
+        sensors=msgspec.structs.replace(sc.sensors, rate_hz=rate_hz, truth_rate_hz=rate_hz),
     )
     sim = Simulation(sc)
     cfg = codec.to_builtins(config_message(sim, 0, "start"))
@@ -616,6 +650,18 @@ def fleet(n_craft: int = 100, speed: float = 10.0, message_s: float = 7200.0, ra
             + ", ".join(f"p{q:g} {v:.2f} ms" for q, v in result["latency_second_half_ms"].items())
             + f", max {lat_late.max():.1f} ms ({len(lat_late):,} estimates)"
         )
+    record = Record(
+        "monitor_fleet", {"craft": n_craft, "speed": speed, "message_s": message_s, "rate_hz": rate_hz}
+    )
+    record.add("samples taken of sent", f"{counts} of {sent}", "", "")
+    record.add("monitor CPU while publishing", 100 * cpu / t_pub, "% of a core", "")
+    record.add("peak RSS", rss, "MB", "VmHWM")
+    record.add("publisher behind its schedule, at most", behind, "s", "")
+    for q, v in result["latency_second_half_ms"].items():
+        record.add(f"put -> estimate, second half, p{q:g}", v, "ms", "")
+    if gave_up is not None:
+        record.add("abandoned at message time", gave_up, "s", "the publisher fell behind")
+    record.write()
     return result
 
 

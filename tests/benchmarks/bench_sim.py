@@ -25,6 +25,7 @@ from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.dynamics import nonlinear as dyn
 from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario
+from records import Record
 from support import REFERENCE_CASES, bodies_from_case, case_mass_properties, fit_damped_sinusoid, median_time
 
 THREE_HOURS = 3 * 3600.0
@@ -101,8 +102,10 @@ def basilisk_case(case: dict, dt: float = 0.05) -> tuple[float, float] | None:
 
 
 def main() -> None:
+    record = Record("sim")
     for model in ("nonlinear", "linear"):
         wall = scenario_run(model)
+        record.add(f"3-hour run at 10 Hz, {model}", wall, "s wall", "dynamics, sensors and outputs")
         print(
             f"3-hour Galileo-like run at 10 Hz, {model:9s}: median {wall:.3f} s wall = "
             f"{THREE_HOURS / wall:,.0f} simulated s per wall s"
@@ -113,7 +116,18 @@ def main() -> None:
     for case in REFERENCE_CASES:
         bsk = basilisk_case(case)
         rows = [(dt, *nutmon_case(case, dt)) for dt in (0.05, 0.1, 0.2, 0.4)]
+        if bsk is not None:
+            record.anchor(
+                f"Basilisk, {case['name']}, dt 0.05",
+                bsk[0] * 1e3,
+                "ms per simulated s",
+                f"tau err {bsk[1]:.1e}",
+            )
         for dt, ms, err in rows:
+            note = f"tau err {err:.1e}" + (
+                f"; {bsk[0] / ms:.0f}x Basilisk at dt 0.05" if bsk is not None else ""
+            )
+            record.add(f"{case['name']}, dt {dt:g}", ms * 1e3, "ms per simulated s", note)
             if bsk is None:
                 print(f"{case['name']:22s} {'(no bsk)':>13s} {'':>8s} | {dt:9.2f} {ms * 1e3:7.4f} {err:8.1e}")
             else:
@@ -122,6 +136,7 @@ def main() -> None:
                     f"{case['name']:22s} {bsk[0] * 1e3:13.3f} {bsk[1]:8.1e} | {dt:9.2f} {ms * 1e3:7.4f} "
                     f"{err:8.1e} {bsk[0] / ms:7.0f}x{mark}"
                 )
+    record.write()
 
 
 if __name__ == "__main__":

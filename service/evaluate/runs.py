@@ -1,0 +1,246 @@
+"""One scorecard run: simulate a class's scenario, monitor it in memory, score it against the truth.
+
+Truth never comes from the monitor's own theory calls: the decay time constants and growth times come
+from the exact eigenvalues of the linear Eqs. 7-9 (`exact.exact_modes`), the hinge's sticking and the
+hinge angle's growth from the simulator's truth channels (nonlinear model).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nutmon.schemas.events import WobbleDivergingValues
+from nutmon.schemas.messages import Estimate, EventMessage
+from nutmon.schemas.types import EventState, FitState
+from nutmon.service.evaluate.classes import ALARMS, RATE_HZ, CaseClass
+from nutmon.service.monitor import Monitor, MonitorSettings
+from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.dynamics.messages import config_message, telemetry_messages
+from nutmon.sim.dynamics.runner import Block, Simulation
+from nutmon.sim.files.scenario import (
+    Scenario,
+)
+
+__all__ = ["CaseScore", "Truth", "run_case"]
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What is true for one run. Times in s. tau: the oscillating (nutation) mode's decay time constant;
+    slow_tau: the slowest non-oscillating decaying mode (nan if none); governing_tau: the slowest mode
+    that moves the spin axis; growth_time: e-folding time of a statically diverging mode (nan if none);
+    onset: when the class's true alarm becomes true (nan if none); end: where scoring stops."""
+
+    tau: float
+    slow_tau: float
+    governing_tau: float
+    growth_time: float
+    onset: float
+    end: float
+
+
+@dataclass(frozen=True)
+class CaseScore:
+    """The score of one run. coverage: (estimates whose 95 % tau interval holds the truth, converged
+    estimates scored); slow_coverage: the same for the slow real mode. false_alarms: raises per alarm
+    name. latency: s from onset to the first raise of each true alarm (None: missed). false_clears: true
+    alarms cleared while their condition still held. raises: raises per true alarm (one per episode is
+    right). growth_error: relative error of the divergence's reported growth time. final_tau_error:
+    relative error of the last tau reported. converge_time: s from the start to the first converged
+    estimate. held_unlabelled: estimates showing a tau during a stall without the held label."""
+
+    cls: str
+    noise: float
+    seed: int
+    truth: Truth
+    coverage: tuple[int, int]
+    slow_coverage: tuple[int, int]
+    false_alarms: dict[str, int]
+    latency: dict[str, float | None]
+    false_clears: int
+    raises: dict[str, int]
+    growth_error: float | None
+    final_tau_error: float | None
+    slow_tau_error: float | None
+    converge_time: float | None
+    held_unlabelled: int
+    estimates: int
+
+
+# --- truth -------------------------------------------------------------------------------------------
+
+
+def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
+    craft, init = sc.spacecraft, sc.initial
+    mp = craft.mass_properties
+    K, b = craft.hinge.k_low, craft.hinge.damping
+    modes = exact_modes(mp, K, b, init.spin_rate)
+    osc = complex(modes.oscillatory_eigenvalue)
+    tau = -1.0 / osc.real if osc.real < 0 else math.inf
+    period = 2 * math.pi / max(abs(osc.imag), 1e-6)
+    onset = math.nan
+    if "WOBBLE_DIVERGING" in cls.true_alarms or "NUTATION_GROWING" in cls.true_alarms:
+        onset = 0.0  # unstable from the start
+    if "DAMPER_STALLED" in cls.true_alarms:
+        onset = _stall_onset(block, period, tau)
+    end = sc.duration
+    if noise > 0 and math.isfinite(tau) and cls.stable and cls.linear_decay:
+        # scoring stops when the nutation is down in the noise (amplitude = one sample's sigma): its
+        # amplitude is measured over the two periods after the start (or the first event)
+        start = next((e.t for e in sc.events), 0.0)
+        i0, i1 = np.searchsorted(block.t, [start + 1.0, start + 1.0 + 2 * period])
+        xy = block.rates[i0:i1, :2]
+        a0 = max(float(np.max(np.abs(xy - xy.mean(axis=0)))) if len(xy) else 0.0, noise)
+        end = min(end, start + 60.0 + tau * math.log(a0 / noise))
+    return Truth(
+        tau=tau,
+        slow_tau=float(modes.slow_real_tau),
+        governing_tau=float(modes.governing_tau),
+        growth_time=float(modes.divergence_time),
+        onset=onset,
+        end=end,
+    )
+
+
+def _stall_onset(block: Block, period: float, tau: float, share: float = 0.2) -> float:
+    """When the damper stalls (s): the first time the true nutation's decay rate, over a nutation period,
+    falls below `share` of the linear mode's 1/tau (stick-slip sticks for ever longer each cycle; the
+    damper then does less than a fifth of its job)."""
+    n = max(2, int(period * RATE_HZ))
+    w_y = block.rates[:, 1]
+    amps = [(block.t[k], float(np.ptp(w_y[k : k + n])) / 2) for k in range(0, len(w_y) - n, n)]
+    for (_, a0), (t1, a1) in itertools.pairwise(amps):
+        if a0 > 0 and a1 > 0 and math.log(a0 / a1) / period < share / tau:
+            return float(t1)
+    return math.nan
+
+
+def _hinge_growing(block: Block, t: float, window: float) -> bool:
+    """Whether |beta| (truth, mean over `window` s) is larger now than a window before t by more than
+    1 % (an e-folding time of 100 windows: a hinge settling at a new angle is not diverging)."""
+    i1 = np.searchsorted(block.t, t)
+    n = max(1, int(window * RATE_HZ))
+    if i1 < 2 * n:
+        return True
+    now = np.mean(block.beta[i1 - n : i1])
+    before = np.mean(block.beta[i1 - 2 * n : i1 - n])
+    return bool(abs(now) > abs(before) * 1.01)
+
+
+# --- one run ----------------------------------------------------------------------------------------
+
+
+def run_case(cls: CaseClass, noise: float, seed: int, settings: MonitorSettings | None = None) -> CaseScore:
+    """Simulate one run of a class, monitor it, score it."""
+    sc = cls.build(noise, seed)
+    sim = Simulation(sc)
+    monitor = Monitor(settings)
+    rejected = [
+        e.text
+        for _, e in monitor.configure(config_message(sim, 0, "start")).events
+        if e.name == "BAD_MESSAGE"
+    ]
+    if rejected:
+        raise ValueError(f"{cls.name}: the monitor refused the configuration: {rejected[0]}")
+    block = sim.advance(sim.total_samples)
+    truth = _truth(sc, noise, block, cls)
+    estimates: list[Estimate] = []
+    events: list[EventMessage] = []
+    for msg in telemetry_messages(sc.craft_id, block):
+        if msg.t > truth.end:
+            break
+        out = monitor.telemetry(msg)
+        estimates.extend(e for _, e in out.estimates)
+        events.extend(e for _, e in out.events)
+    return _score(cls, noise, seed, truth, estimates, events, block)
+
+
+def _inside(x: float, lo: float | None, hi: float | None) -> bool:
+    """x within [lo, hi], a missing bound being open."""
+    return (lo if lo is not None else 0.0) <= x <= (hi if hi is not None else math.inf)
+
+
+def _score(
+    cls: CaseClass,
+    noise: float,
+    seed: int,
+    truth: Truth,
+    estimates: list[Estimate],
+    events: list[EventMessage],
+    block: Block,
+) -> CaseScore:
+    """Score one run's estimates and events against its truth (see `CaseScore`)."""
+    covered = scored = slow_covered = slow_scored = 0
+    converge_time = None
+    for e in estimates:
+        if e.state != FitState.CONVERGED or e.tau is None:
+            continue
+        if converge_time is None:
+            converge_time = e.t
+        if not cls.linear_decay:
+            continue
+        scored += 1
+        lo, hi = e.tau_95
+        covered += _inside(truth.tau, lo, hi)
+        if e.slow_tau is not None and math.isfinite(truth.slow_tau):
+            slow_scored += 1
+            slow_covered += _inside(truth.slow_tau, *e.slow_tau_95)
+    false_alarms = {a: 0 for a in ALARMS if a not in cls.true_alarms and a not in cls.allowed}
+    raises = {a: 0 for a in cls.true_alarms}
+    latency: dict[str, float | None] = {a: None for a in cls.true_alarms}
+    false_clears = 0
+    growth_error = None
+    for ev in events:
+        if ev.name in false_alarms and ev.state == EventState.RAISED:
+            false_alarms[ev.name] += 1
+        if ev.name not in cls.true_alarms:
+            continue
+        if ev.state == EventState.RAISED:
+            raises[ev.name] += 1
+            if latency[ev.name] is None:
+                latency[ev.name] = ev.t - (truth.onset if math.isfinite(truth.onset) else 0.0)
+            g = ev.values.growth_time if isinstance(ev.values, WobbleDivergingValues) else None
+            if (
+                ev.name == "WOBBLE_DIVERGING"
+                and g
+                and growth_error is None
+                and math.isfinite(truth.growth_time)
+            ):
+                growth_error = g / truth.growth_time - 1
+        elif ev.state == EventState.CLEARED and ev.name == "WOBBLE_DIVERGING":
+            false_clears += _hinge_growing(block, ev.t, 30.0)
+    with_tau = [e for e in estimates if e.tau is not None]
+    final = (
+        with_tau[-1].tau / truth.tau - 1
+        if with_tau and math.isfinite(truth.tau) and cls.linear_decay and cls.stable
+        else None
+    )
+    # after the monitor says the damper stalled, a tau may be shown only as held
+    stall_raised = next(
+        (ev.t for ev in events if ev.name == "DAMPER_STALLED" and ev.state == EventState.RAISED), math.inf
+    )
+    held_unlabelled = sum(1 for e in with_tau if e.t >= stall_raised and e.damper_stalled and not e.tau_held)
+    slow = [e.slow_tau for e in estimates if e.slow_tau is not None]
+    slow_error = slow[-1] / truth.slow_tau - 1 if slow and math.isfinite(truth.slow_tau) else None
+    return CaseScore(
+        cls.name,
+        noise,
+        seed,
+        truth,
+        (covered, scored),
+        (slow_covered, slow_scored),
+        false_alarms,
+        latency,
+        false_clears,
+        raises,
+        growth_error,
+        final,
+        slow_error,
+        converge_time,
+        held_unlabelled,
+        len(estimates),
+    )

@@ -1,0 +1,191 @@
+"""The estimate message of one spacecraft, from its fit, its tau interval, the recent cycles and the
+predictions: the fields that change only at a refit or a re-baseline are made once and kept.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from nutmon.schemas.messages import Estimate, Predicted, Window, Wobble
+from nutmon.schemas.types import FitState, Spring
+from nutmon.service.estimators import Z95, FitResult, TauInterval
+from nutmon.service.monitor.checks import json_float
+from nutmon.service.monitor.fit_window import Baseline, FitWindow, Recent
+from nutmon.service.monitor.settings import MonitorSettings
+from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import Regime
+from nutmon.sim.model.spacecraft import Spacecraft
+
+__all__ = ["EstimateBuilder", "HingeState"]
+
+
+@dataclass(frozen=True)
+class HingeState:
+    """The hinge as the telemetry says it is: the spring selected and the lockout."""
+
+    spring: Spring
+    locked: bool
+
+
+class _Fitted(NamedTuple):
+    """An estimate's fields from its fit and tau interval (JSON floats: None where absent or not
+    finite)."""
+
+    nutation_frequency: float | None
+    tau: float | None
+    tau_sigma: float | None
+    tau_95: tuple[float | None, float | None]
+    decay_rate: float | None
+    decay_rate_sigma: float | None
+    growth_time: float | None
+    t_span: float | None
+    tau_sigma_model: float | None
+    has_tau: bool  # a tau to show (held or fresh)
+    slow_tau: float | None
+    slow_tau_95: tuple[float | None, float | None]
+
+
+class EstimateBuilder:
+    """Makes one spacecraft's estimate messages; keeps the fields that last (per fit, per baseline)."""
+
+    def __init__(self, craft: Spacecraft, settings: MonitorSettings) -> None:
+        self.craft = craft
+        self.mp = craft.mass_properties
+        self.settings = settings
+        self._predicted_for: tuple[Baseline, HingeState, Predicted] | None = None  # (frozen) per baseline
+        self._fitted_for: tuple[FitResult | None, TauInterval | None, _Fitted] | None = None
+
+    def message(
+        self,
+        t: float,
+        spin: float,
+        fit_state: FitState,
+        fit: FitResult | None,
+        i: TauInterval | None,
+        recent: Recent,
+        held: bool,
+        age: float,
+        window: FitWindow,
+        baseline: Baseline,
+        hinge: HingeState,
+    ) -> Estimate:
+        """The estimate message (craft and seq are set by `Monitor`): at message time t (s), spin (rad/s),
+        the fit shown with its tau interval, the recent cycles, whether tau is held and its age (s)."""
+        # Python floats: numpy's per-operation overhead on 3-vectors is most of a message's cost
+        dc, dc_sigma = recent.dc, recent.dc_sigma
+        finite = all(map(math.isfinite, dc))
+        zeta_w = None
+        significant = (
+            finite
+            and abs(dc[1]) > self.settings.zeta_wobble_sigmas * dc_sigma[1]
+            and abs(dc[2]) > self.settings.zeta_wobble_sigmas * dc_sigma[2]
+        )
+        if significant:
+            zeta_w = theory.zeta_from_wobble(self.mp, spin, dc[2], dc[1])  # Eq. 46
+        wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if finite else None
+        stalled = window.stalled
+        fitted = self.fitted(fit, i)
+        return Estimate(
+            craft="",
+            seq=0,
+            t=t,
+            state=fit_state,
+            spin_rate=spin,
+            spring=hinge.spring,
+            locked=hinge.locked,
+            nutation_angle=json_float(recent.nutation_angle),
+            nutation_frequency=fitted.nutation_frequency,
+            tau=fitted.tau,
+            tau_sigma=fitted.tau_sigma,
+            tau_95=fitted.tau_95,
+            decay_rate=fitted.decay_rate,
+            decay_rate_sigma=fitted.decay_rate_sigma,
+            growth_time=fitted.growth_time,
+            wobble=Wobble(json_float(dc[0]), json_float(dc[1]), json_float(dc[2]), json_float(wobble_angle)),
+            zeta_from_wobble=json_float(zeta_w),
+            damper_stalled=stalled,
+            residual_nutation=json_float(recent.nutation_angle) if stalled else None,
+            window=Window(window.start, len(window.blocks), fitted.t_span),
+            predicted=self.predicted(baseline, hinge),
+            tau_sigma_model=fitted.tau_sigma_model,
+            tau_held=held and fitted.has_tau,
+            tau_age=json_float(age) if fitted.has_tau else None,
+            slow_tau=fitted.slow_tau,
+            slow_tau_95=fitted.slow_tau_95,
+        )
+
+    def fitted(self, fit: FitResult | None, i: TauInterval | None) -> _Fitted:
+        """The estimate's fields that come from the fit and its interval alone: the same for every
+        estimate until the next refit (a fit is kept for many estimates), so made once per (fit, i)."""
+        cached = self._fitted_for
+        if cached is not None and cached[0] is fit and cached[1] is i:
+            return cached[2]
+        hi = i.hi if i is not None else None
+        slow = _slow_mode(fit)
+        fitted = _Fitted(
+            nutation_frequency=json_float(fit.lam if fit is not None else None),
+            tau=json_float(i.tau if i else None),
+            tau_sigma=json_float(i.sigma_tau if i else None),
+            tau_95=(
+                json_float(i.lo if i else None),
+                json_float(hi) if hi is not None and math.isfinite(hi) else None,
+            ),
+            decay_rate=json_float(i.alpha if i else None),
+            decay_rate_sigma=json_float(i.sigma_alpha if i else None),
+            growth_time=json_float(i.growth if i else None),
+            t_span=json_float(fit.t_span if fit is not None else None),
+            tau_sigma_model=json_float(_model_sigma_tau(fit) if fit is not None and i is not None else None),
+            has_tau=i is not None and i.tau is not None,
+            slow_tau=json_float(slow[0]),
+            slow_tau_95=(json_float(slow[1]), json_float(slow[2])),
+        )
+        self._fitted_for = (fit, i, fitted)
+        return fitted
+
+    def predicted(self, baseline: Baseline, hinge: HingeState) -> Predicted:
+        """The predictions in the estimate: the same (frozen) struct until a re-baseline or hinge change."""
+        cached = self._predicted_for
+        if cached is not None and cached[0] is baseline and cached[1] == hinge:
+            return cached[2]
+        predicted = self._make_predicted(baseline, hinge)
+        self._predicted_for = (baseline, hinge, predicted)
+        return predicted
+
+    def _make_predicted(self, baseline: Baseline, hinge: HingeState) -> Predicted:
+        p = baseline.prediction
+        return Predicted(
+            tau_exact=json_float(p.tau_exact),
+            tau_eq30_lambda0=json_float(p.tau_eq30_lambda0),
+            tau_eq30_improved=json_float(p.tau_eq30_improved),
+            nutation_frequency=json_float(p.lambda_exact),
+            zeta=json_float(p.zeta),
+            stability_margin=json_float(p.stability_margin),
+            wobble_amplification=json_float(p.wobble_amplification_eq38),
+            # Eq. 44's theta_xnR is one axis of the nutation cone; the monitor's nutation angle is the
+            # cone's half-angle (semi-major axis): the same definition on both sides
+            residual_nutation=json_float(p.residual_nutation * float(theory.nutation_axis_ratio(self.mp))),
+            regime=Regime(p.regime).name,  # type: ignore[arg-type]
+            K=self.craft.hinge.spring(hinge.spring),
+            b=0.0 if hinge.locked else self.craft.hinge.damping,
+            slow_real_tau=json_float(p.slow_real_tau),
+            tau_governing=json_float(p.tau_governing),
+        )
+
+
+def _slow_mode(fit: FitResult | None) -> tuple[float | None, float | None, float | None]:
+    """(tau, 95 % low, high) s of the slow real mode fitted beside the nutation; None where absent, high
+    None when its rate's interval reaches zero."""
+    if fit is None or fit.real_rate is None or fit.real_rate >= 0 or fit.real_var is None:
+        return None, None, None
+    decay, sd = -fit.real_rate, math.sqrt(max(fit.real_var, 0.0) + (fit.real_model_var or 0.0))
+    lo_rate, hi_rate = decay - Z95 * sd, decay + Z95 * sd
+    return 1.0 / decay, 1.0 / hi_rate, (1.0 / lo_rate if lo_rate > 0 else None)
+
+
+def _model_sigma_tau(fit: FitResult) -> float | None:
+    """The model-error part of tau's 1-sigma, s (sigma_alpha_model / alpha^2); None if not assessed."""
+    if fit.model_var is None or fit.alpha <= 0:
+        return None
+    return math.sqrt(fit.model_var) / fit.alpha**2

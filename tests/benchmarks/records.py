@@ -1,0 +1,171 @@
+"""Benchmark results as dated records, and the table the docs quote, generated from them.
+
+Every benchmark writes what it measured through `Record`: one JSON file per run in `results/`
+(`<benchmark>-<UTC date and time>.json`), with the machine (CPU, cores, load before and after, Python
+and library versions), the commit it ran on, each figure with its unit, and where a benchmark has
+one, the anchor it was measured against in the same run (raw Zenoh, the mcap writer, Basilisk...).
+`python tests/benchmarks/records.py` writes `RESULTS.md` from the newest record of each benchmark;
+the docs quote that file, not numbers typed by hand.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import platform
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+__all__ = ["RESULTS", "Record", "machine", "table"]
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+_LIBRARIES = ("numpy", "scipy", "numba", "eclipse-zenoh", "mcap", "rerun-sdk", "msgspec")
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(HERE), "describe", "--always", "--dirty"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def machine() -> dict[str, Any]:
+    """What the figures were measured on: CPU, cores, the load, Python and the libraries' versions."""
+    versions = {}
+    for lib in _LIBRARIES:
+        try:
+            versions[lib] = metadata.version(lib)
+        except metadata.PackageNotFoundError:
+            versions[lib] = None
+    return {
+        "cpu": _cpu_model(),
+        "cores": os.cpu_count(),
+        "load_average": list(os.getloadavg()),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "libraries": versions,
+    }
+
+
+@dataclass
+class Record:
+    """One benchmark run's results. `add(name, value, unit, note)` a figure; `anchor(...)` one of the
+    baseline it is compared with in the same run; `write()` the JSON record (returns its path)."""
+
+    benchmark: str
+    args: dict[str, Any] = field(default_factory=dict)
+    figures: list[dict[str, Any]] = field(default_factory=list)
+    anchors: list[dict[str, Any]] = field(default_factory=list)
+    started: str = field(default_factory=lambda: dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"))
+    _machine: dict[str, Any] = field(default_factory=machine)
+
+    def add(self, name: str, value: Any, unit: str = "", note: str = "") -> None:
+        self.figures.append({"name": name, "value": value, "unit": unit, "note": note})
+
+    def anchor(self, name: str, value: Any, unit: str = "", note: str = "") -> None:
+        self.anchors.append({"name": name, "value": value, "unit": unit, "note": note})
+
+    def write(self, directory: Path = RESULTS) -> Path:
+        directory.mkdir(parents=True, exist_ok=True)
+        end = machine()
+        doc = {
+            "benchmark": self.benchmark,
+            "started": self.started,
+            "finished": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "commit": _commit(),
+            "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+            "args": self.args,
+            "machine": {**self._machine, "load_average_after": end["load_average"]},
+            "figures": self.figures,
+            "anchors": self.anchors,
+        }
+        stamp = self.started.replace("-", "").replace(":", "").rstrip("Z")
+        path = directory / f"{self.benchmark}-{stamp}.json"
+        path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        print(
+            f"record: {path.relative_to(HERE.parents[1]) if path.is_relative_to(HERE.parents[1]) else path}"
+        )
+        return path
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def table(directory: Path = RESULTS) -> str:
+    """RESULTS.md: the newest record of each benchmark, its figures and anchors, and the older records."""
+    records = []
+    for path in sorted(directory.glob("*.json")):
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc["_file"] = path.name
+        records.append(doc)
+    newest: dict[str, dict[str, Any]] = {}
+    for doc in records:
+        if doc["benchmark"] not in newest or doc["started"] > newest[doc["benchmark"]]["started"]:
+            newest[doc["benchmark"]] = doc
+    out = [
+        "# Benchmark results",
+        "",
+        "Generated by `python tests/benchmarks/records.py` from the records in `results/` (one JSON file a",
+        "run, written by the benchmark itself); do not edit. The newest run of each benchmark:",
+    ]
+    for name in sorted(newest):
+        doc = newest[name]
+        m = doc["machine"]
+        out += [
+            "",
+            f"## {name}",
+            "",
+            f"`{doc['command']}` on {doc['commit']}, {doc['started']} to {doc['finished']}; {m['cpu']}, "
+            f"{m['cores']} cores, load {m['load_average'][0]:.2f} before, {m['load_average_after'][0]:.2f} "
+            f"after ([{doc['_file']}](results/{doc['_file']})).",
+            "",
+            "| figure | value | unit | note |",
+            "|---|---|---|---|",
+        ]
+        out += [f"| {f['name']} | {_value(f['value'])} | {f['unit']} | {f['note']} |" for f in doc["figures"]]
+        if doc["anchors"]:
+            out += [
+                "",
+                "Anchors, measured in the same run:",
+                "",
+                "| anchor | value | unit | note |",
+                "|---|---|---|---|",
+            ]
+            out += [
+                f"| {a['name']} | {_value(a['value'])} | {a['unit']} | {a['note']} |" for a in doc["anchors"]
+            ]
+    older = [d for d in records if newest[d["benchmark"]] is not d]
+    if older:
+        out += ["", "## Older records", ""]
+        out += [f"- [{d['_file']}](results/{d['_file']}): {d['command']} on {d['commit']}" for d in older]
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    (HERE / "RESULTS.md").write_text(table(), encoding="utf-8")
+    print(f"wrote {HERE / 'RESULTS.md'}")
