@@ -32,6 +32,7 @@ from nutmon.schemas.types import (
     OptFloat,
     Quaternion,
     Rate,
+    RegimeName,
     RunId,
     Seq,
     Severity,
@@ -252,14 +253,7 @@ class Predicted(msgspec.Struct, **_STRUCT):
         ),
     ]
     regime: Annotated[
-        Literal[
-            "NOMINAL",
-            "SLOW_REAL_MODE",
-            "UNDAMPED",
-            "STATIC_DIVERGENCE",
-            "OSCILLATORY_INSTABILITY",
-            "NO_NUTATION_MODE",
-        ],
+        RegimeName,
         Meta(description="Exact regime of Eqs. 7-9."),
     ]
     K: Annotated[float, Meta(description="N m/rad.")]

@@ -6,7 +6,7 @@ overflow and nonsense (a rate gyro does not read 10 rad/s on a spinning spacecra
 
 from __future__ import annotations
 
-from enum import StrEnum
+from enum import IntEnum, StrEnum
 from typing import Annotated
 
 from msgspec import Meta
@@ -31,6 +31,8 @@ __all__ = [
     "Quaternion",
     "Rate",
     "Rates",
+    "Regime",
+    "RegimeName",
     "RunId",
     "Seq",
     "Severity",
@@ -127,3 +129,19 @@ class EventState(StrEnum):
     RAISED = "raised"
     CLEARED = "cleared"
     REPORT = "report"
+
+
+class Regime(IntEnum):
+    """What the linear system of Eqs. 7-9 does, from its eigenvalues (the exact analysis)."""
+
+    NOMINAL = 0  # stable; the nutation mode is the slowest mode: Eq. 30 describes the decay
+    SLOW_REAL_MODE = 1  # stable, but a non-oscillating mode decays slower than the nutation
+    UNDAMPED = 2  # no dissipation: marginally stable, nutation does not decay
+    STATIC_DIVERGENCE = 3  # a real eigenvalue > 0: wobble (beta, w_y) drifts away, no oscillation
+    OSCILLATORY_INSTABILITY = 4  # a complex pair with Re > 0: growing oscillation
+    NO_NUTATION_MODE = 5  # stable, but no oscillatory mode with rigid-body character remains
+
+
+# the regime by name, as messages carry it: made from Regime, so the two cannot differ
+RegimeName = StrEnum("RegimeName", {r.name: r.name for r in Regime}, module=__name__)
+RegimeName.__doc__ = "The exact regime of Eqs. 7-9, by name (`Regime`'s names)."

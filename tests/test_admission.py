@@ -57,7 +57,7 @@ def test_a_fleet_met_at_once_is_met_a_budgets_slice_a_turn_and_no_sample_is_lost
     for c in crafts:
         adm.offer_config(c, b"config")
     met_in_first_turn = len(node.served)
-    assert 1 <= met_in_first_turn <= 3  # 5 ms of budget at 2 ms a craft
+    assert 1 <= met_in_first_turn <= 3 and adm.met_this_turn == met_in_first_turn  # 5 ms at 2 ms a craft
     for k in range(5):  # samples of every craft arrive while most wait
         for c in crafts:
             assert adm.hold(c, f"{c}-{k}".encode()) or c in node.served
@@ -67,7 +67,7 @@ def test_a_fleet_met_at_once_is_met_a_budgets_slice_a_turn_and_no_sample_is_lost
         adm.start_turn()
         adm.meet_some(at_least_one=True)
         turns += 1
-    assert node.served == set(crafts) and turns > 5
+    assert node.served == set(crafts) and turns > 5 and adm.most_met_in_a_turn <= 3
     for c in crafts:
         mine = [p for craft, p in node.delivered if craft == c]
         held = [f"{c}-{k}".encode() for k in range(5)]

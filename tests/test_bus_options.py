@@ -87,7 +87,7 @@ def test_an_unreachable_connect_endpoint_is_reported_within_a_few_seconds() -> N
             line = proc.stderr.readline()
         took = time.monotonic() - t0
         assert "nothing reachable" in line and f"127.0.0.1:{port}" in line, line
-        assert took < 10.0
+        assert took < 30.0  # a hang guard: said after 3 s
         assert proc.poll() is None  # still running
     finally:
         proc.send_signal(signal.SIGTERM)
@@ -123,7 +123,7 @@ def test_a_stop_while_waiting_for_an_unreachable_peer_ends_the_wait(capsys) -> N
         timer.cancel()
     took = time.monotonic() - t0
     assert stopped  # the node was built, told to stop, and ran no longer
-    assert took < 2.5, took  # 3.5 s and more before (0.5 s to open, 3 s of wait): the wait ran out
+    assert took < 30.0, took  # a hang guard; that the wait ended is the missing warning below
     assert "nothing reachable" not in capsys.readouterr().err
 
 

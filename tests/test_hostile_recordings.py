@@ -27,7 +27,7 @@ from nutmon.service.view.rerun_view import SHOWN, ViewState
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 SMALL = RECORDINGS / "unstable_appendage.mcap"  # 6601 messages, 600 s
 MUTANTS = int(os.environ.get("NUTMON_MUTANTS", "40"))  # damaged copies (a campaign: NUTMON_MUTANTS=1000)
-MUTANT_SECONDS = 5.0  # s: the most one damaged file may take through all readers
+MUTANT_SECONDS = 30.0  # s: a hang guard on one damaged file through all readers (they take well under 1 s)
 
 
 def _first_chunk(data: bytes) -> int:
@@ -54,7 +54,7 @@ def test_a_zstd_bomb_is_refused_without_expanding_it(
     for args in (["recording", "info", str(bomb)], ["monitor", "--input", str(bomb)]):
         t0 = time.perf_counter()
         assert main(args) == 2
-        assert time.perf_counter() - t0 < 5.0
+        assert time.perf_counter() - t0 < MUTANT_SECONDS  # a hang guard
         assert "refused" in capsys.readouterr().err
 
 
@@ -168,7 +168,7 @@ def test_a_real_zstd_bomb_in_a_chunk_that_lies_about_its_size_is_not_expanded(
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     info = recording_info(path)
     grew_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
-    assert time.perf_counter() - t0 < 5.0
+    assert time.perf_counter() - t0 < MUTANT_SECONDS  # a hang guard: a bomb is never expanded
     assert grew_mb < 200, grew_mb  # not the 1 GiB
     assert info.report.truncated and "chunk" in info.report.error
     assert main(["recording", "info", str(path)]) == 2

@@ -9,9 +9,9 @@ import os
 import subprocess
 import sys
 
-from nutmon.service.nodes.kernel_cache import KERNEL_MODULES
+import pytest
 
-COMPILER_MEMORY_MIN_MB = 50.0  # peak RSS a compile of the fit kernels in place costs (110 here)
+from nutmon.service.nodes.kernel_cache import KERNEL_MODULES
 
 _CHILD = """
 import json, sys
@@ -47,21 +47,21 @@ def _kernels(kind: str) -> list[str]:
     )
 
 
-def _compiled_apart(kind: str, cache_dir) -> dict:
-    apart = _run(kind, "apart", cache_dir)
-    assert sorted(apart["before"]) == _kernels(kind)  # an empty cache lacks every kernel
+def test_the_fit_kernels_compile_apart_into_an_empty_cache_and_then_need_no_child(tmp_path) -> None:
+    """An empty cache lacks every kernel; the child compiles them all into it; a warm cache starts no
+    child. (What compiling in place costs in memory is `tests/benchmarks/bench_kernel_cache.py`'s.)"""
+    apart = _run("monitor", "apart", tmp_path)
+    assert sorted(apart["before"]) == _kernels("monitor")  # an empty cache lacks every kernel
     assert apart["after"] == [] and apart["left"] == []  # the child compiled them all, cached
-    assert _run(kind, "apart", cache_dir)["before"] == []  # a warm cache: no child
-    return apart
+    assert _run("monitor", "apart", tmp_path)["before"] == []  # a warm cache: no child
 
 
-def test_the_fit_kernels_compiled_apart_leave_the_compilers_memory_in_the_child(tmp_path) -> None:
-    apart = _compiled_apart("monitor", tmp_path / "apart")
-    in_place = _run("monitor", "in-place", tmp_path / "in_place")
-    assert in_place["left"] == []
-    saved = in_place["peak_mb"] - apart["peak_mb"]
-    assert saved > COMPILER_MEMORY_MIN_MB, (in_place["peak_mb"], apart["peak_mb"])
+@pytest.mark.parametrize("kind", list(KERNEL_MODULES))
+def test_a_nodes_warm_up_exercises_every_kernel_of_its_set(kind: str) -> None:
+    """`exercise_kernels` (a node's warm-up before it serves, and the child's compile) calls every kernel
+    of its set: none is left to compile lazily in a node's loop. In the suite's own cache (earlier tests
+    compiled them; a cold one compiles here)."""
+    from nutmon.service.nodes.kernel_cache import exercise_kernels, missing_kernels
 
-
-def test_the_dynamics_kernels_are_compiled_apart_and_all_cached(tmp_path) -> None:
-    _compiled_apart("sim", tmp_path)
+    exercise_kernels(kind)
+    assert missing_kernels(kind) == []

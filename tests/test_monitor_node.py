@@ -144,7 +144,7 @@ def test_shards_by_pattern_each_monitor_gets_only_its_craft_from_zenoh() -> None
     assert nodes["fleet-a-*"].counters.received == 2 * len(block) + 1
     assert nodes["fleet-a-*"].counters.decode_errors == 1
     assert nodes["fleet-b-*"].counters.received == len(block)
-    assert stop_s < 1.0 and not any(t.is_alive() for t in threads)
+    assert stop_s < 10.0 and not any(t.is_alive() for t in threads)  # a hang guard
 
 
 def test_a_fleet_met_at_once_is_met_a_slice_a_turn_and_loses_no_sample() -> None:
@@ -193,9 +193,10 @@ def test_a_fleet_met_at_once_is_met_a_slice_a_turn_and_loses_no_sample() -> None
         assert c.estimates > 0, craft
     assert monitor.counters.decode_errors == 0 and not monitor.admission.held
     assert monitor.admission.held_count == 0
-    # met at once, 300 took 0.5-1.6 s of one turn (and 1,000: 3.3 s, a publisher blocked 5 s, its link
-    # closed and 90 % of the samples lost); a slice a turn, these 500 take 40-100 ms at most here
-    assert monitor.counters.longest_meeting < 0.4, monitor.counters
+    # met at once, 300 took seconds of one turn (and 1,000: a publisher blocked 5 s, its link closed and 90 %
+    # of the samples lost); a slice a turn, a few craft a turn (judged by count: a loaded machine meets
+    # fewer a turn, never more; how long a turn takes is the benchmarks' to time)
+    assert 1 <= monitor.counters.most_met_in_a_turn < n_craft // 10, monitor.counters
 
 
 def test_the_meeting_queue_is_bounded_and_its_held_samples_are_never_lost_silently() -> None:

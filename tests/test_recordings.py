@@ -398,6 +398,7 @@ def test_recording_info_command(capsys: pytest.CaptureFixture[str]) -> None:
     assert doc["duration_s"] == pytest.approx(1499.9) and not doc["truncated"]
 
 
+@pytest.mark.xdist_group("default-hub")  # nutmon up and nutmon view on the default hub port
 def test_nutmon_up_runs_the_live_system(tmp_path: Path) -> None:
     out = tmp_path / "up.mcap"
     proc = subprocess.run(

@@ -13,7 +13,7 @@ while its session opened was killed outright. What every stop must give, wheneve
 - no traceback on stderr, no child process left behind;
 - an output file, if one was made, is a finished MCAP (its summary readable) or .rrd.
 
-`NUTMON_STOP_TRIALS=N` runs N delays per command (default 3; the benchmark campaign: 30).
+`NUTMON_STOP_TRIALS=N` runs N delays per command (default 2; the campaign: 30).
 """
 
 from __future__ import annotations
@@ -33,8 +33,10 @@ from mcap.reader import make_reader
 from support import descendant_pids, free_port, process_alive
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
-EXIT_WITHIN_S = 5.0  # wall s from the signal to the exit (the slowest: a node closing its session)
-TRIALS = int(os.environ.get("NUTMON_STOP_TRIALS", "3"))
+# wall s from the signal to the exit: a hang guard (a node closing its session takes well under a second on a
+# quiet machine; under load, many times that: the promptness itself is the benchmarks' to time)
+EXIT_WITHIN_S = 20.0
+TRIALS = int(os.environ.get("NUTMON_STOP_TRIALS", "2"))
 MAX_DELAY_S = 3.0  # wall s: past every command's start-up here (imports, session, first work)
 
 

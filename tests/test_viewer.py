@@ -366,6 +366,7 @@ def test_the_blueprint_has_a_fleet_tab_and_a_tab_per_spacecraft() -> None:
     assert tab_names(blueprint()) == ["fleet"]
 
 
+@pytest.mark.xdist_group("default-hub")  # nutmon up and nutmon view on the default hub port
 def test_a_viewer_started_before_nutmon_up_sees_the_system(tmp_path: Path) -> None:
     """The README's order: `nutmon view` first (it takes the default hub, 7447), then `nutmon up`, which
     joins that bus instead of failing on the taken port; the view gets the spacecraft's telemetry."""

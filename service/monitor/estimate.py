@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from nutmon.schemas.messages import Estimate, Predicted, Window, Wobble
-from nutmon.schemas.types import FitState, Spring
+from nutmon.schemas.types import FitState, RegimeName, Spring
 from nutmon.service.estimators import Z95, FitResult, TauInterval
 from nutmon.service.monitor.checks import json_float
 from nutmon.service.monitor.fit_window import Baseline, FitWindow, Recent
@@ -163,10 +163,11 @@ class EstimateBuilder:
             zeta=json_float(p.zeta),
             stability_margin=json_float(p.stability_margin),
             wobble_amplification=json_float(p.wobble_amplification_eq38),
-            # Eq. 44's theta_xnR is one axis of the nutation cone; the monitor's nutation angle is the
-            # cone's half-angle (semi-major axis): the same definition on both sides
-            residual_nutation=json_float(p.residual_nutation * float(theory.nutation_axis_ratio(self.mp))),
-            regime=Regime(p.regime).name,  # type: ignore[arg-type]
+            # Eq. 44 as the cone's half-angle, the monitor's nutation angle: the same definition on both sides
+            residual_nutation=json_float(
+                float(theory.residual_nutation_cone(self.mp, p.Omega, self.craft.hinge.stiction_torque))
+            ),
+            regime=RegimeName(Regime(p.regime).name),
             K=self.craft.hinge.spring(hinge.spring),
             b=0.0 if hinge.locked else self.craft.hinge.damping,
             slow_real_tau=json_float(p.slow_real_tau),

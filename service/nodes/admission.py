@@ -59,6 +59,8 @@ class Admission:
         self._greeting: dict[str, None] = {}
         self._greeted: dict[str, None] = {}
         self.deadline = math.inf  # wall s: the turn's budget ends (outside a turn, a test: no limit)
+        self.met_this_turn = 0  # craft met since the turn started
+        self.most_met_in_a_turn = 0
 
     @property
     def busy(self) -> bool:
@@ -67,6 +69,7 @@ class Admission:
 
     def start_turn(self) -> None:
         self.deadline = self._clock() + self.budget
+        self.met_this_turn = 0
 
     def offer_config(self, craft: str, payload: bytes) -> bool:
         """A configuration of a craft not served yet (or waiting): queued to be met; True if the craft
@@ -129,6 +132,8 @@ class Admission:
                 self.release(craft)
                 continue
             craft, configs = self.waiting.popitem(last=False)
+            self.met_this_turn += 1
+            self.most_met_in_a_turn = max(self.most_met_in_a_turn, self.met_this_turn)
             if self._meet(craft, configs):
                 self.release(craft)  # estimated, in order
                 if not self._started(craft):  # no sample yet: its first waits for a turn's budget

@@ -85,6 +85,7 @@ class NodeCounters:
     decode_errors: int = 0
     published: int = 0
     longest_meeting: float = 0.0  # wall s: the longest a loop turn spent meeting new craft
+    most_met_in_a_turn: int = 0  # the most craft met in one loop turn
 
 
 @dataclass
@@ -410,6 +411,7 @@ class MonitorNode:
                 self._drain_configs()
                 self.admission.meet_some(at_least_one=True)
                 c.longest_meeting = max(c.longest_meeting, time.monotonic() - turn)
+                c.most_met_in_a_turn = self.admission.most_met_in_a_turn
                 if history is not None and not history.done:
                     past = history.poll()
                     if past is None:  # still coming: the live samples wait

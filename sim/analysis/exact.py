@@ -12,11 +12,11 @@ Vectorised: K, b, Omega broadcast; all eigenproblems of a sweep are solved in on
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from nutmon.schemas.types import Regime
 from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.numerics import golden_minimize_log
 from nutmon.sim.model.spacecraft import MassProperties
@@ -32,17 +32,6 @@ __all__ = [
     "linear_matrices",
     "state_matrix",
 ]
-
-
-class Regime(IntEnum):
-    """What the linear system does, from its eigenvalues."""
-
-    NOMINAL = 0  # stable; the nutation mode is the slowest mode: Eq. 30 describes the decay
-    SLOW_REAL_MODE = 1  # stable, but a non-oscillating mode decays slower than the nutation
-    UNDAMPED = 2  # no dissipation: marginally stable, nutation does not decay
-    STATIC_DIVERGENCE = 3  # a real eigenvalue > 0: wobble (beta, w_y) drifts away, no oscillation
-    OSCILLATORY_INSTABILITY = 4  # a complex pair with Re > 0: growing oscillation
-    NO_NUTATION_MODE = 5  # stable, but no oscillatory mode with rigid-body character remains
 
 
 REGIME_TEXT = {

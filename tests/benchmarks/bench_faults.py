@@ -51,7 +51,7 @@ def main() -> None:
                 f"peak RSS {m['peak_mb']:.0f} MB, SIGTERM to exit {m['stop_s']:.2f} s, rc {m['rc']}",
                 flush=True,
             )
-        runs = [measure_restarted_monitor(Path(tmp)) for _ in range(5)]
+        runs = [measure_restarted_monitor(Path(tmp))["first_converged_s"] for _ in range(5)]
     print("monitor restart: first converged estimate after", [f"{r:.2f} s" if r else None for r in runs])
     record.add("monitor restart: first converged estimate after", runs, "s", "5 restarts")
     for pause in (10.0, 30.0):
