@@ -17,6 +17,8 @@ from nutmon.schemas.errors import UsageError
 from nutmon.service.cli import main
 from support import free_port
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 
 def _write(path: Path, doc: dict) -> Path:
     path.write_text(json.dumps(doc))

@@ -14,6 +14,8 @@ from nutmon.service.cli import main
 from nutmon.sim.analysis.predict import predict_phase
 from nutmon.sim.files.spacecraft_file import load_spacecraft, parse_spacecraft_toml, preset_text
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 
 def strict_json(text: str):
     def refuse(name: str):

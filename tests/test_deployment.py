@@ -29,6 +29,8 @@ from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
 from support import free_port
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 ROOT = Path(__file__).resolve().parents[1]
 CRAFTS = ("galileo-like", "big-boom")
 SETTLE = 0.5  # wall s for declarations to cross both routers (0.1-0.2 s measured on loopback)

@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zenoh
 
 from nutmon.schemas import codec
@@ -33,6 +34,8 @@ from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
 from support import child_pids, free_port, process_alive
+
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
 
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 

@@ -21,6 +21,8 @@ from nutmon.service.recording.mcap import RecordingWriter, frame_topic, read_mes
 from nutmon.service.recording.offline import monitor_recording
 from nutmon.service.view.foxglove_layout import foxglove_layout, layout_json, message_paths
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "recordings" / "foxglove" / "galileo-like.layout.json"
 PANEL_KINDS = {"Plot", "StateTransitions", "3D", "RawMessages", "Tab"}

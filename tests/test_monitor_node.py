@@ -12,6 +12,7 @@ from collections.abc import Iterator
 
 import jsonschema
 import msgspec
+import pytest
 import zenoh
 
 from nutmon.schemas import codec
@@ -24,6 +25,8 @@ from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
 from support import free_port
+
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
 
 CRAFT = "galileo-like"
 

@@ -43,6 +43,8 @@ from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario, shipped_scenarios
 from support import free_port
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 TAU_REL = 0.02  # a converged tau from a reference recording (the preset has 0.02 N m of stiction) vs exact
 SWITCH_TIME_S = 0.11  # s: a spring switch is seen within a sample (10 Hz)
 WOBBLE_REL = 0.02  # BFT wobble w_yw (rad/s) vs Eq. 46

@@ -24,6 +24,8 @@ from nutmon.sim.files.spacecraft_file import spacecraft_from_dict
 from nutmon.sim.node import NodeError, SimNode
 from support import free_port
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 CRAFT = "galileo-like"
 CLI = [sys.executable, "-m", "nutmon.service.cli"]
 

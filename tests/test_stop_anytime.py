@@ -32,6 +32,8 @@ from mcap.reader import make_reader
 
 from support import descendant_pids, free_port, process_alive
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 # wall s from the signal to the exit: a hang guard (a node closing its session takes well under a second on a
 # quiet machine; under load, many times that: the promptness itself is the benchmarks' to time)

@@ -24,6 +24,8 @@ from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
 from support import free_port
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 RECORDINGS = Path(__file__).resolve().parents[1] / "recordings"
 SCALARS = "Scalars:scalars"
 GALILEO = "/spacecraft/galileo-like"  # the entity tree of the galileo-like spacecraft

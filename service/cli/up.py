@@ -143,10 +143,39 @@ class _Watch:
     events: list[Any] = field(default_factory=list)  # EventMessage
 
 
+def _compile_kernels(stop: threading.Event) -> None:
+    """The dynamics and the monitor's fits compiled into numba's cache before the nodes start, when the
+    cache lacks them (a first start after an install): else the simulator, loaded at once, could run a
+    short scenario through while the monitor still compiles, and its nodes would each wait on their own
+    compile. Said only when it happens; a stop kills the compiling child."""
+    from nutmon.service.nodes.kernel_cache import compile_apart
+
+    for kind, what in (("sim", "the dynamics"), ("monitor", "the monitor's fits")):
+
+        def announce(missing: list[str], what: str = what) -> None:
+            print(
+                f"  compiling {what} ({len(missing)} kernels) into numba's cache: a first start only",
+                flush=True,
+            )
+
+        compile_apart(kind, announce, stop.is_set)
+
+
+# wall s `up` waits, once the simulator has ended, for the monitor's estimate of its last seconds (the
+# monitor may still be working through what it queued: a loaded machine, a first start)
+_CATCH_UP_S = 60.0
+
+
 def _watch(
-    session, craft: str, procs: dict[str, subprocess.Popen], stop: threading.Event, seen: _Watch
+    session,
+    craft: str,
+    procs: dict[str, subprocess.Popen],
+    stop: threading.Event,
+    seen: _Watch,
+    duration: float,
 ) -> None:
-    """Print events and the status line until the simulator ends or a signal stops `up`."""
+    """Print events and the status line until the simulator ends (and the monitor has estimated its
+    end, or `_CATCH_UP_S` passed) or a signal stops `up`. duration: the run's message s."""
     import zenoh
 
     from nutmon.schemas import codec
@@ -177,8 +206,7 @@ def _watch(
                 status = _status(seen.estimate, len(seen.events))
                 print(("\r\033[K" + status) if tty else status, end="" if tty else "\n", flush=True)
             if procs["sim"].poll() is not None:
-                time.sleep(1.0)  # let the monitor and recorder take the last messages
-                drain()
+                _catch_up(drain, seen, stop, duration, procs["monitor"])
                 break
             stop.wait(0.05)
     finally:
@@ -186,6 +214,22 @@ def _watch(
         ev_sub.undeclare()
         if tty:
             print()
+
+
+def _catch_up(
+    drain: Any, seen: _Watch, stop: threading.Event, duration: float, monitor: subprocess.Popen
+) -> None:
+    """Wait for the monitor to estimate the run's last seconds (its estimate at most 2 s of message time
+    before the end; not for a monitor that has exited), then a second for the recorder to take the last
+    messages."""
+    deadline = time.monotonic() + _CATCH_UP_S
+    while not stop.is_set() and time.monotonic() < deadline and monitor.poll() is None:
+        drain()
+        if seen.estimate is not None and seen.estimate.t >= duration - 2.0:
+            break
+        stop.wait(0.1)
+    stop.wait(1.0)
+    drain()
 
 
 def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
@@ -270,7 +314,6 @@ def run(args: argparse.Namespace) -> int:
         f"nutmon up: {scenario.name} ({scenario.craft_id}) at x{args.speed:g}, "
         f"{'joining the bus already on' if joined else 'hub'} {hub}, recording {output}"
     )
-    print("  (the first run on a machine compiles the dynamics: about 30 s before the simulator starts)")
     stop = threading.Event()
     procs: dict[str, subprocess.Popen] = {}
     seen = _Watch()
@@ -278,6 +321,10 @@ def run(args: argparse.Namespace) -> int:
     # to each other directly, so none of them carries another's traffic
     up_bus = session_config(connect=[hub]) if joined else session_config(listen=[hub])
     try:
+        with on_stop_signals(stop.set):
+            _compile_kernels(stop)
+            if stop.is_set():
+                return 128 + signal.SIGINT
         with on_stop_signals(stop.set), zenoh.open(up_bus) as session:
             # start-up in order, each node ready (its liveliness token declared) before the next
             _start(procs, session, "record", ["record", "-o", str(output), *mesh["record"]], stop)
@@ -292,7 +339,8 @@ def run(args: argparse.Namespace) -> int:
             if args.duration is not None:
                 sim_args += ["--duration", f"{args.duration:g}"]
             procs["sim"] = spawn_nutmon(sim_args)
-            _watch(session, scenario.craft_id, procs, stop, seen)
+            duration = args.duration if args.duration is not None else scenario.duration
+            _watch(session, scenario.craft_id, procs, stop, seen, duration)
     finally:
         _stop_all(procs)
     # a node we stopped during its set-up ends with 128 + the signal (nutmon's cli), or by the signal

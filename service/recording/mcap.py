@@ -1,5 +1,5 @@
 """MCAP recordings of nutmon traffic: writing (crash-tolerant), reading (also truncated files), repair,
-and a summary. A thin adapter over the `mcap` package.
+and a summary, over the `mcap` package.
 
 Every key is its own channel (topic = the Zenoh key), with the JSON Schema of its message type from
 `schemas/` as the channel schema (encoding `jsonschema`, message encoding `json`), so the file opens in
@@ -11,10 +11,12 @@ the channel `invalid/<key>` (no schema, encoding `application/octet-stream`, met
 `{"nutmon.invalid_for": key, "nutmon.reason": ...}` of its first), is counted per key, and `info`
 shows the counts. The readers skip those channels unless asked (`include_invalid`).
 
-log_time = receive time (ns, wall clock; for
-generated reference recordings, message time), publish_time = the message's own time stamp t (ns),
-sequence = its seq. Chunks are zstd-compressed, small, and flushed to disk at least every
-`flush_interval` seconds, so a recorder killed with SIGKILL loses at most that much.
+Times are Unix-epoch ns: log_time = when the recorder received the message (wall clock),
+publish_time = when it was sent (the sample's Zenoh timestamp, the sending session's clock); the
+reference recordings (`make-reference`) have both at 2026-01-01T00:00:00Z + message time. The message
+time itself stays in the payload's `t`; sequence = its `seq`. Chunks are zstd-compressed, small, and
+flushed to disk at least every `flush_interval` seconds, so a recorder killed with SIGKILL loses at most
+that much.
 """
 
 from __future__ import annotations
