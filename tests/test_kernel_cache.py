@@ -13,11 +13,11 @@ import pytest
 
 from nutmon.service.nodes.kernel_cache import KERNEL_MODULES
 
+pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
+
 _CHILD = """
 import json, sys
 from nutmon.service.nodes import kernel_cache
-
-pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
 kind, mode = sys.argv[1:]
 before, after = kernel_cache.compile_apart(kind) if mode == "apart" else ([], [])
 kernel_cache.exercise_kernels(kind)
