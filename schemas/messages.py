@@ -286,7 +286,9 @@ class Estimate(msgspec.Struct, **_STRUCT):
             description="Estimator state: not enough data (under 1.5 nutation periods), converging, "
             "converged (tau 1-sigma < 3 %, noise and model error), growing (negative damping, significant), "
             "stalled (damper not moving; tau held), model_mismatch (one damped mode does not explain the "
-            "data: a second mode, a decay that is not exponential; the interval says so by its width)."
+            "data: a second mode, a decay that is not exponential; the interval says so by its width), "
+            "diverging (the wobble diverges statically, WOBBLE_DIVERGING: growth_time is its e-folding "
+            "time; a tau is shown only for an oscillation the data show decaying beside it)."
         ),
     ]
     spin_rate: Annotated[float, Meta(description="Mean w_z since the previous estimate, rad/s.")]
@@ -302,7 +304,13 @@ class Estimate(msgspec.Struct, **_STRUCT):
     nutation_frequency: Annotated[
         OptFloat, Meta(description="Body-frame nutation frequency lambda from the fit, rad/s.")
     ]
-    tau: Annotated[OptFloat, Meta(description="Nutation decay time constant, s (null if not decaying).")]
+    tau: Annotated[
+        OptFloat,
+        Meta(
+            description="Nutation decay time constant, s (null if not decaying; while diverging, the "
+            "oscillation's that decays beside the divergence, if the data show one)."
+        ),
+    ]
     tau_sigma: Annotated[OptFloat, Meta(description="1-sigma of tau, s.")]
     tau_95: Annotated[
         tuple[OptFloat, OptFloat],
@@ -314,7 +322,11 @@ class Estimate(msgspec.Struct, **_STRUCT):
     decay_rate: Annotated[OptFloat, Meta(description="alpha = 1/tau, 1/s; negative = growing.")]
     decay_rate_sigma: Annotated[OptFloat, Meta(description="1-sigma of alpha, 1/s.")]
     growth_time: Annotated[
-        OptFloat, Meta(description="e-folding time of a growing nutation, s (null unless growing).")
+        OptFloat,
+        Meta(
+            description="e-folding time of what grows, s: the nutation's (state growing) or the wobble's "
+            "static divergence (state diverging, refined as it goes); null when nothing grows."
+        ),
     ]
     wobble: Wobble
     zeta_from_wobble: Annotated[
@@ -362,6 +374,10 @@ class Estimate(msgspec.Struct, **_STRUCT):
     ] = None
     slow_tau_95: Annotated[
         tuple[OptFloat, OptFloat], Meta(description="95 % interval of slow_tau [low, high], s.")
+    ] = (None, None)
+    growth_time_95: Annotated[
+        tuple[OptFloat, OptFloat],
+        Meta(description="95 % interval of growth_time [low, high], s; high null = unbounded."),
     ] = (None, None)
 
 

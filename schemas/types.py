@@ -110,6 +110,7 @@ class FitState(StrEnum):
     GROWING = "growing"
     STALLED = "stalled"
     MODEL_MISMATCH = "model_mismatch"
+    DIVERGING = "diverging"
 
 
 class Severity(StrEnum):

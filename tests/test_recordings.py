@@ -66,6 +66,22 @@ def offline(name: str) -> tuple[list[dict], list[dict]]:
     return _CACHE[name]
 
 
+def _hinge_angle_at(name: str, t: float) -> float:
+    """The hinge angle (rad) a reference recording's telemetry carries at the sample nearest t (s)."""
+    if name not in _HINGE:
+        with open(RECORDINGS / f"{name}.mcap", "rb") as f:
+            docs = [
+                json.loads(m.data)
+                for _, c, m in make_reader(f).iter_messages()
+                if c.topic.endswith("/telemetry")
+            ]
+        _HINGE[name] = [(d["t"], d["beta"]) for d in docs]
+    return min(_HINGE[name], key=lambda p: abs(p[0] - t))[1]
+
+
+_HINGE: dict[str, list[tuple[float, float]]] = {}
+
+
 def raised(events: list[dict]) -> dict[str, dict]:
     out: dict[str, dict] = {}
     for e in events:
@@ -196,15 +212,27 @@ def test_unstable_appendage_diverges() -> None:
     predicted = estimates[0]["predicted"]
     assert predicted["nutation_frequency"] == pytest.approx(float(seen.oscillatory_eigenvalue.imag), rel=1e-6)
     assert predicted["tau_exact"] == pytest.approx(float(seen.tau), rel=1e-6) and predicted["tau_exact"] > 0
-    assert "TAU_INCONSISTENT" not in r and estimates[-1]["state"] == "model_mismatch"
+    assert "TAU_INCONSISTENT" not in r and estimates[-1]["state"] == "diverging"
     period = 2 * math.pi / float(seen.oscillatory_eigenvalue.imag)  # the oscillation the gyros see
     assert r["STABILITY_MARGIN_GONE"]["t"] < 5 and r["WOBBLE_DIVERGING"]["t"] < 2 * period
     assert "NUTATION_GROWING" not in r
-    # while the wobble diverges the damped-mode model does not hold: every estimate after the raise
-    # (the first a period later: one estimate may precede the event at the same time) says so
+    # while the wobble diverges every estimate after the raise (the first a period later: one estimate
+    # may precede the event at the same time) says so and carries the divergence's growth time, refined
+    # (not the first value) and near the exact real root's; a tau only for a mode seen decaying
     diverging_from = r["WOBBLE_DIVERGING"]["t"]
-    after = [e["state"] for e in estimates if e["t"] > diverging_from + 1.0]
-    assert after and set(after) <= {"model_mismatch", "not_enough_data", "stalled"}, set(after)
+    after = [e for e in estimates if e["t"] > diverging_from + 1.0]
+    assert after and {e["state"] for e in after} == {"diverging"}
+    growth = 1.0 / max(float(ev.real) for ev in seen.eigenvalues)
+    assert all(e["growth_time"] is not None for e in after)
+    assert len({e["growth_time"] for e in after}) > 1
+    # judged while the linear analysis holds: the hinge within 5 deg (it reaches 36 deg by the end, where
+    # the growth slows and the linear root says nothing)
+    small = [e for e in after if abs(_hinge_angle_at("unstable_appendage", e["t"])) < math.radians(5.0)]
+    assert small and small[-1]["t"] > diverging_from + 100.0
+    assert small[-1]["growth_time"] == pytest.approx(growth, rel=0.01)
+    for e in after:
+        if e["tau"] is not None:
+            assert e["tau"] == pytest.approx(predicted["tau_exact"], rel=0.2)
 
 
 def test_noisy_sensors_interval() -> None:

@@ -291,11 +291,40 @@ def _mesh(hub: str, roles: list[str]) -> dict[str, list[str]]:
     }
 
 
+def _run_system(
+    session: Any,
+    args: argparse.Namespace,
+    scenario: Any,
+    output: Path,
+    mesh: dict[str, list[str]],
+    procs: dict[str, subprocess.Popen],
+    stop: threading.Event,
+    seen: _Watch,
+) -> None:
+    """Start the nodes in order, each ready (its liveliness token declared) before the next, then watch
+    the run until the simulator ends or a stop."""
+    from nutmon.service.nodes.processes import has_display
+
+    _start(procs, session, "record", ["record", "-o", str(output), *mesh["record"]], stop)
+    # the monitor's recovery caches hold 60 wall s at this speed, as the simulator's do
+    cache = ["--output-cache", f"{60.0 * args.speed:g}"]
+    _start(procs, session, "monitor", ["monitor", "--quiet", *cache, *mesh["monitor"]], stop)
+    if args.view:
+        procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *mesh["view"]])
+        if not has_display():
+            print("  Rerun web viewer: http://127.0.0.1:9090")
+    sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *mesh["sim"]]
+    if args.duration is not None:
+        sim_args += ["--duration", f"{args.duration:g}"]
+    procs["sim"] = spawn_nutmon(sim_args)
+    duration = args.duration if args.duration is not None else scenario.duration
+    _watch(session, scenario.craft_id, procs, stop, seen, duration)
+
+
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
     from nutmon.schemas.bus import HUB_PORT, on_stop_signals, port_free, session_config
-    from nutmon.service.nodes.processes import has_display
     from nutmon.sim.files.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)  # fail early, with the loader's message, on a bad file
@@ -322,25 +351,10 @@ def run(args: argparse.Namespace) -> int:
     up_bus = session_config(connect=[hub]) if joined else session_config(listen=[hub])
     try:
         with on_stop_signals(stop.set):
-            _compile_kernels(stop)
-            if stop.is_set():
-                return 128 + signal.SIGINT
+            _compile_kernels(stop)  # a stop meanwhile: no node is started, and `up` ends as stopped
         with on_stop_signals(stop.set), zenoh.open(up_bus) as session:
-            # start-up in order, each node ready (its liveliness token declared) before the next
-            _start(procs, session, "record", ["record", "-o", str(output), *mesh["record"]], stop)
-            # the monitor's recovery caches hold 60 wall s at this speed, as the simulator's do
-            cache = ["--output-cache", f"{60.0 * args.speed:g}"]
-            _start(procs, session, "monitor", ["monitor", "--quiet", *cache, *mesh["monitor"]], stop)
-            if args.view:
-                procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *mesh["view"]])
-                if not has_display():
-                    print("  Rerun web viewer: http://127.0.0.1:9090")
-            sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *mesh["sim"]]
-            if args.duration is not None:
-                sim_args += ["--duration", f"{args.duration:g}"]
-            procs["sim"] = spawn_nutmon(sim_args)
-            duration = args.duration if args.duration is not None else scenario.duration
-            _watch(session, scenario.craft_id, procs, stop, seen, duration)
+            if not stop.is_set():  # a stop during the compile: nothing to start
+                _run_system(session, args, scenario, output, mesh, procs, stop, seen)
     finally:
         _stop_all(procs)
     # a node we stopped during its set-up ends with 128 + the signal (nutmon's cli), or by the signal

@@ -4,6 +4,11 @@ Each class builds the run's scenario for (noise, seed) and says which alarms are
 true nor false, and whether the decay is the linear mode's. Each seed draws its own initial nutation
 angle and phase, so even noise-free runs differ. A spacecraft (preset or file) gives one class per
 mission phase; a scenario runs as a class of its own.
+
+Every class runs from two kinds of start (`STARTS`): "pure", a nutation of the rigid spacecraft with
+the hinge at rest (beta = 0, beta_dot = 0), and "generic" (`generic_start`), all four coordinates of
+Eqs. 7-9 drawn at random (both transverse rates, the hinge angle and its rate, as after a burn or a
+deployment), scaled to the paper's small-angle range: every mode of the linear system excited.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import numpy as np
 from nutmon.schemas.errors import UsageError
 from nutmon.schemas.types import Spring
 from nutmon.sim.analysis import theory
-from nutmon.sim.analysis.exact import Regime, exact_modes
+from nutmon.sim.analysis.exact import Regime, exact_modes, state_matrix
 from nutmon.sim.dynamics.sensors import SensorSpec
 from nutmon.sim.files.scenario import (
     InitialState,
@@ -39,13 +44,29 @@ from nutmon.sim.files.spacecraft_file import (
 )
 from nutmon.sim.model.spacecraft import RPM, Spacecraft
 
-__all__ = ["ALARMS", "CLASSES", "HINGE_NOISE_PER_GYRO", "NOISE_LEVELS", "RATE_HZ", "CaseClass", "classes_for"]
+__all__ = [
+    "ALARMS",
+    "CLASSES",
+    "HINGE_NOISE_PER_GYRO",
+    "NOISE_LEVELS",
+    "RATE_HZ",
+    "STARTS",
+    "CaseClass",
+    "build_run",
+    "classes_for",
+    "generic_start",
+]
 
 NOISE_LEVELS = (0.0, 1e-5, 1e-4)  # rad/s per gyro sample at 10 Hz
 RATE_HZ = 10.0
 HINGE_NOISE_PER_GYRO = 2.0  # rad of hinge noise per rad/s of gyro noise: the noisy_sensors ratio
 # the alarms an operator acts on: any raise of one the class does not expect is a false alarm
 ALARMS = ("DAMPER_STALLED", "TAU_INCONSISTENT", "NUTATION_GROWING", "WOBBLE_DIVERGING")
+STARTS = ("pure", "generic")
+# a generic start's size: the largest nutation cone angle its linear motion reaches over its first two
+# nutation periods (drawn per seed), and the most the hinge swings meanwhile (deg): small angles
+GENERIC_CONE_DEG = (0.3, 1.0)
+GENERIC_BETA_MAX_DEG = 1.0
 
 
 @dataclass(frozen=True)
@@ -63,6 +84,48 @@ class CaseClass:
     true_alarms: tuple[str, ...] = ()
     allowed: tuple[str, ...] = ()
     linear_decay: bool = True
+
+
+# --- the starts ----------------------------------------------------------------------------------------
+
+
+def generic_start(sc: Scenario, seed: int) -> Scenario:
+    """The scenario from a generic state: w_x, w_y, beta and beta_dot drawn at random (seeded) in units
+    that make them comparable (rates as the cone angle they tilt H by, beta_dot as beta times the
+    nutation frequency), then scaled so that the linear motion (the exact solution of Eqs. 7-9 from that
+    state) reaches a cone angle drawn from GENERIC_CONE_DEG over its first two nutation periods, and the
+    hinge no more than GENERIC_BETA_MAX_DEG."""
+    craft, init = sc.spacecraft, sc.initial
+    mp, spin = craft.mass_properties, init.spin_rate
+    K = craft.hinge.spring(init.spring)
+    F = state_matrix(mp, K, 0.0 if init.locked else craft.hinge.damping, spin)
+    rng = np.random.default_rng([seed, 0x6E7])
+    lam = float(theory.lambda_rigid(mp, spin))
+    unit = np.array([mp.C * spin / mp.A, mp.C * spin / mp.B, 1.0, lam])  # per rad of tilt or swing
+    x0 = rng.normal(size=4) * unit
+    s, V = np.linalg.eig(F)
+    c = np.linalg.solve(V, x0.astype(complex))
+    t = np.linspace(0.0, 2 * (2 * math.pi / lam), 801)
+    X = ((V[None, :, :] * (c * np.exp(np.outer(t, s)))[:, None, :]).sum(axis=2)).real  # (n, 4)
+    w_x, w_y, beta, beta_dot = X.T
+    cone = np.arctan2(np.hypot(mp.A * w_x + mp.Jp * beta_dot, mp.B * w_y - mp.J * beta * spin), mp.C * spin)
+    target = math.radians(rng.uniform(*GENERIC_CONE_DEG))
+    scale = min(
+        target / float(np.max(cone)), math.radians(GENERIC_BETA_MAX_DEG) / float(np.max(np.abs(beta)))
+    )
+    w0 = x0 * scale
+    new = dataclasses.replace(
+        init, transverse_rates=(float(w0[0]), float(w0[1])), beta=float(w0[2]), beta_rate=float(w0[3])
+    )
+    return dataclasses.replace(sc, initial=new)
+
+
+def build_run(cls: CaseClass, noise: float, seed: int, start: str = "pure") -> Scenario:
+    """The scenario of one run of a class: its own start ("pure") or a generic one."""
+    if start not in STARTS:
+        raise ValueError(f"start {start!r}: one of {', '.join(STARTS)}")
+    sc = cls.build(noise, seed)
+    return generic_start(sc, seed) if start == "generic" else sc
 
 
 # --- the classes ---------------------------------------------------------------------------------------

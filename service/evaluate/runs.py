@@ -16,7 +16,7 @@ import numpy as np
 from nutmon.schemas.events import WobbleDivergingValues
 from nutmon.schemas.messages import Estimate, EventMessage
 from nutmon.schemas.types import EventState, FitState
-from nutmon.service.evaluate.classes import ALARMS, RATE_HZ, CaseClass
+from nutmon.service.evaluate.classes import ALARMS, RATE_HZ, CaseClass, build_run
 from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.dynamics.messages import config_message, telemetry_messages
@@ -134,9 +134,11 @@ def _hinge_growing(block: Block, t: float, window: float) -> bool:
 # --- one run ----------------------------------------------------------------------------------------
 
 
-def run_case(cls: CaseClass, noise: float, seed: int, settings: MonitorSettings | None = None) -> CaseScore:
-    """Simulate one run of a class, monitor it, score it."""
-    sc = cls.build(noise, seed)
+def run_case(
+    cls: CaseClass, noise: float, seed: int, settings: MonitorSettings | None = None, start: str = "pure"
+) -> CaseScore:
+    """Simulate one run of a class from a start (`classes.STARTS`), monitor it, score it."""
+    sc = build_run(cls, noise, seed, start)
     sim = Simulation(sc)
     monitor = Monitor(settings)
     rejected = [

@@ -193,6 +193,7 @@ class DriftTracker:
     added: int = 0  # blocks made so far
     evaluated: int = 0  # blocks seen by the last divergence evaluation
     rate: float | None = None  # the last fitted real rate, 1/s: the next fit's start
+    var_rate: float | None = None  # its variance, 1/s^2
 
     def add(self, t: float, beta: float, w_y: float) -> None:
         if self._n == 0:
@@ -218,7 +219,8 @@ def divergence_check(
     """Static divergence: a constant plus one real exponential fitted to the block means of beta and w_y
     (`fit_real_mode`, with the nutation's damped oscillation, `oscillation` = (alpha, lambda), as a
     nuisance), growing at a rate `drift_sigmas` clear of zero, by more than `drift_min_beta` of hinge
-    angle, and better explained so than by a step to a new constant (a new torque's wobble). Evaluated
+    angle, over at least `drift_min_efolds` of its e-folding time (a decaying slow mode looks alike over
+    less), and better explained so than by a step to a new constant (a new torque's wobble). Evaluated
     once per new block. Latched: once raised it clears only on evidence that the growth ended (a rate
     that many sigmas below zero: the hinge settling at a new angle), not because a fit is unsure."""
     cond = conditions[WOBBLE_DIVERGING]
@@ -238,11 +240,13 @@ def divergence_check(
         Yn = Y / scale
         fit = fit_real_mode(arr[:, 0], Yn, drift.rate, oscillation)
         drift.rate = fit.rate if fit is not None else None
+        drift.var_rate = fit.var_rate if fit is not None else None
         if fit is not None:
             k, sd = settings.drift_sigmas, math.sqrt(fit.var_rate)
             a_beta = abs(fit.a[0]) * scale[0]
             explained = fit.sigma[0] < settings.drift_fit_share * abs(fit.a[0])
-            growing = fit.rate - k * sd > 0 and a_beta > settings.drift_min_beta and explained
+            resolved = fit.rate * (arr[-1, 0] - arr[0, 0]) >= settings.drift_min_efolds
+            growing = fit.rate - k * sd > 0 and a_beta > settings.drift_min_beta and explained and resolved
             rss = float(np.sum(fit.sigma**2))
             diverging = growing and rss < _step_rss(arr[:, 0], Yn, oscillation) / len(arr)
             ended = fit.rate + k * sd < 0

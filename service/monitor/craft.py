@@ -31,7 +31,7 @@ from nutmon.service.monitor.checks import (
 from nutmon.service.monitor.estimate import EstimateBuilder, HingeState
 from nutmon.service.monitor.events import Event, report
 from nutmon.service.monitor.fit_window import Baseline, FitWindow, Recent, make_baseline
-from nutmon.service.monitor.settings import MonitorSettings
+from nutmon.service.monitor.settings import Z95, MonitorSettings
 from nutmon.service.monitor.telemetry_input import SequenceTracker
 from nutmon.sim.model.spacecraft import Spacecraft
 
@@ -39,6 +39,17 @@ __all__ = ["CraftMonitor", "HingeState"]
 
 _DEFAULT_RATE = 10.0  # Hz: sizes the averaging blocks when neither configured nor measured yet
 _NO_ESTIMATES: tuple[Estimate, ...] = ()  # what most samples return (immutable: shared by every call)
+
+
+def _decays_beside(fit: FitResult | None, interval: TauInterval | None, lam_pred: float) -> bool:
+    """Whether a fit shows an oscillation that decays (its decay rate 95 % clear of zero) at the
+    oscillation the exact analysis predicts beside a divergence (within a tenth of its frequency)."""
+    return (
+        fit is not None
+        and interval is not None
+        and interval.alpha - Z95 * interval.sigma_alpha > 0
+        and abs(fit.lam / lam_pred - 1.0) < 0.1
+    )
 
 
 class CraftMonitor:
@@ -235,12 +246,29 @@ class CraftMonitor:
         events += margin_checks(
             self.conditions, t, self.baseline.prediction, self.baseline.spin, self.K, self.settings
         )
+        divergence = None
+        if self.conditions[WOBBLE_DIVERGING].active:
+            # past the boundary: the growth is the divergence's, refined every drift block, and a tau is
+            # shown only for an oscillation the data show decaying beside it (the predicted one)
+            fit_state, divergence = FitState.DIVERGING, self._divergence()
+            if not _decays_beside(shown, interval, base.lam_pred):
+                shown, interval, held = None, None, False
         self.counters.estimates += 1
         age = t - held_at if held else 0.0
         message = self._messages.message(
-            t, spin, fit_state, shown, interval, recent, held, age, self.window, base, self.hinge
+            t, spin, fit_state, shown, interval, recent, held, age, self.window, base, self.hinge, divergence
         )
         return message, events
+
+    def _divergence(self) -> tuple[float, float | None, float | None] | None:
+        """The divergence's e-folding time (s) with its 95 % interval, from the newest drift fit: None
+        while the fit does not show growth."""
+        rate, var = self.drift.rate, self.drift.var_rate
+        if rate is None or var is None or not rate > 0:
+            return None
+        sd = math.sqrt(max(var, 0.0))
+        lo_rate, hi_rate = rate - Z95 * sd, rate + Z95 * sd
+        return 1.0 / rate, 1.0 / hi_rate, (1.0 / lo_rate if lo_rate > 0 else None)
 
     def _tau_interval(self, fit: FitResult) -> TauInterval:
         """`tau_interval` of a fit, once per fit (a fit is kept for many estimates between refits)."""

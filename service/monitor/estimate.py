@@ -40,6 +40,7 @@ class _Fitted(NamedTuple):
     decay_rate: float | None
     decay_rate_sigma: float | None
     growth_time: float | None
+    growth_time_95: tuple[float | None, float | None]
     t_span: float | None
     tau_sigma_model: float | None
     has_tau: bool  # a tau to show (held or fresh)
@@ -70,9 +71,11 @@ class EstimateBuilder:
         window: FitWindow,
         baseline: Baseline,
         hinge: HingeState,
+        divergence: tuple[float, float | None, float | None] | None = None,
     ) -> Estimate:
         """The estimate message (craft and seq are set by `Monitor`): at message time t (s), spin (rad/s),
-        the fit shown with its tau interval, the recent cycles, whether tau is held and its age (s)."""
+        the fit shown with its tau interval, the recent cycles, whether tau is held and its age (s), and
+        while the wobble diverges its e-folding time with its 95 % interval (s)."""
         # Python floats: numpy's per-operation overhead on 3-vectors is most of a message's cost
         dc, dc_sigma = recent.dc, recent.dc_sigma
         finite = all(map(math.isfinite, dc))
@@ -102,7 +105,10 @@ class EstimateBuilder:
             tau_95=fitted.tau_95,
             decay_rate=fitted.decay_rate,
             decay_rate_sigma=fitted.decay_rate_sigma,
-            growth_time=fitted.growth_time,
+            growth_time=fitted.growth_time if divergence is None else json_float(divergence[0]),
+            growth_time_95=fitted.growth_time_95
+            if divergence is None
+            else _pair(divergence[1], divergence[2]),
             wobble=Wobble(json_float(dc[0]), json_float(dc[1]), json_float(dc[2]), json_float(wobble_angle)),
             zeta_from_wobble=json_float(zeta_w),
             damper_stalled=stalled,
@@ -135,6 +141,7 @@ class EstimateBuilder:
             decay_rate=json_float(i.alpha if i else None),
             decay_rate_sigma=json_float(i.sigma_alpha if i else None),
             growth_time=json_float(i.growth if i else None),
+            growth_time_95=_growth_interval(i),
             t_span=json_float(fit.t_span if fit is not None else None),
             tau_sigma_model=json_float(_model_sigma_tau(fit) if fit is not None and i is not None else None),
             has_tau=i is not None and i.tau is not None,
@@ -190,3 +197,15 @@ def _model_sigma_tau(fit: FitResult) -> float | None:
     if fit.model_var is None or fit.alpha <= 0:
         return None
     return math.sqrt(fit.model_var) / fit.alpha**2
+
+
+def _pair(lo: float | None, hi: float | None) -> tuple[float | None, float | None]:
+    return json_float(lo), json_float(hi)
+
+
+def _growth_interval(i: TauInterval | None) -> tuple[float | None, float | None]:
+    """A growing nutation's e-folding time's 95 % interval (s), from its decay rate's (alpha < 0)."""
+    if i is None or i.growth is None:
+        return None, None
+    lo_a, hi_a = i.alpha - Z95 * i.sigma_alpha, i.alpha + Z95 * i.sigma_alpha
+    return json_float(-1.0 / lo_a if lo_a < 0 else None), json_float(-1.0 / hi_a if hi_a < 0 else None)

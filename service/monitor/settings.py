@@ -120,3 +120,7 @@ class MonitorSettings:
     drift_sigmas: float = 3.0
     # the exponential must explain the hinge means: residual rms below this share of its amplitude
     drift_fit_share: float = 0.1
+    # the blocks must span this many e-folding times of the growth fitted: over less, a growing and a
+    # decaying exponential (a slow mode settling) differ by curvature the blocks do not resolve, and the
+    # fit's own variance, from residuals that are model error more than noise, cannot tell them apart
+    drift_min_efolds: float = 1.0
