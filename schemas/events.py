@@ -115,10 +115,13 @@ class DamperStalledValues(EventValues):
 
 
 class ResidualNutationValues(EventValues):
-    """The nutation left with the damper stalled (rad) and the requirement (rad)."""
+    """The nutation left with the damper stalled (rad, the cone's half-angle, with its 1-sigma) and the
+    requirement (rad, on the same cone); `reason` of a clear: the damper moves again (`damper_moving`)."""
 
     residual_nutation: Opt
     requirement: float
+    residual_nutation_sigma: Opt = None
+    reason: str | None = None
 
 
 class StaleValues(EventValues):
@@ -308,12 +311,17 @@ RESIDUAL_NUTATION_HIGH: EventType[ResidualNutationValues] = EventType(
     0x106,
     "RESIDUAL_NUTATION_HIGH",
     Severity.WARNING_LO,
-    "the nutation left with the damper stalled is above the requirement",
+    "the nutation left with the damper stalled is significantly above the requirement (the cone's "
+    "half-angle, as nutmon predict judges it); latched for the stall: it clears when the damper moves",
     ResidualNutationValues,
-    lambda v, _: (
-        f"residual nutation {_deg(v.residual_nutation):.3g} deg > requirement {_deg(v.requirement):.3g} deg"
+    lambda v, state: (
+        f"residual nutation {_deg(v.residual_nutation):.3g} deg > requirement {_deg(v.requirement):.3g} deg "
+        "(damper stalled)"
+        if state == EventState.RAISED
+        else f"damper moving again: residual nutation {_deg(v.residual_nutation):.3g} deg, requirement "
+        f"{_deg(v.requirement):.3g} deg"
     ),
-    Persistence(5, 5),
+    Persistence(5, 1),
 )
 TELEMETRY_STALE: EventType[StaleValues] = EventType(
     0x200,

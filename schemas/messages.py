@@ -333,7 +333,9 @@ class Estimate(msgspec.Struct, **_STRUCT):
         OptFloat,
         Meta(
             description="Stability parameter measured from the wobble during a body-fixed torque: "
-            "-J Omega (beta_w/w_yw)/(C-B) (Eq. 46); null when the wobble is too small to use."
+            "-J Omega (beta_w/w_yw)/(C-B) (Eq. 46), from the wobble's constant part (the recent mean less "
+            "the fitted slow mode's share); null without a constant wobble clear of its noise (no torque), "
+            "while fast modes or an unresolved slow mode still move the mean, and while the wobble diverges."
         ),
     ]
     damper_stalled: Annotated[
@@ -378,6 +380,10 @@ class Estimate(msgspec.Struct, **_STRUCT):
     growth_time_95: Annotated[
         tuple[OptFloat, OptFloat],
         Meta(description="95 % interval of growth_time [low, high], s; high null = unbounded."),
+    ] = (None, None)
+    zeta_from_wobble_95: Annotated[
+        tuple[OptFloat, OptFloat],
+        Meta(description="95 % interval of zeta_from_wobble (its wobble's noise and the slow mode's share)."),
     ] = (None, None)
 
 

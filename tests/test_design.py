@@ -84,8 +84,8 @@ def test_vectorised_sweep_equals_scalar_predictions(craft: Spacecraft) -> None:
     curve = tradeoff_curve(mp, K, phase.spin_rate, craft.hinge.damping, craft.j0, phase)
     for i in (0, 500, 1234, 2000):
         p = predict(mp, K[i], craft.hinge.damping, phase.spin_rate, craft.j0)
-        assert curve.tau_exact_design_b[i] == pytest.approx(p.tau_exact, rel=IDENTITY_REL)
-        assert curve.tau_exact_b0[i] == pytest.approx(p.tau_exact_at_b0, rel=IDENTITY_REL)
+        assert curve.tau_governing_design_b[i] == pytest.approx(p.tau_exact, rel=IDENTITY_REL)
+        assert curve.tau_governing_b0[i] == pytest.approx(p.tau_governing_at_b0, rel=IDENTITY_REL)
         assert curve.tau0_eq34[i] == pytest.approx(p.tau0, rel=IDENTITY_REL)
         assert curve.wobble_amplification[i] == pytest.approx(p.wobble_amplification_eq38, rel=IDENTITY_REL)
 
@@ -93,7 +93,7 @@ def test_vectorised_sweep_equals_scalar_predictions(craft: Spacecraft) -> None:
 def test_damping_design(craft: Spacecraft, result) -> None:
     d = result.damping
     assert d.phase == "science" and craft.hinge.k_low == d.K
-    assert d.tau_exact_opt <= d.tau_exact_b0 and d.tau_exact_opt <= d.tau_exact_configured
+    assert d.tau_governing_opt <= d.tau_governing_b0 and d.tau_governing_opt <= d.tau_governing_configured
     assert d.b_opt_eq30 == pytest.approx(d.b_opt_exact, rel=0.02)  # Eq. 31 iterated is close to exact here
     assert abs(d.b0 / d.b_opt_exact - 1) > abs(d.b_opt_eq30 / d.b_opt_exact - 1)  # and better than b0
 
@@ -102,7 +102,7 @@ def test_stiction_spec_inverts_eq44(craft: Spacecraft, result) -> None:
     mp = craft.mass_properties
     for name, spec in result.stiction.per_phase:
         phase = craft.phase(name)
-        theta = float(theory.residual_nutation_stiction(mp, phase.spin_rate, spec))
+        theta = float(theory.residual_nutation_cone(mp, phase.spin_rate, spec))  # the requirement's cone
         assert theta == pytest.approx(phase.requirements.max_residual_nutation, rel=IDENTITY_REL)
     assert result.stiction.spec == min(v for _, v in result.stiction.per_phase)
     assert result.stiction.configured_ok

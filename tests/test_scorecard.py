@@ -16,30 +16,72 @@ from nutmon.service.cli import main
 from nutmon.service.evaluate import classes_for, coverage_upper_bound, run_case, summarise, verdict
 from nutmon.service.monitor import MonitorSettings
 
-# (class, gyro noise rad/s, seed): one run per behaviour the scorecard guards
+# (class, start, gyro noise rad/s, seed): one run per behaviour the scorecard guards
 SUBSET = [
-    ("medium-boom", 1e-4, 3),  # the false late-decay stall of the noisy runs
-    ("elliptical", 0.0, 4),  # noise-free coverage: model error in the interval
-    ("near-boundary", 1e-5, 5),  # the slow real mode fitted, not waited out
-    ("static-divergence", 1e-4, 6),  # latched, one raise, growth time within 10 %
-    ("stick-slip", 0.0, 7),  # stall detected, tau held with its age
-    ("torque-step", 0.0, 8),  # a new wobble is not a divergence
+    ("medium-boom", "pure", 1e-4, 3),  # the false late-decay stall of the noisy runs
+    ("elliptical", "pure", 0.0, 4),  # noise-free coverage: model error in the interval
+    ("near-boundary", "pure", 1e-5, 5),  # the slow real mode fitted, not waited out
+    ("static-divergence", "pure", 1e-4, 6),  # latched, one raise, growth time within 10 %
+    ("stick-slip", "pure", 0.0, 7),  # stall detected, tau held with its age
+    ("torque-step", "pure", 0.0, 8),  # a new wobble is not a divergence
+    ("large-boom-high-spin", "pure", 1e-5, 0),  # w_z swings 1 % with the nutation: not a spin change
+    ("near-boundary", "generic", 1e-4, 1),  # no false wobble step on the slow mode; zeta_w stays null
+    ("near-boundary", "generic", 0.0, 2),
+    ("past-boundary", "generic", 1e-4, 3),  # the growth time refined to the end, never not_enough_data
+    ("stick-slip", "generic", 1e-5, 4),  # the residual alarm once a stall, as predict judges it
+    ("torque-step", "generic", 1e-5, 5),  # zeta from the wobble only once the torque acts
 ]
 
 
-@pytest.mark.parametrize(("name", "noise", "seed"), SUBSET)
-def test_scorecard_subset_meets_every_bar(name: str, noise: float, seed: int) -> None:
+@pytest.mark.parametrize(("name", "start", "noise", "seed"), SUBSET)
+def test_scorecard_subset_meets_every_bar(name: str, start: str, noise: float, seed: int) -> None:
     (cls,) = classes_for([name])
-    score = run_case(cls, noise, seed)
+    score = run_case(cls, noise, seed, start=start)
     (row,) = summarise([score])
     assert verdict(row) == [], verdict(row)
-    assert score.estimates > 100
+    assert score.estimates > 100 and score.start == start and score.honesty is not None
     if cls.linear_decay and cls.stable:
         assert row.scored > 0 and row.final_error_max is not None and row.final_error_max < 0.01
     if cls.name == "near-boundary":
-        assert row.slow_error_max is not None and row.slow_error_max < 0.05
+        assert row.slow_error_max is None or row.slow_error_max < 0.05
+        assert start == "generic" or row.slow_error_max is not None  # a pure start resolves the mode
     if cls.true_alarms:
         assert row.missed == 0 and row.latency_median is not None
+    if cls.name == "past-boundary":
+        assert row.growth_final_error_max is not None and row.growth_final_error_max < 0.05
+    if cls.name == "stick-slip":
+        assert score.honesty.residual_disagrees is False  # judged (the prediction is far from the limit)
+
+
+def test_the_scorecard_catches_a_monitor_that_says_untrue_things() -> None:
+    """Settings that break the monitor's own conditions: a step test with no bar restarts on noise, and
+    zeta from any wobble at all is published without a torque. The scorecard must see both (it can
+    fail)."""
+    (cls,) = classes_for(["near-boundary"])
+    bad = MonitorSettings(step_sigmas=0.5, step_share=0.0, step_model_share=0.0, zeta_wobble_sigmas=0.0)
+    score = run_case(cls, 0.0, 1, bad, start="generic")
+    (row,) = summarise([score])
+    assert score.honesty is not None and score.honesty.unexplained_restarts.get("wobble step", 0) > 0
+    assert any("restarts (wobble step)" in why for why in verdict(row))
+    assert score.honesty.outside.get("zeta_from_wobble", 0) > 0
+
+
+def test_flaps_and_residual_raises_are_counted_from_the_events() -> None:
+    from types import SimpleNamespace as Ev
+
+    from nutmon.service.evaluate.honesty import _flaps, _residual_per_stall
+
+    events = [
+        Ev(name="DAMPER_STALLED", state="raised", t=10.0),
+        Ev(name="RESIDUAL_NUTATION_HIGH", state="raised", t=14.0),
+        Ev(name="RESIDUAL_NUTATION_HIGH", state="cleared", t=20.0),
+        Ev(name="RESIDUAL_NUTATION_HIGH", state="raised", t=25.0),  # 5 s after its clear: a flap
+        Ev(name="DAMPER_STALLED", state="cleared", t=100.0),
+        Ev(name="DAMPER_STALLED", state="raised", t=200.0),  # a period after: a new episode
+    ]
+    assert _flaps(events, period=60.0) == {"RESIDUAL_NUTATION_HIGH": 1}
+    assert _residual_per_stall(events) == 0  # two raises, two stalls
+    assert _residual_per_stall(events[:4]) == 1
 
 
 def test_coverage_is_judged_with_the_run_as_the_unit() -> None:
@@ -133,13 +175,20 @@ def test_evaluate_command_prints_the_card_and_writes_the_runs(tmp_path, capsys) 
     code = main(["evaluate", "fast-decay", "--seeds", "1", "--noise", "1e-4", "--jobs", "1", "--strict"])
     assert code == 0
     text = capsys.readouterr().out
-    assert "| fast-decay | 0.0001 | 1 |" in text and "FAIL" not in text
+    assert "| fast-decay | pure | 0.0001 | 1 |" in text and "| fast-decay | generic | 0.0001 | 1 |" in text
+    assert "FAIL" not in text
     assert (
-        main(["evaluate", "fast-decay", "--seeds", "1", "--noise", "0", "--jobs", "1", "--json", str(out)])
+        main(
+            [
+                *("evaluate", "fast-decay", "--seeds", "1", "--noise", "0"),
+                *("--start", "generic", "--json", str(out)),
+            ]
+        )
         == 0
     )
     runs = json.loads(out.read_text())
     assert len(runs) == 1 and runs[0]["cls"] == "fast-decay" and runs[0]["noise"] == 0.0
+    assert runs[0]["start"] == "generic" and runs[0]["honesty"]["unexplained_restarts"] == {}
 
 
 def test_evaluate_names_what_it_can_run_when_given_nonsense(capsys) -> None:

@@ -1,9 +1,11 @@
 """`nutmon evaluate [CLASS|SPACECRAFT|SCENARIO ...]`: the monitor's scorecard against truth.
 
-Runs the monitor over scenario classes x gyro noise x seeds (in parallel processes) and prints one row
-per (class, noise): interval coverage, false alarms, detection latency, final tau error, time to
-converge. With no argument it runs the built-in classes; a spacecraft (preset or file) gives one class
-per mission phase, a scenario one class. Exit 1 when a row fails its bar (`--strict`).
+Runs the monitor over scenario classes x starts x gyro noise x seeds (in parallel processes) and prints
+one row per (class, start, noise): interval coverage, false alarms, detection latency, final tau error,
+time to converge, and what the monitor said that was not true (unexplained restarts, derived fields
+outside their condition, flapping alarms, a residual verdict against predict's). With no argument it
+runs the built-in classes; a spacecraft (preset or file) gives one class per mission phase, a scenario
+one class. Exit 1 when a row fails its bar (`--strict`).
 """
 
 from __future__ import annotations
@@ -19,10 +21,12 @@ from nutmon.service.evaluate import (
     CLASSES,
     COVERAGE_BAR,
     NOISE_LEVELS,
+    STARTS,
     CaseScore,
     ClassSummary,
     classes_for,
     coverage_upper_bound,
+    honesty_text,
     run_case,
     summarise,
     verdict,
@@ -61,6 +65,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes (default: all cores)"
     )
+    p.add_argument(
+        "--start",
+        choices=(*STARTS, "both"),
+        default="both",
+        help="initial states: pure nutation, generic (all four coordinates drawn per seed) or both "
+        "(default both)",
+    )
     p.add_argument("--json", metavar="FILE", help="also write every run's score to FILE (JSON)")
     p.add_argument("--strict", action="store_true", help="exit 1 if any row fails its bar")
     p.set_defaults(run=run)
@@ -70,9 +81,11 @@ def run(args: argparse.Namespace) -> int:
     # each class travels to the worker as (the spec it came from, its name): classes hold closures
     specs = args.what or [c.name for c in CLASSES]
     named = [(spec, c.name) for spec in specs for c in classes_for([spec])]
+    starts = STARTS if args.start == "both" else (args.start,)
     work = [
-        (spec, name, n, s)
+        (spec, name, start, n, s)
         for spec, name in named
+        for start in starts
         for n in args.noise
         for s in range(args.first_seed, args.first_seed + args.seeds)
     ]
@@ -94,14 +107,14 @@ def run(args: argparse.Namespace) -> int:
             json.dump([asdict(s) for s in scores], f, indent=1, default=str)
     failed = [r for r in rows if verdict(r)]
     for r in failed:
-        print(f"FAIL {r.cls} noise {r.noise:g}: {'; '.join(verdict(r))}")
+        print(f"FAIL {r.cls} ({r.start} start) noise {r.noise:g}: {'; '.join(verdict(r))}")
     return 1 if failed and args.strict else 0
 
 
-def _job(work: tuple[str, str, float, int]) -> CaseScore:
-    spec, name, noise, seed = work
+def _job(work: tuple[str, str, str, float, int]) -> CaseScore:
+    spec, name, start, noise, seed = work
     (cls,) = [c for c in classes_for([spec]) if c.name == name]
-    return run_case(cls, noise, seed)
+    return run_case(cls, noise, seed, start=start)
 
 
 def _fmt(x: float | None, f: str = ".3g") -> str:
@@ -111,8 +124,8 @@ def _fmt(x: float | None, f: str = ".3g") -> str:
 def table(rows: list[ClassSummary]) -> str:
     """The scorecard as a Markdown table."""
     head = (
-        "| class | noise rad/s | runs | coverage | false alarms | latency s (missed) | final tau err "
-        "median / max | converge s (never) |\n|---|---|---|---|---|---|---|---|"
+        "| class | start | noise rad/s | runs | coverage | false alarms | latency s (missed) | final tau err "
+        "median / max | converge s (never) | untrue |\n|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in rows:
@@ -126,6 +139,8 @@ def table(rows: list[ClassSummary]) -> str:
             lat += f", {r.false_clears} false clears, {r.extra_raises} re-raises"
         if r.growth_error_max is not None:
             lat += f", growth err max {r.growth_error_max:.1%}"
+        if r.growth_final_error_max is not None:
+            lat += f", at the end {r.growth_final_error_max:.1%}"
         err = (
             f"{r.final_error_median:.2%} / {r.final_error_max:.2%}"
             if r.final_error_median is not None
@@ -136,8 +151,8 @@ def table(rows: list[ClassSummary]) -> str:
         if r.slow_error_max is not None:
             err += f"; slow mode max {r.slow_error_max:.1%}"
         lines.append(
-            f"| {r.cls} | {r.noise:g} | {r.runs} | {cov} | {fa} | {lat} | {err} | "
-            f"{_fmt(r.converge_median, '.0f')} ({r.never_converged}) |"
+            f"| {r.cls} | {r.start} | {r.noise:g} | {r.runs} | {cov} | {fa} | {lat} | {err} | "
+            f"{_fmt(r.converge_median, '.0f')} ({r.never_converged}) | {honesty_text(r)} |"
         )
     return "\n".join(lines)
 

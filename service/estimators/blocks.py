@@ -90,10 +90,12 @@ class BlockAverager:
     def oldest_t(self) -> float:
         return float(self._t[self._first])
 
-    def drop_oldest(self) -> None:
-        if self._n:
-            self._first = (self._first + 1) % len(self._t)
-            self._n -= 1
+    def drop_oldest(self, k: int = 1) -> None:
+        """Forget the k oldest blocks."""
+        k = min(k, self._n)
+        if k > 0:
+            self._first = (self._first + k) % len(self._t)
+            self._n -= k
 
     def __len__(self) -> int:
         return self._n

@@ -108,10 +108,12 @@ def generic_start(sc: Scenario, seed: int) -> Scenario:
     t = np.linspace(0.0, 2 * (2 * math.pi / lam), 801)
     X = ((V[None, :, :] * (c * np.exp(np.outer(t, s)))[:, None, :]).sum(axis=2)).real  # (n, 4)
     w_x, w_y, beta, beta_dot = X.T
-    cone = np.arctan2(np.hypot(mp.A * w_x + mp.Jp * beta_dot, mp.B * w_y - mp.J * beta * spin), mp.C * spin)
-    target = math.radians(rng.uniform(*GENERIC_CONE_DEG))
+    # the cone's tangent (Eq. 19's |H_t|/(C Omega)): linear in the state, so the scale is exact (the angle
+    # itself saturates at 90 deg for the unscaled draw)
+    tan_cone = np.hypot(mp.A * w_x + mp.Jp * beta_dot, mp.B * w_y - mp.J * beta * spin) / (mp.C * spin)
+    target = math.tan(math.radians(rng.uniform(*GENERIC_CONE_DEG)))
     scale = min(
-        target / float(np.max(cone)), math.radians(GENERIC_BETA_MAX_DEG) / float(np.max(np.abs(beta)))
+        target / float(np.max(tan_cone)), math.radians(GENERIC_BETA_MAX_DEG) / float(np.max(np.abs(beta)))
     )
     w0 = x0 * scale
     new = dataclasses.replace(
@@ -318,6 +320,15 @@ CLASSES: tuple[CaseClass, ...] = (
         3.0,
         1.05,
         None,
+        600.0,
+        stable=False,
+        true_alarms=("WOBBLE_DIVERGING",),
+    ),
+    _shipped_class(
+        "past-boundary",
+        "the shipped unstable_appendage: a 20 m boom past the boundary (zeta 1.03, b = 3000 N m s), a 97-s "
+        "static divergence beside a heavily damped nutation (160-s period)",
+        "unstable_appendage",
         600.0,
         stable=False,
         true_alarms=("WOBBLE_DIVERGING",),

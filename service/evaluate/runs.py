@@ -7,6 +7,7 @@ hinge angle's growth from the simulator's truth channels (nonlinear model).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ from nutmon.schemas.events import WobbleDivergingValues
 from nutmon.schemas.messages import Estimate, EventMessage
 from nutmon.schemas.types import EventState, FitState
 from nutmon.service.evaluate.classes import ALARMS, RATE_HZ, CaseClass, build_run
+from nutmon.service.evaluate.honesty import Honesty, honesty
 from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.dynamics.messages import config_message, telemetry_messages
@@ -25,7 +27,10 @@ from nutmon.sim.files.scenario import (
     Scenario,
 )
 
-__all__ = ["CaseScore", "Truth", "run_case"]
+__all__ = ["DIVERGED_BETA", "SLOW_RESOLVED", "CaseScore", "Truth", "run_case"]
+
+DIVERGED_BETA = math.radians(5.0)  # past the boundary scoring ends when the true hinge angle reaches it
+SLOW_RESOLVED = 0.1  # a slow mode's error is scored when its 95 % interval is within this share of it
 
 
 @dataclass(frozen=True)
@@ -33,7 +38,10 @@ class Truth:
     """What is true for one run. Times in s. tau: the oscillating (nutation) mode's decay time constant;
     slow_tau: the slowest non-oscillating decaying mode (nan if none); governing_tau: the slowest mode
     that moves the spin axis; growth_time: e-folding time of a statically diverging mode (nan if none);
-    onset: when the class's true alarm becomes true (nan if none); end: where scoring stops."""
+    onset: when the class's true alarm becomes true (nan if none); end: where scoring stops; linear_end:
+    past the boundary, where the true hinge angle reaches DIVERGED_BETA (the linear roots hold no
+    further: the growth time is scored there); period: the oscillation's period; stable: the exact
+    analysis's verdict."""
 
     tau: float
     slow_tau: float
@@ -41,6 +49,9 @@ class Truth:
     growth_time: float
     onset: float
     end: float
+    period: float = math.nan
+    stable: bool = True
+    linear_end: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -69,6 +80,8 @@ class CaseScore:
     converge_time: float | None
     held_unlabelled: int
     estimates: int
+    start: str = "pure"
+    honesty: Honesty | None = None  # None: not scored (a run made before the honesty checks)
 
 
 # --- truth -------------------------------------------------------------------------------------------
@@ -96,6 +109,10 @@ def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
         xy = block.rates[i0:i1, :2]
         a0 = max(float(np.max(np.abs(xy - xy.mean(axis=0)))) if len(xy) else 0.0, noise)
         end = min(end, start + 60.0 + tau * math.log(a0 / noise))
+    far = np.flatnonzero(np.abs(block.beta) >= DIVERGED_BETA)
+    linear_end = (
+        float(block.t[far[0]]) if math.isfinite(float(modes.divergence_time)) and len(far) else math.inf
+    )
     return Truth(
         tau=tau,
         slow_tau=float(modes.slow_real_tau),
@@ -103,6 +120,9 @@ def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
         growth_time=float(modes.divergence_time),
         onset=onset,
         end=end,
+        period=period,
+        stable=bool(modes.stable),
+        linear_end=linear_end,
     )
 
 
@@ -117,6 +137,20 @@ def _stall_onset(block: Block, period: float, tau: float, share: float = 0.2) ->
         if a0 > 0 and a1 > 0 and math.log(a0 / a1) / period < share / tau:
             return float(t1)
     return math.nan
+
+
+def _true_spin_changes(block: Block, period: float, threshold: float) -> int:
+    """How often the true w_z, averaged over a nutation period, moved by half the monitor's spin-restart
+    threshold from where it last did (half: the monitor compares a period's mean with its baseline, which
+    may sit either side)."""
+    n = max(1, int(period * RATE_HZ)) if math.isfinite(period) else len(block.t)
+    w_z = block.rates[:, 2]
+    means = [float(np.mean(w_z[i : i + n])) for i in range(0, len(w_z) - n + 1, n)]
+    count, ref = 0, means[0] if means else 0.0
+    for m in means[1:]:
+        if ref and abs(m / ref - 1) > 0.5 * threshold:
+            count, ref = count + 1, m
+    return count
 
 
 def _hinge_growing(block: Block, t: float, window: float) -> bool:
@@ -158,7 +192,25 @@ def run_case(
         out = monitor.telemetry(msg)
         estimates.extend(e for _, e in out.estimates)
         events.extend(e for _, e in out.events)
-    return _score(cls, noise, seed, truth, estimates, events, block)
+    score = _score(cls, noise, seed, truth, estimates, events, block)
+    spin_changes = _true_spin_changes(block, truth.period, (settings or MonitorSettings()).spin_restart)
+    growth = (truth.growth_time, truth.linear_end)
+    h = honesty(sc, truth.stable, truth.period, growth, spin_changes, estimates, events)
+    return dataclasses.replace(score, start=start, honesty=h)
+
+
+def _slow_error(estimates: list[Estimate], truth: float) -> float | None:
+    """The last slow-mode time constant's relative error, where its interval resolves it (95 % bounds
+    within SLOW_RESOLVED of it: a mode the start barely excites has an interval that says so, and its
+    value is not scored); None otherwise."""
+    slow = [e for e in estimates if e.slow_tau is not None]
+    if not slow or not math.isfinite(truth):
+        return None
+    last = slow[-1]
+    lo, hi = last.slow_tau_95
+    if lo is None or hi is None or max(hi / last.slow_tau - 1, 1 - lo / last.slow_tau) > SLOW_RESOLVED:
+        return None
+    return last.slow_tau / truth - 1
 
 
 def _inside(x: float, lo: float | None, hi: float | None) -> bool:
@@ -226,8 +278,7 @@ def _score(
         (ev.t for ev in events if ev.name == "DAMPER_STALLED" and ev.state == EventState.RAISED), math.inf
     )
     held_unlabelled = sum(1 for e in with_tau if e.t >= stall_raised and e.damper_stalled and not e.tau_held)
-    slow = [e.slow_tau for e in estimates if e.slow_tau is not None]
-    slow_error = slow[-1] / truth.slow_tau - 1 if slow and math.isfinite(truth.slow_tau) else None
+    slow_error = _slow_error(estimates, truth.slow_tau)
     return CaseScore(
         cls.name,
         noise,

@@ -1,4 +1,4 @@
-"""The scorecard's table: runs folded into one row per (class, noise), and each row's verdict."""
+"""The scorecard's table: runs folded into one row per (class, start, noise), and each row's verdict."""
 
 from __future__ import annotations
 
@@ -13,8 +13,10 @@ __all__ = [
     "COVERAGE_BAR",
     "COVERAGE_CONFIDENCE",
     "GROWTH_BAR",
+    "GROWTH_FINAL_BAR",
     "ClassSummary",
     "coverage_upper_bound",
+    "honesty_text",
     "summarise",
     "verdict",
 ]
@@ -23,16 +25,18 @@ COVERAGE_BAR = 0.9  # the 95 % interval must hold the truth in at least 90 % of 
 # a row fails on coverage only when the runs show it below the bar at this one-sided confidence: a run's
 # estimates share its noise (one run's interval can miss for its whole length), so the run is the unit
 COVERAGE_CONFIDENCE = 0.975
-GROWTH_BAR = 0.1  # a divergence's growth time within 10 % of the exact real root
+GROWTH_BAR = 0.1  # a divergence's growth time when first raised within 10 % of the exact real root
+GROWTH_FINAL_BAR = 0.05  # and the last one (the hinge within 5 deg) within 5 %
 
 # --- the table ---------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class ClassSummary:
-    """One (class, noise) row: runs, coverage (share of converged estimates whose 95 % interval holds the
-    truth; None when none converged), false alarms (total raises, by name), true-alarm latency (median s;
-    misses), final |tau error| (median, max), median time to converge (s; runs that never did)."""
+    """One (class, start, noise) row: runs, coverage (share of converged estimates whose 95 % interval
+    holds the truth; None when none converged), false alarms (total raises, by name), true-alarm latency
+    (median s; misses), final |tau error| (median, max), median time to converge (s; runs that never
+    did), and what the monitor said that was not true (`honesty.Honesty`, summed over the runs)."""
 
     cls: str
     noise: float
@@ -54,6 +58,14 @@ class ClassSummary:
     never_converged: int
     held_unlabelled: int
     tau_truth: float
+    start: str = "pure"
+    unexplained_restarts: dict[str, int] = field(default_factory=dict)
+    outside: dict[str, int] = field(default_factory=dict)
+    flaps: dict[str, int] = field(default_factory=dict)
+    residual_disagrees: int = 0
+    residual_per_stall: int = 0
+    diverging_without_data: int = 0
+    growth_final_error_max: float | None = None
     notes: list[str] = field(default_factory=list)
     # (covered, scored) of each run, for the coverage's confidence bound; the same for the slow mode
     coverage_runs: tuple[tuple[int, int], ...] = ()
@@ -102,12 +114,35 @@ def _median(xs: Iterable[float]) -> float | None:
     return statistics.median(xs) if xs else None
 
 
+def _sum_counts(counts: Iterable[dict[str, int]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in counts:
+        for k, v in c.items():
+            out[k] = out.get(k, 0) + v
+    return out
+
+
+def honesty_text(row: ClassSummary) -> str:
+    """The row's untrue statements in a few words ("0" when none)."""
+    counts = [(n, f"restarts ({k})") for k, n in row.unexplained_restarts.items()]
+    counts += [(n, f"{k} outside its condition") for k, n in row.outside.items()]
+    counts += [(n, f"{k} flaps") for k, n in row.flaps.items()]
+    counts += [
+        (row.residual_disagrees, "residual verdicts against predict"),
+        (row.residual_per_stall, "residual raises beyond one a stall"),
+        (row.diverging_without_data, "not_enough_data while diverging"),
+    ]
+    return "; ".join(f"{n} {what}" for n, what in counts if n) or "0"
+
+
 def summarise(scores: Iterable[CaseScore]) -> list[ClassSummary]:
-    groups: dict[tuple[str, float], list[CaseScore]] = {}
+    groups: dict[tuple[str, str, float], list[CaseScore]] = {}
     for s in scores:
-        groups.setdefault((s.cls, s.noise), []).append(s)
+        groups.setdefault((s.cls, s.start, s.noise), []).append(s)
     out = []
-    for (cls, noise), runs in groups.items():
+    for (cls, start, noise), runs in groups.items():
+        honest = [r.honesty for r in runs if r.honesty is not None]
+        final_growth = [abs(h.growth_final_error) for h in honest if h.growth_final_error is not None]
         fa: dict[str, int] = {}
         for r in runs:
             for k, v in r.false_alarms.items():
@@ -139,6 +174,14 @@ def summarise(scores: Iterable[CaseScore]) -> list[ClassSummary]:
                 never_converged=sum(r.converge_time is None for r in runs),
                 held_unlabelled=sum(r.held_unlabelled for r in runs),
                 tau_truth=runs[0].truth.tau,
+                start=start,
+                unexplained_restarts=_sum_counts(h.unexplained_restarts for h in honest),
+                outside=_sum_counts(h.outside for h in honest),
+                flaps=_sum_counts(h.flaps for h in honest),
+                residual_disagrees=sum(bool(h.residual_disagrees) for h in honest),
+                residual_per_stall=sum(h.residual_per_stall for h in honest),
+                diverging_without_data=sum(h.diverging_without_data for h in honest),
+                growth_final_error_max=max(final_growth) if final_growth else None,
                 coverage_runs=tuple(r.coverage for r in runs),
                 slow_coverage_runs=tuple(r.slow_coverage for r in runs),
             )
@@ -172,4 +215,8 @@ def verdict(row: ClassSummary) -> list[str]:
         why.append(f"growth time off by {row.growth_error_max:.0%}")
     if row.held_unlabelled:
         why.append(f"{row.held_unlabelled} stale tau values not labelled held")
+    if row.growth_final_error_max is not None and row.growth_final_error_max > GROWTH_FINAL_BAR:
+        why.append(f"final growth time off by {row.growth_final_error_max:.1%}")
+    if (text := honesty_text(row)) != "0":
+        why.append(text)
     return why

@@ -169,10 +169,29 @@ def stall_checks(
     if e:
         out.append(e)
         stalled = e.state == "raised"
-    e = conditions[RESIDUAL_NUTATION_HIGH].update(
+    # the residual: significantly above the requirement to raise; once raised, latched for the stall (a
+    # stalled damper leaves the nutation as it is: what moves it then is noise and stick-slip), cleared
+    # when the damper moves again
+    residual = conditions[RESIDUAL_NUTATION_HIGH]
+    sigma = None
+    if nutation is not None and a_y > 0:
+        sigma = nutation * math.sqrt(2.0) * noise_y / a_y  # an amplitude's 1-sigma, rms sqrt(2/N)
+    verdict: bool | None = False
+    if stalled and residual.active:
+        verdict = None
+    elif stalled:
+        k = settings.residual_sigmas
+        above = nutation is not None and sigma is not None and nutation - k * sigma > requirement
+        verdict = True if above else None
+    e = residual.update(
         t,
-        (nutation is not None and nutation > requirement) if stalled else False,
-        lambda: ResidualNutationValues(json_float(nutation), requirement),
+        verdict,
+        lambda: ResidualNutationValues(
+            json_float(nutation),
+            requirement,
+            json_float(sigma),
+            None if stalled else "damper_moving",
+        ),
     )
     if e:
         out.append(e)

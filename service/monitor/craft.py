@@ -32,6 +32,7 @@ from nutmon.service.monitor.estimate import EstimateBuilder, HingeState
 from nutmon.service.monitor.events import Event, report
 from nutmon.service.monitor.fit_window import Baseline, FitWindow, Recent, make_baseline
 from nutmon.service.monitor.settings import Z95, MonitorSettings
+from nutmon.service.monitor.spin import SpinMean
 from nutmon.service.monitor.telemetry_input import SequenceTracker
 from nutmon.sim.model.spacecraft import Spacecraft
 
@@ -77,6 +78,7 @@ class CraftMonitor:
         self._next_housekeeping = 0.0
         self._spin_sum, self._spin_count = 0.0, 0
         self._last_repredict = -math.inf  # s: the last re-prediction for a spin change
+        self.spin_mean = SpinMean()  # w_z over the last nutation period: what a spin change is judged on
         self._interval_of: tuple[FitResult, TauInterval] | None = None  # the last fit's (frozen both)
         self._messages = EstimateBuilder(craft, settings)
         # the numbers of the next message on each of its output keys
@@ -93,15 +95,22 @@ class CraftMonitor:
     def _repredict(self, spin: float) -> None:
         self.baseline = make_baseline(self.craft, self.K, self.hinge.locked, spin, self.settings)
 
-    def _restart(self, t: float, reason: str, same_dynamics: bool = False) -> list[Event]:
+    def _restart(
+        self, t: float, reason: str, same_dynamics: bool = False, keep_from: float | None = None
+    ) -> list[Event]:
         """A new fit window. same_dynamics: the spacecraft's modes did not change (a new constant torque,
         a damper moving again), so the last converged tau is handed on, held, until the new fit converges;
-        a converged tau is never thrown away for that."""
+        a converged tau is never thrown away for that. keep_from: the new window starts then (s, a step
+        found inside the old one) and keeps the old one's blocks from then on, past the settling time."""
         assert self.baseline is not None
         self.counters.restarts += 1
         period = self.baseline.period
-        held = self.window.best_held() if same_dynamics and self.window is not None else None
-        self.window = FitWindow(t, self.baseline, self.input.sample_rate or _DEFAULT_RATE, self.settings)
+        old = self.window
+        held = old.best_held() if same_dynamics and old is not None else None
+        start = t if keep_from is None else keep_from
+        self.window = FitWindow(start, self.baseline, self.input.sample_rate or _DEFAULT_RATE, self.settings)
+        if keep_from is not None and old is not None:
+            self.window.adopt_blocks(old.blocks, keep_from + self.window.settle)
         self.window.held = held
         lo, hi = self.settings.drift_block_range
         self.drift.block_len = min(max(period * self.settings.drift_block_periods, lo), hi)
@@ -139,6 +148,7 @@ class CraftMonitor:
         """A new run, the first sample, a hinge change: re-baseline and restart (`events` extended)."""
         if resynced and self.baseline is not None:  # a new run: what came before says nothing now
             self._spin_sum, self._spin_count = 0.0, 0
+            self.spin_mean.clear()
             self.drift = DriftTracker()
             events += self._restart(msg.t, "telemetry sequence resynchronised")
             self._schedule(msg.t)
@@ -182,21 +192,32 @@ class CraftMonitor:
         """The mean spin rate since the last estimate (rad/s); re-baseline and restart on a change."""
         assert self.baseline is not None
         spin_now = self._spin_sum / self._spin_count if self._spin_count else (self.baseline.spin or 0.0)
+        self.spin_mean.add(t, spin_now, self._spin_count)
         self._spin_sum, self._spin_count = 0.0, 0
-        if self.baseline.spin and abs(spin_now / self.baseline.spin - 1) > self.settings.spin_restart:
-            if self.conditions[WOBBLE_DIVERGING].active:
-                # the spin falls because the boom swings out: re-predict, at most once a nutation period,
-                # without restarting estimators that have nothing steady to fit
-                if t - self._last_repredict < self.baseline.period:
-                    return spin_now, []
-                self._repredict(spin_now)
-                self._last_repredict = t
-                values = ConfigurationValues("spin_diverging", spin_rate=spin_now)
-                return spin_now, [report(CONFIGURATION_CHANGED, t, values)]
+        changed = self.baseline.spin and abs(spin_now / self.baseline.spin - 1) > self.settings.spin_restart
+        if changed and self.conditions[WOBBLE_DIVERGING].active:
+            # the spin falls because the boom swings out: re-predict, at most once a nutation period,
+            # without restarting estimators that have nothing steady to fit
+            if t - self._last_repredict < self.baseline.period:
+                return spin_now, []
             self._repredict(spin_now)
             self._last_repredict = t
+            values = ConfigurationValues("spin_diverging", spin_rate=spin_now)
+            return spin_now, [report(CONFIGURATION_CHANGED, t, values)]
+        if self.conditions[WOBBLE_DIVERGING].active:
+            return spin_now, []
+        # otherwise a change is judged on the spin over a nutation period (spin.py: w_z oscillates with
+        # the nutation, by a per cent at a large cone)
+        spin = self.spin_mean.mean_over(t, self.baseline.period)
+        if (
+            spin is not None
+            and self.baseline.spin
+            and abs(spin / self.baseline.spin - 1) > self.settings.spin_restart
+        ):
+            self._repredict(spin)
+            self._last_repredict = t
             return spin_now, [
-                report(CONFIGURATION_CHANGED, t, ConfigurationValues("spin", spin_rate=spin_now)),
+                report(CONFIGURATION_CHANGED, t, ConfigurationValues("spin", spin_rate=spin)),
                 *self._restart(t, "spin rate change"),
             ]
         return spin_now, []
@@ -214,6 +235,15 @@ class CraftMonitor:
         if steady and w.wobble_stepped(t, recent):
             events += self._restart(t, "wobble step (a new constant torque)", same_dynamics=True)
         fit_state, fit = self.window.advance_fit(t)
+        if (
+            fit_state == FitState.MODEL_MISMATCH
+            and steady
+            and (t_step := self.window.step_in_window()) is not None
+        ):
+            # a torque switched on before the recent cycles could see it: the window restarts at the step
+            reason = f"wobble step (a new constant torque) at {t_step:.1f} s, found in the fit window"
+            events += self._restart(t, reason, same_dynamics=True, keep_from=t_step)
+            fit_state, fit = self.window.advance_fit(t)
         if diverging and fit_state in (FitState.CONVERGING, FitState.CONVERGED, FitState.GROWING):
             # a static divergence: the wobble grows, so the damped-mode model (a constant wobble) does not
             # hold, whatever its fit says (the fit follows a frequency near 0 there and its verdict would

@@ -77,16 +77,11 @@ class EstimateBuilder:
         the fit shown with its tau interval, the recent cycles, whether tau is held and its age (s), and
         while the wobble diverges its e-folding time with its 95 % interval (s)."""
         # Python floats: numpy's per-operation overhead on 3-vectors is most of a message's cost
-        dc, dc_sigma = recent.dc, recent.dc_sigma
+        dc = recent.dc
         finite = all(map(math.isfinite, dc))
-        zeta_w = None
-        significant = (
-            finite
-            and abs(dc[1]) > self.settings.zeta_wobble_sigmas * dc_sigma[1]
-            and abs(dc[2]) > self.settings.zeta_wobble_sigmas * dc_sigma[2]
-        )
-        if significant:
-            zeta_w = theory.zeta_from_wobble(self.mp, spin, dc[2], dc[1])  # Eq. 46
+        zeta_w: tuple[float | None, tuple[float | None, float | None]] = (None, (None, None))
+        if divergence is None:
+            zeta_w = self._zeta_from_wobble(spin, window.constant_wobble(t, recent))
         wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if finite else None
         stalled = window.stalled
         fitted = self.fitted(fit, i)
@@ -110,7 +105,8 @@ class EstimateBuilder:
             if divergence is None
             else _pair(divergence[1], divergence[2]),
             wobble=Wobble(json_float(dc[0]), json_float(dc[1]), json_float(dc[2]), json_float(wobble_angle)),
-            zeta_from_wobble=json_float(zeta_w),
+            zeta_from_wobble=zeta_w[0],
+            zeta_from_wobble_95=zeta_w[1],
             damper_stalled=stalled,
             residual_nutation=json_float(recent.nutation_angle) if stalled else None,
             window=Window(window.start, len(window.blocks), fitted.t_span),
@@ -121,6 +117,22 @@ class EstimateBuilder:
             slow_tau=fitted.slow_tau,
             slow_tau_95=fitted.slow_tau_95,
         )
+
+    def _zeta_from_wobble(
+        self, spin: float, wobble: tuple[tuple[float, ...], tuple[float, ...]] | None
+    ) -> tuple[float | None, tuple[float | None, float | None]]:
+        """zeta measured from a constant wobble (Eq. 46) with its 95 % interval: only where the wobble's
+        w_y and beta are each `zeta_wobble_sigmas` clear of their 1-sigmas (a body-fixed torque's
+        wobble); None otherwise. spin rad/s."""
+        if wobble is None:
+            return None, (None, None)
+        (_, w_y, beta), (_, s_y, s_beta) = wobble
+        k = self.settings.zeta_wobble_sigmas
+        if not (abs(w_y) > k * s_y and abs(beta) > k * s_beta):
+            return None, (None, None)
+        zeta = theory.zeta_from_wobble(self.mp, spin, beta, w_y)  # Eq. 46
+        sigma = abs(zeta) * math.hypot(s_y / w_y, s_beta / beta)
+        return json_float(zeta), _pair(zeta - Z95 * sigma, zeta + Z95 * sigma)
 
     def fitted(self, fit: FitResult | None, i: TauInterval | None) -> _Fitted:
         """The estimate's fields that come from the fit and its interval alone: the same for every
@@ -140,8 +152,8 @@ class EstimateBuilder:
             ),
             decay_rate=json_float(i.alpha if i else None),
             decay_rate_sigma=json_float(i.sigma_alpha if i else None),
-            growth_time=json_float(i.growth if i else None),
-            growth_time_95=_growth_interval(i),
+            growth_time=json_float(i.growth if _grows(i) else None),
+            growth_time_95=_growth_interval(i) if _grows(i) else (None, None),
             t_span=json_float(fit.t_span if fit is not None else None),
             tau_sigma_model=json_float(_model_sigma_tau(fit) if fit is not None and i is not None else None),
             has_tau=i is not None and i.tau is not None,
@@ -201,6 +213,12 @@ def _model_sigma_tau(fit: FitResult) -> float | None:
 
 def _pair(lo: float | None, hi: float | None) -> tuple[float | None, float | None]:
     return json_float(lo), json_float(hi)
+
+
+def _grows(i: TauInterval | None) -> bool:
+    """Whether a fit shows growth: its decay rate 95 % below zero (a growth time only then; a decay rate
+    that is negative within its noise is no growth)."""
+    return i is not None and i.growth is not None and i.alpha + Z95 * i.sigma_alpha < 0
 
 
 def _growth_interval(i: TauInterval | None) -> tuple[float | None, float | None]:

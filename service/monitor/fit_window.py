@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -24,6 +23,7 @@ from nutmon.service.estimators import (
     with_model_error,
 )
 from nutmon.service.monitor.settings import Z95, MonitorSettings
+from nutmon.service.monitor.wobble import Means, WobbleSteps, constant_wobble, slow_mean, window_step
 from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.analysis.predict import Prediction, predict
@@ -42,6 +42,7 @@ class Baseline:
     alpha_seen: float  # 1/s: that oscillation's decay rate (0 if it does not decay): the fit's first guess
     settle: float  # s to wait after a restart for the fast modes to die out
     slow_rate: float | None  # 1/s (< 0): a slow real mode to fit beside the oscillation, None if none
+    drifts: bool = False  # a real root grows (static divergence): the wobble is predicted to drift
 
     @property
     def period(self) -> float:
@@ -72,7 +73,8 @@ def make_baseline(
     settle = min(settings.settle_time_constants * max(fast, default=0.0), settings.settle_cap)
     lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
     slow_rate = max(slow) if slow and math.isfinite(tau_seen) else None  # the slowest
-    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle, slow_rate)
+    drifts = any(z.imag == 0 and z.real > 0 for z in modes.eigenvalues)
+    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle, slow_rate, drifts)
 
 
 class Recent(NamedTuple):
@@ -94,6 +96,32 @@ class Recent(NamedTuple):
 
 
 _NO_RECENT = Recent((math.nan,) * 3, (math.inf,) * 3, None, None, math.inf, 0.0, 0.0)
+_MIN_BLOCKS = 8  # the fewest blocks a fit is made from (and a step inside a window must leave either side)
+
+
+def linearisation_eps2(tb: np.ndarray, Yb: np.ndarray, fit: FitResult, spin: float) -> float:
+    """eps^2, the relative accuracy of the linear model over the window: eps the largest of the
+    transverse rate over the spin rate (rad/s; the nutation at the window start, and the wobble) and the
+    hinge angle (rad)."""
+    spin = max(spin, 1e-9)
+    growth = math.exp(min(fit.alpha * (tb[-1] - tb[0]), 50.0))
+    rates = float(np.max(np.abs(fit.amp[:2]))) * growth + float(np.max(np.abs(fit.dc[:2])))
+    eps = max(rates / spin, float(np.max(np.abs(Yb[:, 2]))))
+    return eps**2
+
+
+def linear_start(tb: np.ndarray, Yb: np.ndarray, fit: FitResult, spin: float, eps2_max: float) -> int:
+    """The first block from which on the linear model holds to eps2_max (`linearisation_eps2`'s eps^2
+    over the blocks from there): 0 if from the start, len(tb) if nowhere (a nutation that does not
+    decay, a wobble or hinge angle too large on its own)."""
+    if not fit.alpha > 0:
+        return len(tb)
+    spin = max(spin, 1e-9)
+    decay = np.exp(np.minimum(fit.alpha * (fit.t_ref - tb), 50.0))
+    rates = float(np.max(np.abs(fit.amp[:2]))) * decay + float(np.max(np.abs(fit.dc[:2])))
+    beta_after = np.maximum.accumulate(np.abs(Yb[::-1, 2]))[::-1]  # |beta| max from each block on
+    ok = np.flatnonzero(np.maximum(rates / spin, beta_after) ** 2 <= eps2_max)
+    return int(ok[0]) if len(ok) else len(tb)
 
 
 class FitWindow:
@@ -133,8 +161,9 @@ class FitWindow:
         self._last: tuple[tuple[int, bool], tuple[FitState, FitResult | None]] | None = None
         self._harmonic: tuple[tuple, tuple[tuple[float, ...], list[complex], list[float]]] | None = None
         # recent wobble estimates, to compare the newest with that of a window earlier (a wobble step)
-        self.dc_history: deque = deque(
-            maxlen=4 * int(settings.recent_periods * period / settings.estimate_period) + 8
+        self._step_checked: float | None = None  # the fit time the window was last searched for a step
+        self.steps = WobbleSteps(
+            settings, 4 * int(settings.recent_periods * period / settings.estimate_period) + 8
         )
 
     def add(self, t: float, w_x: float, w_y: float, beta: float) -> None:
@@ -195,29 +224,39 @@ class FitWindow:
             noise_y,
         )
 
+    def step_in_window(self) -> float | None:
+        """The time (s) of a step to a new wobble inside the fit window, once per fit (wobble.window_step):
+        a torque switched on before the recent cycles had a mean to compare with; None if none."""
+        fit = self.fit
+        if fit is None or self._step_checked == self.fit_t:
+            return None
+        self._step_checked = self.fit_t
+        tb, Yb = self.blocks.arrays()
+        found = window_step(tb, Yb[:, :2], fit, self.settings, _MIN_BLOCKS, self.settle)
+        return None if found is None else 0.5 * float(tb[found[0] - 1] + tb[found[0]])
+
+    def adopt_blocks(self, blocks: BlockAverager, after: float) -> None:
+        """Take over another window's blocks from `after` (s) on (a restart at a step found inside it)."""
+        tb, _ = blocks.arrays()
+        blocks.drop_oldest(int(np.searchsorted(tb, after)))
+        self.blocks = blocks
+
     def wobble_stepped(self, t: float, recent: Recent) -> bool:
-        """A new constant torque (thruster, burn) shifts the wobble: compare the recent cycles' mean with
-        that of the window before them; True for a shift far beyond both uncertainties."""
-        s = self.settings
-        dx, dy = recent.dc[:2]
-        sx, sy = recent.dc_sigma[:2]
-        history = self.dc_history
-        history.append((t, dx, dy, sx, sy))
-        # the newest entry at least a span old is the comparison: older ones are never needed again
-        # (times only grow), so the history holds about a span's worth and the search is O(1)
-        cutoff = t - self.recent.span
-        while len(history) > 1 and history[1][0] <= cutoff:
-            history.popleft()
-        if history[0][0] > cutoff:
-            return False
-        _, dx0, dy0, sx0, sy0 = history[0]
-        for d, d0, sd, sd0 in ((dx, dx0, sx, sx0), (dy, dy0, sy, sy0)):
-            shift = abs(d - d0)
-            scale = math.sqrt(sd * sd + sd0 * sd0) + 1e-15
-            size = s.step_share * (abs(d) + recent.a_y) + 1e-12
-            if shift / scale > s.step_sigmas and shift > size:
-                return True
-        return False
+        """A new constant torque shifts the wobble beyond what the fitted modes explain (wobble.py)."""
+        span = self.recent.span
+        return self.steps.stepped(t, recent.dc, recent.dc_sigma, recent.a_y, span, self.slow_mean)
+
+    def slow_mean(self, t: float) -> Means | None:
+        """The fitted slow real mode's share of the recent cycles' mean at t (s) (wobble.slow_mean)."""
+        base = self.baseline
+        return slow_mean(base.slow_rate is not None, base.drifts, self.fit, self.recent.span, t)
+
+    def constant_wobble(self, t: float, recent: Recent) -> tuple[Means, Means] | None:
+        """The wobble's constant part at t (s) with 1-sigmas (wobble.constant_wobble); None also while the
+        fast modes of a restart are not yet waited out of the recent cycles."""
+        if t - self.recent.span < self.start + self.settle:
+            return None
+        return constant_wobble(recent.dc, recent.dc_sigma, self.slow_mean(t), self.settings.step_model_share)
 
     def _fit(
         self, tb: np.ndarray, Yb: np.ndarray, alpha0: float, lam0: float
@@ -250,16 +289,6 @@ class FitWindow:
         sigma = np.maximum(sigma, self.settings.channel_sigma_floor * (np.std(Yb, axis=0) + 1e-15))
         w = 1.0 / sigma**2
         return w / float(np.mean(w[:2]))
-
-    def _linearisation(self, tb: np.ndarray, Yb: np.ndarray, fit: FitResult) -> float:
-        """eps^2, the relative accuracy of the linear model over the window: eps the largest of the
-        transverse rate over the spin rate (the nutation at the window start, and the wobble) and the
-        hinge angle (rad)."""
-        spin = max(self.baseline.spin, 1e-9)
-        growth = math.exp(min(fit.alpha * (tb[-1] - tb[0]), 50.0))
-        rates = float(np.max(np.abs(fit.amp[:2]))) * growth + float(np.max(np.abs(fit.dc[:2])))
-        eps = max(rates / spin, float(np.max(np.abs(Yb[:, 2]))))
-        return eps**2
 
     def advance_fit(self, t: float) -> tuple[FitState, FitResult | None]:
         """Advance the damped-mode fit over the window: (its state, the fit or None). Without a new block
@@ -316,7 +345,19 @@ class FitWindow:
             self.rescan_wait = period if fit is not None else min(2.0 * self.rescan_wait, 64.0 * period)
         if fit is None:
             return FitState.NOT_ENOUGH_DATA, None
-        eps2 = self._linearisation(tb, Yb, fit)
+        eps2 = linearisation_eps2(tb, Yb, fit, self.baseline.spin)
+        if eps2 > s.linear_eps2_max:
+            # the window starts where the nutation is too large for the linear model (a large start, a
+            # big boom's first swing): its error there, eps^2 of the decay rate, would keep tau from
+            # converging for as long as those blocks stay; they go, and the fit is made again without them
+            first = linear_start(tb, Yb, fit, self.baseline.spin, s.linear_eps2_max)
+            if 0 < first <= len(tb) - 8 and tb[-1] - tb[first] >= span_needed:
+                self.blocks.drop_oldest(first)
+                tb, Yb = self.blocks.arrays()
+                fit, Y, weights = self._fit(tb, Yb, fit.alpha, fit.lam)
+                if fit is None:
+                    return FitState.NOT_ENOUGH_DATA, None
+                eps2 = linearisation_eps2(tb, Yb, fit, self.baseline.spin)
         # once the recent cycles are in the noise, new data cannot change the model verdict: it is held
         judge = self._model_rel is None or self.snr is None or self.snr >= s.snr_min
         fit = with_model_error(

@@ -103,6 +103,9 @@ class MonitorSettings:
     # uncertainties and more than step_share of the wobble plus nutation amplitude
     step_sigmas: float = 10.0
     step_share: float = 0.05
+    # the share of the shift the fitted slow mode explains that is taken as its uncertainty (its rate
+    # and amplitude from a window that may hold a few of its time constants)
+    step_model_share: float = 0.25
     # zeta from the wobble (Eq. 46) only when both beta_w and w_yw are this many sigmas
     zeta_wobble_sigmas: float = 10.0
 
@@ -124,3 +127,11 @@ class MonitorSettings:
     # decaying exponential (a slow mode settling) differ by curvature the blocks do not resolve, and the
     # fit's own variance, from residuals that are model error more than noise, cannot tell them apart
     drift_min_efolds: float = 1.0
+    # the residual nutation must stand this many 1-sigmas above the requirement to raise its alarm
+    residual_sigmas: float = 3.0
+    # the linear model's relative error (eps^2 of the decay rate) above which the oldest blocks, where
+    # the nutation was that large, leave the window: a third of what converged allows
+    linear_eps2_max: float = 0.01
+    # a step found inside the fit window must explain this share of the fit's residual (a step that
+    # explains less is fitting a smooth misfit: a nonlinear decay, stick-slip)
+    step_explains: float = 0.85

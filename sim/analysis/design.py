@@ -50,8 +50,8 @@ class TradeoffCurve:
     wobble_amplification: np.ndarray  # Eq. 38
     b0: np.ndarray  # Eq. 32 (improved lambda), N m s/rad
     tau0_eq34: np.ndarray  # Eq. 34, s
-    tau_exact_b0: np.ndarray  # exact tau of the governing mode at b = b0, s
-    tau_exact_design_b: np.ndarray  # exact tau of the governing mode at the hinge's configured b, s
+    tau_governing_b0: np.ndarray  # exact tau of the governing mode at b = b0, s
+    tau_governing_design_b: np.ndarray  # exact tau of the governing mode at the hinge's configured b, s
     admissible: np.ndarray  # bool: meets both requirements (and stable)
 
 
@@ -92,14 +92,15 @@ class DampingDesign:
     b0: float  # Eq. 32
     b_opt_eq30: float  # Eq. 31 by iteration
     b_opt_exact: float  # minimiser of the exact tau
-    tau_exact_configured: float
-    tau_exact_b0: float
-    tau_exact_opt: float
+    tau_governing_configured: float
+    tau_governing_b0: float
+    tau_governing_opt: float
 
 
 @dataclass(frozen=True)
 class StictionDesign:
-    """Sec. VI.A: the largest stiction torque meeting every phase's residual-nutation requirement."""
+    """Sec. VI.A: the largest stiction torque meeting every phase's residual-nutation requirement (the
+    nutation cone's half-angle: Eq. 44's axis times the cone's axis ratio)."""
 
     per_phase: tuple[tuple[str, float], ...]  # (phase, max T_ST in N m)
     spec: float  # N m, the minimum over phases
@@ -175,8 +176,8 @@ def tradeoff_curve(
         wobble_amplification=theory.wobble_amplification(mp, K, Omega, j0),
         b0=b0,
         tau0_eq34=theory.tau0(mp, K, Omega, lam),
-        tau_exact_b0=tau_b0,
-        tau_exact_design_b=exact_modes(mp, K, b_design, Omega).governing_tau,
+        tau_governing_b0=tau_b0,
+        tau_governing_design_b=exact_modes(mp, K, b_design, Omega).governing_tau,
         admissible=np.zeros(K.shape, dtype=bool),
     )
     ok = _admissible(mp, K, Omega, j0, phase)
@@ -288,12 +289,15 @@ def design(craft: Spacecraft, points: int = DEFAULT_POINTS) -> DesignResult:
         b0=b0,
         b_opt_eq30=float(theory.damping_optimal_closed_form(mp, K_d, dphase.spin_rate, lam_d)),
         b_opt_exact=b_opt_exact,
-        tau_exact_configured=tau_at(b_design),
-        tau_exact_b0=tau_at(b0),
-        tau_exact_opt=tau_at(b_opt_exact),
+        tau_governing_configured=tau_at(b_design),
+        tau_governing_b0=tau_at(b0),
+        tau_governing_opt=tau_at(b_opt_exact),
     )
     per_phase = tuple(
-        (p.name, float(theory.stiction_torque_spec(mp, p.spin_rate, p.requirements.max_residual_nutation)))
+        (
+            p.name,
+            float(theory.stiction_torque_spec_cone(mp, p.spin_rate, p.requirements.max_residual_nutation)),
+        )
         for p in craft.phases
     )
     stiction = StictionDesign(per_phase, min(v for _, v in per_phase), craft.hinge.stiction_torque)

@@ -24,13 +24,21 @@ def _tradeoff_axes(ax: plt.Axes, pd: PhaseDesign) -> None:
     req = pd.phase.requirements
     stable = np.isfinite(c.wobble_amplification)
     x = c.wobble_amplification[stable]
-    ax.semilogy(x, c.tau_exact_b0[stable], color="C0", lw=2, label="exact tau at b = b0(K)")
+    ax.semilogy(
+        x, c.tau_governing_b0[stable], color="C0", lw=2, label="governing-mode tau at b = b0(K) (exact)"
+    )
     ax.semilogy(x, c.tau0_eq34[stable], color="C1", ls="--", label="tau0, Eq. 34")
-    ax.semilogy(x, c.tau_exact_design_b[stable], color="C2", ls=":", label="exact tau at configured b")
+    ax.semilogy(
+        x,
+        c.tau_governing_design_b[stable],
+        color="C2",
+        ls=":",
+        label="governing-mode tau at configured b (exact)",
+    )
     ok = c.admissible & stable
     ax.semilogy(
         c.wobble_amplification[ok],
-        c.tau_exact_b0[ok],
+        c.tau_governing_b0[ok],
         color="C3",
         lw=5,
         alpha=0.35,
@@ -58,15 +66,15 @@ def _tradeoff_axes(ax: plt.Axes, pd: PhaseDesign) -> None:
     last: tuple[float, float] | None = None
     for k_dec in 10.0 ** np.arange(np.floor(np.log10(c.K[0])), np.ceil(np.log10(c.K[-1])) + 1):
         i = int(np.argmin(np.abs(np.log(c.K / k_dec))))
-        if stable[i] and np.isfinite(c.tau_exact_b0[i]):
-            here = (float(c.wobble_amplification[i]), float(np.log10(c.tau_exact_b0[i])))
+        if stable[i] and np.isfinite(c.tau_governing_b0[i]):
+            here = (float(c.wobble_amplification[i]), float(np.log10(c.tau_governing_b0[i])))
             if last is not None and abs(here[0] - last[0]) < 0.03 and abs(here[1] - last[1]) < 0.3:
                 continue  # too close to the previous label to read
             last = here
-            ax.plot(c.wobble_amplification[i], c.tau_exact_b0[i], "o", color="C0", ms=3)
+            ax.plot(c.wobble_amplification[i], c.tau_governing_b0[i], "o", color="C0", ms=3)
             ax.annotate(
                 f"K={k_dec:g}",
-                (c.wobble_amplification[i], c.tau_exact_b0[i]),
+                (c.wobble_amplification[i], c.tau_governing_b0[i]),
                 fontsize=7,
                 xytext=(3, 3),
                 textcoords="offset points",

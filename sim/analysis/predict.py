@@ -32,7 +32,8 @@ PAST_BOUNDARY = "past the stability boundary (zeta >= 1, Eq. 40) the spacecraft 
 _UNDEFINED = {  # why a quantity has no value when `predict` gives no specific reason
     "b0": "Eq. 32 needs u > 0",
     "tau0": "Eq. 34 needs b0",
-    "tau_exact_at_b0": "Eq. 32 gives no b0",
+    "tau_governing_at_b0": "Eq. 32 gives no b0",
+    "tau_nutation_at_b0": "Eq. 32 gives no b0",
     "slow_real_tau": "no decaying non-oscillating mode",
     "divergence_time": "no diverging mode",
     "growth_time": "the nutation does not grow",
@@ -84,8 +85,11 @@ class Prediction:
     lambda_exact: float
     lambda_exact_undamped: float
     b_opt_exact: float
-    tau_exact_at_b_opt: float
-    tau_exact_at_b0: float
+    tau_governing_at_b_opt: (
+        float  # the governing mode's tau (the slowest moving the spin axis) at b_opt_exact
+    )
+    tau_governing_at_b0: float  # the governing mode's tau at b0
+    tau_nutation_at_b0: float  # the nutation root's own tau at b0: Eq. 34's tau0 exactly
     slow_real_tau: float
     divergence_time: float
     tau_governing: float  # s: the slowest mode that moves the spin axis (exact.ExactModes.governing_tau)
@@ -102,8 +106,11 @@ class Prediction:
     wobble_amplification_eq37: float
     wobble_amplification_eq38: float
     # Sec. V
+    # the nutation cone's half-angle left by stiction (Eq. 44's axis times the cone's axis ratio): what
+    # the residual-nutation requirement is judged on, here, in the monitor and in the report
     residual_nutation: float
-    stiction_spec: float | None
+    residual_nutation_eq44: float  # Eq. 44's theta_xnR, one axis of that cone (the paper's number)
+    stiction_spec: float | None  # the largest stiction torque meeting the requirement on the cone
     trap_dIyz_per_rad: float
     bft_w_xw: float
     bft_w_yw: float
@@ -160,9 +167,13 @@ def _x(a: np.ndarray | float) -> float:
     return float(np.asarray(a))
 
 
-def _exact_tau_or_nan(mp: MassProperties, K: float, b: float, Omega: float) -> float:
-    """Exact tau of the governing mode at a dashpot that may not exist (b0 needs u > 0): nan then."""
-    return _x(exact_modes(mp, K, b, Omega).governing_tau) if math.isfinite(b) else math.nan
+def _exact_taus_or_nan(mp: MassProperties, K: float, b: float, Omega: float) -> tuple[float, float]:
+    """Exact tau of the governing mode and of the nutation root (s) at a dashpot that may not exist (b0
+    needs u > 0): nan then."""
+    if not math.isfinite(b):
+        return math.nan, math.nan
+    modes = exact_modes(mp, K, b, Omega)
+    return _x(modes.governing_tau), _x(modes.tau)
 
 
 def predict(
@@ -192,6 +203,9 @@ def predict(
     modes = exact_modes(mp, K, b, Omega)
     undamped = exact_modes(mp, K, 0.0, Omega)
     tau_nut = _x(modes.tau)
+    at_b0 = _exact_taus_or_nan(mp, K, _x(b0) if optima else math.nan, Omega)
+    if not optima:
+        reasons += [(k, "not computed (optima=False)") for k in ("tau_governing_at_b0", "tau_nutation_at_b0")]
     split = "the nutation pair has split in two real roots: it does not oscillate"
     lambda_exact, lambda_undamped = _x(modes.frequency), _x(undamped.frequency)
     if lambda_exact == 0.0:
@@ -225,8 +239,9 @@ def predict(
         lambda_exact=lambda_exact,
         lambda_exact_undamped=lambda_undamped,
         b_opt_exact=_x(b_opt_exact),
-        tau_exact_at_b_opt=_exact_tau_or_nan(mp, K, _x(b_opt_exact), Omega),
-        tau_exact_at_b0=_exact_tau_or_nan(mp, K, _x(b0) if optima else math.nan, Omega),
+        tau_governing_at_b_opt=_exact_taus_or_nan(mp, K, _x(b_opt_exact), Omega)[0],
+        tau_governing_at_b0=at_b0[0],
+        tau_nutation_at_b0=at_b0[1],
         slow_real_tau=_x(modes.slow_real_tau),
         divergence_time=_x(modes.divergence_time),
         tau_governing=_x(modes.governing_tau),
@@ -241,10 +256,11 @@ def predict(
         stable_exact=bool(modes.stable),
         wobble_amplification_eq37=_x(theory.wobble_amplification(mp, K, Omega, 0.0)),
         wobble_amplification_eq38=_x(theory.wobble_amplification(mp, K, Omega, j0)),
-        residual_nutation=_x(theory.residual_nutation_stiction(mp, Omega, stiction_torque)),
+        residual_nutation=_x(theory.residual_nutation_cone(mp, Omega, stiction_torque)),
+        residual_nutation_eq44=_x(theory.residual_nutation_stiction(mp, Omega, stiction_torque)),
         stiction_spec=None
         if max_residual_nutation is None
-        else _x(theory.stiction_torque_spec(mp, Omega, max_residual_nutation)),
+        else _x(theory.stiction_torque_spec_cone(mp, Omega, max_residual_nutation)),
         trap_dIyz_per_rad=_x(theory.trap_state_product_of_inertia(mp, 1.0)),
         **_load_responses(mp, K, Omega, transverse_torque, axial_acceleration),
         reasons=tuple(reasons),
@@ -262,7 +278,7 @@ def _optimal_damping(
         b_opt: np.ndarray | float = math.nan
         reasons += [
             (k, PAST_BOUNDARY)
-            for k in ("b_opt_eq30", "tau_eq30_at_b_opt", "b_opt_exact", "tau_exact_at_b_opt")
+            for k in ("b_opt_eq30", "tau_eq30_at_b_opt", "b_opt_exact", "tau_governing_at_b_opt")
         ]
     elif not optima:  # Eq. 31's search too: the monitor makes a prediction per spacecraft it meets
         b_opt = math.nan
@@ -273,7 +289,10 @@ def _optimal_damping(
         b_opt_exact = exact_optimal_damping(mp, K, Omega)
     else:
         b_opt_exact = math.nan
-        reasons += [("b_opt_exact", "not searched (optima=False)"), ("tau_exact_at_b_opt", "not searched")]
+        reasons += [
+            ("b_opt_exact", "not searched (optima=False)"),
+            ("tau_governing_at_b_opt", "not searched"),
+        ]
     return b_opt, b_opt_exact, reasons
 
 
@@ -336,7 +355,7 @@ def requirement_checks(pred: Prediction, phase: Phase) -> list[RequirementCheck]
     """Judge a prediction against the phase's requirements, on the exact linear analysis where it exists.
 
     The time constant counts as failed if the system is unstable or undamped; the residual nutation
-    is Eq. 44."""
+    is Eq. 44's as the cone's half-angle (the nutation angle the monitor measures and alarms on)."""
     req = phase.requirements
     decays = pred.stable_exact and math.isfinite(pred.tau_exact) and pred.tau_exact > 0
     governing = pred.tau_governing
@@ -371,6 +390,6 @@ def requirement_checks(pred: Prediction, phase: Phase) -> list[RequirementCheck]
             pred.residual_nutation,
             "rad",
             pred.residual_nutation <= req.max_residual_nutation,
-            "Eq. 44",
+            "Eq. 44 as the cone's half-angle",
         ),
     ]

@@ -80,8 +80,13 @@ def prediction_rows(p: Prediction) -> list[tuple[str, str, str, str, str, str]]:
         "N m s/rad",
         "Eq. 31 | min of exact tau",
     )
-    row("minimum time constant tau0", p.tau0, p.tau_exact_at_b_opt, "s", "Eq. 34 | exact at its optimum")
-    row("tau at b0", None, p.tau_exact_at_b0, "s", "eig Eqs. 7-9")
+    row(
+        "minimum time constant tau0 (nutation at b0)", p.tau0, p.tau_nutation_at_b0, "s", "Eq. 34 | eig at b0"
+    )
+    row(
+        "governing-mode tau at b0", None, p.tau_governing_at_b0, "s", "eig: slowest mode moving the spin axis"
+    )
+    row("governing-mode tau at its optimum", None, p.tau_governing_at_b_opt, "s", "eig at b_opt (exact)")
     row("tau / tau0 at the configured b", p.tau_ratio_eq35, None, "-", "Eq. 35")
     row("slowest non-oscillating mode", None, p.slow_real_tau, "s", "eig Eqs. 7-9")
     row("governing mode time constant", None, p.tau_governing, "s", "eig: slowest mode moving the spin axis")
@@ -90,7 +95,14 @@ def prediction_rows(p: Prediction) -> list[tuple[str, str, str, str, str, str]]:
     row("stability margin 1 - zeta - J0/(C-B)", p.stability_margin, None, "-", "Eq. 39")
     row("wobble amplification A_w11 (no J0)", p.wobble_amplification_eq37, None, "-", "Eq. 37")
     row("wobble amplification A_w11 (with J0)", p.wobble_amplification_eq38, None, "-", "Eq. 38")
-    row("residual nutation from stiction", p.residual_nutation * DEG, None, "deg", "Eq. 44")
+    row(
+        "residual nutation from stiction (cone)",
+        p.residual_nutation * DEG,
+        None,
+        "deg",
+        "Eq. 44 x axis ratio",
+    )
+    row("  Eq. 44's axis theta_xnR", p.residual_nutation_eq44 * DEG, None, "deg", "Eq. 44")
     if p.stiction_spec is not None:
         row("stiction torque spec T_ST <", p.stiction_spec, None, "N m", "Sec. VI.A")
     row("trap state dI_yz per rad of beta", p.trap_dIyz_per_rad, None, "kg m^2/rad", "Eq. 45")
@@ -247,9 +259,10 @@ def design_text(craft: Spacecraft, result: DesignResult) -> str:
         f"Damping (Sec. III, VI.C), optimised for phase {d.phase} at K = {fmt(d.K)} N m/rad:",
         f"  b0 (Eq. 32) = {fmt(d.b0)}, Eq. 31 iterated = {fmt(d.b_opt_eq30)}, "
         f"exact optimum = {fmt(d.b_opt_exact)} N m s/rad",
-        f"  exact tau: {fmt(d.tau_exact_opt)} s at the optimum, {fmt(d.tau_exact_b0)} s at b0, "
-        f"{fmt(d.tau_exact_configured)} s at the configured b = {fmt(d.b_configured)} "
-        f"({pct(d.tau_exact_configured, d.tau_exact_opt) or '-'} from the optimum)",
+        f"  governing-mode tau (exact): {fmt(d.tau_governing_opt)} s at the optimum, "
+        f"{fmt(d.tau_governing_b0)} s at b0, "
+        f"{fmt(d.tau_governing_configured)} s at the configured b = {fmt(d.b_configured)} "
+        f"({pct(d.tau_governing_configured, d.tau_governing_opt) or '-'} from the optimum)",
         "",
         "Stiction (Sec. VI.A, Eq. 44):",
     ]

@@ -37,6 +37,7 @@ __all__ = [
     "stability_margin",
     "stability_zeta",
     "stiction_torque_spec",
+    "stiction_torque_spec_cone",
     "stiffness_u",
     "tal_torque",
     "tal_wobble",
@@ -364,6 +365,14 @@ def stiction_torque_spec(mp: MassProperties, Omega: ArrayLike, max_residual_nuta
     (Sec. VI.A)."""
     Omega = _f(Omega)
     return np.abs(coupling_g(mp, Omega)) * mp.C * Omega * _f(max_residual_nutation) / mp.B
+
+
+def stiction_torque_spec_cone(mp: MassProperties, Omega: ArrayLike, max_cone: ArrayLike) -> Array:
+    """Largest stiction torque meeting a residual-nutation requirement stated as the nutation cone's
+    half-angle (rad; the nutation angle the monitor measures and reports), N m: Sec. VI.A's spec with
+    Eq. 44's axis theta_xnR = max_cone / the cone's axis ratio (`nutation_axis_ratio`); the inverse of
+    `residual_nutation_cone`."""
+    return stiction_torque_spec(mp, Omega, _f(max_cone) / nutation_axis_ratio(mp))
 
 
 def trap_state_product_of_inertia(mp: MassProperties, beta: ArrayLike) -> Array:

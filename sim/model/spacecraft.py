@@ -75,8 +75,8 @@ class Body2:
 
 @dataclass(frozen=True)
 class Requirements:
-    """Design requirements (Sec. VI): wobble amplification A_w11 (-), time constant (s),
-    residual nutation (rad)."""
+    """Design requirements (Sec. VI): wobble amplification A_w11 (-), time constant (s), residual
+    nutation (rad, the nutation cone's half-angle: the angle the monitor measures)."""
 
     max_wobble_amplification: float
     max_time_constant: float

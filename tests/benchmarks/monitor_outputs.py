@@ -14,7 +14,9 @@ outputs differ in last bits (axial_burn and unstable_appendage, between the host
 written on and an AMD EPYC one). On a new machine, take `--keep DIR` before a change and compare the
 JSON lines after it. The digests were last written on an AMD EPYC host with AVX-512 (2026-12-20), on
 which all eight earlier digests differed, when the command's lines became msgspec's text: every
-document parsed equal to the one before.
+document parsed equal to the one before. Rewritten 2026-12-22 (same host) for the monitor at the
+stability boundary: every estimate gained growth_time_95 and zeta_from_wobble_95; the semantic changes
+per recording are listed in the commit that rewrote them.
 """
 
 from __future__ import annotations
