@@ -173,3 +173,36 @@ def test_a_real_zstd_bomb_in_a_chunk_that_lies_about_its_size_is_not_expanded(
     assert info.report.truncated and "chunk" in info.report.error
     assert main(["recording", "info", str(path)]) == 2
     assert "truncated or damaged" in capsys.readouterr().err
+
+
+def _foreign_telemetry(path: Path, payloads: list[bytes]) -> None:
+    """An MCAP written by someone else's tool: a nutmon telemetry channel whose payloads are whatever
+    that tool wrote (a JSON list, protobuf bytes), beside one valid configuration-less message."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("nutmon.telemetry", "jsonschema", b"{}")
+        ch = w.register_channel("nutmon/alien/telemetry", "json", schema)
+        good = b'{"craft":"alien","t":0.0,"seq":0,"rates":[0,0,0.3],"beta":0,"spring":"low","locked":false}'
+        for i, data in enumerate([good, *payloads]):
+            w.add_message(ch, log_time=i, data=data, publish_time=i, sequence=i)
+        w.finish()
+
+
+def test_payloads_that_are_not_json_objects_are_counted_not_a_traceback(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "alien.mcap"
+    payloads = [b"[1, 2, 3]", b"\x08\x96\x01\x12\x04nut", b'"text"', b"42"] * 30
+    _foreign_telemetry(path, payloads)
+    info = recording_info(path)
+    assert info.invalid["nutmon/alien/telemetry"] == len(payloads) and info.start_t == info.end_t == 0.0
+    assert main(["recording", "info", str(path)]) == 0
+    # the monitor over the same file: every bad payload an event in the outputs, but the log on stderr
+    # prints the first few of them and then counts
+    assert main(["monitor", "--input", str(path)]) == 0
+    out, err = capsys.readouterr()
+    bad_out = sum('"BAD_MESSAGE"' in line for line in out.splitlines())
+    bad_err = sum("BAD_MESSAGE report" in line for line in err.splitlines())
+    assert bad_out == len(payloads) and bad_err == 5, (bad_out, bad_err)
+    assert f"BAD_MESSAGE: {len(payloads)} reports in all" in err and "100 reports so far" in err

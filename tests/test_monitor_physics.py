@@ -89,3 +89,23 @@ def test_eq44s_residual_as_a_cone_half_angle_is_the_stuck_spacecrafts_cone() -> 
     a_x = (mp.B - mp.C) * Omega / (1j * lam0 * mp.A) * a_y
     cone = _sampled_cone(mp, Omega, lam0, a_x, a_y, 0j)
     assert float(theory.residual_nutation_cone(mp, Omega, T_st)) == pytest.approx(cone, rel=1e-4)
+
+
+def test_a_locked_hinge_is_one_rigid_model_for_the_predictions_and_the_exact_modes() -> None:
+    """Locked, the boom cannot swing: the monitor's predictions and its exact modes are both the rigid
+    spacecraft's (one `hinge_model` call), an undamped nutation at Sec. II.B's rigid frequency."""
+    from nutmon.service.monitor.fit_window import make_baseline
+    from nutmon.service.monitor.settings import MonitorSettings
+    from nutmon.sim.analysis.exact import hinge_model
+    from nutmon.sim.files.scenario import load_scenario
+
+    sc = load_scenario("galileo_low_spin")
+    craft, spin = sc.spacecraft, sc.initial.spin_rate
+    mp = craft.mass_properties
+    base = make_baseline(craft, craft.hinge.k_low, True, spin, MonitorSettings())
+    assert base.lam_pred == pytest.approx(float(theory.lambda_rigid(mp, spin)), rel=1e-4)
+    assert base.alpha_seen == 0.0 and base.prediction.tau_exact == math.inf
+    assert base.prediction.lambda_exact == pytest.approx(base.lam_pred, rel=1e-12)
+    assert hinge_model(mp, 90.0, 1400.0, spin, False) == (90.0, 1400.0)
+    K, b = hinge_model(mp, 90.0, 1400.0, spin, True)
+    assert b == 0.0 and 1e2 * (mp.J + mp.Js) * spin**2 < K

@@ -621,3 +621,19 @@ def test_recordings_carry_foxglove_frame_transforms_valid_against_the_well_known
         assert 2 * math.atan2(boom["rotation"]["x"], boom["rotation"]["w"]) == pytest.approx(truth[k]["beta"])
         stamp = body["timestamp"]
         assert stamp["sec"] * 10**9 + stamp["nsec"] == EPOCH_2026_NS + round(truth[k]["t"] * 1e9)
+
+
+def test_a_recording_of_the_linear_model_has_no_empty_frame_channel(tmp_path: Path) -> None:
+    """The linear model's truth has no attitude: no foxglove.FrameTransform is derived, and no channel
+    for it is registered (an empty one would show in Foxglove as a topic without messages)."""
+    for model, expected in (("linear", set()), ("nonlinear", {"/nutmon/galileo-like/tf"})):
+        path = tmp_path / f"{model}.mcap"
+        writer = RecordingWriter(path)
+        sim = Simulation(dataclasses.replace(load_scenario("galileo_low_spin"), duration=5.0, model=model))
+        for key, msg in scenario_traffic(sim):
+            writer.add(key, codec.encode(msg), round(msg.t * 1e9))
+        writer.finish()
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None
+        assert {c.topic for c in summary.channels.values() if c.topic.endswith("/tf")} == expected, model

@@ -121,18 +121,21 @@ def _offline(path: Path, settings, only, static, log) -> int:
     """The outputs as JSON lines {"key": ..., "message": ...} on stdout; events also to `log`."""
     from nutmon.schemas.codec import output_line
     from nutmon.schemas.messages import EventMessage
-    from nutmon.service.monitor.events import event_line
+    from nutmon.service.monitor.events import EventLog
     from nutmon.service.recording.offline import monitor_recording
 
+    events = EventLog(log)  # every raise and clear; repeated reports (a file of bad payloads) counted
     try:
         for key, msg in monitor_recording(path, settings, only, static):
             print(output_line(key, msg))
             if isinstance(msg, EventMessage):
-                log(event_line(msg))
+                events(msg)
     except RecordingError as exc:
         raise InputFileError([str(exc)], str(path)) from None
     except BrokenPipeError:
         pass
+    finally:
+        events.close()
     return 0
 
 

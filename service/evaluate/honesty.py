@@ -105,7 +105,9 @@ def _unexplained_restarts(sc: Scenario, events: list[EventMessage], spin_changes
     """Restarts per reason beyond what the scenario explains: a wobble step per change of a constant
     torque (an event's start and its end), a spring or lockout change per such event, a spin change per
     spin event (one per its start and end) or true spin change, a damper moving again only on a hinge
-    with stiction or a lockout; the first telemetry always."""
+    with stiction or a lockout; the first telemetry always. On a hinge with stiction a wobble step is
+    also true without a torque: a hinge that sticks at a new angle holds the boom displaced, and the
+    wobble with it."""
     changes = {
         "wobble step": sum(1 + (e.duration is not None) for e in sc.events if e.kind in _TORQUES),
         "spring or lockout change": sum(1 for e in sc.events if e.kind in ("spring", "lockout")),
@@ -124,7 +126,7 @@ def _unexplained_restarts(sc: Scenario, events: list[EventMessage], spin_changes
     for key, n in seen.items():
         if key in ("first telemetry", "telemetry sequence resynchronised"):
             continue
-        allowed = changes.get(key, n if key == "damper moving again" and sticky else 0)
+        allowed = n if sticky and key in ("damper moving again", "wobble step") else changes.get(key, 0)
         if n > allowed:
             out[key] = n - allowed
     return out

@@ -80,7 +80,11 @@ class EstimateBuilder:
         dc = recent.dc
         finite = all(map(math.isfinite, dc))
         zeta_w: tuple[float | None, tuple[float | None, float | None]] = (None, (None, None))
-        if divergence is None:
+        ratio, k = recent.beta_ratio, self.settings.stall_sigmas
+        free = ratio is None or ratio + k * recent.beta_ratio_sigma >= self.settings.free_ratio
+        if divergence is None and free and not (window.stalled or hinge.locked):
+            # Eq. 46 holds for a hinge free on its spring and dashpot: a stuck, sticking or locked one
+            # holds any angle, and its ratio says nothing of zeta
             zeta_w = self._zeta_from_wobble(spin, window.constant_wobble(t, recent))
         wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if finite else None
         stalled = window.stalled

@@ -17,7 +17,7 @@ from nutmon.schemas.events import EVENT_MESSAGES, EventType
 from nutmon.schemas.messages import EventMessage, EventValues
 from nutmon.schemas.types import EventState
 
-__all__ = ["Condition", "Event", "event_line", "report"]
+__all__ = ["Condition", "Event", "EventLog", "event_line", "report"]
 
 V = TypeVar("V", bound=EventValues)
 
@@ -102,3 +102,34 @@ def event_line(event: EventMessage | dict[str, Any]) -> str:
     """The one-line form of an event for an operator's log: `craft t=12.3 SEVERITY NAME state: text`."""
     e = event if isinstance(event, EventMessage) else convert_as(event, EventMessage)
     return f"{e.craft} t={e.t:.1f} {e.severity} {e.name} {e.state}: {e.text}"
+
+
+class EventLog:
+    """An operator's log of events, as lines to `write`: every raise and clear, and of each (spacecraft,
+    one-shot report) the first `burst`, then one line at each power of ten of its count, and a summary
+    at `close` (a recording of a million bad payloads must not print a million lines; the events are all
+    in the outputs). Pure: the caller owns the writing."""
+
+    def __init__(self, write: Callable[[str], None], burst: int = 5) -> None:
+        self.write = write
+        self.burst = burst
+        self.counts: dict[tuple[str, str], int] = {}
+
+    def __call__(self, event: EventMessage) -> None:
+        if event.state != EventState.REPORT:
+            self.write(event_line(event))
+            return
+        key = (event.craft, event.name)
+        n = self.counts[key] = self.counts.get(key, 0) + 1
+        if n <= self.burst:
+            self.write(event_line(event))
+            if n == self.burst:
+                self.write(f"{event.craft} {event.name}: further reports are counted, not printed")
+        elif n == 10 ** (len(str(n)) - 1):  # 10, 100, 1000, ...
+            self.write(f"{event.craft} {event.name}: {n} reports so far (t={event.t:.1f})")
+
+    def close(self) -> None:
+        """One line per report that was throttled: how many there were in all."""
+        for (craft, name), n in self.counts.items():
+            if n > self.burst:
+                self.write(f"{craft} {name}: {n} reports in all ({n - self.burst} not printed)")

@@ -23,9 +23,9 @@ from nutmon.service.estimators import (
     with_model_error,
 )
 from nutmon.service.monitor.settings import Z95, MonitorSettings
-from nutmon.service.monitor.wobble import Means, WobbleSteps, constant_wobble, slow_mean, window_step
+from nutmon.service.monitor.wobble import Means, WobbleSteps, constant_wobble, place_step, slow_mean
 from nutmon.sim.analysis import theory
-from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.analysis.exact import exact_modes, hinge_model
 from nutmon.sim.analysis.predict import Prediction, predict
 from nutmon.sim.model.spacecraft import MassProperties, Spacecraft
 
@@ -54,8 +54,9 @@ def make_baseline(
 ) -> Baseline:
     h = craft.hinge
     mp = craft.mass_properties
-    prediction = predict(mp, K, 0.0 if locked else h.damping, spin, craft.j0, h.stiction_torque, optima=False)
-    modes = exact_modes(mp, K, h.damping, spin)
+    K_model, b_model = hinge_model(mp, K, h.damping, spin, locked)  # one model for both analyses
+    prediction = predict(mp, K_model, b_model, spin, craft.j0, h.stiction_torque, optima=False)
+    modes = exact_modes(mp, K_model, b_model, spin)
     # the fit follows what the gyros see oscillate: the oscillatory mode with the most rigid-body energy
     # (past the boundary the nutation root itself is real; the oscillation left is this mode)
     seen = complex(modes.oscillatory_eigenvalue)
@@ -232,8 +233,7 @@ class FitWindow:
             return None
         self._step_checked = self.fit_t
         tb, Yb = self.blocks.arrays()
-        found = window_step(tb, Yb[:, :2], fit, self.settings, _MIN_BLOCKS, self.settle)
-        return None if found is None else 0.5 * float(tb[found[0] - 1] + tb[found[0]])
+        return place_step(tb, Yb[:, :2], fit, self.settings, _MIN_BLOCKS, self.settle)
 
     def adopt_blocks(self, blocks: BlockAverager, after: float) -> None:
         """Take over another window's blocks from `after` (s) on (a restart at a step found inside it)."""

@@ -96,6 +96,9 @@ class MonitorSettings:
     # stall_ratio the damper is stalled, above moving_ratio it moves again (hysteresis between them)
     stall_ratio: float = 0.15
     moving_ratio: float = 0.4
+    # a hinge follows the nutation freely (Eq. 11) when its motion is at least this share of the forced
+    # response: zeta from the wobble (Eq. 46, a free hinge's equilibrium) only then
+    free_ratio: float = 0.8
     # ... and the ratio's noise (hinge sensor, gyro) must leave it this many sigmas beyond the threshold:
     # a stall claimed at 3 sigma, with 3 estimates in a row, is not made of noise
     stall_sigmas: float = 3.0

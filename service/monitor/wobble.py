@@ -16,10 +16,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from nutmon.service.estimators import FitResult
+from nutmon.service.estimators import FitResult, fit_damped_mode
 from nutmon.service.monitor.settings import MonitorSettings
 
-__all__ = ["Means", "WobbleSteps", "constant_wobble", "slow_mean", "window_step"]
+__all__ = ["Means", "WobbleSteps", "constant_wobble", "place_step", "slow_mean", "window_step"]
 
 Means = tuple[float, float, float]  # w_x, w_y rad/s, beta rad
 
@@ -102,16 +102,25 @@ class WobbleSteps:
 
 
 def window_step(
-    t: np.ndarray, Y: np.ndarray, fit: FitResult, settings: MonitorSettings, min_blocks: int, settle: float
+    t: np.ndarray,
+    Y: np.ndarray,
+    fit: FitResult,
+    settings: MonitorSettings,
+    min_blocks: int,
+    settle: float,
+    explains: float | None = None,
 ) -> tuple[int, np.ndarray] | None:
     """A step to a new constant inside the fit window (a torque switched on before the recent cycles had
     a mean to compare with): the block k, at least `min_blocks` from either end, from which on a new
     constant and a new oscillation (a torque step starts a nutation of its own) beside the fitted modes
     (the damped oscillation and any slow real mode, at the fit's rates) remove the most residual of the
     gyro means Y ((n, 2), rad/s). (k, the constant's step per channel, rad/s) when that removal is
-    `step_sigmas`^2 times the residual variance left, at least `step_explains` of the fit's residual (the
-    misfit is a step's, not a smooth one's: a nonlinear decay, stick-slip), and the step is above
-    `step_share` of the wobble plus the nutation amplitude there; None otherwise.
+    `step_sigmas`^2 times the residual variance left, at least `explains` (default `step_explains`) of the
+    fit's residual (the misfit is a step's, not a smooth one's: a nonlinear decay, stick-slip), and the
+    step is above `step_share` of the wobble plus the nutation amplitude there; None otherwise. The fit's
+    rates are taken as they are: a fit over a window with a step in it has them a little off, so the
+    caller places a step with a lower `explains` and judges it with rates fitted after it
+    (`FitWindow.step_in_window`).
 
     All k at once in O(n p^2): with r the fit's residual (orthogonal to the basis Q) and S_k = h_k C the
     step columns (h_k = 1 from block k on, C = [1, e cos, e sin]), the removal is b^T G^-1 b per channel,
@@ -151,9 +160,30 @@ def window_step(
     rss = float(np.sum(R**2))
     left = max(rss - float(gain[k]), 1e-300) / (Y.shape[1] * (n - Q.shape[1] - 3))
     s = settings
-    if gain[k] < s.step_sigmas**2 * left or gain[k] < s.step_explains * rss:
+    share = s.step_explains if explains is None else explains
+    if gain[k] < s.step_sigmas**2 * left or gain[k] < share * rss:
         return None
     step = coef[k, 0]  # the constant's step per channel
     amplitude = float(np.max(np.abs(fit.amp[:2]))) * float(env[k])
     size = s.step_share * (float(np.max(np.abs(fit.dc[:2]))) + amplitude)
     return (k, step) if float(np.max(np.abs(step))) > size else None
+
+
+def place_step(
+    t: np.ndarray, Y: np.ndarray, fit: FitResult, settings: MonitorSettings, min_blocks: int, settle: float
+) -> float | None:
+    """The time (s) of a step to a new wobble inside a fit window of gyro block means Y ((n, 2), rad/s at
+    times t): placed with the window's fitted rates (a step in the window pulls them a little) at half
+    the `step_explains` bar, then judged (`window_step`) with rates fitted to the blocks from `settle` s
+    after it: a real step then explains nearly all the misfit, a smooth misfit still little of it. None
+    without one. (The hinge angle cannot tell a torque from the rest: a body-fixed torque moves it by Eq.
+    46's ratio, an axial acceleration by Eq. 48's, a burn by any mix of the two.)"""
+    placed = window_step(t, Y, fit, settings, min_blocks, settle, explains=settings.step_explains / 2)
+    if placed is None:
+        return None
+    after = t >= t[placed[0]] + settle
+    tail = fit_damped_mode(t[after], Y[after], np.ones(Y.shape[1]), fit.alpha, fit.lam, rate0=fit.real_rate)
+    if tail is None:
+        return None
+    found = window_step(t, Y, tail, settings, min_blocks, settle)
+    return None if found is None else 0.5 * float(t[found[0] - 1] + t[found[0]])

@@ -40,7 +40,7 @@ from nutmon.schemas.codec import CraftPattern
 from nutmon.schemas.events import TELEMETRY_STALE, StaleValues
 from nutmon.schemas.messages import EventMessage, Housekeeping, ProcessStats
 from nutmon.service.monitor import BoundedDict, Monitor, MonitorSettings, Outputs
-from nutmon.service.monitor.events import Condition, event_line
+from nutmon.service.monitor.events import Condition, EventLog
 from nutmon.service.nodes.admission import Admission
 from nutmon.service.recording.offline import StaticDescription
 
@@ -183,6 +183,7 @@ class MonitorNode:
         self.history_age = history_age  # wall s of the past taken from the simulators' caches at start
         self._stop = threading.Event()
         self._log = log or (lambda m: None)
+        self._event_log = EventLog(self._log)  # a flood of one report is counted, not printed line by line
         # one record per craft served (bounded like the core's crafts; released with them)
         self._links: BoundedDict = BoundedDict(settings.max_crafts, on_evict=lambda _c, link: link.close())
         # the telemetry keys of the craft served or waiting, declared: Zenoh then routes their samples in
@@ -252,7 +253,7 @@ class MonitorNode:
                     self.session.put(key, data, congestion_control=zenoh.CongestionControl.DROP)
                 self.counters.published += 1
                 if isinstance(msg, EventMessage):
-                    self._log(event_line(msg))
+                    self._event_log(msg)
 
     def _release_evicted(self) -> None:
         """Release what the node holds for craft the core has just forgotten (after its call)."""
@@ -437,6 +438,7 @@ class MonitorNode:
                     quiet = time.monotonic() - last_busy > _ACTIVE_FOR
                     self._stop.wait(_POLL_IDLE if quiet else _POLL_ACTIVE)
         finally:
+            self._event_log.close()  # how many of each throttled report there were
             node_token.undeclare()
             for link in self._links.values():
                 link.close()

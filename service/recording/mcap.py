@@ -260,6 +260,9 @@ class RecordingWriter:
         hinge = self._hinges.get(truth.craft)
         if hinge is None:
             return  # no description yet: no boom frame to place
+        frames = frame_transforms(truth.craft, truth, hinge, log_time)
+        if not frames:
+            return  # no attitude in the truth (the linear model): no channel either, not an empty one
         topic = frame_topic(truth.craft)
         cid = self._tf_channels.get(truth.craft)
         if cid is None:
@@ -273,7 +276,7 @@ class RecordingWriter:
                 schema_id=self._tf_schema,
                 metadata={"nutmon.derived": "truth"},
             )
-        for i, doc in enumerate(frame_transforms(truth.craft, truth, hinge, log_time)):
+        for i, doc in enumerate(frames):
             self._writer.add_message(
                 channel_id=cid,
                 log_time=log_time,
@@ -550,7 +553,11 @@ def recording_info(path: str | Path) -> RecordingInfo:
             if prev is not None and m.sequence > prev + 1:
                 gaps[m.key] += m.sequence - prev - 1
             last_seq[m.key] = m.sequence
-            t = _STAMP.decode(m.data).t  # message time, from the payload
+            try:
+                t = _STAMP.decode(m.data).t  # message time, from the payload
+            except (msgspec.ValidationError, msgspec.DecodeError, RecursionError):
+                invalid[m.key] += 1  # not a JSON object with t and seq (a list, protobuf bytes): counted
+                continue
             t0 = t if t0 is None else min(t0, t)
             t1 = t if t1 is None else max(t1, t)
         elif m.schema == "config" and scenario is None:

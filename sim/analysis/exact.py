@@ -29,6 +29,7 @@ __all__ = [
     "exact_modes",
     "exact_optimal_damping",
     "exact_tau",
+    "hinge_model",
     "linear_matrices",
     "state_matrix",
 ]
@@ -73,6 +74,17 @@ def linear_matrices(
     S[..., 3, 2] = -(K + mp.J * Omega**2)
     S[..., 3, 3] = -b
     return M, S
+
+
+def hinge_model(mp: MassProperties, K: float, b: float, Omega: float, locked: bool) -> tuple[float, float]:
+    """The (K, b) the linear analysis uses for a hinge (N m/rad, N m s/rad): as configured when free;
+    locked, a rigid one: the continuation's rigid reference (K 1e3 times the gyroscopic and inertial
+    stiffness) without damping, so that a locked boom has the rigid body's undamped nutation and no hinge
+    mode of its own (a spring without its dashpot would still swing). One call for every analysis of a
+    hinge state (the monitor's predictions and its exact modes alike)."""
+    if not locked:
+        return K, b
+    return max(_RIGID_K * (mp.J + mp.Js) * Omega**2, K), 0.0
 
 
 def state_matrix(mp: MassProperties, K: ArrayLike, b: ArrayLike, Omega: ArrayLike) -> np.ndarray:
