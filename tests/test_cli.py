@@ -248,3 +248,31 @@ def test_a_node_does_not_import_what_only_other_verbs_need() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_past_the_boundary_the_report_and_the_status_give_the_growth_and_no_tau_of_the_wrong_mode(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """unstable_appendage: a 97-s divergence beside a nutation of 18 s. The report's summary and the
+    live status text give the divergence's e-folding time with its interval and the regime; no tau of
+    a mode that is not decaying (the 791-s 'tau' of the creeping boom went)."""
+    import re
+
+    from nutmon.service.cli.up import _tau_text
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.recording.offline import monitor_recording
+
+    recordings = Path(__file__).resolve().parents[1] / "recordings"
+    assert main(["report", str(recordings / "unstable_appendage.mcap"), "-o", str(tmp_path / "r.html")]) == 0
+    printed = capsys.readouterr().out
+    growth = re.search(r"last divergence e-folding time\s+([\d.]+) s", printed)
+    # (at the end the hinge is at 36 deg and the growth slows: the last value is longer than the linear
+    # root's 96.6 s, as it should be)
+    assert growth is not None and float(growth.group(1)) > 90.0 and "its 95 % interval" in printed
+    path = recordings / "unstable_appendage.mcap"
+    estimates = [m for k, m in monitor_recording(path, MonitorSettings()) if k.endswith("estimate")]
+    last = estimates[-1]
+    text = _tau_text(last)
+    assert last.state == "diverging" and text.startswith("wobble diverging: e-folding")
+    assert "STATIC_DIVERGENCE" in text and (last.tau is None or "decaying beside it" in text)
+    assert all(e.tau is None or e.tau < 100.0 for e in estimates if e.state == "diverging")

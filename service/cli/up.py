@@ -109,6 +109,13 @@ def _tau_text(e) -> str:
     nutation = f"tau {_num(e.tau)} [{_num(lo)}, {_num(hi)}] vs predicted {_num(p.tau_exact)}"
     if e.tau_held:
         nutation += f" (held, {_num(e.tau_age)} old)"
+    if e.growth_time is not None:  # what grows comes first, with the regime; a tau only of what decays
+        glo, ghi = e.growth_time_95
+        what = "wobble diverging" if e.state == "diverging" else "nutation growing"
+        growth = f"{what}: e-folding {_num(e.growth_time)} s [{_num(glo)}, {_num(ghi)}], regime {p.regime}"
+        return (
+            growth if e.tau is None or e.state != "diverging" else f"{growth}; decaying beside it: {nutation}"
+        )
     if e.slow_tau is None:
         return nutation
     slo, shi = e.slow_tau_95

@@ -52,6 +52,7 @@ __all__ = [
     "RATE_HZ",
     "STARTS",
     "CaseClass",
+    "boundary_class",
     "build_run",
     "classes_for",
     "generic_start",
@@ -349,6 +350,33 @@ CLASSES: tuple[CaseClass, ...] = (
         1500.0,
     ),
 )
+
+
+def boundary_class(rpm: float, zeta: float, b_over_b0: float | None, duration: float = 1200.0) -> CaseClass:
+    """A class of the 20 m boom (the shipped unstable_appendage's spacecraft) at `rpm`, Eq. 40's `zeta`
+    and b = `b_over_b0` x b0 (None: the spacecraft's own dashpot, past the boundary where b0 does not
+    exist): a point of a sweep across the stability boundary. Stable and its true alarms from the exact
+    analysis."""
+    craft = _big_boom()
+    spin = rpm * RPM
+    K = _spring_for_zeta(craft, spin, zeta)
+    b = craft.hinge.damping if b_over_b0 is None else b_over_b0 * _b0(craft, K, spin)
+    expect = _expectations(_with_hinge(craft, K, b), K, spin)
+    name = f"big-boom {rpm:g} rpm zeta {zeta:g} " + ("b own" if b_over_b0 is None else f"b {b_over_b0:g} b0")
+    text = f"the 20 m boom at {rpm:g} rpm, zeta {zeta:g}, " + (
+        "its own dashpot" if b_over_b0 is None else f"b = {b_over_b0:g} b0"
+    )
+    return _linear_class(
+        name,
+        text,
+        _big_boom,
+        rpm,
+        zeta,
+        b_over_b0,
+        duration,
+        stable=expect["stable"],
+        true_alarms=expect["true_alarms"],
+    )
 
 
 def _phase_class(craft: Spacecraft, phase_name: str) -> CaseClass:

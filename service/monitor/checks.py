@@ -103,7 +103,7 @@ def fit_checks(
     inconsistent: bool | None = None
     if state == "converged" and math.isfinite(exact) and exact > 0 and alpha > 0:
         sigma_tau = sigma_alpha / alpha**2
-        allowed = Z95 * math.hypot(sigma_tau, settings.prediction_tolerance * exact)
+        allowed = settings.tau_sigmas * math.hypot(sigma_tau, settings.prediction_tolerance * exact)
         inconsistent = abs(1.0 / alpha - exact) > allowed
     growing: bool | None = None
     if state == "growing":

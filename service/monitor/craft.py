@@ -235,11 +235,8 @@ class CraftMonitor:
         if steady and w.wobble_stepped(t, recent):
             events += self._restart(t, "wobble step (a new constant torque)", same_dynamics=True)
         fit_state, fit = self.window.advance_fit(t)
-        if (
-            fit_state == FitState.MODEL_MISMATCH
-            and steady
-            and (t_step := self.window.step_in_window()) is not None
-        ):
+        unsettled = fit_state in (FitState.MODEL_MISMATCH, FitState.CONVERGING)  # a step keeps it so
+        if unsettled and steady and (t_step := self.window.step_in_window()) is not None:
             # a torque switched on before the recent cycles could see it: the window restarts at the step
             reason = f"wobble step (a new constant torque) at {t_step:.1f} s, found in the fit window"
             events += self._restart(t, reason, same_dynamics=True, keep_from=t_step)

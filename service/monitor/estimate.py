@@ -85,7 +85,7 @@ class EstimateBuilder:
         if divergence is None and free and not (window.stalled or hinge.locked):
             # Eq. 46 holds for a hinge free on its spring and dashpot: a stuck, sticking or locked one
             # holds any angle, and its ratio says nothing of zeta
-            zeta_w = self._zeta_from_wobble(spin, window.constant_wobble(t, recent))
+            zeta_w = self._zeta_from_wobble(spin, window.constant_wobble(t, recent), recent.a_y)
         wobble_angle = float(theory.wobble_angle(self.mp, spin, *dc)) if finite else None
         stalled = window.stalled
         fitted = self.fitted(fit, i)
@@ -123,16 +123,20 @@ class EstimateBuilder:
         )
 
     def _zeta_from_wobble(
-        self, spin: float, wobble: tuple[tuple[float, ...], tuple[float, ...]] | None
+        self, spin: float, wobble: tuple[tuple[float, ...], tuple[float, ...]] | None, a_y: float
     ) -> tuple[float | None, tuple[float | None, float | None]]:
         """zeta measured from a constant wobble (Eq. 46) with its 95 % interval: only where the wobble's
         w_y and beta are each `zeta_wobble_sigmas` clear of their 1-sigmas (a body-fixed torque's
-        wobble); None otherwise. spin rad/s."""
+        wobble) and w_y as far above the nutation's rectified mean (a_y: its w_y amplitude, rad/s); None
+        otherwise. spin rad/s."""
         if wobble is None:
             return None, (None, None)
         (_, w_y, beta), (_, s_y, s_beta) = wobble
         k = self.settings.zeta_wobble_sigmas
-        if not (abs(w_y) > k * s_y and abs(beta) > k * s_beta):
+        # also k times the nutation's own second-order mean (~ a_y^2/Omega): without noise the sigmas
+        # vanish and that rectified mean would pass for a wobble
+        rectified = k * a_y * a_y / max(spin, 1e-9)
+        if not (abs(w_y) > max(k * s_y, rectified) and abs(beta) > k * s_beta):
             return None, (None, None)
         zeta = theory.zeta_from_wobble(self.mp, spin, beta, w_y)  # Eq. 46
         sigma = abs(zeta) * math.hypot(s_y / w_y, s_beta / beta)

@@ -43,6 +43,8 @@ class Baseline:
     settle: float  # s to wait after a restart for the fast modes to die out
     slow_rate: float | None  # 1/s (< 0): a slow real mode to fit beside the oscillation, None if none
     drifts: bool = False  # a real root grows (static divergence): the wobble is predicted to drift
+    # the other decaying modes (eigenvalues, Im >= 0, 1/s): neither the oscillation seen nor the slow mode
+    other_modes: tuple[complex, ...] = ()
 
     @property
     def period(self) -> float:
@@ -75,7 +77,8 @@ def make_baseline(
     lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
     slow_rate = max(slow) if slow and math.isfinite(tau_seen) else None  # the slowest
     drifts = any(z.imag == 0 and z.real > 0 for z in modes.eigenvalues)
-    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle, slow_rate, drifts)
+    other = tuple(complex(z) for z in others if z.imag >= 0 and not (z.imag == 0 and z.real == slow_rate))
+    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle, slow_rate, drifts, other)
 
 
 class Recent(NamedTuple):
@@ -125,6 +128,36 @@ def linear_start(tb: np.ndarray, Yb: np.ndarray, fit: FitResult, spin: float, ep
     return int(ok[0]) if len(ok) else len(tb)
 
 
+def fast_modes_start(
+    tb: np.ndarray, Y: np.ndarray, fit: FitResult, modes: tuple[complex, ...], eps2: float
+) -> int:
+    """The first block from which on the analysis's other modes (eigenvalues, 1/s: a restart's fast
+    modes), fitted to the fit's residual Y - model, are below the residual's noise in every channel; 0
+    where they are not significant at the window start (3 sigma, and above the linear model's own
+    accuracy, eps2 of the nutation's amplitude: without noise the residual is that) or there are none."""
+    if not modes or len(tb) < 2 * _MIN_BLOCKS:
+        return 0
+    tt, t0 = tb - fit.t_ref, tb - tb[0]
+    nut = np.exp(complex(-fit.alpha, fit.lam) * tt)
+    model = fit.dc[None, : Y.shape[1]] + (fit.amp[None, : Y.shape[1]] * nut[:, None]).real
+    if fit.real_rate is not None and fit.real_amp is not None:
+        model = model + fit.real_amp[None, : Y.shape[1]] * np.exp(fit.real_rate * tt)[:, None]
+    R = Y - model
+    cols = []
+    for z in modes:
+        e = np.exp(np.clip(z.real * t0, -50.0, 50.0))
+        cols += [e] if z.imag == 0 else [e * np.cos(z.imag * t0), e * np.sin(z.imag * t0)]
+    F = np.column_stack(cols)
+    coef, *_ = np.linalg.lstsq(F, R, rcond=None)
+    fast = F @ coef  # (n, channels): the fast modes' part of the residual
+    floor = eps2 * np.abs(fit.amp[: Y.shape[1]]) * float(np.exp(np.clip(-fit.alpha * tt[0], -50.0, 50.0)))
+    sigma = np.maximum(np.sqrt(np.mean((R - fast) ** 2, axis=0)), floor) + 1e-300
+    if not np.any(np.abs(fast[0]) > 3.0 * sigma):
+        return 0
+    under = np.flatnonzero(np.all(np.abs(fast) < sigma, axis=1))
+    return int(under[0]) if len(under) else len(tb)
+
+
 class FitWindow:
     """Everything a restart clears: the fit's block means, the recent cycles, the warm start; and the
     two fits over them (the damped mode over the window, a harmonic fit over the recent cycles)."""
@@ -162,6 +195,7 @@ class FitWindow:
         self._last: tuple[tuple[int, bool], tuple[FitState, FitResult | None]] | None = None
         self._harmonic: tuple[tuple, tuple[tuple[float, ...], list[complex], list[float]]] | None = None
         # recent wobble estimates, to compare the newest with that of a window earlier (a wobble step)
+        self._fast_trimmed = False  # the window's start was moved past the restart's fast modes
         self._step_checked: float | None = None  # the fit time the window was last searched for a step
         self.steps = WobbleSteps(
             settings, 4 * int(settings.recent_periods * period / settings.estimate_period) + 8
@@ -233,7 +267,9 @@ class FitWindow:
             return None
         self._step_checked = self.fit_t
         tb, Yb = self.blocks.arrays()
-        return place_step(tb, Yb[:, :2], fit, self.settings, _MIN_BLOCKS, self.settle)
+        return place_step(
+            tb, Yb[:, :2], fit, self.settings, _MIN_BLOCKS, self.settle, self.baseline.other_modes
+        )
 
     def adopt_blocks(self, blocks: BlockAverager, after: float) -> None:
         """Take over another window's blocks from `after` (s) on (a restart at a step found inside it)."""
@@ -346,18 +382,26 @@ class FitWindow:
         if fit is None:
             return FitState.NOT_ENOUGH_DATA, None
         eps2 = linearisation_eps2(tb, Yb, fit, self.baseline.spin)
-        if eps2 > s.linear_eps2_max:
-            # the window starts where the nutation is too large for the linear model (a large start, a
-            # big boom's first swing): its error there, eps^2 of the decay rate, would keep tau from
-            # converging for as long as those blocks stay; they go, and the fit is made again without them
-            first = linear_start(tb, Yb, fit, self.baseline.spin, s.linear_eps2_max)
-            if 0 < first <= len(tb) - 8 and tb[-1] - tb[first] >= span_needed:
-                self.blocks.drop_oldest(first)
-                tb, Yb = self.blocks.arrays()
-                fit, Y, weights = self._fit(tb, Yb, fit.alpha, fit.lam)
-                if fit is None:
-                    return FitState.NOT_ENOUGH_DATA, None
-                eps2 = linearisation_eps2(tb, Yb, fit, self.baseline.spin)
+        # the window starts where the linear model (eps^2 of the decay rate: a large start, a big boom's
+        # first swing) or the restart's fast modes (waited out for three of their time constants, but
+        # from a large start not yet under the noise) do not hold: a bias tau's interval does not see, for
+        # as long as those blocks stay; they go, and the fit is made again without them
+        first = (
+            linear_start(tb, Yb, fit, self.baseline.spin, s.linear_eps2_max)
+            if eps2 > s.linear_eps2_max
+            else 0
+        )
+        if not self._fast_trimmed:  # once a window: what is left of them after that is under the noise
+            fast = fast_modes_start(tb, Y, fit, self.baseline.other_modes, eps2)
+            self._fast_trimmed = fast > 0
+            first = max(first, fast)
+        if 0 < first <= len(tb) - _MIN_BLOCKS and tb[-1] - tb[first] >= span_needed:
+            self.blocks.drop_oldest(first)
+            tb, Yb = self.blocks.arrays()
+            fit, Y, weights = self._fit(tb, Yb, fit.alpha, fit.lam)
+            if fit is None:
+                return FitState.NOT_ENOUGH_DATA, None
+            eps2 = linearisation_eps2(tb, Yb, fit, self.baseline.spin)
         # once the recent cycles are in the noise, new data cannot change the model verdict: it is held
         judge = self._model_rel is None or self.snr is None or self.snr >= s.snr_min
         fit = with_model_error(

@@ -34,8 +34,12 @@ class MonitorSettings:
     # size of a converged interval
     spin_restart: float = 0.01
     # the prediction's own relative 1-sigma (mass-property knowledge): TAU_INCONSISTENT compares
-    # |tau_hat - tau_pred| with Z95 sqrt(sigma_tau^2 + (tolerance tau_pred)^2)
+    # |tau_hat - tau_pred| with tau_sigmas sqrt(sigma_tau^2 + (tolerance tau_pred)^2)
     prediction_tolerance: float = 0.02
+    # 3, as every other check, not 1.96: a converged estimate is judged every estimate for the rest of
+    # the run, and its error drifts slowly, so a 95 % bar is crossed somewhere in many honest runs (1 of 10
+    # torque-step runs at 1e-4 rad/s once they converge); the tolerance above covers a real mismatch
+    tau_sigmas: float = 3.0
     # the fit starts after the other (appendage) modes have died out: this many of their time constants
     # (e^-3 = 5 % left), but never later than settle_cap after a restart
     settle_time_constants: float = 3.0

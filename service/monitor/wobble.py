@@ -109,6 +109,8 @@ def window_step(
     min_blocks: int,
     settle: float,
     explains: float | None = None,
+    modes: tuple[complex, ...] = (),
+    noise_var: float = 0.0,
 ) -> tuple[int, np.ndarray] | None:
     """A step to a new constant inside the fit window (a torque switched on before the recent cycles had
     a mean to compare with): the block k, at least `min_blocks` from either end, from which on a new
@@ -120,7 +122,10 @@ def window_step(
     step is above `step_share` of the wobble plus the nutation amplitude there; None otherwise. The fit's
     rates are taken as they are: a fit over a window with a step in it has them a little off, so the
     caller places a step with a lower `explains` and judges it with rates fitted after it
-    (`FitWindow.step_in_window`).
+    (`place_step`). `modes`: the analysis's other modes (eigenvalues, 1/s), in the basis beside the
+    fitted ones: a restart's fast modes, waited out but not quite gone, must not look like a step.
+    `noise_var`: the blocks' noise variance per channel ((rad/s)^2): the share is of the residual beyond
+    it (with noise, most of a small window's residual is noise, which no step explains).
 
     All k at once in O(n p^2): with r the fit's residual (orthogonal to the basis Q) and S_k = h_k C the
     step columns (h_k = 1 from block k on, C = [1, e cos, e sin]), the removal is b^T G^-1 b per channel,
@@ -132,7 +137,16 @@ def window_step(
     env = np.exp(np.clip(-fit.alpha * tt, -50.0, 50.0))
     C = np.column_stack([np.ones(n), env * np.cos(fit.lam * tt), env * np.sin(fit.lam * tt)])
     cols = [C] if fit.real_rate is None else [C, np.exp(np.clip(fit.real_rate * tt, -50.0, 50.0))[:, None]]
-    Q, _ = np.linalg.qr(np.hstack(cols))
+    t0 = t - t[0]  # the other modes from the window's start, where they are largest
+    for z in modes:
+        e = np.exp(np.clip(z.real * t0, -50.0, 50.0))
+        cols.append(
+            (
+                e if z.imag == 0 else np.column_stack([e * np.cos(z.imag * t0), e * np.sin(z.imag * t0)])
+            ).reshape(n, -1)
+        )
+    Q, sv, _ = np.linalg.svd(np.hstack(cols), full_matrices=False)
+    Q = Q[:, sv > 1e-9 * sv[0]]  # a mode already dead within the window adds nothing
     R = Y - Q @ (Q.T @ Y)
 
     def suffix(a: np.ndarray) -> np.ndarray:
@@ -159,9 +173,10 @@ def window_step(
         )
     rss = float(np.sum(R**2))
     left = max(rss - float(gain[k]), 1e-300) / (Y.shape[1] * (n - Q.shape[1] - 3))
+    excess = max(rss - noise_var * Y.shape[1] * (n - Q.shape[1]), 0.0)  # the residual beyond the noise
     s = settings
     share = s.step_explains if explains is None else explains
-    if gain[k] < s.step_sigmas**2 * left or gain[k] < share * rss:
+    if gain[k] < s.step_sigmas**2 * left or gain[k] < share * excess:
         return None
     step = coef[k, 0]  # the constant's step per channel
     amplitude = float(np.max(np.abs(fit.amp[:2]))) * float(env[k])
@@ -170,20 +185,28 @@ def window_step(
 
 
 def place_step(
-    t: np.ndarray, Y: np.ndarray, fit: FitResult, settings: MonitorSettings, min_blocks: int, settle: float
+    t: np.ndarray,
+    Y: np.ndarray,
+    fit: FitResult,
+    settings: MonitorSettings,
+    min_blocks: int,
+    settle: float,
+    modes: tuple[complex, ...] = (),
 ) -> float | None:
     """The time (s) of a step to a new wobble inside a fit window of gyro block means Y ((n, 2), rad/s at
     times t): placed with the window's fitted rates (a step in the window pulls them a little) at half
     the `step_explains` bar, then judged (`window_step`) with rates fitted to the blocks from `settle` s
-    after it: a real step then explains nearly all the misfit, a smooth misfit still little of it. None
-    without one. (The hinge angle cannot tell a torque from the rest: a body-fixed torque moves it by Eq.
-    46's ratio, an axial acceleration by Eq. 48's, a burn by any mix of the two.)"""
-    placed = window_step(t, Y, fit, settings, min_blocks, settle, explains=settings.step_explains / 2)
+    after it, and their residual as the noise: a real step then explains nearly all the misfit beyond
+    the noise, a smooth misfit still little of it. `modes`: the analysis's other modes (`window_step`).
+    None without one. (The hinge angle cannot tell a torque from the rest: a body-fixed torque moves it
+    by Eq. 46's ratio, an axial acceleration by Eq. 48's, a burn by any mix of the two.)"""
+    placed = window_step(t, Y, fit, settings, min_blocks, settle, settings.step_explains / 2, modes)
     if placed is None:
         return None
     after = t >= t[placed[0]] + settle
     tail = fit_damped_mode(t[after], Y[after], np.ones(Y.shape[1]), fit.alpha, fit.lam, rate0=fit.real_rate)
     if tail is None:
         return None
-    found = window_step(t, Y, tail, settings, min_blocks, settle)
+    noise = float(np.mean(tail.sigma[: Y.shape[1]] ** 2))
+    found = window_step(t, Y, tail, settings, min_blocks, settle, None, modes, noise)
     return None if found is None else 0.5 * float(t[found[0] - 1] + t[found[0]])

@@ -71,6 +71,14 @@ class CraftRun:
                 ("against the exact prediction", "-" if error is None else f"{100 * error:+.2f} %"),
                 ("prediction inside the interval", _inside(p.tau_exact, lo, hi)),
             ]
+        growing = next((e for e in reversed(self.estimates) if e.growth_time is not None), None)
+        if growing is not None:  # past the boundary: what grows, refined to its last estimate
+            glo, ghi = growing.growth_time_95
+            what = "divergence" if growing.state == "diverging" else "nutation growth"
+            rows += [
+                (f"last {what} e-folding time", f"{_fmt(growing.growth_time, 's')} at t = {growing.t:.1f} s"),
+                ("its 95 % interval", f"[{_fmt(glo, '')}, {_fmt(ghi, '')}] s"),
+            ]
         if last.nutation_angle is not None:
             rows.append(("final nutation angle", f"{last.nutation_angle * DEG:.4g} deg"))
         raised: dict[str, int] = {}

@@ -1,7 +1,8 @@
-"""The full scorecard: every built-in class x gyro noise (0, 1e-5, 1e-4 rad/s at 10 Hz) x seeds.
+"""The full scorecard: every built-in class x start (pure, generic) x gyro noise (0, 1e-5, 1e-4 rad/s at
+10 Hz) x seeds.
 
 Run: .venv/bin/python tests/benchmarks/bench_scorecard.py [--seeds 50] [--jobs 2] [--json FILE]
-(the same as `nutmon evaluate --seeds 50`, about 7 s of one core per run), written as a record
+(the same as `nutmon evaluate --seeds 50`, under a second of one core per run), written as a record
 (`records.py`): each row of the card with its cells. The default test suite runs a small fixed subset
 (tests/test_scorecard.py).
 """
@@ -30,7 +31,7 @@ if __name__ == "__main__":
     for line in lines[2:]:
         cells = [c.strip() for c in line.strip("|").split("|")]
         row = dict(zip(header, cells, strict=False))
-        name = f"{row.pop('class')} at {row.pop('noise rad/s')} rad/s"
+        name = f"{row.pop('class')} ({row.pop('start', 'pure')} start) at {row.pop('noise rad/s')} rad/s"
         record.add(name, "; ".join(f"{k}: {v}" for k, v in row.items()), "", "")
     for line in text.splitlines():
         if line.startswith("FAIL") or "fails" in line:
