@@ -247,7 +247,8 @@ TAU_INCONSISTENT: EventType[TauInconsistentValues] = EventType(
     0x100,
     "TAU_INCONSISTENT",
     Severity.WARNING_LO,
-    "the measured decay time constant's 95 % interval excludes the predicted (exact) tau",
+    "the measured decay time constant differs from the predicted (exact) tau by more than 3 sigma (its "
+    "own and the prediction's 2 %)",
     TauInconsistentValues,
     lambda v, _: (
         f"measured tau {_or(v.tau, math.inf):.4g} s, 95 % [{v.tau_lo or 0:.4g}, "

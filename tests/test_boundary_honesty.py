@@ -15,7 +15,7 @@ from nutmon.service.estimators import fit_damped_mode
 from nutmon.service.monitor.checks import Conditions, stall_checks
 from nutmon.service.monitor.settings import MonitorSettings
 from nutmon.service.monitor.spin import SpinMean
-from nutmon.service.monitor.wobble import constant_wobble, place_step, slow_mean, window_step
+from nutmon.service.monitor.wobble import StepSearch, constant_wobble, place_step, slow_mean, window_step
 from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.analysis.predict import predict, predict_phase, requirement_checks
@@ -23,6 +23,7 @@ from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.files.spacecraft_file import load_spacecraft
 
 SETTINGS = MonitorSettings()
+SEARCH = StepSearch(SETTINGS, 8, 20.0)  # 8 blocks either side, 20 s of settling after a step
 ALPHA, LAM = 1 / 180.0, 0.15  # 1/s, rad/s: a Galileo-like nutation
 
 
@@ -51,12 +52,12 @@ def test_a_step_inside_the_window_is_found_where_it_is_and_noise_alone_finds_non
     t = np.arange(0.0, 300.0, 2.6)
     step_at = 60.0 + 10 * seed
     Y = _gyros(t, step_at, rng, 2e-6)
-    found = place_step(t, Y, _fit(t, Y), SETTINGS, 8, 20.0)
+    found = place_step(t, Y, _fit(t, Y), SEARCH)
     assert found is not None and abs(found - step_at) <= 2 * 2.6
-    placed = window_step(t, Y, _fit(t, Y), SETTINGS, 8, 20.0, explains=0.0)
+    placed = window_step(t, Y, _fit(t, Y), SEARCH, explains=0.0)
     assert placed is not None and placed[1][1] == pytest.approx(6e-4, rel=0.1)  # the new wobble's w_y
     quiet = _gyros(t, None, rng, 2e-6)
-    assert place_step(t, quiet, _fit(t, quiet), SETTINGS, 8, 20.0) is None
+    assert place_step(t, quiet, _fit(t, quiet), SEARCH) is None
 
 
 def test_a_step_too_near_the_end_to_place_waits() -> None:
@@ -65,7 +66,7 @@ def test_a_step_too_near_the_end_to_place_waits() -> None:
     rng = np.random.default_rng(7)
     t = np.arange(0.0, 120.0, 2.6)
     Y = _gyros(t, 100.0, rng, 2e-6)
-    assert place_step(t, Y, _fit(t, Y), SETTINGS, 8, 20.0) is None
+    assert place_step(t, Y, _fit(t, Y), SEARCH) is None
 
 
 def test_a_smooth_misfit_is_not_a_step() -> None:
@@ -75,7 +76,7 @@ def test_a_smooth_misfit_is_not_a_step() -> None:
     alpha = np.where(t < 200.0, 2 * ALPHA, ALPHA)
     env = np.exp(-np.cumsum(alpha) * 2.6)
     Y = np.column_stack([5e-3 * env * np.cos(LAM * t), 5e-3 * env * np.sin(LAM * t)])
-    assert place_step(t, Y, _fit(t, Y), SETTINGS, 8, 20.0) is None
+    assert place_step(t, Y, _fit(t, Y), SEARCH) is None
 
 
 def test_the_slow_mode_share_of_the_recent_mean_is_the_exponential_averaged_over_the_span() -> None:

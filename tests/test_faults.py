@@ -24,7 +24,7 @@ import pytest
 import zenoh
 
 from nutmon.schemas import codec
-from nutmon.schemas.bus import session_config, wait_for_node
+from nutmon.schemas.bus import CacheHistory, session_config, wait_for_node
 from nutmon.service.monitor import BoundedDict, Monitor, MonitorSettings
 from nutmon.service.nodes.monitor_node import MonitorNode
 from nutmon.service.nodes.recorder_node import RecorderNode
@@ -395,6 +395,28 @@ def test_a_late_recorder_records_the_caches_past_once_then_the_live_samples(tmp_
     ]
     assert recorder.history_samples > 300  # 40 s of message time at 10 Hz came from the cache
     assert seqs == list(range(1, 1201))  # all of them (seq counts from 1), once, in order
+
+
+def test_a_pending_history_query_holds_no_thread_and_ends_with_the_session() -> None:
+    """The caches' history is drained by the node's own loop: no thread of ours waits in a zenoh
+    channel. One that did woke when the session closed, during the interpreter's shutdown, and aborted
+    the process (CI: a recorder SIGTERMed 2.9 s after its start exited -6, "FATAL: exception not
+    rethrown"). A query the caches never answer is pending (None) until the session closes; then done."""
+    with _bus(2) as (hub, node_session):
+        # a cache that never replies
+        held = hub.declare_queryable("nutmon/fleet/**/@adv/pub/**", zenoh.handlers.FifoChannel(16))
+        threads = set(threading.enumerate())
+        deadline = time.monotonic() + 30.0
+        while True:  # until the queryable's declaration has reached the node and the query the hub
+            history = CacheHistory(node_session, "nutmon/fleet/**", max_age=60.0, timeout=60.0)
+            time.sleep(0.2)
+            if held.try_recv() is not None or time.monotonic() > deadline:
+                break
+        assert history.poll() is None  # pending: the live samples would wait
+        assert set(threading.enumerate()) == threads
+        node_session.close()
+        assert history.poll() == [] and history.done
+        held.undeclare()
 
 
 def test_the_recorder_keeps_invalid_payloads_apart_on_every_key_and_info_counts_them(tmp_path: Path) -> None:

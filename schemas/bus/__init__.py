@@ -445,32 +445,36 @@ class CacheHistory:
         self._open_at = 0.0
         self._open_after = open_after
         self._result: list[zenoh.Sample] = []
-        self._finished = threading.Event()
-        # the replies are iterated on a thread of ours (the get blocks until the query completes);
-        # nothing here runs inside a zenoh callback
-        replies = session.get(
+        # the replies are drained by poll(), on the node's own thread, never blocking: a thread of ours
+        # blocked in the channel's recv woke when the session closed, while the interpreter was shutting
+        # down, and took the process down with it ("FATAL: exception not rethrown", exit -6: a recorder
+        # stopped 2.9 s after its start, while the query still waited for an unreachable peer)
+        self._replies = session.get(
             f"{key}/@adv/pub/**",
             zenoh.handlers.FifoChannel(1024),
             consolidation=zenoh.ConsolidationMode.NONE,
             accept_replies=zenoh.ReplyKeyExpr.ANY,  # the caches answer on the data's own keys
             timeout=timeout,
         )
-        threading.Thread(target=self._collect, args=(replies,), daemon=True).start()
 
-    def _collect(self, replies: Any) -> None:
-        try:
-            for reply in replies:
-                if reply.ok is not None:
-                    self._result.append(reply.ok)
-        finally:
-            self._finished.set()
+    def _drain(self) -> bool:
+        """Take the replies that have come; whether the query has completed (its channel closed)."""
+        while True:
+            try:
+                reply = self._replies.try_recv()
+            except zenoh.ZError:  # "channel is empty and closed": every reply has come
+                return True
+            if reply is None:
+                return False
+            if reply.ok is not None:
+                self._result.append(reply.ok)
 
     def poll(self) -> list[zenoh.Sample] | None:
         """The history once, when the query has completed (None while it is pending, [] after): the
         contract's messages in seq order per key, each seq once; anything else as it came."""
         if self.done:
             return []
-        if not self._finished.is_set():
+        if not self._drain():
             return None
         self.done = True
         self._open_at = time.monotonic() + self._open_after

@@ -23,7 +23,14 @@ from nutmon.service.estimators import (
     with_model_error,
 )
 from nutmon.service.monitor.settings import Z95, MonitorSettings
-from nutmon.service.monitor.wobble import Means, WobbleSteps, constant_wobble, place_step, slow_mean
+from nutmon.service.monitor.wobble import (
+    Means,
+    StepSearch,
+    WobbleSteps,
+    constant_wobble,
+    place_step,
+    slow_mean,
+)
 from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import exact_modes, hinge_model
 from nutmon.sim.analysis.predict import Prediction, predict
@@ -267,9 +274,8 @@ class FitWindow:
             return None
         self._step_checked = self.fit_t
         tb, Yb = self.blocks.arrays()
-        return place_step(
-            tb, Yb[:, :2], fit, self.settings, _MIN_BLOCKS, self.settle, self.baseline.other_modes
-        )
+        search = StepSearch(self.settings, _MIN_BLOCKS, self.settle, self.baseline.other_modes)
+        return place_step(tb, Yb[:, :2], fit, search)
 
     def adopt_blocks(self, blocks: BlockAverager, after: float) -> None:
         """Take over another window's blocks from `after` (s) on (a restart at a step found inside it)."""

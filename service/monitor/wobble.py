@@ -13,13 +13,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
 from nutmon.service.estimators import FitResult, fit_damped_mode
 from nutmon.service.monitor.settings import MonitorSettings
 
-__all__ = ["Means", "WobbleSteps", "constant_wobble", "place_step", "slow_mean", "window_step"]
+__all__ = ["Means", "StepSearch", "WobbleSteps", "constant_wobble", "place_step", "slow_mean", "window_step"]
 
 Means = tuple[float, float, float]  # w_x, w_y rad/s, beta rad
 
@@ -101,15 +102,22 @@ class WobbleSteps:
         return False
 
 
+class StepSearch(NamedTuple):
+    """Where a step may be placed in a window: `min_blocks` from either end and, after it, `settle` s
+    for the fast modes it excites; `modes`, the analysis's other modes (eigenvalues, 1/s)."""
+
+    settings: MonitorSettings
+    min_blocks: int
+    settle: float
+    modes: tuple[complex, ...] = ()
+
+
 def window_step(
     t: np.ndarray,
     Y: np.ndarray,
     fit: FitResult,
-    settings: MonitorSettings,
-    min_blocks: int,
-    settle: float,
+    search: StepSearch,
     explains: float | None = None,
-    modes: tuple[complex, ...] = (),
     noise_var: float = 0.0,
 ) -> tuple[int, np.ndarray] | None:
     """A step to a new constant inside the fit window (a torque switched on before the recent cycles had
@@ -130,6 +138,7 @@ def window_step(
     All k at once in O(n p^2): with r the fit's residual (orthogonal to the basis Q) and S_k = h_k C the
     step columns (h_k = 1 from block k on, C = [1, e cos, e sin]), the removal is b^T G^-1 b per channel,
     b = S_k^T r and G = S_k^T (I - Q Q^T) S_k, both suffix sums."""
+    settings, min_blocks, settle, modes = search
     n = len(t)
     if n < 2 * min_blocks + 4:
         return None
@@ -184,29 +193,21 @@ def window_step(
     return (k, step) if float(np.max(np.abs(step))) > size else None
 
 
-def place_step(
-    t: np.ndarray,
-    Y: np.ndarray,
-    fit: FitResult,
-    settings: MonitorSettings,
-    min_blocks: int,
-    settle: float,
-    modes: tuple[complex, ...] = (),
-) -> float | None:
+def place_step(t: np.ndarray, Y: np.ndarray, fit: FitResult, search: StepSearch) -> float | None:
     """The time (s) of a step to a new wobble inside a fit window of gyro block means Y ((n, 2), rad/s at
     times t): placed with the window's fitted rates (a step in the window pulls them a little) at half
     the `step_explains` bar, then judged (`window_step`) with rates fitted to the blocks from `settle` s
     after it, and their residual as the noise: a real step then explains nearly all the misfit beyond
-    the noise, a smooth misfit still little of it. `modes`: the analysis's other modes (`window_step`).
+    the noise, a smooth misfit still little of it.
     None without one. (The hinge angle cannot tell a torque from the rest: a body-fixed torque moves it
     by Eq. 46's ratio, an axial acceleration by Eq. 48's, a burn by any mix of the two.)"""
-    placed = window_step(t, Y, fit, settings, min_blocks, settle, settings.step_explains / 2, modes)
+    placed = window_step(t, Y, fit, search, search.settings.step_explains / 2)
     if placed is None:
         return None
-    after = t >= t[placed[0]] + settle
+    after = t >= t[placed[0]] + search.settle
     tail = fit_damped_mode(t[after], Y[after], np.ones(Y.shape[1]), fit.alpha, fit.lam, rate0=fit.real_rate)
     if tail is None:
         return None
     noise = float(np.mean(tail.sigma[: Y.shape[1]] ** 2))
-    found = window_step(t, Y, tail, settings, min_blocks, settle, None, modes, noise)
+    found = window_step(t, Y, tail, search, None, noise)
     return None if found is None else 0.5 * float(t[found[0] - 1] + t[found[0]])
