@@ -81,7 +81,13 @@ class EstimateBuilder:
         finite = all(map(math.isfinite, dc))
         zeta_w: tuple[float | None, tuple[float | None, float | None]] = (None, (None, None))
         ratio, k = recent.beta_ratio, self.settings.stall_sigmas
-        free = ratio is None or ratio + k * recent.beta_ratio_sigma >= self.settings.free_ratio
+        # free: following the nutation as Eq. 11 says within k sigma, and shown moving (k sigma clear of
+        # moving_ratio): a hinge that sticks part of each cycle fits no sinusoid, and its ratio's wide
+        # sigma let it pass (stick-slip from a generic start: zeta 1.03 before the stall was declared)
+        free = ratio is None or (
+            ratio + k * recent.beta_ratio_sigma >= self.settings.free_ratio
+            and ratio - k * recent.beta_ratio_sigma >= self.settings.moving_ratio
+        )
         if divergence is None and free and not (window.stalled or hinge.locked):
             # Eq. 46 holds for a hinge free on its spring and dashpot: a stuck, sticking or locked one
             # holds any angle, and its ratio says nothing of zeta
@@ -150,6 +156,7 @@ class EstimateBuilder:
             return cached[2]
         hi = i.hi if i is not None else None
         slow = _slow_mode(fit)
+        grows = _grows(i, self.settings.growing_sigmas)
         fitted = _Fitted(
             nutation_frequency=json_float(fit.lam if fit is not None else None),
             tau=json_float(i.tau if i else None),
@@ -160,8 +167,8 @@ class EstimateBuilder:
             ),
             decay_rate=json_float(i.alpha if i else None),
             decay_rate_sigma=json_float(i.sigma_alpha if i else None),
-            growth_time=json_float(i.growth if _grows(i) else None),
-            growth_time_95=_growth_interval(i) if _grows(i) else (None, None),
+            growth_time=json_float(i.growth if grows else None),
+            growth_time_95=_growth_interval(i) if grows else (None, None),
             t_span=json_float(fit.t_span if fit is not None else None),
             tau_sigma_model=json_float(_model_sigma_tau(fit) if fit is not None and i is not None else None),
             has_tau=i is not None and i.tau is not None,
@@ -223,10 +230,10 @@ def _pair(lo: float | None, hi: float | None) -> tuple[float | None, float | Non
     return json_float(lo), json_float(hi)
 
 
-def _grows(i: TauInterval | None) -> bool:
-    """Whether a fit shows growth: its decay rate 95 % below zero (a growth time only then; a decay rate
-    that is negative within its noise is no growth)."""
-    return i is not None and i.growth is not None and i.alpha + Z95 * i.sigma_alpha < 0
+def _grows(i: TauInterval | None, sigmas: float) -> bool:
+    """Whether a fit shows growth: its decay rate `sigmas` below zero (a growth time only then, as the
+    fit's GROWING state; a decay rate that is negative within its noise is no growth)."""
+    return i is not None and i.growth is not None and i.alpha + sigmas * i.sigma_alpha < 0
 
 
 def _growth_interval(i: TauInterval | None) -> tuple[float | None, float | None]:

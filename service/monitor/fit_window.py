@@ -22,7 +22,7 @@ from nutmon.service.estimators import (
     profile_scan,
     with_model_error,
 )
-from nutmon.service.monitor.settings import Z95, MonitorSettings
+from nutmon.service.monitor.settings import MonitorSettings
 from nutmon.service.monitor.wobble import (
     Means,
     StepSearch,
@@ -107,6 +107,7 @@ class Recent(NamedTuple):
 
 
 _NO_RECENT = Recent((math.nan,) * 3, (math.inf,) * 3, None, None, math.inf, 0.0, 0.0)
+FAST_MODES_BIAS = 0.3  # sigmas: the most a fast modes' leftover may bias the fit by
 _MIN_BLOCKS = 8  # the fewest blocks a fit is made from (and a step inside a window must leave either side)
 
 
@@ -138,10 +139,17 @@ def linear_start(tb: np.ndarray, Yb: np.ndarray, fit: FitResult, spin: float, ep
 def fast_modes_start(
     tb: np.ndarray, Y: np.ndarray, fit: FitResult, modes: tuple[complex, ...], eps2: float
 ) -> int:
-    """The first block from which on the analysis's other modes (eigenvalues, 1/s: a restart's fast
-    modes), fitted to the fit's residual Y - model, are below the residual's noise in every channel; 0
-    where they are not significant at the window start (3 sigma, and above the linear model's own
-    accuracy, eps2 of the nutation's amplitude: without noise the residual is that) or there are none."""
+    """The first block from which on what is left of the analysis's other modes (eigenvalues, 1/s: a
+    restart's fast modes), fitted to the fit's residual Y - model, can bias the fit by at most
+    `FAST_MODES_BIAS` of a sigma; 0 where they are not significant (their fitted part no larger than
+    the noise alone would give it, at 3 sigma of its chi-square) or there are none.
+
+    A leftover d in the data biases any fitted parameter by at most ||d|| / sigma of its own sigma
+    (Cauchy-Schwarz on the least-squares normal equations), so the blocks go until the leftover's
+    energy over the rest of the window, in units of the residual's per-block sigma (and at least the
+    linear model's own accuracy, eps2 of the nutation's amplitude: without noise the residual is that),
+    is under FAST_MODES_BIAS^2. Below the noise in every block was not enough: a 21-s real mode of a
+    generic start, one block sigma over several blocks, left a 0.5-sigma tau bias on average."""
     if not modes or len(tb) < 2 * _MIN_BLOCKS:
         return 0
     tt, t0 = tb - fit.t_ref, tb - tb[0]
@@ -159,9 +167,12 @@ def fast_modes_start(
     fast = F @ coef  # (n, channels): the fast modes' part of the residual
     floor = eps2 * np.abs(fit.amp[: Y.shape[1]]) * float(np.exp(np.clip(-fit.alpha * tt[0], -50.0, 50.0)))
     sigma = np.maximum(np.sqrt(np.mean((R - fast) ** 2, axis=0)), floor) + 1e-300
-    if not np.any(np.abs(fast[0]) > 3.0 * sigma):
+    energy = np.sum((fast / sigma) ** 2, axis=1)  # per block, in sigma^2
+    tail = np.cumsum(energy[::-1])[::-1]  # from each block to the window's end
+    dof = F.shape[1] * Y.shape[1]  # what noise alone puts into the fitted part: chi-square(dof)
+    if tail[0] <= dof + 3.0 * math.sqrt(2.0 * dof):
         return 0
-    under = np.flatnonzero(np.all(np.abs(fast) < sigma, axis=1))
+    under = np.flatnonzero(tail < FAST_MODES_BIAS**2)
     return int(under[0]) if len(under) else len(tb)
 
 
@@ -397,11 +408,15 @@ class FitWindow:
             if eps2 > s.linear_eps2_max
             else 0
         )
+        fast = 0
         if not self._fast_trimmed:  # once a window: what is left of them after that is under the noise
             fast = fast_modes_start(tb, Y, fit, self.baseline.other_modes, eps2)
-            self._fast_trimmed = fast > 0
             first = max(first, fast)
         if 0 < first <= len(tb) - _MIN_BLOCKS and tb[-1] - tb[first] >= span_needed:
+            # trimmed only once it is done: a window still too short to lose those blocks tries again at
+            # the next fit (marked at the first look, the fast modes of a generic start stayed in the
+            # window for good, a 0.1 % tau bias on every later fit of the run)
+            self._fast_trimmed = self._fast_trimmed or fast > 0
             self.blocks.drop_oldest(first)
             tb, Yb = self.blocks.arrays()
             fit, Y, weights = self._fit(tb, Yb, fit.alpha, fit.lam)
@@ -443,11 +458,7 @@ class FitWindow:
         quality = float(np.mean(fit.sigma[:2] / np.maximum(mode_rms, 1e-15)))
         if quality > s.fit_quality_limit:  # the model does not explain the data (yet): no verdict on tau
             return FitState.CONVERGING
-        if (
-            fit.alpha < 0
-            and fit.alpha + Z95 * sigma_alpha < 0
-            and sigma_alpha < s.growing_max_rel_sigma * abs(fit.alpha)
-        ):
+        if fit.alpha + s.growing_sigmas * sigma_alpha < 0:
             return FitState.GROWING
         if fit.model_var is None:
             return FitState.CONVERGING  # the model check has not been possible yet

@@ -81,9 +81,10 @@ class MonitorSettings:
     # the profile scan: lambda in [0.7, 1.3] x prediction, steps of pi/(4 span) (phase error < pi/4)
     rescan_range: tuple[float, float] = (0.7, 1.3)
     rescan_max_points: int = 2000
-    # "growing" needs a significant negative decay rate: the 95 % interval below zero and sigma under
-    # half of |alpha|
-    growing_max_rel_sigma: float = 0.5
+    # "growing" (and a growth time) needs a decay rate this many sigmas below zero, like every other
+    # verdict here: at the 95 % one-sided level a decaying torque step's fit, the step inside its window
+    # and not yet found, claimed an 81-s growth (1 run in 2700 of the scorecard)
+    growing_sigmas: float = 3.0
     # raise NUTATION_GROWING only after this many estimates, and never before a nutation period
     growing_min_estimates: int = 3
 

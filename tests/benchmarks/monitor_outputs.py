@@ -16,7 +16,8 @@ JSON lines after it. The digests were last written on an AMD EPYC host with AVX-
 which all eight earlier digests differed, when the command's lines became msgspec's text: every
 document parsed equal to the one before. Rewritten 2026-12-22 (same host) for the monitor at the
 stability boundary: every estimate gained growth_time_95 and zeta_from_wobble_95; the semantic changes
-per recording are listed in the commit that rewrote them.
+per recording are listed in the commit that rewrote them (and again, the same day, for the restart's fast
+modes trimmed by their bias bound, the free-hinge test and growth at 3 sigma).
 """
 
 from __future__ import annotations
