@@ -23,7 +23,7 @@ from mcap.reader import make_reader
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
 from nutmon.service.cli import main
-from nutmon.service.cli.recording import replay
+from nutmon.service.cli.recording import ReplaySelection, replay
 from nutmon.service.monitor import MonitorSettings
 from nutmon.service.nodes.monitor_node import MonitorNode
 from nutmon.service.nodes.recorder_node import RecorderNode
@@ -514,7 +514,7 @@ def test_replay_of_some_keys_counts_its_progress_over_those_keys(capsys: pytest.
     port = free_port()
     with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])) as hub:
         path = RECORDINGS / "unstable_appendage.mcap"
-        sent, _ = replay(hub, path, None, threading.Event(), only="/telemetry")
+        sent, _ = replay(hub, path, None, threading.Event(), ReplaySelection(only="/telemetry"))
     total = sum(1 for m in read_messages(path) if "/telemetry" in m.key)
     assert sent == total
     assert (

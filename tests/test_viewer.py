@@ -137,8 +137,9 @@ def test_live_view_writes_rrd(tmp_path: Path) -> None:
     assert "/fleet/summary" in chunks and "/fleet/events" in chunks
 
 
-def _live_rrd(path: Path, speed: float, seconds: float = 1000.0) -> dict[str, list]:
-    """Synthetic 10-Hz telemetry through a LiveLogger whose wall clock runs at 1/speed of message time."""
+def _live_rrd(path: Path, speed: float, seconds: float = 1000.0, *more_runs: float) -> dict[str, list]:
+    """Synthetic 10-Hz telemetry through a LiveLogger whose wall clock runs at 1/speed of message time;
+    `more_runs`: the lengths (s) of runs that follow it, each from t = 0.1 s (a restarted simulator)."""
     import rerun as rr
 
     from nutmon.service.view.rerun_view import LiveLogger
@@ -147,11 +148,14 @@ def _live_rrd(path: Path, speed: float, seconds: float = 1000.0) -> dict[str, li
     rec = rr.RecordingStream("nutmon", recording_id=f"speed-{speed:g}")
     rec.save(str(path))
     logger = LiveLogger(rec, rate_hz=10.0, clock=lambda: wall[0])
-    for i in range(1, int(seconds * 10) + 1):
-        t = 0.1 * i
-        wall[0] = t / speed
-        sample = Telemetry("x", t, i, (0.01 * np.sin(t), 0.0, 0.33), 1e-3, Spring.LOW, False)
-        logger.add("nutmon/x/telemetry", sample)
+    wall_start = 0.0
+    for run in (seconds, *more_runs):
+        for i in range(1, int(run * 10) + 1):
+            t = 0.1 * i
+            wall[0] = wall_start + t / speed
+            sample = Telemetry("x", t, i, (0.01 * np.sin(t), 0.0, 0.33), 1e-3, Spring.LOW, False)
+            logger.add("nutmon/x/telemetry", sample)
+        wall_start = wall[0]
     logger.flush()
     rec.flush()
     rec.disconnect()
@@ -170,6 +174,16 @@ def test_live_rows_depend_on_message_time_only_and_chunks_grow_with_speed(tmp_pa
     ]
     # real time: a send per 2 s of message time (20 rows); x100: one send per wall second (1000 rows)
     assert 18 <= rows_per_chunk[0] <= 21 and rows_per_chunk[1] >= 800
+
+
+def test_a_restarted_run_is_plotted_from_its_first_sample(tmp_path: Path) -> None:
+    """A simulator restarted after 200 s: its new run's samples are logged at once (0 of 2,000 were, until
+    its clock passed the old run's end), at the same rate, on the same message-time timeline."""
+    chunks = _live_rrd(tmp_path / "restart.rrd", 1.0, 200.0, 100.0)
+    t, _ = _scalars(chunks["/spacecraft/x/telemetry/rates/w_x"])
+    assert len(t) == 2000 + 1000
+    times, runs = np.unique(np.round(t[t <= 100.05], 6), return_counts=True)
+    assert len(times) == 1000 and set(runs) == {2}  # every time of the new run logged, beside the old run's
 
 
 def _processes_with(text: str) -> list[int]:
@@ -242,6 +256,41 @@ def test_live_web_view_leaves_no_server_behind(stop: str) -> None:
     finally:
         if view.poll() is None:
             view.kill()
+
+
+def test_the_printed_web_address_opens_the_viewer_on_the_data() -> None:
+    """`nutmon view --web` prints the page's address with the data's source in it (Rerun's `url`
+    parameter: the gRPC proxy it serves); the bare page was Rerun's empty welcome screen. The page is
+    served, and the source named is the server's."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import urllib.request
+    from urllib.parse import parse_qs, urlsplit
+
+    grpc, web, hub = free_port(), free_port(), free_port()
+    argv = ["view", "--web", f"--web-port={web}", f"--grpc-port={grpc}", "--listen", f"tcp/127.0.0.1:{hub}"]
+    view = subprocess.Popen(
+        [sys.executable, "-m", "nutmon.service.cli", *argv], stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert view.stderr is not None
+        line = next(x for x in view.stderr if "web viewer at" in x)
+        url = line.split("web viewer at ", 1)[1].split()[0]
+        parts = urlsplit(url)
+        assert (parts.hostname, parts.port) == ("127.0.0.1", web)
+        assert parse_qs(parts.query)["url"] == [f"rerun+http://127.0.0.1:{grpc}/proxy"]
+        with urllib.request.urlopen(url, timeout=30) as page:
+            assert page.status == 200 and b"<html" in page.read(4096).lower()
+        socket.create_connection(("127.0.0.1", grpc), timeout=10).close()
+    finally:
+        view.send_signal(signal.SIGINT)
+        try:
+            view.wait(timeout=30)
+        finally:
+            if view.poll() is None:
+                view.kill()
 
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")

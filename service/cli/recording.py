@@ -8,8 +8,11 @@ import json
 import sys
 import threading
 import time
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
+from nutmon.schemas import codec
 from nutmon.schemas.bus import add_bus_arguments, config_from_args, on_stop_signals, open_session
 from nutmon.schemas.errors import InputFileError
 from nutmon.service.cli.progress import Progress
@@ -24,11 +27,15 @@ from nutmon.service.recording.mcap import (
 )
 
 __all__ = [
+    "OUTPUT_SCHEMAS",
     "PARSERS",
     "REFERENCE_EPOCH_NS",
+    "REPLAYED_SCHEMAS",
+    "ReplaySelection",
     "add_record_parser",
     "add_recording_parser",
     "add_replay_parser",
+    "left_out",
     "replay",
     "run_record",
     "run_recording",
@@ -76,30 +83,86 @@ def run_record(args: argparse.Namespace) -> int:
 def add_replay_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "replay",
-        help="republish a recording on its original keys and timing",
-        description="Replays telemetry, truth, configuration (also answering configuration "
-        "queries) with the recorded relative timing scaled by --speed.",
+        help="republish a recording's telemetry, truth and configuration on their keys and timing",
+        description="Replays telemetry, truth and configuration (also answering configuration queries) "
+        "with the recorded relative timing scaled by --speed. Commands are never sent unless "
+        "--include-commands names the spacecraft they go to; the monitor's outputs and the acks only with "
+        "--include-outputs. What is left out is counted on stderr.",
     )
     p.add_argument("file", type=Path)
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, default=1.0, help="recorded seconds per wall second (default 1)")
-    pace.add_argument("--as-fast-as-possible", action="store_true")
+    pace.add_argument("--as-fast-as-possible", action="store_true", help="no pacing: publish at once")
     p.add_argument("--loop", action="store_true", help="start again at the end (until Ctrl-C)")
     p.add_argument("--only", default="", help="replay only keys containing this text (e.g. /telemetry)")
+    p.add_argument(
+        "--include-outputs",
+        action="store_true",
+        help="also the recorded monitor outputs (estimates, events, housekeeping) and command acks, "
+        "e.g. for a viewer without a monitor",
+    )
+    p.add_argument(
+        "--include-commands",
+        metavar="CRAFT",
+        default=None,
+        help="also re-send the recorded commands to spacecraft CRAFT (its id, spelled out: a replay "
+        "reaches a vehicle only when asked in so many words)",
+    )
     add_bus_arguments(p)
     p.set_defaults(run=run_replay)
 
 
+# what a replay sends by default: what a spacecraft and its ground model publish, never what commands it
+REPLAYED_SCHEMAS = frozenset({"telemetry", "truth", "config"})
+OUTPUT_SCHEMAS = frozenset({"estimate", "event", "housekeeping", "ack"})
+
+
+@dataclass(frozen=True)
+class ReplaySelection:
+    """Which recorded messages a replay publishes: telemetry, truth and configuration always; the monitor's
+    outputs and acks with `outputs`; commands only to the spacecraft `commands_to` names (None: none)."""
+
+    only: str = ""
+    outputs: bool = False
+    commands_to: str | None = None
+
+    def takes(self, key: str) -> bool:
+        if self.only and self.only not in key:
+            return False
+        schema = codec.schema_for_key(key)
+        if schema in REPLAYED_SCHEMAS:
+            return True
+        if schema in OUTPUT_SCHEMAS:
+            return self.outputs
+        if schema == "command":
+            return self.commands_to is not None and key.split("/")[1] == self.commands_to
+        return False  # keys outside the contract are nobody's to replay
+
+
+def left_out(path: Path, selection: ReplaySelection) -> Counter[str]:
+    """What `selection` leaves out of a recording, by message type ("command", "estimate", ...; "other"
+    for keys outside the contract); keys that --only excludes are not counted."""
+    counts: Counter[str] = Counter()
+    for m in read_messages(path, include_invalid=True):
+        if (not selection.only or selection.only in m.key) and not selection.takes(m.key):
+            counts[codec.schema_for_key(m.key) or "other"] += 1
+    return counts
+
+
 def replay(
-    session, path: Path, speed: float | None, stop: threading.Event, only: str = "", progress: bool = True
+    session,
+    path: Path,
+    speed: float | None,
+    stop: threading.Event,
+    selection: ReplaySelection = ReplaySelection(),
+    progress: bool = True,
 ) -> tuple[int, ReadReport]:
-    """Publish one pass of a recording; returns (messages published, read report)."""
+    """Publish one pass of the messages of a recording that `selection` takes; returns (messages
+    published, read report)."""
     import zenoh
 
-    from nutmon.schemas import codec
-
     # what was on the bus, the payloads the recorder kept apart as invalid included
-    total = sum(1 for m in read_messages(path, include_invalid=True) if not only or only in m.key)
+    total = sum(1 for m in read_messages(path, include_invalid=True) if selection.takes(m.key))
     report = ReadReport()
     pubs: dict[str, zenoh.Publisher] = {}
     latest_config: dict[str, bytes] = {}
@@ -111,7 +174,7 @@ def replay(
     for m in read_messages(path, report, include_invalid=True):
         if stop.is_set():
             break
-        if only and only not in m.key:
+        if not selection.takes(m.key):
             continue
         if t_first is None:
             t_first = m.log_time
@@ -151,12 +214,22 @@ def run_replay(args: argparse.Namespace) -> int:
         raise InputFileError([str(exc)], str(args.file)) from None
     if not (args.as_fast_as_possible or args.speed > 0):
         raise InputFileError([f"--speed: must be positive, got {args.speed}"], str(args.file))
+    selection = ReplaySelection(args.only, args.include_outputs, args.include_commands)
+    if selection.commands_to is not None:
+        _check_command_target(args.file, selection.commands_to)
+    skipped = left_out(args.file, selection)
+    if skipped:
+        print(
+            f"nutmon replay: leaving out {_counted(skipped)} (commands only with --include-commands CRAFT, "
+            "outputs and acks with --include-outputs)",
+            file=sys.stderr,
+        )
     stop = threading.Event()
     with on_stop_signals(stop.set), open_session(config_from_args(args)) as session:
         time.sleep(0.5)  # let subscribers connect
         while True:
             sent, report = replay(
-                session, args.file, None if args.as_fast_as_possible else args.speed, stop, args.only
+                session, args.file, None if args.as_fast_as_possible else args.speed, stop, selection
             )
             if report.truncated:
                 print(
@@ -168,6 +241,28 @@ def run_replay(args: argparse.Namespace) -> int:
                 break
         time.sleep(0.3)  # let the last messages leave
     return 0
+
+
+def _counted(counts: Counter[str]) -> str:
+    return ", ".join(f"{n} {kind} message{'s' if n != 1 else ''}" for kind, n in sorted(counts.items()))
+
+
+def _check_command_target(path: Path, craft: str) -> None:
+    """--include-commands must name a spacecraft whose commands the recording holds (a typo would
+    otherwise replay nothing and say nothing; a wrong id cannot reach another vehicle, since only that
+    craft's keys are sent)."""
+    targets = Counter(
+        m.key.split("/")[1] for m in read_messages(path) if codec.schema_for_key(m.key) == "command"
+    )
+    if craft not in targets:
+        held = ", ".join(sorted(targets)) or "none"
+        raise InputFileError(
+            [
+                f"--include-commands {craft}: the recording holds no command to {craft!r} (it holds commands "
+                f"to: {held})"
+            ],
+            str(path),
+        )
 
 
 # --- nutmon recording --------------------------------------------------------------------------------------

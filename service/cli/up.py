@@ -55,7 +55,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--view",
         action="store_true",
         help="also open the Rerun view (native viewer with a display, else the web viewer on "
-        "http://127.0.0.1:9090)",
+        "http://127.0.0.1:9090, the address printed)",
     )
     p.set_defaults(run=run)
 
@@ -319,7 +319,9 @@ def _run_system(
     if args.view:
         procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *mesh["view"]])
         if not has_display():
-            print("  Rerun web viewer: http://127.0.0.1:9090")
+            from nutmon.service.cli.view import GRPC_PORT, WEB_PORT, web_viewer_url
+
+            print(f"  Rerun web viewer: {web_viewer_url('127.0.0.1', WEB_PORT, GRPC_PORT)}")
     sim_args = ["sim", str(args.scenario), "--speed", f"{args.speed:g}", *mesh["sim"]]
     if args.duration is not None:
         sim_args += ["--duration", f"{args.duration:g}"]

@@ -23,17 +23,22 @@ from nutmon.service.nodes.processes import has_display, rerun_cli, start_child, 
 
 __all__ = [
     "FILE_BATCH_S",
+    "GRPC_PORT",
     "LIVE_BATCH_S",
     "PARSERS",
     "SERVER_MEMORY_LIMIT",
     "VIEWER_MEMORY_LIMIT",
+    "WEB_PORT",
     "add_report_parser",
     "add_view_parser",
     "run_report",
     "run_view",
+    "web_viewer_url",
 ]
 
 # --- nutmon view -------------------------------------------------------------------------------------------
+
+WEB_PORT, GRPC_PORT = 9090, 9876  # Rerun's own defaults for its web page and its gRPC server
 
 
 # Rerun drops the oldest data beyond these, so a long live run levels off instead of growing (the browser's
@@ -55,10 +60,16 @@ def add_view_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("recording", nargs="?", type=Path, help="an MCAP recording (default: live from the bus)")
     p.add_argument("-o", "--output", type=Path, help="write an .rrd file instead of opening a viewer")
-    p.add_argument("--web", action="store_true", help="serve the web viewer (http://BIND:WEB_PORT)")
+    p.add_argument(
+        "--web", action="store_true", help="serve the web viewer (the printed address opens it on the data)"
+    )
     p.add_argument("--bind", default="127.0.0.1", help="address for --web (default 127.0.0.1)")
-    p.add_argument("--web-port", type=int, default=9090)
-    p.add_argument("--grpc-port", type=int, default=9876)
+    p.add_argument(
+        "--web-port", type=int, default=WEB_PORT, help=f"--web: the page's port (default {WEB_PORT})"
+    )
+    p.add_argument(
+        "--grpc-port", type=int, default=GRPC_PORT, help=f"--web: the data's gRPC port (default {GRPC_PORT})"
+    )
     p.add_argument("--rate", type=float, default=10.0, help="live: rows per entity per message-time second")
     p.add_argument(
         "--memory-limit",
@@ -73,6 +84,18 @@ def add_view_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, help="live: stop after this many wall seconds")
     add_bus_arguments(p)
     p.set_defaults(run=run_view)
+
+
+def web_viewer_url(bind: str, web_port: int, grpc_port: int) -> str:
+    """The address that opens Rerun's web viewer on the data: the page on WEB_PORT told (its `url`
+    parameter) to read the gRPC proxy on GRPC_PORT. The bare page is Rerun's empty welcome screen.
+    A wildcard bind is printed as loopback (the browser needs an address, not a wildcard)."""
+    from urllib.parse import quote
+
+    host = "127.0.0.1" if bind in ("0.0.0.0", "::", "") else bind
+    host = f"[{host}]" if ":" in host else host
+    source = quote(f"rerun+http://{host}:{grpc_port}/proxy", safe="")
+    return f"http://{host}:{web_port}/?url={source}"
 
 
 def _serve_web(args: argparse.Namespace) -> list[str]:
@@ -139,7 +162,8 @@ def _from_recording(args: argparse.Namespace) -> int:
                 return 0
             if args.web:
                 print(
-                    f"nutmon view: web viewer at http://{args.bind}:{args.web_port} (Ctrl-C to stop)",
+                    f"nutmon view: web viewer at {web_viewer_url(args.bind, args.web_port, args.grpc_port)} "
+                    "(Ctrl-C to stop)",
                     file=sys.stderr,
                 )
                 cmd = [*_serve_web(args), str(out)]
@@ -181,7 +205,8 @@ def _live(args: argparse.Namespace) -> int:
                 stop_child(server)
                 return 0
             rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=blueprint())
-            print(f"nutmon view: web viewer at http://{args.bind}:{args.web_port}", file=sys.stderr)
+            url = web_viewer_url(args.bind, args.web_port, args.grpc_port)
+            print(f"nutmon view: web viewer at {url}", file=sys.stderr)
         elif has_display():
             rec.spawn(default_blueprint=blueprint(), memory_limit=args.memory_limit)
         else:

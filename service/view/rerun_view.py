@@ -212,6 +212,10 @@ def _styles(rec: rr.RecordingStream, craft: str) -> None:
 SHOWN = ("telemetry", "truth", "config", "estimate", "event")  # the message types the view draws
 
 
+# message time going back by more than this (s) on one craft and message type is a new run, not reordering
+RESTART_S = 1.0
+
+
 @dataclass
 class CraftView:
     """What the view keeps of one spacecraft besides its columns."""
@@ -224,6 +228,8 @@ class CraftView:
     truth: list[Truth] = field(default_factory=list)
     latest: Estimate | None = None
     active: dict[str, tuple[Severity, str]] = field(default_factory=dict)  # raised events: name -> ...
+    clock: dict[str, float] = field(default_factory=dict)  # message type -> its latest t, s
+    restarts: int = 0  # times its clock went back (a restarted simulator or monitor: a new run)
 
 
 def _num(x: float | None, fmt: str = ".4g") -> str:
@@ -296,6 +302,7 @@ class ViewState:
         if not isinstance(craft, str):
             return []
         r, view = root(craft), self.craft(craft)
+        self._clock(view, msg)
         if isinstance(msg, Telemetry):
             self._add(f"{r}/telemetry/rates/w_x", msg.t, msg.rates[0])
             self._add(f"{r}/telemetry/rates/w_y", msg.t, msg.rates[1])
@@ -326,6 +333,19 @@ class ViewState:
             self._last_summary = msg.t  # the monitor's outputs come in message-time order
             self.summaries.append((msg.t, fleet_table(self.crafts)))
         return [p for p, c in self.columns.items() if len(c[0]) != before.get(p, 0)]
+
+    def _clock(self, view: CraftView, msg: msgspec.Struct) -> None:
+        """A craft's message time that goes back by more than RESTART_S on one message type is a new run
+        (the simulator or the monitor restarted): the rate limits and the fleet summary start again."""
+        t = getattr(msg, "t", None)
+        if not isinstance(t, float):
+            return
+        kind = type(msg).__name__
+        last = view.clock.get(kind)
+        if last is not None and t < last - RESTART_S:
+            view.restarts += 1
+            self._last_summary = -math.inf
+        view.clock[kind] = t
 
     def _estimate(self, r: str, view: CraftView, t: float, e: Estimate) -> None:
         view.latest = e
@@ -505,7 +525,8 @@ class LiveLogger:
         self._last: dict[str, float] = {}
         self._last_3d: dict[str, float] = {}
         self._pending: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
-        self._last_send = -math.inf
+        self._last_send: dict[str, float] = {}  # craft -> message time of the send it made due
+        self._restarts: dict[str, int] = {}
         self._last_send_wall = -math.inf
         self._truth_pending: dict[str, list[Truth]] = defaultdict(list)
         self.rows = 0
@@ -519,6 +540,10 @@ class LiveLogger:
                 _styles(self.rec, craft)
             if self.send_blueprint:
                 self.rec.send_blueprint(blueprint(list(self.state.crafts)))
+        craft = getattr(msg, "craft", "")
+        view = self.state.crafts.get(craft)
+        if view is not None and view.restarts != self._restarts.get(craft, 0):
+            self._new_run(craft, view.restarts)
         t = float(getattr(msg, "t", 0.0))
         for path in touched:
             if t - self._last.get(path, -math.inf) >= self.min_dt:
@@ -536,10 +561,21 @@ class LiveLogger:
                 self._last_3d[craft] = t
                 self._truth_pending[craft].append(view.truth[-1])
             view.truth.clear()
-        due = t - self._last_send >= self.batch_s
+        # due on each craft's own clock: crafts on one bus need not share one (a restarted run starts at 0)
+        due = t - self._last_send.get(craft, -math.inf) >= self.batch_s
         if due and self.clock() - self._last_send_wall >= self.min_send_interval:
-            self._last_send = t
+            self._last_send[craft] = t
             self.flush()
+
+    def _new_run(self, craft: str, restarts: int) -> None:
+        """A craft's clock went back: its rate limits start again, or the new run's rows would wait
+        until its clock passed the old run's end."""
+        self._restarts[craft] = restarts
+        prefix = root(craft) + "/"
+        for path in [p for p in self._last if p.startswith(prefix)]:
+            del self._last[path]
+        self._last_3d.pop(craft, None)
+        self._last_send.pop(craft, None)
 
     def idle(self, after: float = 1.0) -> None:
         """The bus is quiet: send what is pending once `after` s of wall time have passed since a send."""

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from nutmon.schemas import codec
 from nutmon.schemas.bus import session_config
 from nutmon.service.cli.up import spawn_nutmon
-from nutmon.service.cli.view import SERVER_MEMORY_LIMIT
+from nutmon.service.cli.view import SERVER_MEMORY_LIMIT, web_viewer_url
 from support import free_port
 
 PAGE = 4096
@@ -174,7 +174,7 @@ def run_once(args: argparse.Namespace, sink: str) -> dict:
         procs["view"] = spawn_nutmon(view)
         time.sleep(4.0)
         if browser and sink == "web":
-            url = f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy"
+            url = web_viewer_url("127.0.0.1", web_port, grpc_port)  # what nutmon view prints
             procs["browser"] = _chromium(url, str(Path(tmp.name) / "profile"), debug_port)
             time.sleep(20.0)  # the web viewer loads (wasm) before data flows
         with zenoh.open(session_config(connect=[hub])) as session:

@@ -38,12 +38,14 @@ def main() -> int:
     browser = None
     try:
         assert view.stderr is not None
+        url = None
         for line in view.stderr:  # the conversion first; then the server is up
             if "web viewer at" in line:
+                url = line.split("web viewer at ", 1)[1].split()[0]  # the printed address, as a user opens it
                 break
+        assert url is not None, "nutmon view printed no address"
         time.sleep(3.0)
         with tempfile.TemporaryDirectory() as profile:
-            url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
             browser = _chromium(url, profile, debug)
             time.sleep(args.wait)
             print(f"  idle after {_wait_until_idle(browser.pid):.0f} s more")
