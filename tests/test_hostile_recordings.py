@@ -71,12 +71,17 @@ def test_a_damaged_chunk_is_detected_by_its_crc_and_the_good_part_is_kept(
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(data))
     info = recording_info(damaged)
-    assert info.report.truncated and info.report.error  # "complete" no longer
-    assert 0 < sum(info.channels.values()) < 6601
-    # the command shows the good part and exits 2, saying why
+    assert not info.report.complete and not info.report.truncated and len(info.report.damaged) == 1
+    assert "chunk CRC mismatch" in info.report.damaged[0].reason
+    # the chunks after the damaged one are read too: only its messages are lost, and they are counted
+    lost = info.report.lost
+    assert lost is not None and 0 < lost < 6601 and sum(info.report.lost_by_key.values()) == lost
+    assert sum(info.channels.values()) + sum(info.report.derived.values()) == 7801 - lost
+    # the command shows the readable part and exits 2, saying why
     assert main(["recording", "info", str(damaged)]) == 2
     out, err = capsys.readouterr()
-    assert "truncated: " in out and "truncated or damaged" in err and "repair" in err
+    assert "damaged or cut: " in out and "truncated or damaged" in err and "repair" in err
+    assert f"{lost} messages lost" in err
     assert main(["recording", "info", str(SMALL)]) == 0
 
 
@@ -170,7 +175,7 @@ def test_a_real_zstd_bomb_in_a_chunk_that_lies_about_its_size_is_not_expanded(
     grew_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
     assert time.perf_counter() - t0 < MUTANT_SECONDS  # a hang guard: a bomb is never expanded
     assert grew_mb < 200, grew_mb  # not the 1 GiB
-    assert info.report.truncated and "chunk" in info.report.error
+    assert not info.report.complete and "decompress" in info.report.describe()
     assert main(["recording", "info", str(path)]) == 2
     assert "truncated or damaged" in capsys.readouterr().err
 

@@ -122,21 +122,23 @@ def _offline(path: Path, settings, only, static, log) -> int:
     from nutmon.schemas.codec import output_line
     from nutmon.schemas.messages import EventMessage
     from nutmon.service.monitor.events import EventLog
+    from nutmon.service.recording.mcap import ReadReport, damage_status
     from nutmon.service.recording.offline import monitor_recording
 
     events = EventLog(log)  # every raise and clear; repeated reports (a file of bad payloads) counted
+    report = ReadReport()
     try:
-        for key, msg in monitor_recording(path, settings, only, static):
+        for key, msg in monitor_recording(path, settings, only, static, report):
             print(output_line(key, msg))
             if isinstance(msg, EventMessage):
                 events(msg)
     except RecordingError as exc:
         raise InputFileError([str(exc)], str(path)) from None
     except BrokenPipeError:
-        pass
+        return 0
     finally:
         events.close()
-    return 0
+    return damage_status("nutmon monitor", path, report)
 
 
 PARSERS = {"monitor": add_parser}  # verb -> its parser's maker

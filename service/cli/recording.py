@@ -21,6 +21,7 @@ from nutmon.service.recording.mcap import (
     RecordingError,
     RecordingInfo,
     RecordingWriter,
+    damage_status,
     read_messages,
     recording_info,
     repair,
@@ -231,16 +232,11 @@ def run_replay(args: argparse.Namespace) -> int:
             sent, report = replay(
                 session, args.file, None if args.as_fast_as_possible else args.speed, stop, selection
             )
-            if report.truncated:
-                print(
-                    f"nutmon replay: {args.file} is truncated ({report.error}); replayed the {sent} "
-                    "valid messages before the cut",
-                    file=sys.stderr,
-                )
             if not args.loop or stop.is_set():
                 break
         time.sleep(0.3)  # let the last messages leave
-    return 0
+    print(f"nutmon replay: {sent} messages replayed", file=sys.stderr)
+    return damage_status("nutmon replay", args.file, report)
 
 
 def _counted(counts: Counter[str]) -> str:
@@ -308,8 +304,8 @@ def run_recording(args: argparse.Namespace) -> int:
         if args.action == "repair":
             out = args.output or args.file.with_suffix(".repaired.mcap")
             report = repair(args.file, out)
-            state = f"truncated ({report.error})" if report.truncated else "complete"
-            print(f"{args.file}: {state}; {report.messages} messages recovered into {out}")
+            state = "complete" if report.complete else f"damaged or cut ({report.describe()})"
+            print(f"{args.file}: {state}; {report.read} messages recovered into {out}")
             return 0
         if args.action == "foxglove-layout":
             return _foxglove_layout(args)
@@ -332,7 +328,7 @@ def _info(args: argparse.Namespace) -> int:
     print(f"  spacecraft: {', '.join(info.spacecraft) or '-'}; scenario: {info.scenario or '-'}")
     if info.start_t is not None:
         print(f"  message time {info.start_t:.3f} .. {info.end_t:.3f} s ({d['duration_s']:.3f} s)")
-    print(f"  {'truncated: ' + info.report.error if info.report.truncated else 'complete'}")
+    print(f"  {'damaged or cut: ' + info.report.describe() if not info.report.complete else 'complete'}")
     for name, data in info.report.metadata:
         print(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in data.items()))
     for key in info.report.unknown_schema_channels:
@@ -367,11 +363,11 @@ def _foxglove_layout(args: argparse.Namespace) -> int:
 
 def _damaged(info: RecordingInfo) -> int:
     """2, with the reason on stderr, for a truncated or damaged file; 0 for a complete one."""
-    if not info.report.truncated:
+    if info.report.complete:
         return 0
     print(
-        f"nutmon recording info: {info.path}: truncated or damaged ({info.report.error}); the summary is "
-        f"of the good part before it (`nutmon recording repair` rewrites that part whole)",
+        f"nutmon recording info: {info.path}: truncated or damaged ({info.report.describe()}); the summary "
+        f"is of the readable part (`nutmon recording repair` rewrites that part whole)",
         file=sys.stderr,
     )
     return 2

@@ -123,6 +123,7 @@ class _StoppedError(Exception):
 
 
 def _from_recording(args: argparse.Namespace) -> int:
+    from nutmon.service.recording.mcap import damage_status
     from nutmon.service.view.rerun_view import convert_recording
 
     out = args.output
@@ -158,8 +159,10 @@ def _from_recording(args: argparse.Namespace) -> int:
                 f"{', monitor run offline' if stats['monitor_offline'] else ''})",
                 file=sys.stderr,
             )
+            # the work is of every readable part; a damaged or cut file is said (and exits 2 at the end)
+            damaged = damage_status("nutmon view", args.recording, stats["read_report"])
             if args.output is not None or stop.is_set():
-                return 0
+                return damaged
             if args.web:
                 print(
                     f"nutmon view: web viewer at {web_viewer_url(args.bind, args.web_port, args.grpc_port)} "
@@ -172,8 +175,8 @@ def _from_recording(args: argparse.Namespace) -> int:
             viewer = start_child(cmd)
             while viewer.poll() is None:
                 if stop.wait(_VIEWER_POLL_S):
-                    return 0
-            return viewer.returncode
+                    return damaged
+            return viewer.returncode or damaged
         except _StoppedError:
             return 0
         finally:
@@ -268,11 +271,13 @@ def add_report_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
+    from nutmon.service.recording.mcap import ReadReport, damage_status
     from nutmon.service.view.report import report_recording
 
     out = args.output or Path(f"{args.recording.stem}-report.html")
     try:
-        text, runs, offline = report_recording(args.recording)
+        report = ReadReport()
+        text, runs, offline = report_recording(args.recording, report)
     except RecordingError as exc:
         raise InputFileError([str(exc)], str(args.recording)) from None
     out.write_text(text, encoding="utf-8")
@@ -283,7 +288,7 @@ def run_report(args: argparse.Namespace) -> int:
         for name, value in craft_run.summary():
             print(f"  {name:34s} {value}")
     print(f"nutmon report: {out} ({len(text) / 1e3:.0f} kB)", file=sys.stderr)
-    return 0
+    return damage_status("nutmon report", args.recording, report)
 
 
 PARSERS = {"view": add_view_parser, "report": add_report_parser}  # verb -> its parser's maker

@@ -21,10 +21,10 @@ that much.
 
 from __future__ import annotations
 
-import io
 import math
+import mmap
+import sys
 import time
-import zlib
 from collections import Counter, defaultdict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -32,18 +32,22 @@ from pathlib import Path
 from typing import IO, Any
 
 import msgspec
-import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from nutmon.schemas import codec
 from nutmon.schemas.errors import RecordingError
 from nutmon.schemas.messages import Config, Stamp, Truth
 from nutmon.schemas.version import nutmon_version
+from nutmon.service.recording.records import (
+    MAGIC,
+    MAX_CHUNK_BYTES,
+    MAX_RECORD_BYTES,
+    Cut,
+    Damage,
+    file_records,
+    read_summary,
+)
 
 __all__ = [
     "CHUNK_SIZE",
@@ -54,11 +58,13 @@ __all__ = [
     "MAX_CHUNK_BYTES",
     "MAX_RECORD_BYTES",
     "RECORDING_METADATA",
+    "REPAIR_METADATA",
     "RUN_METADATA",
     "ReadReport",
     "RecordedMessage",
     "RecordingInfo",
     "RecordingWriter",
+    "damage_status",
     "frame_topic",
     "frame_transform_schema",
     "frame_transforms",
@@ -75,6 +81,7 @@ LIBRARY = f"nutmon {nutmon_version()}"
 # per spacecraft and run when its first configuration is recorded (what ran)
 RECORDING_METADATA = "nutmon.recording"
 RUN_METADATA = "nutmon.run"
+REPAIR_METADATA = "nutmon.repair"  # written by `repair` into a file made from a damaged or cut one
 
 
 _STAMP = msgspec.json.Decoder(Stamp)
@@ -352,57 +359,81 @@ class RecordedMessage:
 
 @dataclass
 class ReadReport:
-    """What reading a file found: complete, or truncated (read as far as valid)."""
+    """What reading a file found: complete; truncated (read as far as it goes: `error` says where);
+    or with damaged chunks skipped (`damaged`, the messages they held in `lost_by_key`)."""
 
     messages: int = 0
     truncated: bool = False
     error: str = ""
+    damaged: list[Damage] = field(default_factory=list)
+    lost_by_key: Counter[str] = field(default_factory=Counter)  # messages of the damaged chunks, by key
+    orphans: int = 0  # messages whose channel was defined only in a damaged chunk (no summary): skipped
+    expected_messages: int | None = None  # the summary's statistics, where the file has them
     unknown_schema_channels: list[str] = field(default_factory=list)
     invalid: dict[str, int] = field(default_factory=dict)  # key -> payloads kept apart as invalid
     metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)  # the Metadata records read
     derived: dict[str, int] = field(default_factory=dict)  # topic -> messages derived for Foxglove
 
+    @property
+    def complete(self) -> bool:
+        """Every record read: not cut, nothing damaged."""
+        return not (self.truncated or self.damaged or self.orphans)
 
-MAX_CHUNK_BYTES = 64 * 1024 * 1024  # uncompressed; nutmon writes 64 KiB (live) to 512 KiB (reference) chunks
-MAX_RECORD_BYTES = 64 * 1024 * 1024  # any one record as stored
+    @property
+    def read(self) -> int:
+        """Messages read, the invalid and derived channels' included (what the statistics count)."""
+        return self.messages + sum(self.invalid.values()) + sum(self.derived.values())
 
+    @property
+    def lost(self) -> int | None:
+        """Messages known lost: the statistics' count less what was read where the file has a summary,
+        else what the damaged chunks' message indexes list (None: a cut file's loss is unknown)."""
+        if self.expected_messages is not None:
+            return max(self.expected_messages - self.read, 0)
+        listed = sum(self.lost_by_key.values()) + self.orphans
+        return listed if listed or not self.truncated else None
 
-def _chunk_records(chunk: Chunk) -> Iterator[object]:
-    """The records inside a chunk, decompressed within its declared size (a zstd bomb is refused, not
-    expanded) and checked against its CRC."""
-    if chunk.uncompressed_size > MAX_CHUNK_BYTES:
-        size = chunk.uncompressed_size
-        raise RecordingError(f"a chunk declares {size} bytes uncompressed (limit {MAX_CHUNK_BYTES}): refused")
-    if chunk.compression == "zstd":
-        try:
-            data = zstandard.ZstdDecompressor().decompress(
-                chunk.data, max_output_size=chunk.uncompressed_size
-            )
-        except zstandard.ZstdError as exc:  # e.g. more data than declared (a bomb): not expanded
-            raise McapError(
-                f"a chunk does not decompress within its declared {chunk.uncompressed_size} bytes: {exc}"
-            ) from None
-    elif chunk.compression == "":
-        data = chunk.data
-    else:
-        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
-    if len(data) != chunk.uncompressed_size:
-        raise McapError(f"chunk size {len(data)} bytes, declared {chunk.uncompressed_size}")
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise McapError("chunk CRC mismatch: the chunk is damaged")
-    stream = ReadDataStream(io.BytesIO(data))
-    while stream.count < len(data):
-        opcode, length = stream.read1(), stream.read8()
-        if length > len(data) - stream.count:
-            raise McapError(f"a record of {length} bytes overruns its chunk")
-        if opcode == Opcode.CHANNEL:
-            yield Channel.read(stream)
-        elif opcode == Opcode.MESSAGE:
-            yield Message.read(stream, length)
-        elif opcode == Opcode.SCHEMA:
-            yield Schema.read(stream)
+    def describe(self) -> str:
+        """What was lost, in a sentence for an operator; "" for a complete file."""
+        if self.complete:
+            return ""
+        parts = []
+        if self.damaged:
+            spans = "; ".join(_damage_text(d) for d in self.damaged[:3])
+            more = f"; and {len(self.damaged) - 3} more" if len(self.damaged) > 3 else ""
+            plural = "s" if len(self.damaged) > 1 else ""
+            parts.append(f"{len(self.damaged)} damaged part{plural} skipped ({spans}{more})")
+        if self.truncated:
+            parts.append(f"cut: {self.error}")
+        lost = self.lost
+        if lost is None:
+            parts.append("the messages after the cut are lost (how many is not known)")
         else:
-            stream.read(length)
+            keys = ", ".join(f"{n} on {k}" for k, n in self.lost_by_key.most_common(4))
+            parts.append(f"{lost} message{'s' if lost != 1 else ''} lost" + (f" ({keys})" if keys else ""))
+        return "; ".join(parts) + f"; {self.read} messages read"
+
+
+def damage_status(prog: str, path: str | Path, report: ReadReport) -> int:
+    """A reader's exit status once it has done its work: 0 for a complete file; 2 for a damaged or cut
+    one, after saying on stderr what was lost (the work is of every readable part)."""
+    if report.complete:
+        return 0
+    print(f"{prog}: warning: {path} is damaged or cut: {report.describe()}", file=sys.stderr)
+    return 2
+
+
+def _damage_text(d: Damage) -> str:
+    text = f"bytes {d.offset}-{d.offset + d.length - 1}: {d.reason}"
+    if d.log_time is not None:
+        text += f", log time {_utc(d.log_time[0])} to {_utc(d.log_time[1])}"
+    return text
+
+
+def _utc(ns: int) -> str:
+    return (
+        time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(ns // 1_000_000_000)) + f".{ns % 10**9 // 10**6:03d}Z"
+    )
 
 
 def read_messages(
@@ -411,10 +442,11 @@ def read_messages(
     include_invalid: bool = False,
     include_derived: bool = False,
 ) -> Iterator[RecordedMessage]:
-    """Every message in file order (the recorder writes in arrival order); reads truncated or damaged
-    files as far as their last good chunk (CRCs checked). The payloads kept apart as invalid (channels
-    `invalid/<key>`) are counted in `report.invalid` and skipped, unless `include_invalid`; so are the
-    channels derived for Foxglove (`report.derived`, `include_derived`). Raises
+    """Every message in file order (the recorder writes in arrival order). A truncated file is read as
+    far as it goes (`report.truncated`); a damaged chunk is skipped and reading goes on after it
+    (`report.damaged`: where, why, what it held), CRCs checked. The payloads kept apart as invalid
+    (channels `invalid/<key>`) are counted in `report.invalid` and skipped, unless `include_invalid`;
+    so are the channels derived for Foxglove (`report.derived`, `include_derived`). Raises
     RecordingError if it is not an MCAP file at all, or when a chunk would expand beyond
     MAX_CHUNK_BYTES."""
     report = report if report is not None else ReadReport()
@@ -424,68 +456,87 @@ def read_messages(
             head = f.read(8)
     except OSError as exc:
         raise RecordingError(f"{path}: cannot read: {exc}") from None
-    if head != b"\x89MCAP0\r\n":
+    if head != MAGIC:
         raise RecordingError(f"{path}: not an MCAP file (bad magic)")
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    with open(path, "rb") as f:
-        reader = StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=MAX_RECORD_BYTES)
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        summary = read_summary(buf)
+        report.expected_messages = summary.message_count
+        schemas: dict[int, Schema] = dict(summary.schemas)
+        channels: dict[int, Channel] = {}
+        for channel in summary.channels.values():
+            _add_channel(channel, schemas, channels, report)
         try:
-            for outer in reader.records:
-                for record in _chunk_records(outer) if isinstance(outer, Chunk) else (outer,):
-                    if isinstance(record, Metadata):
-                        report.metadata.append((record.name, dict(record.metadata)))
-                    elif isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel):
-                        if record.id not in channels and "nutmon.derived" not in record.metadata:
-                            schema = schemas.get(record.schema_id)
-                            name = schema.name.removeprefix("nutmon.") if schema is not None else None
-                            if schema is not None and (
-                                schema.encoding != "jsonschema" or name not in codec.SCHEMA_NAMES
-                            ):
-                                report.unknown_schema_channels.append(record.topic)
-                        channels[record.id] = record
-                    elif isinstance(record, Message):
-                        channel = channels.get(record.channel_id)
-                        if channel is None:
-                            raise McapError(f"message on unknown channel {record.channel_id}")
-                        if "nutmon.derived" in channel.metadata:  # made from the bus's, for Foxglove
-                            report.derived[channel.topic] = report.derived.get(channel.topic, 0) + 1
-                            if include_derived:
-                                yield RecordedMessage(
-                                    channel.topic,
-                                    None,
-                                    record.log_time,
-                                    record.publish_time,
-                                    record.sequence,
-                                    record.data,
-                                )
-                            continue
-                        if channel.topic.startswith(INVALID_PREFIX):
-                            key = channel.topic.removeprefix(INVALID_PREFIX)
-                            report.invalid[key] = report.invalid.get(key, 0) + 1
-                            if include_invalid:
-                                yield RecordedMessage(
-                                    key, None, record.log_time, record.publish_time, 0, record.data, True
-                                )
-                            continue
-                        schema = schemas.get(channel.schema_id)
-                        name = schema.name.removeprefix("nutmon.") if schema is not None else None
-                        report.messages += 1
-                        yield RecordedMessage(
-                            channel.topic,
-                            name if name in codec.SCHEMA_NAMES else None,
-                            record.log_time,
-                            record.publish_time,
-                            record.sequence,
-                            record.data,
-                        )
+            for record in file_records(buf, summary.data_end or len(buf)):
+                if isinstance(record, Metadata):
+                    report.metadata.append((record.name, dict(record.metadata)))
+                elif isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    _add_channel(record, schemas, channels, report)
+                elif isinstance(record, Message):
+                    channel = channels.get(record.channel_id)
+                    if channel is None:
+                        report.orphans += 1  # its channel was defined in a damaged chunk
+                        continue
+                    kept = _recorded(channel, schemas, record, report, include_invalid, include_derived)
+                    if kept is not None:
+                        yield kept
+                elif isinstance(record, Damage):
+                    report.damaged.append(record)  # its message indexes, read after it, fill its `lost`
+                elif isinstance(record, Cut):
+                    report.truncated = True
+                    report.error = record.reason
         except RecordingError as exc:
             raise RecordingError(f"{path}: {exc}") from None
-        except Exception as exc:  # a cut or damaged record: what came before it is good
-            report.truncated = True
-            report.error = f"{type(exc).__name__}: {exc}"
+        for damage in report.damaged:
+            for c, n in damage.lost.items():
+                report.lost_by_key[channels[c].topic if c in channels else f"channel {c}"] += n
+
+
+def _add_channel(
+    record: Channel, schemas: dict[int, Schema], channels: dict[int, Channel], report: ReadReport
+) -> None:
+    if record.id not in channels and "nutmon.derived" not in record.metadata:
+        schema = schemas.get(record.schema_id)
+        name = schema.name.removeprefix("nutmon.") if schema is not None else None
+        if schema is not None and (schema.encoding != "jsonschema" or name not in codec.SCHEMA_NAMES):
+            report.unknown_schema_channels.append(record.topic)
+    channels[record.id] = record
+
+
+def _recorded(
+    channel: Channel,
+    schemas: dict[int, Schema],
+    record: Message,
+    report: ReadReport,
+    include_invalid: bool,
+    include_derived: bool,
+) -> RecordedMessage | None:
+    """One message as read, counted in `report`; None where it is not asked for."""
+    if "nutmon.derived" in channel.metadata:  # made from the bus's, for Foxglove
+        report.derived[channel.topic] = report.derived.get(channel.topic, 0) + 1
+        if not include_derived:
+            return None
+        return RecordedMessage(
+            channel.topic, None, record.log_time, record.publish_time, record.sequence, record.data
+        )
+    if channel.topic.startswith(INVALID_PREFIX):
+        key = channel.topic.removeprefix(INVALID_PREFIX)
+        report.invalid[key] = report.invalid.get(key, 0) + 1
+        if not include_invalid:
+            return None
+        return RecordedMessage(key, None, record.log_time, record.publish_time, 0, record.data, True)
+    schema = schemas.get(channel.schema_id)
+    name = schema.name.removeprefix("nutmon.") if schema is not None else None
+    report.messages += 1
+    return RecordedMessage(
+        channel.topic,
+        name if name in codec.SCHEMA_NAMES else None,
+        record.log_time,
+        record.publish_time,
+        record.sequence,
+        record.data,
+    )
 
 
 def repair(src: str | Path, dst: str | Path) -> ReadReport:
@@ -502,6 +553,8 @@ def repair(src: str | Path, dst: str | Path) -> ReadReport:
             writer.add(m.key, m.data, m.log_time, m.publish_time)
         for name, data in report.metadata[copied:]:
             writer.add_metadata(name, data)
+        if not report.complete:  # the repaired file is whole; what it no longer holds is said in it
+            writer.add_metadata(REPAIR_METADATA, {"source": str(src), "lost": report.describe()})
     finally:
         writer.finish()
     return report
@@ -531,6 +584,14 @@ class RecordingInfo:
             "invalid": self.invalid,
             "truncated": self.report.truncated,
             "error": self.report.error,
+            "complete": self.report.complete,
+            "damaged": [
+                {"offset": d.offset, "length": d.length, "reason": d.reason, "log_time": d.log_time}
+                for d in self.report.damaged
+            ],
+            "lost": self.report.lost,
+            "lost_by_key": dict(self.report.lost_by_key),
+            "lost_summary": self.report.describe(),
             "metadata": [{"name": name, "data": data} for name, data in self.report.metadata],
             "derived": self.report.derived,
         }

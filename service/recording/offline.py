@@ -13,7 +13,7 @@ from typing import Any
 from nutmon.schemas import codec
 from nutmon.schemas.codec import CraftPattern
 from nutmon.service.monitor import Monitor, MonitorSettings, Outputs
-from nutmon.service.recording.mcap import read_messages
+from nutmon.service.recording.mcap import ReadReport, read_messages
 
 __all__ = ["StaticDescription", "monitor_recording"]
 
@@ -32,14 +32,16 @@ def monitor_recording(
     settings: MonitorSettings,
     only: str | CraftPattern | None = None,
     static: list[StaticDescription] | None = None,
+    report: ReadReport | None = None,
 ) -> Iterator[tuple[str, Any]]:
     """Run the monitor core over a recording in recorded order; yields (key, message struct) outputs.
-    `static` descriptions are pinned (`Monitor.pin`): the recording's configurations do not replace them."""
+    `static` descriptions are pinned (`Monitor.pin`): the recording's configurations do not replace them.
+    `report` is told what the reading found (damage, a cut)."""
     monitor = Monitor(settings, only)
     for craft_id, craft in static or []:
         yield from output_items(monitor.pin(craft_id, craft))
     # the payloads the recorder kept apart as invalid too: the live monitor saw them (and said so)
-    for m in read_messages(path, include_invalid=True):
+    for m in read_messages(path, report, include_invalid=True):
         craft = m.key.split("/")[1] if m.key.count("/") >= 2 else "unknown"
         kind = codec.schema_for_key(m.key)
         if kind == "config":

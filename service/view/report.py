@@ -16,10 +16,13 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from nutmon.schemas.messages import Estimate, EventMessage, Truth
 from nutmon.schemas.types import EventState, Severity
+
+if TYPE_CHECKING:
+    from nutmon.service.recording.mcap import ReadReport
 
 __all__ = ["DEG", "CraftRun", "gather", "render_html", "report_recording"]
 
@@ -220,8 +223,9 @@ def _figure(run: CraftRun):
     return buffer.getvalue()
 
 
-def render_html(source: str, runs: dict[str, CraftRun], monitor_offline: bool) -> str:
-    """The report as one HTML document (figures inline as PNG data)."""
+def render_html(source: str, runs: dict[str, CraftRun], monitor_offline: bool, damage: str = "") -> str:
+    """The report as one HTML document (figures inline as PNG data); `damage`: what reading the
+    recording lost (`ReadReport.describe`), said at the top."""
     parts = [
         "<!doctype html><html><head><meta charset='utf-8'>",
         f"<title>nutmon report: {html.escape(source)}</title>",
@@ -232,6 +236,11 @@ def render_html(source: str, runs: dict[str, CraftRun], monitor_offline: bool) -
         + (" (monitor outputs computed offline: the recording has none)" if monitor_offline else "")
         + "</p>",
     ]
+    if damage:
+        parts.append(
+            "<p style='border:2px solid #c00;padding:6px'><b>The recording is damaged or cut: this report is "
+            f"of its readable part only.</b> {html.escape(damage)}</p>"
+        )
     for craft, run in runs.items():
         parts.append(f"<h2>{html.escape(craft)}</h2><table>")
         parts += [f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in run.summary()]
@@ -254,16 +263,18 @@ def render_html(source: str, runs: dict[str, CraftRun], monitor_offline: bool) -
     return "\n".join(parts)
 
 
-def report_recording(path: Path) -> tuple[str, dict[str, CraftRun], bool]:
-    """(HTML, the runs, whether the monitor was run offline) for a recording."""
+def report_recording(path: Path, report: ReadReport | None = None) -> tuple[str, dict[str, CraftRun], bool]:
+    """(HTML, the runs, whether the monitor was run offline) for a recording; `report` is told what the
+    reading found (the HTML says what a damaged or cut file lost)."""
     from nutmon.schemas import codec
     from nutmon.service.monitor import MonitorSettings
-    from nutmon.service.recording.mcap import read_messages
+    from nutmon.service.recording.mcap import ReadReport, read_messages
     from nutmon.service.recording.offline import monitor_recording
 
+    report = report if report is not None else ReadReport()
     messages = []
     has_monitor = False
-    for m in read_messages(path):
+    for m in read_messages(path, report):
         if m.schema in ("estimate", "event", "truth"):
             has_monitor |= m.schema != "truth"
             try:
@@ -273,4 +284,4 @@ def report_recording(path: Path) -> tuple[str, dict[str, CraftRun], bool]:
     if not has_monitor:
         messages += [msg for _, msg in monitor_recording(path, MonitorSettings())]
     runs = gather(messages)
-    return render_html(str(path), runs, not has_monitor), runs, not has_monitor
+    return render_html(str(path), runs, not has_monitor, report.describe()), runs, not has_monitor

@@ -608,7 +608,7 @@ def convert_recording(
     """A recording to an .rrd file (monitor outputs computed offline if the recording has none);
     `progress(done, total)` is told, in messages, through the reading and the monitor's pass."""
     from nutmon.service.monitor import MonitorSettings
-    from nutmon.service.recording.mcap import read_messages
+    from nutmon.service.recording.mcap import ReadReport, read_messages
     from nutmon.service.recording.offline import monitor_recording
 
     t0 = time.perf_counter()
@@ -617,7 +617,8 @@ def convert_recording(
     rejected = 0
     tell = progress or (lambda done, total: None)
     total = sum(1 for _ in read_messages(path))
-    for i, m in enumerate(read_messages(path)):
+    report = ReadReport()
+    for i, m in enumerate(read_messages(path, report)):
         if i % 1000 == 0:
             tell(i, 2 * total)
         if m.schema is None:
@@ -648,6 +649,7 @@ def convert_recording(
         "scalar_rows": rows,
         "events": events,
         "truth": truth,
+        "read_report": report,
         "spacecraft": list(state.crafts),
         "monitor_offline": not has_monitor,
         "rejected": rejected,
