@@ -153,6 +153,11 @@ def test_up_status_line_says_held_tau_and_its_age_once() -> None:
     line = _status(last, 3)
     assert f"(held, {last.tau_age:.4g} s old)" in line and " s s " not in line
     assert line.endswith("stalled  events 3")
+    # on a terminal the line fits its width (a wrapped line is redrawn on a new row each time)
+    for width in (80, 60, 30):
+        fitted = _status(last, 3, width)
+        assert len(fitted) < width and fitted.startswith(line[:20])
+    assert "(Eq. 30: " not in _status(last, 3, 80) and _status(last, 3, 400) == line
 
 
 def test_up_status_line_in_a_log_is_not_repeated_while_the_estimates_pause() -> None:
@@ -237,6 +242,28 @@ def test_every_verb_is_its_modules_subcommand_and_a_command_builds_only_its_own(
     assert verbs_needed(["--version"]) == ()
 
 
+def test_every_argument_of_every_command_says_what_it_is() -> None:
+    """`--help` of every verb explains each option and positional (and its %-formatting leaves no %%)."""
+    import argparse
+
+    from nutmon.service.cli import build_parser
+
+    silent, texts = [], []
+
+    def walk(parser: argparse.ArgumentParser, path: list[str]) -> None:
+        texts.append(parser.format_help())
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    walk(child, [*path, name])
+            elif not action.help and action.dest != "help":
+                silent.append(" ".join([*path, *(action.option_strings or [action.dest])]))
+
+    walk(build_parser(), ["nutmon"])
+    assert silent == []
+    assert len(texts) > 20 and not [t for t in texts if "%%" in t]
+
+
 def test_a_node_does_not_import_what_only_other_verbs_need() -> None:
     """The recorder (and every other node) imports its own verb's module: not the monitor's numba and
     scipy, which importing every verb cost each process (107 MB, 0.8 s)."""
@@ -276,3 +303,53 @@ def test_past_the_boundary_the_report_and_the_status_give_the_growth_and_no_tau_
     assert last.state == "diverging" and text.startswith("wobble diverging: e-folding")
     assert "STATIC_DIVERGENCE" in text and (last.tau is None or "decaying beside it" in text)
     assert all(e.tau is None or e.tau < 100.0 for e in estimates if e.state == "diverging")
+
+
+def test_the_listing_commands_and_report_speak_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from nutmon.sim.files.scenario import load_scenario, shipped_scenarios
+
+    assert main(["sim", "--list", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in rows] == list(shipped_scenarios())
+    assert all(r["craft"] == load_scenario(r["name"]).craft_id for r in rows)
+    assert main(["sim", "--list"]) == 0
+    assert "unstable_appendage (craft big-boom, 600 s): " in capsys.readouterr().out
+    assert main(["presets", "--json"]) == 0
+    presets = json.loads(capsys.readouterr().out)
+    assert {"name": "galileo-like", "title": load_spacecraft("galileo-like").name}.items() <= presets[
+        0
+    ].items()
+    recording = Path(__file__).resolve().parents[1] / "recordings" / "noisy_sensors.mcap"
+    assert main(["report", str(recording), "-o", str(tmp_path / "r.html"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    craft = doc["spacecraft"]["galileo-like"]
+    lo, hi = craft["last_converged"]["tau_95"]
+    assert (
+        doc["complete"] and lo < craft["predicted"]["tau_exact"] < hi and craft["final_state"] == "converged"
+    )
+
+
+@pytest.mark.bus
+def test_up_on_a_port_held_by_something_that_is_not_zenoh_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
+    """It was 63 s of silence, then a cryptic error; a Zenoh bus there is joined as before."""
+    import socket
+
+    import zenoh
+
+    from nutmon.schemas.bus import session_config
+    from nutmon.schemas.errors import UsageError
+    from nutmon.service.cli import up
+    from support import free_port
+
+    monkeypatch.setattr(up, "JOIN_TIMEOUT", 1.0)
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        hub = f"tcp/127.0.0.1:{holder.getsockname()[1]}"
+        with pytest.raises(UsageError, match="is taken by something that is not a Zenoh bus"):
+            up._check_bus_there(session_config(connect=[hub]), hub)
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(session_config(listen=[hub])):
+        up._check_bus_there(session_config(connect=[hub]), hub)  # a bus: no error

@@ -479,3 +479,22 @@ def test_every_presets_3d_sketch_fits_the_blueprints_camera() -> None:
         hinge, boom, half = _geometry(craft)
         assert np.linalg.norm(hinge + boom) == pytest.approx(1.0), name
         assert 0.0 < half <= 0.3 and np.linalg.norm(hinge) < 1.0, name
+
+
+def test_view_web_on_a_taken_port_is_refused_with_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    """Before anything is converted or served: it exited 1 (a recording) or 0 (live) when Rerun's
+    server failed."""
+    import socket
+
+    from nutmon.service.cli import main
+
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        port = holder.getsockname()[1]
+        recording = str(RECORDINGS / "unstable_appendage.mcap")
+        for argv in (["view", recording, "--web"], ["view", "--web"]):
+            assert main([*argv, "--web-port", str(port), "--grpc-port", str(free_port())]) == 2
+            assert f"--web-port {port}: cannot listen" in capsys.readouterr().err
+        assert main(["view", "--web", "--web-port", str(free_port()), "--grpc-port", str(port)]) == 2
+        assert f"--grpc-port {port}" in capsys.readouterr().err

@@ -36,7 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--connect tcp/127.0.0.1:7447",
     )
     p.add_argument("craft", help="spacecraft id (as in its telemetry keys)")
-    p.add_argument("command", choices=("spring", "lockout"))
+    p.add_argument("command", choices=("spring", "lockout"), help="which command: spring | lockout")
     p.add_argument("value", help="spring: low | high; lockout: on | off")
     p.add_argument("--timeout", type=float, default=10.0, help="wall s to wait for the ack (default 10)")
     p.add_argument("--id", dest="command_id", help="command id (default: a fresh random one)")

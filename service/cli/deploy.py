@@ -64,7 +64,7 @@ def add_deploy_parser(sub: argparse._SubParsersAction) -> None:
         epilog="example: nutmon deploy init /etc/nutmon --spacecraft galileo-like "
         "--site-endpoint 'tls/[fd00::2]:7450'",
     )
-    init.add_argument("dir", type=Path)
+    init.add_argument("dir", type=Path, help="where to write the sites' files (made if absent)")
     init.add_argument("--spacecraft", action="append", required=True, metavar="ID", help="(repeatable)")
     init.add_argument(
         "--site-endpoint",
@@ -72,8 +72,18 @@ def add_deploy_parser(sub: argparse._SubParsersAction) -> None:
         metavar="tls/HOST:PORT",
         help="where the ground router listens for the spacecraft router (in its certificate's names)",
     )
-    init.add_argument("--ground-local", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
-    init.add_argument("--spacecraft-local", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
+    init.add_argument(
+        "--ground-local",
+        default="tcp/127.0.0.1:7447",
+        metavar="ENDPOINT",
+        help="the ground site's local endpoint for its nodes (default tcp/127.0.0.1:7447)",
+    )
+    init.add_argument(
+        "--spacecraft-local",
+        default="tcp/127.0.0.1:7447",
+        metavar="ENDPOINT",
+        help="the spacecraft site's local endpoint for its nodes (default tcp/127.0.0.1:7447)",
+    )
     init.add_argument(
         "--files",
         metavar="DIR",

@@ -154,6 +154,7 @@ def add_presets_parser(sub: argparse._SubParsersAction) -> None:
         "(e.g. `nutmon presets galileo-like > my.toml`).",
     )
     p.add_argument("name", nargs="?", help="preset to print")
+    p.add_argument("--json", action="store_true", help="without NAME: the list as JSON")
     p.set_defaults(run=run_presets)
 
 
@@ -161,9 +162,15 @@ def run_presets(args: argparse.Namespace) -> int:
     if args.name:
         print(preset_text(args.name), end="")
         return 0
+    rows = []
     for name in PRESETS:
         craft = load_spacecraft(name)
-        print(f"{name}: {craft.name}")
+        rows.append({"name": name, "title": craft.name, "phases": [ph.name for ph in craft.phases]})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for row in rows:
+        print(f"{row['name']}: {row['title']} (phases: {', '.join(row['phases'])})")
     return 0
 
 

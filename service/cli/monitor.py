@@ -110,7 +110,7 @@ def _prepare_kernels(stopping: Callable[[], bool]) -> None:
     """A live monitor lives long: a child compiles its kernels when numba's cache lacks them, and the
     compiler's memory goes with the child (a monitor compiling in place keeps it for life);
     then they are loaded here, not in the loop's first fit. Run once the node is ready, as the
-    compile in place ran at the first fit: the loop waits the same 20 s at a first start; a stop ends
+    compile in place ran at the first fit: the loop waits as long at a first start; a stop ends
     the child at once."""
     from nutmon.service.nodes.kernel_cache import prepare_kernels
 

@@ -90,7 +90,7 @@ def add_replay_parser(sub: argparse._SubParsersAction) -> None:
         "--include-commands names the spacecraft they go to; the monitor's outputs and the acks only with "
         "--include-outputs. What is left out is counted on stderr.",
     )
-    p.add_argument("file", type=Path)
+    p.add_argument("file", type=Path, help="the MCAP recording to replay")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, default=1.0, help="recorded seconds per wall second (default 1)")
     pace.add_argument("--as-fast-as-possible", action="store_true", help="no pacing: publish at once")
@@ -272,10 +272,10 @@ def add_recording_parser(sub: argparse._SubParsersAction) -> None:
     )
     verbs = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     info = verbs.add_parser("info", help="spacecraft, scenario, duration, channels, counts, gaps")
-    info.add_argument("file", type=Path)
-    info.add_argument("--json", action="store_true")
-    rep = verbs.add_parser("repair", help="recover a recording cut short (e.g. the recorder was killed)")
-    rep.add_argument("file", type=Path)
+    info.add_argument("file", type=Path, help="the MCAP recording")
+    info.add_argument("--json", action="store_true", help="print the summary as JSON")
+    rep = verbs.add_parser("repair", help="recover a recording cut short or damaged: every readable chunk")
+    rep.add_argument("file", type=Path, help="the damaged or cut MCAP recording")
     rep.add_argument("-o", "--output", type=Path, help="default: FILE with .repaired.mcap")
     ref = verbs.add_parser(
         "make-reference", help="(re)make the reference recordings of the shipped scenarios"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 
 import msgspec
@@ -23,7 +24,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "and configuration on nutmon/<craft>/...; takes spring and lockout commands on nutmon/<craft>/cmd/*.",
     )
     p.add_argument("scenario", nargs="?", help="scenario TOML file or shipped name (see --list)")
-    p.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
+    p.add_argument(
+        "--list", action="store_true", help="list the shipped scenarios (and their craft ids) and exit"
+    )
+    p.add_argument("--json", action="store_true", help="with --list: the list as JSON")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument(
         "--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)"
@@ -38,9 +42,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.list:
+        rows = []
         for name in shipped_scenarios():
             sc = load_scenario(name)
-            print(f"{name}: {sc.description}")
+            rows.append(
+                {"name": name, "craft": sc.craft_id, "duration_s": sc.duration, "description": sc.description}
+            )
+        if args.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            for row in rows:
+                print(f"{row['name']} (craft {row['craft']}, {row['duration_s']:g} s): {row['description']}")
         return 0
     if not args.scenario:
         raise InputFileError(

@@ -4,8 +4,10 @@ processes on one loopback Zenoh hub, a live status line, a clean stop, a finishe
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -123,14 +125,18 @@ def _tau_text(e) -> str:
     return f"{slow}; nutation {nutation}" if e.slow_tau > (e.tau or 0.0) else f"{nutation}; {slow}"
 
 
-def _status(e, n_events: int) -> str:
-    """The live status line from the newest estimate."""
+def _status(e, n_events: int, width: int | None = None) -> str:
+    """The live status line from the newest estimate; with `width` (a terminal's columns) fitted into it
+    (a line that wraps is redrawn on a new row each time): the Eq. 30 predictions go first, then the
+    line is cut."""
     p = e.predicted
-    return (
-        f"t={e.t:8.1f} s  nutation {_deg(e.nutation_angle)}  {_tau_text(e)} "
-        f"(Eq. 30: {_num(p.tau_eq30_lambda0)}/{_num(p.tau_eq30_improved)})  "
-        f"{e.state}  events {n_events}"
-    )
+    head = f"t={e.t:8.1f} s  nutation {_deg(e.nutation_angle)}  {_tau_text(e)}"
+    tail = f"  {e.state}  events {n_events}"
+    full = f"{head} (Eq. 30: {_num(p.tau_eq30_lambda0)}/{_num(p.tau_eq30_improved)}){tail}"
+    if width is None or len(full) < width:
+        return full
+    short = head + tail
+    return short if len(short) < width else short[: max(width - 2, 0)] + "…"
 
 
 def _status_due(estimate: Any, printed: Any, since: float, tty: bool) -> bool:
@@ -210,7 +216,8 @@ def _watch(
             now = time.monotonic()
             if _status_due(seen.estimate, printed, now - last_print, tty):
                 last_print, printed = now, seen.estimate
-                status = _status(seen.estimate, len(seen.events))
+                width = shutil.get_terminal_size().columns if tty else None
+                status = _status(seen.estimate, len(seen.events), width)
                 print(("\r\033[K" + status) if tty else status, end="" if tty else "\n", flush=True)
             if procs["sim"].poll() is not None:
                 _catch_up(drain, seen, stop, duration, procs["monitor"])
@@ -330,6 +337,31 @@ def _run_system(
     _watch(session, scenario.craft_id, procs, stop, seen, duration)
 
 
+JOIN_TIMEOUT = 5.0  # wall s for the bus on a taken hub port to answer before `up` says it is not one
+
+
+def _check_bus_there(cfg: Any, hub: str) -> None:
+    """The hub port is taken: by a Zenoh bus (a viewer started first), to be joined, or by something
+    else, said at once (it was a minute of silence, then the nodes' cryptic failures)."""
+    import zenoh
+
+    from nutmon.schemas.bus import wait_for_peers
+
+    # a handshake with a listener that never answers is given up within the wait (Zenoh's default of
+    # 10 s held the probe's close that long)
+    cfg.insert_json5("transport/unicast/open_timeout", json.dumps(round(JOIN_TIMEOUT * 1000)))
+    with zenoh.open(cfg) as probe:
+        if wait_for_peers(probe, JOIN_TIMEOUT):
+            return
+    raise UsageError(
+        [
+            f"{hub} is taken by something that is not a Zenoh bus (no Zenoh answered there in "
+            f"{JOIN_TIMEOUT:g} s): stop it, or give `--port` a free port"
+        ],
+        "nutmon up",
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
@@ -358,6 +390,8 @@ def run(args: argparse.Namespace) -> int:
     # `up` holds the hub (it lives as long as the system: its children die with it); the nodes link
     # to each other directly, so none of them carries another's traffic
     up_bus = session_config(connect=[hub]) if joined else session_config(listen=[hub])
+    if joined:
+        _check_bus_there(session_config(connect=[hub]), hub)
     try:
         with on_stop_signals(stop.set):
             _compile_kernels(stop)  # a stop meanwhile: no node is started, and `up` ends as stopped

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 import threading
@@ -112,7 +113,29 @@ def _serve_web(args: argparse.Namespace) -> list[str]:
     ]
 
 
+def _check_web_ports(args: argparse.Namespace) -> None:
+    """--web needs its two ports free on BIND: a clear refusal (exit 2) before anything is converted or
+    started, not the server's exit status later."""
+    import socket
+
+    taken = []
+    for option, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
+        family = socket.AF_INET6 if ":" in args.bind else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((args.bind, port))
+            except OSError as exc:
+                taken.append(
+                    f"{option} {port}: cannot listen on {args.bind}:{port} ({exc.strerror}); choose another"
+                )
+    if taken:
+        raise InputFileError(taken, "nutmon view --web")
+
+
 def run_view(args: argparse.Namespace) -> int:
+    if args.web and args.output is None:
+        _check_web_ports(args)
     if args.recording is not None:
         return _from_recording(args)
     return _live(args)
@@ -260,12 +283,13 @@ def add_report_parser(sub: argparse._SubParsersAction) -> None:
         "report",
         help="a post-pass report of a recording (one self-contained HTML file)",
         description="Per spacecraft: the nutation decay with the fitted envelope, tau's convergence with its "
-        "95 %% interval against the predictions, the wobble, the events on a timeline and the summary "
+        "95 % interval against the predictions, the wobble, the events on a timeline and the summary "
         "numbers (also printed). A recording without monitor outputs gets them from the monitor run "
         "offline.",
         epilog="example: nutmon report run-galileo_low_spin.mcap -o report.html",
     )
-    p.add_argument("recording", type=Path)
+    p.add_argument("recording", type=Path, help="the MCAP recording to report on")
+    p.add_argument("--json", action="store_true", help="print the summary numbers as JSON (SI units)")
     p.add_argument("-o", "--output", type=Path, help="the HTML file (default: RUN-report.html here)")
     p.set_defaults(run=run_report)
 
@@ -283,10 +307,21 @@ def run_report(args: argparse.Namespace) -> int:
     out.write_text(text, encoding="utf-8")
     if offline:
         print("nutmon report: the recording has no monitor outputs: the monitor ran offline", file=sys.stderr)
-    for craft, craft_run in runs.items():
-        print(craft)
-        for name, value in craft_run.summary():
-            print(f"  {name:34s} {value}")
+    if args.json:
+        doc = {
+            "recording": str(args.recording),
+            "report": str(out),
+            "monitor_offline": offline,
+            "complete": report.complete,
+            "lost": report.describe() or None,
+            "spacecraft": {craft: craft_run.summary_document() for craft, craft_run in runs.items()},
+        }
+        print(json.dumps(doc, indent=2))
+    else:
+        for craft, craft_run in runs.items():
+            print(craft)
+            for name, value in craft_run.summary():
+                print(f"  {name:34s} {value}")
     print(f"nutmon report: {out} ({len(text) / 1e3:.0f} kB)", file=sys.stderr)
     return damage_status("nutmon report", args.recording, report)
 

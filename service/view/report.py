@@ -91,6 +91,51 @@ class CraftRun:
         rows.append(("events", ", ".join(f"{k} x{v}" for k, v in sorted(raised.items())) or "none"))
         return rows
 
+    def summary_document(self) -> dict[str, Any]:
+        """The same numbers as `summary`, as values (SI units, None for none): `report --json`."""
+        last, conv = self.last, self.converged
+        doc: dict[str, Any] = {"estimates": len(self.estimates)}
+        if last is None:
+            return doc
+        p = last.predicted
+        doc |= {
+            "message_time": [self.estimates[0].t, last.t],
+            "final_state": str(last.state),
+            "regime": None if p.regime is None else str(p.regime),
+            "predicted": {
+                "tau_exact": p.tau_exact,
+                "tau_eq30_lambda0": p.tau_eq30_lambda0,
+                "stability_margin": p.stability_margin,
+                "wobble_amplification": p.wobble_amplification,
+            },
+            "last_converged": None,
+            "growth": None,
+            "final_nutation_angle": last.nutation_angle,
+        }
+        if conv is not None:
+            error = conv.tau / p.tau_exact - 1 if conv.tau and p.tau_exact and p.tau_exact > 0 else None
+            doc["last_converged"] = {
+                "t": conv.t,
+                "tau": conv.tau,
+                "tau_95": list(conv.tau_95),
+                "error": error,
+            }
+        growing = next((e for e in reversed(self.estimates) if e.growth_time is not None), None)
+        if growing is not None:
+            kind = "divergence" if growing.state == "diverging" else "nutation growth"
+            doc["growth"] = {
+                "kind": kind,
+                "t": growing.t,
+                "growth_time": growing.growth_time,
+                "growth_time_95": list(growing.growth_time_95),
+            }
+        raised: dict[str, int] = {}
+        for e in self.events:
+            if e.state != EventState.CLEARED:
+                raised[e.name] = raised.get(e.name, 0) + 1
+        doc["events"] = dict(sorted(raised.items()))
+        return doc
+
 
 def _fmt(x: float | None, unit: str) -> str:
     if x is None or not math.isfinite(x):
