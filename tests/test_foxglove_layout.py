@@ -17,7 +17,7 @@ import pytest
 
 from nutmon.schemas import codec
 from nutmon.service.monitor import MonitorSettings
-from nutmon.service.recording.mcap import RecordingWriter, frame_topic, read_messages
+from nutmon.service.recording.mcap import frame_topic, read_messages
 from nutmon.service.recording.offline import monitor_recording
 from nutmon.service.view.foxglove_layout import foxglove_layout, layout_json, message_paths
 
@@ -91,18 +91,20 @@ def test_every_panel_is_in_the_mosaic_once(crafts: list[str]) -> None:
 
 @pytest.fixture(scope="module")
 def monitored_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """galileo_low_spin's first 300 s, with the monitor's outputs, as the recorder would write them."""
+    """galileo_low_spin with the monitor's outputs in it, as a user makes one for Foxglove
+    (`nutmon monitor --input RUN.mcap -o OUT.mcap`): the reference recordings hold none, and 7 of the
+    layout's 14 paths read the monitor's."""
+    from nutmon.service.cli import main
+
     src = ROOT / "recordings" / "galileo_low_spin.mcap"
     path = tmp_path_factory.mktemp("fox") / "monitored.mcap"
-    writer = RecordingWriter(path, writer="test")
+    assert main(["monitor", "--input", str(src), "-o", str(path)]) == 0
+    outputs = [m for m in read_messages(path) if m.schema in ("estimate", "event", "housekeeping")]
+    expected = list(monitor_recording(src, MonitorSettings()))
+    assert [codec.decode(m.data) for m in outputs] == [codec.to_builtins(msg) for _, msg in expected]
+    # each at the log time of the telemetry that gave it: 2026-01-01 + message time in a reference file
     epoch = 1_767_225_600 * 10**9
-    for m in read_messages(src):
-        if json.loads(m.data)["t"] <= 300.0:
-            writer.add(m.key, m.data, log_time_ns=m.log_time)
-    for key, msg in monitor_recording(src, MonitorSettings()):
-        if msg.t <= 300.0:
-            writer.add(key, codec.encode(msg), log_time_ns=epoch + round(msg.t * 1e9))
-    writer.finish()
+    assert all(m.log_time == epoch + round(codec.decode(m.data)["t"] * 1e9) for m in outputs[:50])
     return path
 
 

@@ -596,8 +596,26 @@ def test_recordings_carry_foxglove_frame_transforms_valid_against_the_well_known
 
     path = RECORDINGS / "galileo_low_spin.mcap"
     schema = json.loads(frame_transform_schema())
+    # Foxglove's SDK declares what a transform must hold; a schema without it admits empty messages
+    assert set(schema["required"]) == {
+        "timestamp",
+        "parent_frame_id",
+        "child_frame_id",
+        "translation",
+        "rotation",
+    }
+    assert schema["properties"]["translation"]["required"] == ["x", "y", "z"]
+    assert schema["properties"]["rotation"]["required"] == ["x", "y", "z", "w"]
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
+        assert (
+            json.loads(
+                summary.schemas[
+                    next(iter(c.schema_id for c in summary.channels.values() if c.topic.endswith("/tf")))
+                ].data
+            )
+            == schema
+        )  # the file carries the schema as shipped
     (tf,) = [c for c in summary.channels.values() if c.topic == "/nutmon/galileo-like/tf"]
     assert summary.schemas[tf.schema_id].name == FRAME_TRANSFORM and tf.message_encoding == "json"
     report = ReadReport()

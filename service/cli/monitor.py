@@ -58,6 +58,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="offline: run the monitor over a recording and print its outputs as JSON lines "
         '({"key": ..., "message": ...}) on stdout; the same estimates as live',
     )
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        metavar="OUT.mcap",
+        help="with --input: write the recording with the monitor's outputs in it (at the log times of the "
+        "messages that gave them: Foxglove's monitor panels fill) instead of printing them",
+    )
     add_bus_arguments(p)
     p.set_defaults(run=run)
 
@@ -85,6 +93,12 @@ def run(args: argparse.Namespace) -> int:
         estimate_period=args.estimate_period, stale_after=args.stale_after, margin_warning=args.margin_warning
     )
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    if args.output is not None and args.input is None:
+        raise UsageError(
+            ["--output: needs --input RUN.mcap (a recording to add the outputs to)"], "nutmon monitor"
+        )
+    if args.input is not None and args.output is not None:
+        return _into_recording(args.input, args.output, settings, only, static)
     if args.input is not None:
         return _offline(args.input, settings, only, static, log)
     from nutmon.service.nodes.monitor_node import run_monitor
@@ -115,6 +129,25 @@ def _prepare_kernels(stopping: Callable[[], bool]) -> None:
     from nutmon.service.nodes.kernel_cache import prepare_kernels
 
     prepare_kernels("monitor", "nutmon monitor", stopping)
+
+
+def _into_recording(path: Path, out: Path, settings, only, static) -> int:
+    """The recording copied to `out` with the monitor's outputs in it."""
+    from nutmon.service.recording.mcap import ReadReport, damage_status
+    from nutmon.service.recording.offline import monitor_into_recording
+
+    if out.resolve() == path.resolve():
+        raise UsageError([f"--output: {out} is the input; write another file"], "nutmon monitor")
+    report = ReadReport()
+    try:
+        written = monitor_into_recording(path, out, settings, only, static, report)
+    except RecordingError as exc:
+        raise InputFileError([str(exc)], str(path)) from None
+    print(
+        f"nutmon monitor: {out}: {report.read} messages of {path} and {written} monitor outputs",
+        file=sys.stderr,
+    )
+    return damage_status("nutmon monitor", path, report)
 
 
 def _offline(path: Path, settings, only, static, log) -> int:
