@@ -353,3 +353,45 @@ def test_up_on_a_port_held_by_something_that_is_not_zenoh_says_so(monkeypatch: p
     hub = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(session_config(listen=[hub])):
         up._check_bus_there(session_config(connect=[hub]), hub)  # a bus: no error
+
+
+def test_the_report_s_plots_read_right_across_a_spring_change_and_a_second_run() -> None:
+    """spring_switch: tau's panel is logarithmic (on a linear axis to the locked phase's 5e5 s the
+    converged 184 s lay flat on zero), no line is drawn across the estimator's restart at the switch,
+    the fitted envelope covers only its own window, every panel's time axis is labelled; a craft's
+    second run (its clock back at 0) is not joined to the end of its first."""
+    import math
+
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.recording.offline import monitor_recording
+    from nutmon.service.view.report import draw_figure, gather
+
+    recording = Path(__file__).resolve().parents[1] / "recordings" / "spring_switch.mcap"
+    outputs = [msg for _, msg in monitor_recording(recording, MonitorSettings())]
+    (run,) = gather(outputs).values()
+    fig = draw_figure(run)
+    nutation, tau = fig.axes[0], fig.axes[1]
+    assert tau.get_yscale() == "log"
+    lo, hi = tau.get_ylim()
+    assert lo < 184.0 and hi > 5e5
+    (estimate,) = [ln for ln in tau.get_lines() if ln.get_label() == "tau, estimate"]
+    t, v = np.asarray(estimate.get_xdata(), float), np.asarray(estimate.get_ydata(), float)
+    restart = next(e.t for e in run.events if e.name == "ESTIMATOR_RESTARTED" and e.t > 100)
+    before, after = t[t < restart][-1], t[t >= restart][0]
+    assert math.isnan(v[t < restart][-1]) or math.isnan(v[t >= restart][0]), (before, after)
+    (envelope,) = [ln for ln in nutation.get_lines() if str(ln.get_label()).startswith("fitted envelope")]
+    assert min(envelope.get_xdata()) >= restart - 1e-9
+    for ax in fig.axes[:4]:
+        assert any(label.get_text() for label in ax.get_xticklabels()), ax.get_title()
+    plt.close(fig)
+    # the same craft run twice: the second run starts afresh
+    twice = gather([*outputs, *outputs])["galileo-like"]
+    fig = draw_figure(twice)
+    (estimate,) = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "nutation angle, estimate"]
+    t, v = np.asarray(estimate.get_xdata(), float), np.asarray(estimate.get_ydata(), float)
+    rewind = int(np.argmax(np.diff(t) < 0)) + 1
+    assert math.isnan(v[rewind - 1]) or math.isnan(v[rewind])
+    plt.close(fig)

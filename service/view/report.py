@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import itertools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -24,10 +25,11 @@ from nutmon.schemas.types import EventState, Severity
 if TYPE_CHECKING:
     from nutmon.service.recording.mcap import ReadReport
 
-__all__ = ["DEG", "CraftRun", "gather", "render_html", "report_recording"]
+__all__ = ["DEG", "TAU_LOG_RATIO", "CraftRun", "draw_figure", "gather", "render_html", "report_recording"]
 
 DEG = 180.0 / math.pi
 _SEVERITY_ORDER = list(Severity)  # DIAGNOSTIC ... FATAL
+TAU_LOG_RATIO = 20.0  # tau's panel goes logarithmic when what it shows spans more than this ratio
 
 
 @dataclass
@@ -167,19 +169,65 @@ def gather(messages: Iterable[Any]) -> dict[str, CraftRun]:
     return runs
 
 
-def _series(run: CraftRun, get) -> tuple[list[float], list[float]]:
-    ts, vs = [], []
+def _restarts(run: CraftRun) -> list[float]:
+    """Message times (s) at which the estimators started again (a configuration change, a step, a new
+    run): a line is not drawn across them, as what is on either side is a different fit."""
+    return sorted(e.t for e in run.events if e.name == "ESTIMATOR_RESTARTED")
+
+
+def _series(run: CraftRun, get, *more) -> tuple[list[float], ...]:
+    """(t, value, more values...) of estimate fields where the first is present, with a NaN row (a break
+    in the lines) where it is missing, at an estimator restart, and where the message time goes back
+    (a second run of the craft); a missing `more` value is NaN."""
+    restarts = _restarts(run)
+    cols: list[list[float]] = [[] for _ in range(2 + len(more))]
+
+    def add(t: float, values: list[float]) -> None:
+        for col, x in zip(cols, [t, *values], strict=True):
+            col.append(x)
+
+    prev: float | None = None
     for e in run.estimates:
         v = get(e)
-        if v is not None and math.isfinite(v):
-            ts.append(e.t)
-            vs.append(v)
+        ok = v is not None and math.isfinite(v)
+        gap = prev is not None and (e.t < prev or any(prev < r <= e.t for r in restarts))
+        if (not ok or gap) and cols[1] and math.isfinite(cols[1][-1]):
+            add(e.t, [math.nan] * (1 + len(more)))
+        if ok:
+            extra = [g(e) for g in more]
+            add(e.t, [v, *(x if x is not None and math.isfinite(x) else math.nan for x in extra)])
+        prev = e.t
+    return tuple(cols)
+
+
+def _broken_at_rewinds(t: list[float], v: list[float]) -> tuple[list[float], list[float]]:
+    """A NaN where time goes back (a second run): its line starts afresh instead of joining the end of
+    the first run to its own start."""
+    ts: list[float] = []
+    vs: list[float] = []
+    for i, (x, y) in enumerate(zip(t, v, strict=True)):
+        if i and x < t[i - 1]:
+            ts.append(x)
+            vs.append(math.nan)
+        ts.append(x)
+        vs.append(y)
     return ts, vs
 
 
-def _figure(run: CraftRun):
-    """Four panels: nutation with the fitted envelope, tau with its interval and the predictions, the
-    wobble, the events on a timeline."""
+def _figure(run: CraftRun) -> bytes:
+    """The figure of `draw_figure` as PNG bytes."""
+    import matplotlib.pyplot as plt
+
+    fig = draw_figure(run)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=90)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def draw_figure(run: CraftRun) -> Any:
+    """Four panels (a matplotlib Figure): nutation with the fitted envelope, tau with its interval and the
+    predictions, the wobble, the events on a timeline."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -188,25 +236,42 @@ def _figure(run: CraftRun):
     fig, axes = plt.subplots(4, 1, figsize=(10, 13), sharex=True, height_ratios=[3, 3, 2, 2])
     ax = axes[0]
     t, nut = _series(run, lambda e: None if e.nutation_angle is None else e.nutation_angle * DEG)
-    ax.semilogy(t, nut, color="C0", lw=1.5, label="nutation angle, estimate")
     if run.truth_t:
-        ax.semilogy(run.truth_t, [x * DEG for x in run.truth_nutation], color="C2", lw=0.8, label="truth")
+        tt, vt = _broken_at_rewinds(run.truth_t, [x * DEG for x in run.truth_nutation])
+        ax.semilogy(tt, vt, color="C2", lw=0.8, label="truth")
+    ax.semilogy(t, nut, color="C0", lw=1.5, label="nutation angle, estimate")
     conv = run.converged
     if conv is not None and conv.tau and conv.tau > 0 and conv.nutation_angle:
-        # the fitted envelope through the last converged estimate, back over the run
-        env = [conv.nutation_angle * DEG * math.exp(-(x - conv.t) / conv.tau) for x in t]
-        ax.semilogy(t, env, color="k", ls="--", lw=1, label=f"fitted envelope, tau {conv.tau:.4g} s")
+        # the fitted envelope through the last converged estimate, over the window it was fitted on
+        # (to the end of its run): before a restart another motion was fitted, or none
+        later = [e.t for e in run.estimates[run.estimates.index(conv) :]]
+        end = next((a for a, b in itertools.pairwise(later) if b < a), later[-1])  # its run's end
+        end = min([end, *(r for r in _restarts(run) if r > conv.t)])
+        start = conv.window.start if conv.window.start is not None else conv.t
+        span = [start + (end - start) * k / 200 for k in range(201)]
+        # its level: the one that fits the estimates over the window best (in log), with tau's slope; the
+        # last converged estimate alone can sit on a stiction floor's bias
+        first = run.estimates.index(conv)
+        while first > 0 and run.estimates[first - 1].t < conv.t and run.estimates[first - 1].t >= start:
+            first -= 1
+        logs = [
+            math.log(e.nutation_angle) + (e.t - conv.t) / conv.tau
+            for e in run.estimates[first : run.estimates.index(conv) + 1]
+            if e.nutation_angle and e.nutation_angle > 0
+        ]
+        level = math.exp(sum(logs) / len(logs)) if logs else conv.nutation_angle
+        env = [level * DEG * math.exp(-(x - conv.t) / conv.tau) for x in span]
+        ax.semilogy(span, env, color="k", ls="--", lw=1, label=f"fitted envelope, tau {conv.tau:.4g} s")
     ax.set_ylabel("deg")
     ax.set_title(f"{run.craft}: nutation decay")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
 
     ax = axes[1]
-    t_tau, tau = _series(run, lambda e: e.tau)
-    lo = [e.tau_95[0] if e.tau_95[0] is not None else math.nan for e in run.estimates]
-    hi = [e.tau_95[1] if e.tau_95[1] is not None else math.nan for e in run.estimates]
-    te = [e.t for e in run.estimates]
-    ax.fill_between(te, lo, hi, color="C0", alpha=0.15, label="95 % interval")
+    t_tau, tau, lo, hi = _series(run, lambda e: e.tau, lambda e: e.tau_95[0], lambda e: e.tau_95[1])
+    # an interval open above (hi null) is drawn to the top of the panel
+    top = [h if math.isfinite(h) or not math.isfinite(x) else 1e12 for h, x in zip(hi, tau, strict=True)]
+    ax.fill_between(t_tau, lo, top, color="C0", alpha=0.15, label="95 % interval")
     ax.plot(t_tau, tau, color="C0", lw=1.5, label="tau, estimate")
     for get, style, label in (
         (lambda e: e.predicted.tau_exact, dict(color="k", lw=1.2), "predicted, exact"),
@@ -223,12 +288,18 @@ def _figure(run: CraftRun):
     if scale:
         lower = min(scale[len(scale) // 10], *(predicted or [math.inf]))
         upper = max(scale[(9 * len(scale)) // 10], *(predicted or [0.0]))
-        pad = 0.1 * (upper - lower) or 0.1 * upper
-        ax.set_ylim(max(lower - pad, 0.0), upper + pad)
+        if upper > TAU_LOG_RATIO * lower:
+            # phases whose time constants differ by orders (a locked or stiff spring, then the low one):
+            # on a linear axis the short one lies flat on zero
+            ax.set_yscale("log")
+            ax.set_ylim(lower / 1.5, upper * 1.5)
+        else:
+            pad = 0.1 * (upper - lower) or 0.1 * upper
+            ax.set_ylim(max(lower - pad, 0.0), upper + pad)
     ax.set_ylabel("s")
     ax.set_title("time constant tau: convergence against the predictions")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
 
     ax = axes[2]
     for get, label, color in (
@@ -245,7 +316,7 @@ def _figure(run: CraftRun):
     ax.set_title("wobble")
     lines = ax.get_legend_handles_labels()
     more = twin.get_legend_handles_labels()
-    ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper right", fontsize=8)
+    ax.legend(lines[0] + more[0], lines[1] + more[1], loc="best", fontsize=8)
     ax.grid(True, alpha=0.3)
 
     ax = axes[3]
@@ -261,11 +332,10 @@ def _figure(run: CraftRun):
     ax.set_xlabel("message time (s)")
     ax.set_title("events (^ raised, v cleared, o report; colour by severity)")
     ax.grid(True, axis="x", alpha=0.3)
+    for a in axes:  # every panel's time axis labelled (shared axes hide all but the lowest's)
+        a.tick_params(labelbottom=True)
     fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=90)
-    plt.close(fig)
-    return buffer.getvalue()
+    return fig
 
 
 def render_html(source: str, runs: dict[str, CraftRun], monitor_offline: bool, damage: str = "") -> str:
