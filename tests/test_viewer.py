@@ -498,3 +498,30 @@ def test_view_web_on_a_taken_port_is_refused_with_exit_2(capsys: pytest.CaptureF
             assert f"--web-port {port}: cannot listen" in capsys.readouterr().err
         assert main(["view", "--web", "--web-port", str(free_port()), "--grpc-port", str(port)]) == 2
         assert f"--grpc-port {port}" in capsys.readouterr().err
+
+
+def test_the_3d_view_shows_the_present_and_the_cone_s_trace_not_a_fan_of_arrows(tmp_path: Path) -> None:
+    """unstable_appendage (a diverging craft): the 3D view has no visible time range (its 300 s applied to
+    every arrow: a fan of hundreds); the nutation cone's trace is one strip per frame, of the spin axis's
+    tips over the 300 s before it, at most TRACE_POINTS points."""
+    from nutmon.service.view.rerun_view import TRACE_POINTS, TRACE_SECONDS, convert_recording
+
+    out = tmp_path / "ua.rrd"
+    convert_recording(RECORDINGS / "unstable_appendage.mcap", out)
+    chunks = _chunks(out)
+    rows = []
+    for c in chunks["/spacecraft/big-boom/world/cone_trace"]:
+        rb = c.to_record_batch()
+        if "LineStrips3D:strips" in rb.schema.names:
+            times = [x.total_seconds() for x in rb.column("message_time").to_pylist()]
+            rows += list(zip(times, rb.column("LineStrips3D:strips").to_pylist(), strict=True))
+    rows.sort(key=lambda r: r[0])
+    assert len(rows) > 500
+    lengths = [len(strips[0]) for _, strips in rows]
+    assert max(lengths) <= TRACE_POINTS + 1 and lengths[-1] > 50  # the last 300 s, thinned
+    assert lengths[0] == 1 and lengths[len(rows) // 2] > lengths[5]  # it builds up from the start
+    # the last strip reaches back TRACE_SECONDS: its first point is the spin axis of then
+    t_end = rows[-1][0]
+    first_tip = rows[-1][1][0][0]
+    (then,) = [strips[0][-1] for t, strips in rows if abs(t - (t_end - TRACE_SECONDS)) < 0.5]
+    assert np.allclose(first_tip, then, atol=1e-6)

@@ -225,6 +225,32 @@ def _figure(run: CraftRun) -> bytes:
     return buffer.getvalue()
 
 
+def _fitted_envelope(run: CraftRun) -> tuple[list[float], list[float], float] | None:
+    """(t, deg, tau) of the fitted envelope of the last converged estimate, over the window it was fitted
+    on (to the end of its run: before a restart another motion was fitted, or none), at the level that
+    fits the estimates over the window best (in log) with tau's slope: the last converged estimate alone
+    can sit on a stiction floor's bias. None without a converged decay."""
+    conv = run.converged
+    if conv is None or not conv.tau or conv.tau <= 0 or not conv.nutation_angle:
+        return None
+    at = run.estimates.index(conv)
+    later = [e.t for e in run.estimates[at:]]
+    end = next((a for a, b in itertools.pairwise(later) if b < a), later[-1])  # its run's end
+    end = min([end, *(r for r in _restarts(run) if r > conv.t)])
+    start = conv.window.start if conv.window.start is not None else conv.t
+    span = [start + (end - start) * k / 200 for k in range(201)]
+    first = at
+    while first > 0 and start <= run.estimates[first - 1].t < conv.t:
+        first -= 1
+    logs = [
+        math.log(e.nutation_angle) + (e.t - conv.t) / conv.tau
+        for e in run.estimates[first : at + 1]
+        if e.nutation_angle and e.nutation_angle > 0
+    ]
+    level = math.exp(sum(logs) / len(logs)) if logs else conv.nutation_angle
+    return span, [level * DEG * math.exp(-(x - conv.t) / conv.tau) for x in span], conv.tau
+
+
 def draw_figure(run: CraftRun) -> Any:
     """Four panels (a matplotlib Figure): nutation with the fitted envelope, tau with its interval and the
     predictions, the wobble, the events on a timeline."""
@@ -240,28 +266,10 @@ def draw_figure(run: CraftRun) -> Any:
         tt, vt = _broken_at_rewinds(run.truth_t, [x * DEG for x in run.truth_nutation])
         ax.semilogy(tt, vt, color="C2", lw=0.8, label="truth")
     ax.semilogy(t, nut, color="C0", lw=1.5, label="nutation angle, estimate")
-    conv = run.converged
-    if conv is not None and conv.tau and conv.tau > 0 and conv.nutation_angle:
-        # the fitted envelope through the last converged estimate, over the window it was fitted on
-        # (to the end of its run): before a restart another motion was fitted, or none
-        later = [e.t for e in run.estimates[run.estimates.index(conv) :]]
-        end = next((a for a, b in itertools.pairwise(later) if b < a), later[-1])  # its run's end
-        end = min([end, *(r for r in _restarts(run) if r > conv.t)])
-        start = conv.window.start if conv.window.start is not None else conv.t
-        span = [start + (end - start) * k / 200 for k in range(201)]
-        # its level: the one that fits the estimates over the window best (in log), with tau's slope; the
-        # last converged estimate alone can sit on a stiction floor's bias
-        first = run.estimates.index(conv)
-        while first > 0 and run.estimates[first - 1].t < conv.t and run.estimates[first - 1].t >= start:
-            first -= 1
-        logs = [
-            math.log(e.nutation_angle) + (e.t - conv.t) / conv.tau
-            for e in run.estimates[first : run.estimates.index(conv) + 1]
-            if e.nutation_angle and e.nutation_angle > 0
-        ]
-        level = math.exp(sum(logs) / len(logs)) if logs else conv.nutation_angle
-        env = [level * DEG * math.exp(-(x - conv.t) / conv.tau) for x in span]
-        ax.semilogy(span, env, color="k", ls="--", lw=1, label=f"fitted envelope, tau {conv.tau:.4g} s")
+    envelope = _fitted_envelope(run)
+    if envelope is not None:
+        span, env, tau = envelope
+        ax.semilogy(span, env, color="k", ls="--", lw=1, label=f"fitted envelope, tau {tau:.4g} s")
     ax.set_ylabel("deg")
     ax.set_title(f"{run.craft}: nutation decay")
     ax.legend(loc="best", fontsize=8)

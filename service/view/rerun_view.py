@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +61,7 @@ TIMELINE = "message_time"
 EXAGGERATION = 50.0  # beta exaggeration in the 3D view
 FAST_MODE_SHARE = MonitorSettings().fast_mode_share  # the monitor's rule for a real mode it waits out
 TRACE_SECONDS = 300.0  # the 3D view shows the spin-axis tip of the last 5 min: the nutation cone
+TRACE_POINTS = 100  # at most this many points in that trace (it is logged whole with each frame)
 FLEET_PERIOD = 10.0  # s of message time between rows of the fleet summary
 _LEVEL = {
     "FATAL": rr.TextLogLevel.CRITICAL,
@@ -79,15 +80,17 @@ def root(craft: str) -> str:
     return f"spacecraft/{craft}"
 
 
-def _series(origin: str, name: str) -> rrb.TimeSeriesView:
+def _series(origin: str, name: str, legend: bool = True) -> rrb.TimeSeriesView:
     """A time-series panel whose time axis shows the whole run (up to the cursor), not the last seconds;
-    the legend top right, where decaying curves leave room."""
+    the legend top left, over the oldest data (top right it covered the newest, what an operator
+    watches); none for a panel of one series, which its title names (on a laptop's screen the legend
+    filled those short panels)."""
     whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative())
     return rrb.TimeSeriesView(
         origin=origin,
         name=name,
         axis_x=rrb.TimeAxis(view_range=whole),
-        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop, visible=legend),
     )
 
 
@@ -116,11 +119,11 @@ def _craft_tab(craft: str) -> rrb.Container:
         rrb.Horizontal(
             rrb.Vertical(
                 _series(f"{r}/telemetry/rates", "nutation rates w_x, w_y (rad/s)"),
-                _series(f"{r}/telemetry/spin_rate", "spin rate w_z (rad/s)"),
+                _series(f"{r}/telemetry/spin_rate", "spin rate w_z (rad/s)", legend=False),
                 _series(f"{r}/nutation", "nutation angle (deg): estimate, truth, predicted"),
                 _series(f"{r}/tau", "time constant tau (s): estimate, 95 %, predicted"),
-                _series(f"{r}/telemetry/beta_deg", "hinge angle beta (deg)"),
-                row_shares=[2, 1, 2, 2, 1],
+                _series(f"{r}/telemetry/beta_deg", "hinge angle beta (deg)", legend=False),
+                row_shares=[2, 1, 2, 3, 1],  # tau's panel tallest: its legend is the longest
             ),
             rrb.Vertical(
                 rrb.Spatial3DView(
@@ -131,13 +134,6 @@ def _craft_tab(craft: str) -> rrb.Container:
                         position=[1.6, -0.6, 1.05], look_target=[0.0, 0.35, 0.6], eye_up=[0.0, 0.0, 1.0]
                     ),
                     name="spacecraft, boom, H (green), spin axis (red) and its nutation cone",
-                    time_ranges=[
-                        rrb.VisibleTimeRange(
-                            TIMELINE,
-                            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TRACE_SECONDS),
-                            end=rrb.TimeRangeBoundary.cursor_relative(),
-                        )
-                    ],
                 ),
                 _series(f"{r}/wobble/rates", "wobble rates (rad/s)"),
                 _series(f"{r}/wobble/angles", "wobble angles (deg)"),
@@ -166,7 +162,13 @@ def blueprint(crafts: list[str] | tuple[str, ...] = ()) -> rrb.Blueprint:
         name="fleet",
     )
     tabs = [fleet, *(_craft_tab(c) for c in crafts)]
-    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=1 if len(crafts) == 1 else 0), collapse_panels=True)
+    # the message-time timeline from the start (the view opened on log_time, its axes at 1970, and
+    # switched once data came)
+    return rrb.Blueprint(
+        rrb.Tabs(*tabs, active_tab=1 if len(crafts) == 1 else 0),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+        collapse_panels=True,
+    )
 
 
 BLUE, LIGHT_BLUE, GREEN, ORANGE, LIGHT_ORANGE = (
@@ -230,6 +232,9 @@ class CraftView:
     active: dict[str, tuple[Severity, str]] = field(default_factory=dict)  # raised events: name -> ...
     clock: dict[str, float] = field(default_factory=dict)  # message type -> its latest t, s
     restarts: int = 0  # times its clock went back (a restarted simulator or monitor: a new run)
+    trail: deque[tuple[float, np.ndarray]] = field(
+        default_factory=deque
+    )  # spin-axis tips, last TRACE_SECONDS
 
 
 def _num(x: float | None, fmt: str = ".4g") -> str:
@@ -421,7 +426,7 @@ def log_3d(rec: rr.RecordingStream, craft: str, view: CraftView, truth: list[Tru
         ):
             rec.log(path, rr.Arrows3D.from_fields(colors=[color], labels=labels), static=True)
         rec.log(
-            f"{w}/cone_trace", rr.Points3D.from_fields(colors=[[220, 60, 60]], radii=[0.006]), static=True
+            f"{w}/cone_trace", rr.LineStrips3D.from_fields(colors=[[220, 60, 60]], radii=[0.004]), static=True
         )
     if not truth:
         return
@@ -448,8 +453,27 @@ def log_3d(rec: rr.RecordingStream, craft: str, view: CraftView, truth: list[Tru
     rec.send_columns(f"{w}/H", indexes=index, columns=rr.Arrows3D.columns(vectors=h_vec))
     rec.send_columns(f"{w}/spin_axis", indexes=index, columns=rr.Arrows3D.columns(vectors=0.9 * scale * spin))
     rec.send_columns(
-        f"{w}/cone_trace", indexes=index, columns=rr.Points3D.columns(positions=0.9 * scale * spin)
+        f"{w}/cone_trace",
+        indexes=index,
+        columns=rr.LineStrips3D.columns(strips=_trails(view, t, 0.9 * scale * spin)),
     )
+
+
+def _trails(view: CraftView, t: np.ndarray, tips: np.ndarray) -> list[np.ndarray]:
+    """For each frame the spin-axis tip's path over the TRACE_SECONDS before it (at most TRACE_POINTS
+    points): the nutation cone's trace, logged whole with the frame, so the 3D view needs no time range
+    (which drew every arrow of those seconds too: a fan, for a diverging craft)."""
+    strips = []
+    for tk, tip in zip(t, tips, strict=True):
+        if view.trail and tk < view.trail[-1][0]:
+            view.trail.clear()  # a new run
+        view.trail.append((float(tk), tip))
+        while view.trail and view.trail[0][0] < tk - TRACE_SECONDS:
+            view.trail.popleft()
+        points = np.array([p for _, p in view.trail])
+        step = max(1, math.ceil(len(points) / TRACE_POINTS))
+        strips.append(np.vstack([points[:-1:step], points[-1:]]) if len(points) > 1 else points)
+    return strips
 
 
 def _log_text(rec: rr.RecordingStream, state: ViewState) -> int:

@@ -73,7 +73,7 @@ def _cmdline(pid: int) -> str:
         return ""
 
 
-def _chromium(url: str, profile: str, debug_port: int) -> subprocess.Popen:
+def _chromium(url: str, profile: str, debug_port: int, size: str = "1600,1000") -> subprocess.Popen:
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if exe is None:
         raise SystemExit("--browser: chromium not found on PATH")
@@ -83,7 +83,7 @@ def _chromium(url: str, profile: str, debug_port: int) -> subprocess.Popen:
         "--enable-unsafe-swiftshader",
         "--use-angle=swiftshader",
         f"--remote-debugging-port={debug_port}",
-        "--window-size=1600,1000",
+        f"--window-size={size}",
         f"--user-data-dir={profile}",
         "--no-first-run",
         "--disable-background-networking",

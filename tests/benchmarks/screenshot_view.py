@@ -27,6 +27,7 @@ def main() -> int:
     ap.add_argument("recording", type=Path)
     ap.add_argument("out", type=Path)
     ap.add_argument("--wait", type=float, default=45.0, help="at least this many s before the capture")
+    ap.add_argument("--size", default="1600,1000", help="the browser window, W,H (e.g. a laptop's 1280,720)")
     args = ap.parse_args()
     web, grpc, debug = free_port(), free_port(), free_port()
     argv = ["view", str(args.recording), "--web", f"--web-port={web}", f"--grpc-port={grpc}"]
@@ -46,7 +47,7 @@ def main() -> int:
         assert url is not None, "nutmon view printed no address"
         time.sleep(3.0)
         with tempfile.TemporaryDirectory() as profile:
-            browser = _chromium(url, profile, debug)
+            browser = _chromium(url, profile, debug, args.size)
             time.sleep(args.wait)
             print(f"  idle after {_wait_until_idle(browser.pid):.0f} s more")
             screenshot(debug, args.out)
