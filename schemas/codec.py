@@ -22,7 +22,7 @@ import msgspec
 
 from nutmon.schemas.errors import MessageError
 from nutmon.schemas.events import EVENT_MESSAGES
-from nutmon.schemas.messages import MESSAGE_TYPES, EventMessage
+from nutmon.schemas.messages import COMMAND_ID_MAX, MESSAGE_TYPES, EventMessage
 
 __all__ = [
     "ROOT",
@@ -173,7 +173,8 @@ def command_id_of(payload: bytes | bytearray | memoryview | str) -> str | None:
         found = _decoder(_CommandId).decode(payload).id
     except (msgspec.ValidationError, msgspec.DecodeError, RecursionError):
         return None
-    return found if isinstance(found, str) and found else None
+    # the contract's bound: a longer id (1 MB, say) is not echoed back into the ack
+    return found if isinstance(found, str) and 0 < len(found) <= COMMAND_ID_MAX else None
 
 
 def convert_as(doc: Any, cls: type[T]) -> T:

@@ -41,6 +41,7 @@ from nutmon.schemas.types import (
 )
 
 __all__ = [
+    "COMMAND_ID_MAX",
     "MESSAGE_TYPES",
     "Ack",
     "CommandMessage",
@@ -165,8 +166,9 @@ class Config(msgspec.Struct, omit_defaults=True, **_STRUCT):
 
 # --- operator <-> simulator --------------------------------------------------------------------------
 
+COMMAND_ID_MAX = 128  # characters of a command id
 CommandId = Annotated[
-    str, Meta(min_length=1, max_length=128, description="Caller's command id, echoed in the ack.")
+    str, Meta(min_length=1, max_length=COMMAND_ID_MAX, description="Caller's command id, echoed in the ack.")
 ]
 
 

@@ -55,6 +55,7 @@ class NodeStats:
     configs: int = 0
     acks: int = 0
     commands_rejected: int = 0
+    commands_ignored: int = 0  # arrived on a wildcard key expression, not the craft's literal command key
     sim_time: float = 0.0
     wall_time: float = 0.0
 
@@ -167,9 +168,19 @@ class SimNode:
 
     def _handle_commands(self, commands: zenoh.Subscriber, acks: dict, config: Any) -> None:
         while (sample := commands.try_recv()) is not None:
-            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            key = str(sample.key_expr)
+            name = key.rsplit("/", 1)[-1]
             if name not in COMMANDS:
                 continue  # acks and other traffic under cmd/ are not commands
+            if key != codec.command_key(self.craft, name):
+                # a put on a key expression with wildcards (nutmon/*/cmd/lockout, nutmon/**/lockout) reaches
+                # this subscriber too, and a policy that denies nutmon/*/cmd/** does not contain it: the
+                # node acts on its own literal keys only, whatever a router lets through
+                self.stats.commands_ignored += 1
+                self._log(
+                    f"t={self.sim.time:.2f} s ignored a command on {key!r}: not this craft's literal key"
+                )
+                continue
             payload = sample.payload.to_bytes()
             command_id, result = None, CommandResult(False, "")
             try:

@@ -270,3 +270,22 @@ def test_the_output_caches_hold_the_given_span_of_message_time() -> None:
         mon_thread.join(timeout=10)
     assert published >= 100  # far more than the cache holds
     assert (estimates, housekeeping) == (20, 4)
+
+
+def test_a_put_on_a_wildcard_key_is_no_craft_s_message() -> None:
+    """`nutmon/*/telemetry` and `nutmon/*/config` reach the monitor's subscribers: they are counted and
+    left alone, not taken as the telemetry of a craft named '*'."""
+    scenario = dataclasses.replace(load_scenario("galileo_low_spin"), duration=5.0)
+    sim = Simulation(scenario)
+    config = codec.encode(config_message(sim, 0, "start"))
+    sample = codec.encode(next(telemetry_messages(CRAFT, sim.advance(10))))
+    with _bus() as (_, mon_session, _):
+        monitor = MonitorNode(mon_session, MonitorSettings())
+        monitor.process("nutmon/*/config", config)
+        monitor.process("nutmon/*/telemetry", sample)
+        monitor.process("nutmon/$*/telemetry", sample)
+        assert monitor.counters.wildcard_keys == 3 and monitor.monitor.crafts == {}
+        monitor.process(codec.config_key(CRAFT), config)
+        monitor.process(codec.telemetry_key(CRAFT), sample)
+        assert list(monitor.monitor.crafts) == [CRAFT]
+        monitor.stop()

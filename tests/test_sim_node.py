@@ -252,3 +252,34 @@ def test_nutmon_cmd_exits_1_on_a_rejection_and_2_on_a_bad_value(port: int) -> No
         timeout=30,
     )
     assert bad.returncode == 2 and "low or high" in bad.stderr
+
+
+def test_the_node_acts_only_on_its_own_literal_command_keys(port: int) -> None:
+    """Puts on key expressions with wildcards reach the node's subscriber (and get past a policy that
+    denies nutmon/*/cmd/**): the node ignores them. A command id longer than the contract allows is not
+    echoed back in the ack."""
+    with zenoh.open(_listen(port)) as a, zenoh.open(_connect(port)) as b:
+        sub = b.declare_subscriber(f"nutmon/{CRAFT}/**", zenoh.handlers.FifoChannel(100_000))
+        time.sleep(0.5)
+        node = SimNode(a, _scenario(600.0), speed=20.0)
+        thread = _start(node)
+        time.sleep(0.5)
+        for wild in (f"nutmon/{CRAFT}/*/lockout", "nutmon/*/cmd/lockout", "nutmon/**/lockout", "nutmon/**"):
+            b.put(wild, codec.encode({"id": f"wild {wild}", "locked": True}))
+        time.sleep(1.0)
+        b.put(codec.command_key(CRAFT, "spring"), b'{"id": "' + b"x" * 1_000_000 + b'", "setting": "high"}')
+        b.put(codec.command_key(CRAFT, "lockout"), codec.encode({"id": "literal", "locked": True}))
+        time.sleep(1.5)
+        node.stop()
+        thread.join(timeout=10)
+        time.sleep(0.3)
+        messages = _drain(sub)
+    acks = [d for k, d in messages if k.endswith("/ack")]
+    assert [(x["command"], x["id"], x["accepted"]) for x in acks] == [
+        ("spring", None, False),
+        ("lockout", "literal", True),
+    ]
+    assert node.stats.commands_ignored == 3  # nutmon/** names no command: not even looked at
+    telemetry = [d for k, d in messages if k == codec.telemetry_key(CRAFT)]
+    switched = [d["t"] for d in telemetry if d["locked"]]
+    assert switched and switched[0] > acks[0]["t"]  # locked only by the literal command, the last one

@@ -86,6 +86,7 @@ class NodeCounters:
     published: int = 0
     longest_meeting: float = 0.0  # wall s: the longest a loop turn spent meeting new craft
     most_met_in_a_turn: int = 0  # the most craft met in one loop turn
+    wildcard_keys: int = 0  # samples put on a key expression with wildcards, not a craft's literal key
 
 
 @dataclass
@@ -305,6 +306,10 @@ class MonitorNode:
         parts = key.split("/")
         craft = parts[1] if len(parts) > 2 else "unknown"
         kind = "config" if parts[-1] == "config" else "telemetry"
+        if "*" in key or "$" in key:
+            # a put on nutmon/*/telemetry reaches every subscriber that intersects it: no craft's message
+            self.counters.wildcard_keys += 1
+            return craft, None
         if len(self._routes) >= _MAX_ROUTES:
             self._routes.clear()
         route = self._routes[key] = (craft, kind if not self.only or self.only.matches(craft) else None)
