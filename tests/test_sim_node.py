@@ -3,6 +3,7 @@ and acks, duplicate ids refused, clean shutdown on SIGTERM."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -12,6 +13,7 @@ import sys
 import threading
 import time
 from collections import defaultdict
+from collections.abc import Iterator
 
 import jsonschema
 import pytest
@@ -107,22 +109,31 @@ def test_late_joiner_gets_the_configuration_from_the_queryable(port: int) -> Non
     assert doc["reason"] == "query" and doc["t"] > 0
 
 
-def test_commands_are_applied_and_acknowledged(port: int) -> None:
+@contextlib.contextmanager
+def _commanded(port: int) -> Iterator[tuple[zenoh.Session, SimNode, list[tuple[str, dict]]]]:
+    """A simulator node at x20 on a loopback bus: yields (the commanding session, the node, the list that
+    receives everything the node published once the block ends and the node has stopped)."""
+    messages: list[tuple[str, dict]] = []
     with zenoh.open(_listen(port)) as a, zenoh.open(_connect(port)) as b:
         sub = b.declare_subscriber(f"nutmon/{CRAFT}/**", zenoh.handlers.FifoChannel(100_000))
         time.sleep(0.5)
         node = SimNode(a, _scenario(600.0), speed=20.0)
         thread = _start(node)
         time.sleep(0.5)
-        b.put(codec.command_key(CRAFT, "spring"), codec.encode({"id": "c1", "setting": "high"}))
-        b.put(codec.command_key(CRAFT, "spring"), codec.encode({"id": "c2", "setting": "medium"}))
-        b.put(codec.command_key(CRAFT, "lockout"), b"{not json")
-        b.put(codec.command_key(CRAFT, "lockout"), codec.encode({"id": "c3", "locked": True}))
+        yield b, node, messages
         time.sleep(1.5)
         node.stop()
         thread.join(timeout=10)
         time.sleep(0.3)
-        messages = _drain(sub)
+        messages += _drain(sub)
+
+
+def test_commands_are_applied_and_acknowledged(port: int) -> None:
+    with _commanded(port) as (b, _, messages):
+        b.put(codec.command_key(CRAFT, "spring"), codec.encode({"id": "c1", "setting": "high"}))
+        b.put(codec.command_key(CRAFT, "spring"), codec.encode({"id": "c2", "setting": "medium"}))
+        b.put(codec.command_key(CRAFT, "lockout"), b"{not json")
+        b.put(codec.command_key(CRAFT, "lockout"), codec.encode({"id": "c3", "locked": True}))
     for key, doc in messages:
         _validate(key, doc)
     acks = [d for k, d in messages if k.endswith("/ack")]
@@ -258,22 +269,12 @@ def test_the_node_acts_only_on_its_own_literal_command_keys(port: int) -> None:
     """Puts on key expressions with wildcards reach the node's subscriber (and get past a policy that
     denies nutmon/*/cmd/**): the node ignores them. A command id longer than the contract allows is not
     echoed back in the ack."""
-    with zenoh.open(_listen(port)) as a, zenoh.open(_connect(port)) as b:
-        sub = b.declare_subscriber(f"nutmon/{CRAFT}/**", zenoh.handlers.FifoChannel(100_000))
-        time.sleep(0.5)
-        node = SimNode(a, _scenario(600.0), speed=20.0)
-        thread = _start(node)
-        time.sleep(0.5)
+    with _commanded(port) as (b, node, messages):
         for wild in (f"nutmon/{CRAFT}/*/lockout", "nutmon/*/cmd/lockout", "nutmon/**/lockout", "nutmon/**"):
             b.put(wild, codec.encode({"id": f"wild {wild}", "locked": True}))
         time.sleep(1.0)
         b.put(codec.command_key(CRAFT, "spring"), b'{"id": "' + b"x" * 1_000_000 + b'", "setting": "high"}')
         b.put(codec.command_key(CRAFT, "lockout"), codec.encode({"id": "literal", "locked": True}))
-        time.sleep(1.5)
-        node.stop()
-        thread.join(timeout=10)
-        time.sleep(0.3)
-        messages = _drain(sub)
     acks = [d for k, d in messages if k.endswith("/ack")]
     assert [(x["command"], x["id"], x["accepted"]) for x in acks] == [
         ("spring", None, False),
