@@ -324,7 +324,9 @@ def _run_system(
     cache = ["--output-cache", f"{60.0 * args.speed:g}"]
     _start(procs, session, "monitor", ["monitor", "--quiet", *cache, *mesh["monitor"]], stop)
     if args.view:
-        procs["view"] = spawn_nutmon(["view", *([] if has_display() else ["--web"]), *mesh["view"]])
+        # waited for like the other nodes (its token once subscribed): started late, it missed the run's
+        # first seconds, the monitor's first events among them (its subscriber keeps no history)
+        _start(procs, session, "view", ["view", *([] if has_display() else ["--web"]), *mesh["view"]], stop)
         if not has_display():
             from nutmon.service.cli.view import GRPC_PORT, WEB_PORT, web_viewer_url
 

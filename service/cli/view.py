@@ -15,6 +15,7 @@ from nutmon.schemas.bus import (
     DeclaredKeys,
     add_bus_arguments,
     config_from_args,
+    node_alive_key,
     on_stop_signals,
     open_session,
 )
@@ -245,6 +246,9 @@ def _live(args: argparse.Namespace) -> int:
                 # A ring, not a FIFO: a viewer that falls behind drops the oldest samples instead of
                 # slowing the bus (publishers BLOCK) or pinning receive buffers; the recorder keeps all.
                 sub = session.declare_subscriber("nutmon/**", zenoh.handlers.RingChannel(4096))
+                # ready once subscribed: `nutmon up --view` starts the simulator only then, so the view
+                # has the run from its first sample and the monitor's first events
+                token = session.liveliness().declare_token(node_alive_key("view"))
                 keys = DeclaredKeys(session)  # a fleet's recurring keys, routed in constant time
                 while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
                     busy = False
@@ -261,6 +265,7 @@ def _live(args: argparse.Namespace) -> int:
                         logger.idle()
                         stop.wait(0.01)
                 keys.close()
+                token.undeclare()
                 sub.undeclare()
         finally:
             try:
