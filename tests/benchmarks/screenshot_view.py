@@ -4,7 +4,9 @@
 
 Converts and serves the recording with `nutmon view --web`, opens Debian's Chromium headless on it
 (software rendering), waits until the renderer is idle (or --wait s), and captures the page over the
-DevTools protocol (needs `pip install websocket-client`). Not part of the test run.
+DevTools protocol (needs `pip install websocket-client`). It opens the address `nutmon view` prints,
+as a user would, and exits 1 unless the capture shows data: pixels of the w_x and w_y series' colours
+(an empty welcome page has none). Not part of the test run (Chromium is not on a fresh machine).
 """
 
 from __future__ import annotations
@@ -20,6 +22,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_view_memory import _chromium, _wait_until_idle, screenshot
 
 from nutmon.schemas.bus import free_port
+
+SERIES_COLOURS = ((31, 119, 180), (255, 127, 14))  # w_x, w_y (rerun_view._STYLES)
+MIN_DATA_PIXELS = 500  # the bare welcome page: 62 (its warning and a button); thruster_step: 3795
+
+
+def data_pixels(png: Path) -> int:
+    """Pixels within a small distance of the rate series' colours in a screenshot."""
+    import matplotlib.image
+    import numpy as np
+
+    rgb = (matplotlib.image.imread(str(png))[..., :3] * 255).astype(int)
+    return int(sum((np.abs(rgb - np.array(c)).sum(axis=-1) < 40).sum() for c in SERIES_COLOURS))
 
 
 def main() -> int:
@@ -51,6 +65,11 @@ def main() -> int:
             time.sleep(args.wait)
             print(f"  idle after {_wait_until_idle(browser.pid):.0f} s more")
             screenshot(debug, args.out)
+        seen = data_pixels(args.out)
+        print(f"  data on the page: {seen} pixels of the rate series' colours")
+        if seen < MIN_DATA_PIXELS:
+            print("  no data seen: the printed address shows an empty viewer", file=sys.stderr)
+            return 1
     finally:
         if browser is not None:
             browser.terminate()
