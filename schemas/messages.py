@@ -26,6 +26,7 @@ from nutmon.schemas.types import (
     FitState,
     HingeAngle,
     HingeMode,
+    IdentificationState,
     MessageTime,
     Model,
     NonNegative,
@@ -51,6 +52,7 @@ __all__ = [
     "EventMessage",
     "EventValues",
     "Housekeeping",
+    "Identified",
     "LockoutCommand",
     "Predicted",
     "ProcessStats",
@@ -58,6 +60,7 @@ __all__ = [
     "Stamp",
     "Telemetry",
     "Truth",
+    "WhatIf",
     "Window",
     "Wobble",
 ]
@@ -273,6 +276,77 @@ class Predicted(msgspec.Struct, **_STRUCT):
     ] = None
 
 
+Interval = Annotated[
+    tuple[OptFloat, OptFloat], Meta(description="95 % interval [low, high]; null where it has no bound.")
+]
+
+
+class WhatIf(msgspec.Struct, **_STRUCT):
+    """The exact linear analysis (Eqs. 7-9) of the identified hinge at another operating point: the
+    operator's next decision ("what if I command the spring high")."""
+
+    case: Annotated[
+        str,
+        Meta(
+            description="'now' (this spin and spring), 'other_spring' (this spin, the other setting) or "
+            "'phase:<name>' (a phase of the spacecraft file, at its spin rate and spring)."
+        ),
+    ]
+    spin_rate: Annotated[float, Meta(description="rad/s.")]
+    spring: Spring
+    K: Annotated[
+        float,
+        Meta(
+            description="N m/rad: the identified K at the setting in effect now, the design value of the "
+            "other setting (the data say nothing of a spring not in use)."
+        ),
+    ]
+    b: Annotated[float, Meta(description="The identified dashpot constant, N m s/rad.")]
+    tau_exact: Annotated[
+        OptFloat, Meta(description="Exact nutation tau, s (negative: -tau is its e-folding time).")
+    ]
+    stability_margin: Annotated[OptFloat, Meta(description="1 - zeta - J0/(C-B), Eq. 39, with this K.")]
+    regime: RegimeName
+
+
+class Identified(msgspec.Struct, **_STRUCT):
+    """The hinge's spring and damping identified from the measured nutation mode (its eigenvalue, and
+    with the hinge angle its shape through Eq. 9), the stiction torque from a stall (Eq. 44), and the
+    stability margin (Eqs. 39-40) they give, each with its 95 % interval (noise and model error)."""
+
+    state: Annotated[IdentificationState, Meta(description="How far K and b are identified.")]
+    reason: Annotated[str, Meta(description="Why (not) identified, or what limits the intervals.")]
+    k: Annotated[OptFloat, Meta(description="Identified spring constant K, N m/rad.")]
+    k_95: Interval
+    b: Annotated[OptFloat, Meta(description="Identified dashpot constant b, N m s/rad.")]
+    b_95: Interval
+    zeta: Annotated[OptFloat, Meta(description="Eq. 40 with the identified K.")]
+    zeta_95: Interval
+    margin: Annotated[
+        OptFloat, Meta(description="Measured stability margin 1 - zeta - J0/(C-B) (Eq. 39), identified K.")
+    ]
+    margin_95: Interval
+    stiction_torque: Annotated[
+        OptFloat,
+        Meta(
+            description="Stiction torque from the stalled nutation (Eq. 44 inverted), N m; null unless "
+            "the damper is stalled."
+        ),
+    ]
+    stiction_torque_95: Interval
+    consistency: Annotated[
+        OptFloat,
+        Meta(
+            description="chi^2 (2 degrees of freedom) of the two identifications' difference (mode shape "
+            "vs eigenvalue); null with one of them only. Beyond 2 the mode shape weighs less (its errors "
+            "widened until the two agree); state inconsistent where they would have to be 10x its noise."
+        ),
+    ]
+    what_if: Annotated[
+        tuple[WhatIf, ...], Meta(description="The identified hinge now, at the other spring, per phase.")
+    ]
+
+
 class Estimate(msgspec.Struct, **_STRUCT):
     """The monitor's estimates for one spacecraft, key
     nutmon/<craft>/monitor/estimate, about once per second of message time. null = not available (yet)."""
@@ -387,6 +461,13 @@ class Estimate(msgspec.Struct, **_STRUCT):
         tuple[OptFloat, OptFloat],
         Meta(description="95 % interval of zeta_from_wobble (its wobble's noise and the slow mode's share)."),
     ] = (None, None)
+    identified: Annotated[
+        Identified | None,
+        Meta(
+            description="The hinge identified from the data (K, b, stiction, the measured margin); null in "
+            "recordings made before it was."
+        ),
+    ] = None
 
 
 class EventValues(msgspec.Struct, frozen=True, forbid_unknown_fields=True):

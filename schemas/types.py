@@ -22,6 +22,7 @@ __all__ = [
     "FitState",
     "HingeAngle",
     "HingeMode",
+    "IdentificationState",
     "Mass",
     "MessageTime",
     "Model",
@@ -111,6 +112,16 @@ class FitState(StrEnum):
     STALLED = "stalled"
     MODEL_MISMATCH = "model_mismatch"
     DIVERGING = "diverging"
+
+
+class IdentificationState(StrEnum):
+    """How far the hinge's K and b are identified from the measured nutation (estimate.identified)."""
+
+    NOT_IDENTIFIABLE = "not_identifiable"  # no free, oscillating nutation to read them from (reason says)
+    CONVERGING = "converging"  # a value, but an interval too wide to judge the hinge by (yet)
+    IDENTIFIED = "identified"  # K and b each within identified_rel_sigma (1-sigma) of their values
+    INCONSISTENT = "inconsistent"  # the mode's shape and its eigenvalue give different hinges: the
+    # geometry or spin in the configuration are not the spacecraft's (intervals widened by the misfit)
 
 
 class Severity(StrEnum):

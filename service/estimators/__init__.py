@@ -18,7 +18,7 @@ May import: numpy, numba; nothing else of nutmon.
 """
 
 from nutmon.service.estimators.blocks import MAX_BLOCKS, BlockAverager
-from nutmon.service.estimators.damped import FitResult, fit_damped_mode, with_model_error
+from nutmon.service.estimators.damped import FitResult, fit_damped_mode, with_channel, with_model_error
 from nutmon.service.estimators.harmonic import RecentCycles, harmonic_fit
 from nutmon.service.estimators.intervals import Z95, TauInterval, tau_interval
 from nutmon.service.estimators.real_mode import RealModeFit, fit_real_mode
@@ -37,5 +37,6 @@ __all__ = [
     "harmonic_fit",
     "profile_scan",
     "tau_interval",
+    "with_channel",
     "with_model_error",
 ]

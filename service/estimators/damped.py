@@ -35,11 +35,13 @@ __all__ = [
     "full_jacobian",
     "full_model",
     "project",
+    "with_channel",
     "with_model_error",
 ]
 
 
 _GN_ITERATIONS = 30
+_CONJUGATE = np.array([[1.0, -1.0], [-1.0, 1.0]])  # (Re, Im) covariance of conj(a) from that of a
 
 
 # the scaled condition number (of B^T B and of the Schur complement) beyond which the fast (blockwise)
@@ -78,11 +80,36 @@ class FitResult:
     real_var: float | None = None
     real_amp: np.ndarray | None = None
     real_model_var: float | None = None  # the real rate's model-error variance, as model_var for alpha
+    # (m, 2, 2) each channel's covariance of (Re a_c, Im a_c) at the fitted alpha and lam (conditional on
+    # them: an error in alpha or lam moves every channel's amplitude by nearly the same complex factor, so
+    # the amplitudes' ratios, what the hinge's identification uses, hardly see it); None: not made
+    cov_amp: np.ndarray | None = None
+    linearisation: float | None = None  # eps^2, the linear model's relative accuracy (`with_model_error`)
 
     @property
     def var_alpha(self) -> float:
         """alpha's total variance (1/s^2): the noise part (Cramer-Rao) plus the model-error part."""
         return max(self.cov[0, 0], 0.0) + (self.model_var or 0.0)
+
+
+def with_channel(fit: FitResult, t: np.ndarray, y: np.ndarray) -> FitResult:
+    """The fit with one more channel's amplitude of its mode: y (n,) at t (n,) s on the fit's basis at
+    its alpha, lam (and real rate) held, by least squares, with the amplitude's (Re, Im) covariance
+    conditional on them (sigma^2 from the residuals, widened for their correlation). What a gyro-only fit
+    says of the hinge angle: the mode's shape there, at the cost of one linear solve."""
+    B, *_ = _mode_basis(t - fit.t_ref, fit.alpha, fit.lam, fit.real_rate)
+    # the normal equations (a 3 x 3 or 4 x 4 system: the basis is that of a converged fit, far from
+    # collinear): a tenth of an SVD least squares over a 4096-block window
+    G = B.T @ B
+    Ginv = np.linalg.pinv(G, hermitian=True)
+    lin = Ginv @ (B.T @ y)
+    r = y - B @ lin
+    s2 = float(r @ r) / max(len(y) - B.shape[1], 1) * correlation_inflation(r)
+    cov = s2 * Ginv[1:3, 1:3]
+    cov_amp = fit.cov_amp if fit.cov_amp is not None else np.full((len(fit.amp), 2, 2), np.nan)
+    return dataclasses.replace(
+        fit, amp=np.append(fit.amp, complex(lin[1], lin[2])), cov_amp=np.concatenate([cov_amp, cov[None]])
+    )
 
 
 def correlation_inflation(R: np.ndarray) -> float:
@@ -296,6 +323,7 @@ class _DampedProblem:
             # each channel's dc variance: the (0, 0) element of its block of inv(J^T J),
             # G^-1 / w_c + G^-1 (D_c^T B)^T S^-1 (D_c^T B) G^-1 (the second term from the kernel)
             cov_dc = scale * (Ginv[0, 0] / weights + proj.dc_terms)
+            cov_amp = scale * Ginv[None, 1:3, 1:3] / weights[:, None, None]
         else:
             R, lin, B = ev.R, ev.lin, ev.B
             assert R is not None and lin is not None and B is not None and ev.JTJ_inv is not None
@@ -304,13 +332,22 @@ class _DampedProblem:
             cov_nl = cov_all[:k, :k]
             p_cols = B.shape[1]
             cov_dc = np.array([cov_all[k + p_cols * c, k + p_cols * c] for c in range(m)])
+            cov_amp = np.array(
+                [
+                    cov_all[k + p_cols * c + 1 : k + p_cols * c + 3, k + p_cols * c + 1 : k + p_cols * c + 3]
+                    for c in range(m)
+                ]
+            )
             sigma = np.sqrt(np.mean(R**2, axis=0))
         alpha, lam, rate = self.rates(theta)
+        amp = lin[1] + 1j * lin[2]
         return FitResult(
             alpha=alpha,
             lam=abs(lam),
             dc=lin[0].copy(),
-            amp=lin[1] + 1j * lin[2],
+            # the amplitudes of the mode with Im s = |lam| > 0: a fit that ended at lam < 0 found the
+            # conjugate mode (Re(a e^{st}) = Re(conj(a) e^{conj(s) t}))
+            amp=amp if lam >= 0 else np.conj(amp),
             cov=cov_nl[:2, :2],
             cov_dc=cov_dc,
             sigma=sigma,
@@ -321,6 +358,7 @@ class _DampedProblem:
             real_rate=rate,
             real_var=float(cov_nl[2, 2]) if k == 3 else None,
             real_amp=lin[3].copy() if k == 3 else None,
+            cov_amp=cov_amp if lam >= 0 else cov_amp * _CONJUGATE,
         )
 
 
@@ -461,7 +499,10 @@ def with_model_error(
             # regime well before tau's: the whole sub-window difference counts, nothing subtracted
             real_model_var = d_rate**2 + (linearisation * fit.real_rate) ** 2
         return dataclasses.replace(
-            fit, model_var=excess + (linearisation * fit.alpha) ** 2, real_model_var=real_model_var
+            fit,
+            model_var=excess + (linearisation * fit.alpha) ** 2,
+            real_model_var=real_model_var,
+            linearisation=linearisation,
         )
     if fallback_rel is None:
         return fit
@@ -469,5 +510,8 @@ def with_model_error(
     if fit.real_rate is not None and fallback_real_rel is not None:
         real_model_var = (fallback_real_rel**2 + linearisation**2) * fit.real_rate**2
     return dataclasses.replace(
-        fit, model_var=(fallback_rel**2 + linearisation**2) * fit.alpha**2, real_model_var=real_model_var
+        fit,
+        model_var=(fallback_rel**2 + linearisation**2) * fit.alpha**2,
+        real_model_var=real_model_var,
+        linearisation=linearisation,
     )

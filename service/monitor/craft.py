@@ -282,8 +282,11 @@ class CraftMonitor:
                 shown, interval, held = None, None, False
         self.counters.estimates += 1
         age = t - held_at if held else 0.0
+        # the hinge is identified at the spin over the last nutation period (w_z's oscillation averaged
+        # out), its 1-sigma the gyro noise over the samples there
+        spin_p = self.spin_mean.with_sigma(t, base.period, recent.noise_y)
         message = self._messages.message(
-            t, spin, fit_state, shown, interval, recent, held, age, self.window, base, self.hinge, divergence
+            t, spin, fit_state, shown, interval, recent, held, age, w, base, self.hinge, divergence, spin_p
         )
         return message, events
 

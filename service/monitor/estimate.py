@@ -8,10 +8,19 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from nutmon.schemas.messages import Estimate, Predicted, Window, Wobble
+import msgspec
+import numpy as np
+
+from nutmon.schemas.messages import Estimate, Identified, Predicted, Window, Wobble
 from nutmon.schemas.types import FitState, RegimeName, Spring
-from nutmon.service.estimators import Z95, FitResult, TauInterval
+from nutmon.service.estimators import Z95, FitResult, TauInterval, with_channel
 from nutmon.service.monitor.checks import json_float
+from nutmon.service.monitor.damper import (
+    identified_message,
+    identify_hinge,
+    not_identified,
+    stiction_from_stall,
+)
 from nutmon.service.monitor.fit_window import Baseline, FitWindow, Recent
 from nutmon.service.monitor.settings import MonitorSettings
 from nutmon.sim.analysis import theory
@@ -57,6 +66,7 @@ class EstimateBuilder:
         self.settings = settings
         self._predicted_for: tuple[Baseline, HingeState, Predicted] | None = None  # (frozen) per baseline
         self._fitted_for: tuple[FitResult | None, TauInterval | None, _Fitted] | None = None
+        self._identified_for: tuple[FitResult, bool, Spring, float, Identified] | None = None
 
     def message(
         self,
@@ -72,10 +82,12 @@ class EstimateBuilder:
         baseline: Baseline,
         hinge: HingeState,
         divergence: tuple[float, float | None, float | None] | None = None,
+        spin_period: tuple[float, float] | None = None,
     ) -> Estimate:
         """The estimate message (craft and seq are set by `Monitor`): at message time t (s), spin (rad/s),
         the fit shown with its tau interval, the recent cycles, whether tau is held and its age (s), and
-        while the wobble diverges its e-folding time with its 95 % interval (s)."""
+        while the wobble diverges its e-folding time with its 95 % interval (s); spin_period: the spin rate
+        over the last nutation period with its 1-sigma (rad/s), what the hinge is identified at."""
         # Python floats: numpy's per-operation overhead on 3-vectors is most of a message's cost
         dc = recent.dc
         finite = all(map(math.isfinite, dc))
@@ -126,7 +138,73 @@ class EstimateBuilder:
             tau_age=json_float(age) if fitted.has_tau else None,
             slow_tau=fitted.slow_tau,
             slow_tau_95=fitted.slow_tau_95,
+            identified=self._identified(
+                t, baseline.period, fit_state, fit, recent, window, hinge, divergence, spin, spin_period
+            ),
         )
+
+    def _identified(
+        self,
+        t: float,
+        period: float,
+        fit_state: FitState,
+        fit: FitResult | None,
+        recent: Recent,
+        window: FitWindow,
+        hinge: HingeState,
+        divergence: tuple[float, float | None, float | None] | None,
+        spin: float,
+        spin_period: tuple[float, float] | None,
+    ) -> Identified:
+        """The damper-health block at message time t (s): K and b from a free nutation (made at most once
+        per fit and per nutation period `period` s of message time, at the spin of the estimate that
+        makes it: a refit every estimate identified anew cost 40 % of the monitor's time; the damper's
+        health changes over time constants, not seconds), the stiction torque from a stall, or why
+        neither."""
+        if hinge.locked:
+            return not_identified("the damper is locked: a rigid hinge shows no spring or dashpot")
+        if window.stalled:
+            cone, a_y = recent.nutation_angle, recent.a_y
+            stiction = None
+            if cone is not None and math.isfinite(cone) and a_y > 0:
+                stiction = stiction_from_stall(  # Eq. 44
+                    self.craft, spin, cone, recent.noise_y / a_y, self.settings.prediction_tolerance
+                )
+            return not_identified(
+                "the damper is stalled: the hinge does not move, K and b do not show", stiction
+            )
+        if divergence is not None:
+            return not_identified("the wobble diverges: no decaying nutation to read the hinge from")
+        if fit is None:
+            return not_identified("no nutation fit yet")
+        settled = fit_state == FitState.CONVERGED
+        cached = self._identified_for
+        if (
+            cached is not None
+            and (cached[0] is fit or t - cached[3] < period)
+            and cached[1] == settled
+            and cached[2] == hinge.spring
+        ):
+            return cached[4]
+        spin_id, spin_sd = spin_period if spin_period is not None else (spin, 0.0)
+        shaped = fit
+        if len(fit.amp) == 2:  # a gyro-only fit: the hinge angle's amplitude of its mode, over its window
+            tb, Yb = window.blocks.arrays()
+            inside = (tb >= fit.t_ref - fit.t_span - 1e-9) & (tb <= fit.t_ref + 1e-9)
+            if np.count_nonzero(inside) >= 8:
+                shaped = with_channel(fit, tb[inside], Yb[inside, 2])
+        est = identify_hinge(self.craft, spin_id, spin_sd, shaped)
+        if est is None:
+            block = not_identified(f"no decaying oscillation in the fit (state {fit_state})")
+        else:
+            previous = cached[4] if cached is not None else None
+            block = identified_message(self.craft, spin_id, hinge.spring, est, settled, previous)
+            if not settled and block.state != "inconsistent":
+                block = msgspec.structs.replace(
+                    block, reason=f"the nutation fit is {fit_state}; {block.reason}"
+                )
+        self._identified_for = (fit, settled, hinge.spring, t, block)
+        return block
 
     def _zeta_from_wobble(
         self, spin: float, wobble: tuple[tuple[float, ...], tuple[float, ...]] | None, a_y: float

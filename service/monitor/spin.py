@@ -45,6 +45,11 @@ class SpinMean:
             return None
         return self._sum / self._count
 
+    def with_sigma(self, t: float, period: float, noise: float) -> tuple[float, float] | None:
+        """`mean_over` with its 1-sigma (rad/s) for a per-sample noise `noise` (rad/s); None as it."""
+        mean = self.mean_over(t, period)
+        return None if mean is None else (mean, noise / math.sqrt(max(self._count, 1)))
+
     def clear(self) -> None:
         self._means.clear()
         self._sum, self._count, self._first = 0.0, 0, math.nan

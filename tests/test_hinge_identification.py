@@ -1,0 +1,166 @@
+"""The hinge identified from a nutation mode (sim/analysis/identify.py), against an independent truth:
+the exact eigenvectors of Eqs. 7-9 at a hinge off its design values, inverted back."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nutmon.sim.analysis.exact import exact_modes, state_matrix
+from nutmon.sim.analysis.identify import hinge_from_impedance, impedance_from_eigenvalue, impedance_from_mode
+from nutmon.sim.files.spacecraft_file import load_spacecraft
+
+
+def _cases():
+    rng = np.random.default_rng(34)
+    for preset in ("galileo-like", "thin-boom"):
+        craft = load_spacecraft(preset)
+        for phase in craft.phases:
+            K0 = craft.hinge.k_low if phase.spring == "low" else craft.hinge.k_high
+            for _ in range(4):
+                # a hinge off design: K 0.5-2x, b 0.3-3x (a leak, a cold dashpot, a stiffer spring)
+                yield (
+                    preset,
+                    craft,
+                    phase.spin_rate,
+                    K0 * 2 ** rng.uniform(-1, 1),
+                    craft.hinge.damping * 10 ** rng.uniform(-0.5, 0.5),
+                )
+
+
+CASES = list(_cases())
+
+
+@pytest.mark.parametrize(
+    ("preset", "craft", "spin", "K", "b"), CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)]
+)
+def test_the_exact_mode_inverted_gives_back_the_hinge(preset, craft, spin, K, b) -> None:
+    mp = craft.mass_properties
+    modes = exact_modes(mp, K, b, spin)
+    if not np.isfinite(modes.oscillatory_eigenvalue):
+        pytest.skip("no oscillatory mode")
+    s = complex(modes.oscillatory_eigenvalue)
+    w, V = np.linalg.eig(state_matrix(mp, K, b, spin))
+    v = V[:, int(np.argmin(np.abs(w - s)))] * (0.3 - 2.0j)  # any complex scale: the fit's amplitude is c v
+    for z in (impedance_from_eigenvalue(mp, spin, s), impedance_from_mode(mp, spin, s, v[0], v[1], v[2])):
+        K_id, b_id = hinge_from_impedance(s, z)
+        assert K_id == pytest.approx(K, rel=1e-6)
+        assert b_id == pytest.approx(b, rel=1e-6)
+
+
+def test_a_mode_in_which_the_hinge_does_not_move_or_does_not_oscillate_identifies_nothing() -> None:
+    mp = load_spacecraft("galileo-like").mass_properties
+    assert np.isnan(impedance_from_mode(mp, 0.3, -0.01 + 0.2j, 1e-3, 1e-3, 0.0))
+    K, b = hinge_from_impedance(-0.01 + 0.0j, 100.0 + 0.0j)
+    assert np.isnan(K) and np.isnan(b)
+
+
+def test_it_broadcasts_over_many_modes_at_once() -> None:
+    craft = load_spacecraft("galileo-like")
+    mp = craft.mass_properties
+    Ks = np.array([50.0, 90.0, 180.0])
+    modes = exact_modes(mp, Ks, craft.hinge.damping, 0.33)
+    K_id, b_id = hinge_from_impedance(
+        modes.oscillatory_eigenvalue, impedance_from_eigenvalue(mp, 0.33, modes.oscillatory_eigenvalue)
+    )
+    np.testing.assert_allclose(K_id, Ks, rtol=1e-6)
+    np.testing.assert_allclose(b_id, craft.hinge.damping, rtol=1e-6)
+
+
+# --- the monitor's identification on the nonlinear simulation of a hinge off its design values -------
+
+
+def _monitored_off_design(scenario: str, k_factor: float, b_factor: float, noise: float = 0.0):
+    """The estimates of a run whose true hinge is K k_factor x, b b_factor x the design the monitor is
+    told (no stiction: Coulomb friction is not the linear dashpot), and the true (K, b)."""
+    import dataclasses
+    import math
+
+    import msgspec
+
+    from nutmon.schemas.codec import to_builtins
+    from nutmon.service.monitor import Monitor
+    from nutmon.sim.dynamics.messages import config_message, telemetry_messages
+    from nutmon.sim.dynamics.runner import Simulation
+    from nutmon.sim.files.scenario import load_scenario
+
+    design = load_scenario(scenario)
+    sensors = msgspec.structs.replace(
+        design.sensors, gyro_noise_density=noise / math.sqrt(design.sensors.rate_hz), hinge_noise=2.0 * noise
+    )
+    craft = design.spacecraft
+    hinge = msgspec.structs.replace(craft.hinge, stiction_torque=0.0)
+    design = dataclasses.replace(design, spacecraft=dataclasses.replace(craft, hinge=hinge), sensors=sensors)
+    true_hinge = msgspec.structs.replace(
+        hinge, k_low=hinge.k_low * k_factor, k_high=hinge.k_high * k_factor, damping=hinge.damping * b_factor
+    )
+    truth = dataclasses.replace(design, spacecraft=dataclasses.replace(craft, hinge=true_hinge))
+    sim = Simulation(truth)
+    monitor = Monitor()
+    monitor.configure(config_message(Simulation(design), 0, "start"))
+    estimates = []
+    while not sim.done:
+        for msg in telemetry_messages(design.craft_id, sim.advance(500)):
+            estimates += [to_builtins(m) for _, m in monitor.telemetry(msg).estimates]
+    spring = estimates[-1]["spring"]
+    return estimates, true_hinge.spring(spring), true_hinge.damping, design.spacecraft
+
+
+def _inside(x: float, interval) -> bool:
+    lo, hi = interval
+    return lo is not None and hi is not None and lo <= x <= hi
+
+
+@pytest.mark.parametrize(
+    ("k_factor", "b_factor", "noise"),
+    [(1.0, 0.4, 0.0), (1.6, 1.0, 1e-5), (1.0, 1.0, 1e-4)],
+    ids=["damping-40pct", "spring-1.6x-noise-1e-5", "nominal-noise-1e-4"],
+)
+def test_the_monitor_identifies_a_hinge_off_design_and_the_margin_it_gives(k_factor, b_factor, noise) -> None:
+    from nutmon.sim.analysis import theory
+
+    estimates, K, b, craft = _monitored_off_design("galileo_low_spin", k_factor, b_factor, noise)
+    last = estimates[-1]
+    block = last["identified"]
+    assert block["state"] == "identified", block["reason"]
+    assert block["k"] == pytest.approx(K, rel=0.02) and _inside(K, block["k_95"])
+    assert block["b"] == pytest.approx(b, rel=0.02) and _inside(b, block["b_95"])
+    true_margin = float(theory.stability_margin(craft.mass_properties, K, last["spin_rate"], craft.j0))
+    assert block["margin"] == pytest.approx(true_margin, abs=0.01) and _inside(
+        true_margin, block["margin_95"]
+    )
+    # every identified estimate of the run holds the truth (the intervals are honest all along)
+    held = [e["identified"] for e in estimates if e["identified"]["state"] == "identified"]
+    assert held and all(_inside(K, i["k_95"]) and _inside(b, i["b_95"]) for i in held)
+    # the what-ifs: the identified hinge now is the exact analysis at the true hinge
+    now = next(w for w in block["what_if"] if w["case"] == "now")
+    from nutmon.sim.analysis.exact import exact_modes
+
+    assert now["tau_exact"] == pytest.approx(
+        float(exact_modes(craft.mass_properties, K, b, now["spin_rate"]).tau), rel=0.02
+    )
+    assert {w["case"] for w in block["what_if"]} == {"now", "other_spring"} | {
+        f"phase:{p.name}" for p in craft.phases
+    }
+
+
+def test_a_stalled_damper_gives_the_stiction_torque_and_a_locked_one_nothing() -> None:
+    import dataclasses
+
+    from nutmon.sim.files.scenario import Event, load_scenario
+    from support import monitor_offline, without_stiction
+
+    scenario = load_scenario("stiction")
+    estimates, _ = monitor_offline(scenario)
+    stalled = [e["identified"] for e in estimates if e["state"] == "stalled"]
+    assert stalled and all(i["state"] == "not_identifiable" and i["k"] is None for i in stalled)
+    final = stalled[-1]
+    T = scenario.spacecraft.hinge.stiction_torque
+    assert final["stiction_torque"] == pytest.approx(T, rel=0.05) and _inside(T, final["stiction_torque_95"])
+    assert all(e["identified"]["stiction_torque"] is None for e in estimates if e["state"] != "stalled")
+    # a locked damper has no spring or dashpot to identify
+    locked = without_stiction(load_scenario("galileo_low_spin"))
+    locked = dataclasses.replace(locked, events=(Event(0.0, "lockout", locked=True),))
+    estimates, _ = monitor_offline(locked)
+    blocks = [e["identified"] for e in estimates if e["locked"]]
+    assert blocks and all(b["state"] == "not_identifiable" and "locked" in b["reason"] for b in blocks)
