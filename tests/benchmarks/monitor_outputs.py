@@ -17,7 +17,10 @@ which all eight earlier digests differed, when the command's lines became msgspe
 document parsed equal to the one before. Rewritten 2026-12-22 (same host) for the monitor at the
 stability boundary: every estimate gained growth_time_95 and zeta_from_wobble_95; the semantic changes
 per recording are listed in the commit that rewrote them (and again, the same day, for the restart's fast
-modes trimmed by their bias bound, the free-hinge test and growth at 3 sigma).
+modes trimmed by their bias bound, the free-hinge test and growth at 3 sigma). Rewritten 2026-12-22 on
+an Intel Xeon host with AVX-512 (where all eight earlier digests differed) for the hinge's
+identification: every estimate gained `identified`; with it removed, every line of all eight parsed
+equal to the previous commit's on that host.
 """
 
 from __future__ import annotations
