@@ -259,3 +259,31 @@ def test_a_port_whose_session_just_closed_is_free_for_the_next_hub() -> None:
     assert port_free(port)
     with zenoh.open(session_config(listen=[f"tcp/127.0.0.1:{port}"])):
         assert not port_free(port)
+
+
+def test_a_stop_whose_exception_was_lost_during_the_set_up_is_delivered_once_stops_are_taken() -> None:
+    """nutmon's SIGTERM handler raises, and a raise inside a callback of the import system is printed as
+    ignored and lost (CI: `nutmon view` SIGTERMed while importing waited for ever); its `pending` flag is
+    not: `on_stop_signals` delivers the stop as soon as it takes over."""
+    import importlib
+    import signal
+    import threading
+
+    from nutmon.schemas.bus import on_stop_signals
+
+    cli_main = importlib.import_module("nutmon.service.cli.main")
+
+    handler = cli_main._stop_signal
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        stopped = threading.Event()
+        handler.pending = True
+        with on_stop_signals(stopped.set):
+            assert stopped.wait(5.0)
+        handler.pending = False
+        again = threading.Event()
+        with on_stop_signals(again.set):
+            assert not again.wait(0.2)  # no stop pending: none delivered
+    finally:
+        handler.pending = False
+        signal.signal(signal.SIGTERM, previous)

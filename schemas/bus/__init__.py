@@ -148,7 +148,8 @@ def on_stop_signals(callback: Callable[[], None]) -> Iterator[None]:
     a callback that sets that event (every node's `stop`) then waits for its own thread's lock for
     ever. Seen: `nutmon up`'s recorder, SIGTERMed by its parent's death while waiting on its stop
     event, hung 1 run in 13. The handler only puts the signal on a `queue.SimpleQueue`, whose put is
-    reentrant (safe in a signal handler)."""
+    reentrant (safe in a signal handler). A handler it replaces that has `pending` true (nutmon's main's,
+    when a stop came during the set-up and its exception was lost) has the callback called at once."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -161,6 +162,10 @@ def on_stop_signals(callback: Callable[[], None]) -> Iterator[None]:
     helper = threading.Thread(target=deliver, name="nutmon-stop-signals", daemon=True)
     helper.start()
     previous = {sig: signal.signal(sig, lambda signum, _frame: signals.put(signum)) for sig in _STOP_SIGNALS}
+    # a stop that came before (the handler it replaces says so with `pending`: nutmon's main sets it,
+    # since the exception that handler raises can be lost) is delivered now
+    if any(getattr(handler, "pending", False) for handler in previous.values()):
+        signals.put(int(signal.SIGTERM))
     try:
         yield
     finally:

@@ -77,7 +77,15 @@ class StopSignal(KeyboardInterrupt):
 
 
 def _stop_signal(*_: object) -> None:
+    # the flag first: a handler that runs inside a callback of the import system (a module lock's weakref
+    # callback) has its exception printed as "ignored" and lost, and the command went on to wait for
+    # ever (CI: `nutmon view` SIGTERMed 0.21 s after its start, killed 30 s later); the flag is not lost:
+    # `on_stop_signals` sees it and stops the command as soon as it takes stops itself
+    _stop_signal.pending = True  # type: ignore[attr-defined]
     raise StopSignal
+
+
+_stop_signal.pending = False  # type: ignore[attr-defined]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -86,6 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     shell's convention, without a traceback: found by tests/test_stop_anytime.py (Ctrl-C while the
     simulator imported numba printed 40 lines of traceback; SIGTERM then killed it)."""
     previous = None
+    _stop_signal.pending = False  # type: ignore[attr-defined]  # a stop of an earlier main() in this process
     if threading.current_thread() is threading.main_thread():
         # a command started from a background job inherits SIGINT ignored (a shell without job control
         # does that to `cmd &`), and Python keeps it so: a supervisor's SIGINT (nutmon up's, a test's)
