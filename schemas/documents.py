@@ -288,7 +288,26 @@ class LockoutEvent(msgspec.Struct, tag="lockout", **_EVENT):
     locked: bool
 
 
-ScenarioEvent = TorqueEvent | BurnEvent | SpinEvent | SpringEvent | LockoutEvent
+class HingeFaultEvent(msgspec.Struct, tag="hinge_fault", **_EVENT):
+    """The hinge breaks from t on, in the physics only (the spacecraft file, the configuration the
+    simulator publishes and its acks stay the design's, as a flight computer's would): a new dashpot
+    constant (a fluid leak, a cold dashpot), new spring constants, or a two-position spring that acks
+    its commands but stays where it is."""
+
+    t: NonNegative
+    damping: Annotated[NonNegative | None, Meta(description="The dashpot's b from t on, N m s/rad.")] = None
+    k_low: Annotated[NonNegative | None, Meta(description="The low spring's K from t on, N m/rad.")] = None
+    k_high: Annotated[NonNegative | None, Meta(description="The high spring's K from t on, N m/rad.")] = None
+    spring_stuck: Annotated[
+        bool | None,
+        Meta(
+            description="true: spring commands from t on are acked but the spring stays; false: it "
+            "moves again."
+        ),
+    ] = None
+
+
+ScenarioEvent = TorqueEvent | BurnEvent | SpinEvent | SpringEvent | LockoutEvent | HingeFaultEvent
 
 
 class ScenarioDocument(msgspec.Struct, **_TABLE):

@@ -30,15 +30,18 @@ from nutmon.schemas.types import EventState, Severity
 __all__ = [
     "BAD_MESSAGE",
     "CONFIGURATION_CHANGED",
+    "DAMPER_DEGRADED",
     "DAMPER_STALLED",
     "ESTIMATOR_RESTARTED",
     "EVENTS",
     "EVENT_MESSAGES",
+    "MEASURED_MARGIN_LOW",
     "NUTATION_GROWING",
     "RESIDUAL_NUTATION_HIGH",
     "SEQUENCE_GAP",
     "SEQUENCE_REPEATED",
     "SEQUENCE_RESYNCED",
+    "SPRING_MISMATCH",
     "STABILITY_MARGIN_GONE",
     "STABILITY_MARGIN_LOW",
     "TAU_INCONSISTENT",
@@ -50,15 +53,18 @@ __all__ = [
     "ConfigurationValues",
     "CraftValues",
     "DamperStalledValues",
+    "DamperValues",
     "EventType",
     "GapValues",
     "MarginValues",
+    "MeasuredMarginValues",
     "NutationGrowingValues",
     "Persistence",
     "ReasonValues",
     "RepeatedValues",
     "ResidualNutationValues",
     "ResyncValues",
+    "SpringValues",
     "StaleValues",
     "TauInconsistentValues",
     "WobbleDivergingValues",
@@ -103,6 +109,36 @@ class MarginValues(EventValues):
     spin_rate: Opt
     K: float
     regime: str
+
+
+class DamperValues(EventValues):
+    """The identified dashpot constant b with its 95 % interval against the design value, N m s/rad."""
+
+    b: Opt
+    b_lo: Opt
+    b_hi: Opt
+    b_design: float
+
+
+class SpringValues(EventValues):
+    """The identified spring constant K with its 95 % interval, the design K of the setting in effect
+    and of the other setting (N m/rad), and that setting's name."""
+
+    K: Opt
+    K_lo: Opt
+    K_hi: Opt
+    K_design: float
+    K_other: float
+    setting: str
+
+
+class MeasuredMarginValues(EventValues):
+    """The stability margin of Eq. 39 with the identified K, its 95 % interval, and the predicted one."""
+
+    margin: Opt
+    margin_lo: Opt
+    margin_hi: Opt
+    margin_predicted: Opt
 
 
 class DamperStalledValues(EventValues):
@@ -324,6 +360,55 @@ RESIDUAL_NUTATION_HIGH: EventType[ResidualNutationValues] = EventType(
     ),
     Persistence(5, 1),
 )
+DAMPER_DEGRADED: EventType[DamperValues] = EventType(
+    0x107,
+    "DAMPER_DEGRADED",
+    Severity.WARNING_LO,
+    "the dashpot identified from the nutation is off its design value: its 95 % interval lies beyond the "
+    "design b by more than the damper tolerance (a fluid leak, a cold or a clogged dashpot)",
+    DamperValues,
+    lambda v, state: (
+        f"dashpot b {_or(v.b, math.nan):.4g} N m s/rad, 95 % [{_or(v.b_lo, math.nan):.4g}, "
+        f"{_or(v.b_hi, math.nan):.4g}], design {v.b_design:.4g}"
+        if state == EventState.RAISED
+        else f"dashpot b {_or(v.b, math.nan):.4g} N m s/rad consistent with its design {v.b_design:.4g}"
+    ),
+    Persistence(5, 5),
+)
+SPRING_MISMATCH: EventType[SpringValues] = EventType(
+    0x108,
+    "SPRING_MISMATCH",
+    Severity.WARNING_HI,
+    "the spring identified from the nutation is not the commanded setting's: its 95 % interval lies "
+    "beyond that setting's design K by more than the spring tolerance (a stiffened or softened spring, "
+    "or a two-position spring that did not move when commanded)",
+    SpringValues,
+    lambda v, state: (
+        f"spring K {_or(v.K, math.nan):.4g} N m/rad, 95 % [{_or(v.K_lo, math.nan):.4g}, "
+        f"{_or(v.K_hi, math.nan):.4g}], the {v.setting} setting's design {v.K_design:.4g}"
+        + (
+            f": it reads as the other setting ({v.K_other:.4g})"
+            if v.K_lo is not None and v.K_hi is not None and v.K_lo <= v.K_other <= v.K_hi
+            else ""
+        )
+        if state == EventState.RAISED
+        else f"spring K {_or(v.K, math.nan):.4g} N m/rad consistent with the {v.setting} setting"
+    ),
+    Persistence(5, 5),
+)
+MEASURED_MARGIN_LOW: EventType[MeasuredMarginValues] = EventType(
+    0x109,
+    "MEASURED_MARGIN_LOW",
+    Severity.WARNING_LO,
+    "the stability margin with the identified K (Eq. 39) is below the warning threshold: even its 95 % "
+    "interval's upper end (the hinge as it is, not as designed)",
+    MeasuredMarginValues,
+    lambda v, _: (
+        f"measured stability margin {_or(v.margin, math.nan):.3g}, 95 % [{_or(v.margin_lo, math.nan):.3g}, "
+        f"{_or(v.margin_hi, math.nan):.3g}] (predicted {_or(v.margin_predicted, math.nan):.3g})"
+    ),
+    Persistence(5, 5),
+)
 TELEMETRY_STALE: EventType[StaleValues] = EventType(
     0x200,
     "TELEMETRY_STALE",
@@ -415,6 +500,9 @@ EVENTS: dict[str, EventType] = {
         STABILITY_MARGIN_GONE,
         DAMPER_STALLED,
         RESIDUAL_NUTATION_HIGH,
+        DAMPER_DEGRADED,
+        SPRING_MISMATCH,
+        MEASURED_MARGIN_LOW,
         TELEMETRY_STALE,
         SEQUENCE_GAP,
         SEQUENCE_REPEATED,

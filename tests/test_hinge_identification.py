@@ -71,8 +71,9 @@ def test_it_broadcasts_over_many_modes_at_once() -> None:
 
 
 def _monitored_off_design(scenario: str, k_factor: float, b_factor: float, noise: float = 0.0):
-    """The estimates of a run whose true hinge is K k_factor x, b b_factor x the design the monitor is
-    told (no stiction: Coulomb friction is not the linear dashpot), and the true (K, b)."""
+    """The estimates and events of a run whose true hinge is K k_factor x, b b_factor x the design the
+    monitor is told (no stiction: Coulomb friction is not the linear dashpot), the true (K, b) and the
+    spacecraft."""
     import dataclasses
     import math
 
@@ -98,12 +99,14 @@ def _monitored_off_design(scenario: str, k_factor: float, b_factor: float, noise
     sim = Simulation(truth)
     monitor = Monitor()
     monitor.configure(config_message(Simulation(design), 0, "start"))
-    estimates = []
+    estimates, events = [], []
     while not sim.done:
         for msg in telemetry_messages(design.craft_id, sim.advance(500)):
-            estimates += [to_builtins(m) for _, m in monitor.telemetry(msg).estimates]
+            out = monitor.telemetry(msg)
+            estimates += [to_builtins(m) for _, m in out.estimates]
+            events += [to_builtins(m) for _, m in out.events]
     spring = estimates[-1]["spring"]
-    return estimates, true_hinge.spring(spring), true_hinge.damping, design.spacecraft
+    return estimates, events, true_hinge.spring(spring), true_hinge.damping, design.spacecraft
 
 
 def _inside(x: float, interval) -> bool:
@@ -112,14 +115,20 @@ def _inside(x: float, interval) -> bool:
 
 
 @pytest.mark.parametrize(
-    ("k_factor", "b_factor", "noise"),
-    [(1.0, 0.4, 0.0), (1.6, 1.0, 1e-5), (1.0, 1.0, 1e-4)],
+    ("k_factor", "b_factor", "noise", "raised"),
+    [(1.0, 0.4, 0.0, {"DAMPER_DEGRADED"}), (1.6, 1.0, 1e-5, {"SPRING_MISMATCH"}), (1.0, 1.0, 1e-4, set())],
     ids=["damping-40pct", "spring-1.6x-noise-1e-5", "nominal-noise-1e-4"],
 )
-def test_the_monitor_identifies_a_hinge_off_design_and_the_margin_it_gives(k_factor, b_factor, noise) -> None:
+def test_the_monitor_identifies_a_hinge_off_design_and_the_margin_it_gives(
+    k_factor, b_factor, noise, raised
+) -> None:
     from nutmon.sim.analysis import theory
 
-    estimates, K, b, craft = _monitored_off_design("galileo_low_spin", k_factor, b_factor, noise)
+    estimates, events, K, b, craft = _monitored_off_design("galileo_low_spin", k_factor, b_factor, noise)
+    # the damper's events when and only when the hinge is off its design (the margin stays well above
+    # its warning here: 0.68-0.73)
+    health = {"DAMPER_DEGRADED", "SPRING_MISMATCH", "MEASURED_MARGIN_LOW"}
+    assert {e["name"] for e in events if e["state"] == "raised" and e["name"] in health} == raised
     last = estimates[-1]
     block = last["identified"]
     assert block["state"] == "identified", block["reason"]
@@ -164,3 +173,49 @@ def test_a_stalled_damper_gives_the_stiction_torque_and_a_locked_one_nothing() -
     estimates, _ = monitor_offline(locked)
     blocks = [e["identified"] for e in estimates if e["locked"]]
     assert blocks and all(b["state"] == "not_identifiable" and "locked" in b["reason"] for b in blocks)
+
+
+# --- the simulator breaks the hinge (hinge_fault events): the physics only ----------------------------
+
+
+def test_a_hinge_fault_changes_the_physics_and_not_what_the_spacecraft_reports() -> None:
+    import dataclasses
+
+    from nutmon.sim.dynamics.messages import config_message
+    from nutmon.sim.dynamics.runner import Simulation
+    from nutmon.sim.files.scenario import Event, load_scenario
+    from support import without_stiction
+
+    base = without_stiction(load_scenario("galileo_low_spin"))
+    leak = dataclasses.replace(base, events=(Event(0.0, "hinge_fault", damping=733.0),))
+    sims = {name: Simulation(sc) for name, sc in (("design", base), ("leak", leak))}
+    blocks = {name: sim.advance(6000) for name, sim in sims.items()}
+    # the configuration is the design's in both; the motion differs (half the dashpot: a slower decay)
+    assert config_message(sims["leak"], 0, "start").b == config_message(sims["design"], 0, "start").b
+    energy = {name: b.energy[-1] - b.energy[0] for name, b in blocks.items()}
+    assert abs(energy["leak"]) < abs(energy["design"])
+
+    stuck = load_scenario("stuck_spring")
+    sim = Simulation(stuck)
+    sim.advance(3001)  # past the low-spring command at 300 s
+    assert sim.spring == "low" and stuck.spacecraft.hinge.k_low == sim.K  # commanded, acked, reported
+    assert sim.hinge.setting == "high" and stuck.spacecraft.hinge.k_high == sim.hinge.K  # the physics
+    assert config_message(sim, 1, "spring").spring == "low"
+
+
+def test_a_stiffer_spring_than_its_setting_is_said_and_the_margin_measured() -> None:
+    from nutmon.sim.analysis import theory
+    from nutmon.sim.files.scenario import load_scenario
+    from support import monitor_offline
+
+    scenario = load_scenario("stiff_spring")
+    estimates, events = monitor_offline(scenario)
+    raised = {e["name"] for e in events if e["state"] == "raised"}
+    assert "SPRING_MISMATCH" in raised and "DAMPER_DEGRADED" not in raised
+    block = estimates[-1]["identified"]
+    K = 144.0  # the fault's
+    assert block["k"] == pytest.approx(K, rel=0.01) and _inside(K, block["k_95"])
+    mp, spin = scenario.spacecraft.mass_properties, estimates[-1]["spin_rate"]
+    margin = float(theory.stability_margin(mp, K, spin, scenario.spacecraft.j0))
+    assert _inside(margin, block["margin_95"])
+    assert not _inside(estimates[-1]["predicted"]["stability_margin"], block["margin_95"])

@@ -34,6 +34,8 @@ SHIPPED = {
     "axial_burn",
     "unstable_appendage",
     "noisy_sensors",
+    "stiff_spring",
+    "stuck_spring",
 }
 BASE = tomllib.loads(resources.files("nutmon.sim.scenarios").joinpath("thruster_step.toml").read_text())
 

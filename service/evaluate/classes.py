@@ -62,7 +62,14 @@ NOISE_LEVELS = (0.0, 1e-5, 1e-4)  # rad/s per gyro sample at 10 Hz
 RATE_HZ = 10.0
 HINGE_NOISE_PER_GYRO = 2.0  # rad of hinge noise per rad/s of gyro noise: the noisy_sensors ratio
 # the alarms an operator acts on: any raise of one the class does not expect is a false alarm
-ALARMS = ("DAMPER_STALLED", "TAU_INCONSISTENT", "NUTATION_GROWING", "WOBBLE_DIVERGING")
+ALARMS = (
+    "DAMPER_STALLED",
+    "TAU_INCONSISTENT",
+    "NUTATION_GROWING",
+    "WOBBLE_DIVERGING",
+    "DAMPER_DEGRADED",
+    "SPRING_MISMATCH",
+)
 STARTS = ("pure", "generic")
 # a generic start's size: the largest nutation cone angle its linear motion reaches over its first two
 # nutation periods (drawn per seed), and the most the hinge swings meanwhile (deg): small angles

@@ -13,23 +13,31 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nutmon.schemas.events import (
+    DAMPER_DEGRADED,
     DAMPER_STALLED,
     EVENTS,
+    MEASURED_MARGIN_LOW,
     NUTATION_GROWING,
     RESIDUAL_NUTATION_HIGH,
+    SPRING_MISMATCH,
     STABILITY_MARGIN_GONE,
     STABILITY_MARGIN_LOW,
     TAU_INCONSISTENT,
     TELEMETRY_STALE,
     WOBBLE_DIVERGING,
     DamperStalledValues,
+    DamperValues,
     EventType,
     MarginValues,
+    MeasuredMarginValues,
     NutationGrowingValues,
     ResidualNutationValues,
+    SpringValues,
     TauInconsistentValues,
     WobbleDivergingValues,
 )
+from nutmon.schemas.messages import Identified
+from nutmon.schemas.types import IdentificationState
 from nutmon.service.estimators import fit_real_mode
 from nutmon.service.monitor.events import Condition, Event
 from nutmon.service.monitor.settings import Z95, MonitorSettings
@@ -40,6 +48,7 @@ __all__ = [
     "CONDITIONS",
     "Conditions",
     "DriftTracker",
+    "damper_checks",
     "divergence_check",
     "fit_checks",
     "json_float",
@@ -315,6 +324,58 @@ def margin_checks(
         (STABILITY_MARGIN_LOW, 0 < m < settings.margin_warning),
     ):
         e = conditions[event].update(t, bool(cond), values)
+        if e:
+            out.append(e)
+    return out
+
+
+def _beyond(interval: tuple[float | None, float | None], design: float, tolerance: float) -> bool | None:
+    """Whether a 95 % interval lies beyond `design` by more than `tolerance` of it (either side); None
+    when an end is missing (the evidence is unknown)."""
+    lo, hi = interval
+    if lo is None or hi is None:
+        return None
+    return hi < design * (1.0 - tolerance) or lo > design * (1.0 + tolerance)
+
+
+def damper_checks(
+    conditions: Conditions,
+    t: float,
+    identified: Identified | None,
+    design_b: float,
+    design_K: float,
+    other_K: float,
+    setting: str,
+    predicted_margin: float | None,
+    settings: MonitorSettings,
+) -> list[Event]:
+    """DAMPER_DEGRADED, SPRING_MISMATCH and MEASURED_MARGIN_LOW from the identified hinge: evaluated only
+    while it is `identified` (otherwise unknown: no evidence either way), each against the design of the
+    setting in effect (N m s/rad, N m/rad) beyond its tolerance."""
+    if identified is None or identified.state != IdentificationState.IDENTIFIED:
+        return []  # unknown: neither raises nor clears (Condition.update with None)
+    block = identified
+    high = block.margin_95[1]
+    checks = (
+        (
+            DAMPER_DEGRADED,
+            _beyond(block.b_95, design_b, settings.damper_tolerance),
+            lambda: DamperValues(block.b, *block.b_95, design_b),
+        ),
+        (
+            SPRING_MISMATCH,
+            _beyond(block.k_95, design_K, settings.spring_tolerance),
+            lambda: SpringValues(block.k, *block.k_95, design_K, other_K, setting),
+        ),
+        (
+            MEASURED_MARGIN_LOW,
+            high is not None and high < settings.margin_warning,
+            lambda: MeasuredMarginValues(block.margin, *block.margin_95, predicted_margin),
+        ),
+    )
+    out = []
+    for event, condition, values in checks:
+        e = conditions[event].update(t, condition, values)
         if e:
             out.append(e)
     return out

@@ -18,11 +18,12 @@ from nutmon.schemas.events import (
     ReasonValues,
 )
 from nutmon.schemas.messages import Estimate, EstimatorStatus, Housekeeping, Telemetry
-from nutmon.schemas.types import FitState
+from nutmon.schemas.types import FitState, Spring
 from nutmon.service.estimators import FitResult, TauInterval, tau_interval
 from nutmon.service.monitor.checks import (
     Conditions,
     DriftTracker,
+    damper_checks,
     divergence_check,
     fit_checks,
     margin_checks,
@@ -288,6 +289,11 @@ class CraftMonitor:
         message = self._messages.message(
             t, spin, fit_state, shown, interval, recent, held, age, w, base, self.hinge, divergence, spin_p
         )
+        h, other = self.craft.hinge, Spring.HIGH if self.hinge.spring == Spring.LOW else Spring.LOW
+        events += damper_checks(
+            self.conditions, t, message.identified, h.damping, self.K, h.spring(other), self.hinge.spring,
+            base.prediction.stability_margin, self.settings,
+        )  # fmt: skip
         return message, events
 
     def _divergence(self) -> tuple[float, float | None, float | None] | None:

@@ -36,6 +36,11 @@ class MonitorSettings:
     # the prediction's own relative 1-sigma (mass-property knowledge): TAU_INCONSISTENT compares
     # |tau_hat - tau_pred| with tau_sigmas sqrt(sigma_tau^2 + (tolerance tau_pred)^2)
     prediction_tolerance: float = 0.02
+    # the identified hinge is judged against its design only beyond these shares of the design value
+    # (DAMPER_DEGRADED, SPRING_MISMATCH): a dashpot's b moves some per cent with temperature and a spring's
+    # K with manufacture; an interval that clears the design by less is a hinge within its tolerance
+    damper_tolerance: float = 0.10
+    spring_tolerance: float = 0.10
     # 3, as every other check, not 1.96: a converged estimate is judged every estimate for the rest of
     # the run, and its error drifts slowly, so a 95 % bar is crossed somewhere in many honest runs (1 of 10
     # torque-step runs at 1e-4 rad/s once they converge); the tolerance above covers a real mismatch

@@ -17,6 +17,7 @@ import numpy as np
 from nutmon.schemas.types import Spring
 from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.dynamics import nonlinear as dyn
+from nutmon.sim.dynamics.hinge import PhysicalHinge, fault_values
 from nutmon.sim.dynamics.linear import LinearStepper, angular_momentum_eq19
 from nutmon.sim.dynamics.sensors import Sensors
 from nutmon.sim.files.scenario import Scenario
@@ -78,8 +79,9 @@ class Simulation:
         self.params = dyn.body_parameters(craft.body1, craft.body2)
         self._thrust_point = dyn.system_cm_point(craft.body1, craft.body2)  # burns: c.m.-aligned thrust
         init = scenario.initial
-        self.spring: Spring = init.spring
+        self.spring: Spring = init.spring  # the setting commanded (reported and acked)
         self.locked = init.locked
+        self.hinge = PhysicalHinge.of(craft.hinge, init.spring)  # the physics' (hinge.py)
         self.samples_done = 0
         self.spin_rate = init.spin_rate  # linear model only: Omega, changed by spin torques
         rates = (init.transverse_rates[0], init.transverse_rates[1], init.spin_rate)
@@ -103,14 +105,17 @@ class Simulation:
             if e.kind == "spin"
         ]
         fastest = 0.0
-        for K in (craft.hinge.k_low, craft.hinge.k_high):
-            for spin in spins:
-                modes = exact_modes(self.mp, K, craft.hinge.damping, max(abs(spin), 1e-6))
-                fastest = max(fastest, float(np.max(np.abs(modes.eigenvalues))))
+        springs, dampings = fault_values(craft.hinge, self.scenario.events)
+        for K in springs:
+            for b in dampings:
+                for spin in spins:
+                    modes = exact_modes(self.mp, K, b, max(abs(spin), 1e-6))
+                    fastest = max(fastest, float(np.max(np.abs(modes.eigenvalues))))
         return min(self.scenario.max_step, STIFFNESS_STEP_FACTOR / fastest if fastest > 0 else math.inf)
 
     @property
     def K(self) -> float:
+        """The design K of the setting commanded, N m/rad (what the configuration says)."""
         return self.scenario.spacecraft.hinge.spring(self.spring)
 
     @property
@@ -131,6 +136,7 @@ class Simulation:
         if setting == self.spring:
             return CommandResult(True, f"spring already {setting}")
         self.spring = str(setting)  # type: ignore[assignment]
+        self.hinge.commanded(self.spring)  # a stuck spring acks the command and stays where it is
         return CommandResult(True, f"spring set to {setting} (K = {self.K:g} N m/rad)", changed=True)
 
     def command_lockout(self, locked: bool) -> CommandResult:
@@ -159,14 +165,20 @@ class Simulation:
     # --- the timeline --------------------------------------------------------------------------
 
     def _apply_switches(self, step: int) -> None:
-        """Spring and lockout events whose step has come."""
+        """Spring, lockout and hinge-fault events whose step has come."""
         for i, (start, _, e) in enumerate(self._events):
-            if e.kind in ("spring", "lockout") and start <= step and i not in self._switches_done:
+            if (
+                e.kind in ("spring", "lockout", "hinge_fault")
+                and start <= step
+                and i not in self._switches_done
+            ):
                 self._switches_done.add(i)
                 if e.kind == "spring":
                     self.command_spring(e.setting)  # type: ignore[arg-type]
-                else:
+                elif e.kind == "lockout":
                     self.command_lockout(bool(e.locked))
+                else:
+                    self.hinge.broken(e)
 
     def _inputs_at(self, step: int) -> tuple[np.ndarray, np.ndarray, float]:
         """(body torque N m, burn force N through the system c.m., axial acceleration m/s^2) at a step."""
@@ -227,13 +239,18 @@ class Simulation:
             "modes": modes,
             "spring_high": np.full(len(boundaries), self.spring == "high"),
             "locked": np.full(len(boundaries), self.locked),
-            "K": np.full(len(boundaries), self.K),
+            "K": np.full(len(boundaries), self.hinge.K),
         }
 
     def _nonlinear_segment(self, step, end, boundaries, torque, force):
         hinge = self.scenario.spacecraft.hinge
         inp = dyn.make_inputs(
-            self.K, hinge.damping, hinge.stiction_torque, torque, force, force_point=self._thrust_point
+            self.hinge.K,
+            self.hinge.damping,
+            hinge.stiction_torque,
+            torque,
+            force,
+            force_point=self._thrust_point,
         )
         mode = dyn.LOCKED if self.locked else self.mode
         out_x, out_m = [], []
@@ -263,10 +280,10 @@ class Simulation:
     def _linear_segment(self, n, step, boundaries, torque, accel):
         t_beta = -self.mp.m2 * self.mp.R2y * accel  # Eq. 47 (the linear model needs it injected)
         T = np.array([torque[0], torque[1], t_beta])
-        damping = self.scenario.spacecraft.hinge.damping
+        damping, K = self.hinge.damping, self.hinge.K
         offsets = (boundaries - step).astype(int)  # steps from the segment start to each sample
         if torque[2] == 0.0:
-            stepper = LinearStepper.build(self.mp, self.K, damping, self.spin_rate, self.dt, self.locked)
+            stepper = LinearStepper.build(self.mp, K, damping, self.spin_rate, self.dt, self.locked)
             if len(offsets):
                 lin = stepper.run_strided(self.xl, T, int(offsets[0]), self.substeps, len(offsets))
             else:
@@ -277,7 +294,7 @@ class Simulation:
             lin, spins = np.empty((len(offsets), 4)), np.empty(len(offsets))
             x, k = self.xl, 0
             for i in range(1, n + 1):
-                stepper = LinearStepper.build(self.mp, self.K, damping, self.spin_rate, self.dt, self.locked)
+                stepper = LinearStepper.build(self.mp, K, damping, self.spin_rate, self.dt, self.locked)
                 x = stepper.run(x, T, 1)[0]
                 self.spin_rate += torque[2] / self.mp.C * self.dt
                 if k < len(offsets) and i == offsets[k]:

@@ -35,6 +35,7 @@ import msgspec
 
 from nutmon.schemas.documents import (
     BurnEvent,
+    HingeFaultEvent,
     HingeOverrides,
     ScenarioDocument,
     ScenarioEvent,
@@ -76,7 +77,8 @@ class ScenarioFileError(InputFileError):
 class Event:
     """One timeline entry. t, duration: s (duration None = stays on). torque: N m (body 1 axes).
     acceleration: m/s^2 along body +Z (burn), thrust line through the system c.m. shifted by cm_offset
-    (m, body 1 axes). torque_z: N m (spin). setting: spring. locked: lockout."""
+    (m, body 1 axes). torque_z: N m (spin). setting: spring. locked: lockout. damping (N m s/rad), k_low,
+    k_high (N m/rad), spring_stuck: a hinge fault (the physics only)."""
 
     t: float
     kind: str
@@ -87,6 +89,11 @@ class Event:
     torque_z: float = 0.0
     setting: Spring | None = None
     locked: bool | None = None
+    # hinge_fault: the physical hinge from t on (None: unchanged); spring_stuck: commands acked, not obeyed
+    damping: float | None = None
+    k_low: float | None = None
+    k_high: float | None = None
+    spring_stuck: bool | None = None
 
     @property
     def end(self) -> float:
@@ -200,6 +207,10 @@ def _event(e: ScenarioEvent) -> Event:
         return Event(e.t, kind, e.duration, torque_z=e.torque_z)
     if isinstance(e, SpringEvent):
         return Event(e.t, kind, setting=e.setting)
+    if isinstance(e, HingeFaultEvent):
+        return Event(
+            e.t, kind, damping=e.damping, k_low=e.k_low, k_high=e.k_high, spring_stuck=e.spring_stuck
+        )
     return Event(e.t, kind, locked=e.locked)
 
 
