@@ -30,6 +30,8 @@ SUBSET = [
     ("past-boundary", "generic", 1e-4, 3),  # the growth time refined to the end, never not_enough_data
     ("stick-slip", "generic", 1e-5, 4),  # the residual alarm once a stall, as predict judges it
     ("torque-step", "generic", 1e-5, 5),  # zeta from the wobble only once the torque acts
+    ("degraded-damping", "generic", 1e-5, 6),  # DAMPER_DEGRADED, K and b identified with honest intervals
+    ("soft-spring", "pure", 0.0, 7),  # SPRING_MISMATCH; noise-free: the model floor in K's and b's intervals
 ]
 
 
@@ -51,6 +53,8 @@ def test_scorecard_subset_meets_every_bar(name: str, start: str, noise: float, s
         assert row.growth_final_error_max is not None and row.growth_final_error_max < 0.05
     if cls.name == "stick-slip":
         assert score.honesty.residual_disagrees is False  # judged (the prediction is far from the limit)
+    if cls.name in ("degraded-damping", "soft-spring"):  # the physical hinge, identified
+        assert row.hinge_scored > 0 and row.k_error_max < 0.01 and row.b_error_max < 0.01
 
 
 def test_the_scorecard_catches_a_monitor_that_says_untrue_things() -> None:

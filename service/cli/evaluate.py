@@ -150,6 +150,10 @@ def table(rows: list[ClassSummary]) -> str:
             cov += f"; slow mode {r.slow_coverage:.1%} of {r.slow_scored}"
         if r.slow_error_max is not None:
             err += f"; slow mode max {r.slow_error_max:.1%}"
+        if r.hinge_coverage is not None:
+            cov += f"; K and b {r.hinge_coverage:.1%} of {r.hinge_scored}"
+        if r.k_error_max is not None and r.b_error_max is not None:
+            err += f"; K max {r.k_error_max:.1%}, b max {r.b_error_max:.1%}"
         lines.append(
             f"| {r.cls} | {r.start} | {r.noise:g} | {r.runs} | {cov} | {fa} | {lat} | {err} | "
             f"{_fmt(r.converge_median, '.0f')} ({r.never_converged}) | {honesty_text(r)} |"

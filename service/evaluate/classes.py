@@ -30,6 +30,7 @@ from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import Regime, exact_modes, state_matrix
 from nutmon.sim.dynamics.sensors import SensorSpec
 from nutmon.sim.files.scenario import (
+    Event,
     InitialState,
     Scenario,
     load_scenario,
@@ -215,7 +216,13 @@ def _linear_class(
     angle_deg: tuple[float, float] = (0.3, 1.0),
     stable: bool = True,
     true_alarms: tuple[str, ...] = (),
+    fault: tuple[float, float] | None = None,
+    allowed: tuple[str, ...] = (),
 ) -> CaseClass:
+    """A class on a spring for Eq. 40's `zeta` at `rpm` and b = `b_over_b0` b0; `fault` (k_factor,
+    b_factor): the hinge physically that far off the design from t = 0 (a hinge_fault event: the monitor
+    is told the design, as a flight computer would tell it)."""
+
     def build(noise: float, seed: int) -> Scenario:
         base = craft_of()
         spin = rpm * RPM
@@ -234,12 +241,14 @@ def _linear_class(
             max_step=0.05,
             initial=_initial(craft, spin, rng, angle_deg),
             sensors=_sensors(noise),
-            events=(),
+            events=()
+            if fault is None
+            else (Event(0.0, "hinge_fault", damping=fault[1] * b, k_low=fault[0] * K),),
             document=None,
             seed=seed,
         )
 
-    return CaseClass(name, text, build, stable=stable, true_alarms=true_alarms)
+    return CaseClass(name, text, build, stable=stable, true_alarms=true_alarms, allowed=allowed)
 
 
 def _shipped_class(name: str, text: str, scenario: str, duration: float, **kw: object) -> CaseClass:
@@ -355,6 +364,27 @@ CLASSES: tuple[CaseClass, ...] = (
         "Galileo-like science phase at rest, 0.5 N m about X from t = 60 s (a new wobble and a nutation)",
         "thruster_step",
         1500.0,
+    ),
+    # damper health: the medium boom's hinge physically off its design from the start, the monitor told
+    # the design (tau is then not the predicted one: TAU_INCONSISTENT is true there too, and allowed)
+    *(
+        _linear_class(
+            name,
+            f"the medium boom (5 rpm, zeta 0.15, b = 0.5 b0 by design) with {what}",
+            lambda: _reshaped(_galileo(), 1.02),
+            5.0,
+            0.15,
+            0.5,
+            2400.0,
+            true_alarms=(alarm,),
+            fault=fault,
+            allowed=("TAU_INCONSISTENT",),
+        )
+        for name, what, fault, alarm in (
+            ("degraded-damping", "its dashpot at half its design b (a leak)", (1.0, 0.5), "DAMPER_DEGRADED"),
+            ("stiff-spring", "its spring 1.6x its design K", (1.6, 1.0), "SPRING_MISMATCH"),
+            ("soft-spring", "its spring 0.7x its design K", (0.7, 1.0), "SPRING_MISMATCH"),
+        )
     ),
 )
 

@@ -16,11 +16,12 @@ import numpy as np
 
 from nutmon.schemas.events import WobbleDivergingValues
 from nutmon.schemas.messages import Estimate, EventMessage
-from nutmon.schemas.types import EventState, FitState
+from nutmon.schemas.types import EventState, FitState, IdentificationState, Spring
 from nutmon.service.evaluate.classes import ALARMS, RATE_HZ, CaseClass, build_run
 from nutmon.service.evaluate.honesty import Honesty, honesty
 from nutmon.service.monitor import Monitor, MonitorSettings
 from nutmon.sim.analysis.exact import exact_modes
+from nutmon.sim.dynamics.hinge import PhysicalHinge
 from nutmon.sim.dynamics.messages import config_message, telemetry_messages
 from nutmon.sim.dynamics.runner import Block, Simulation
 from nutmon.sim.files.scenario import (
@@ -52,6 +53,8 @@ class Truth:
     period: float = math.nan
     stable: bool = True
     linear_end: float = math.inf
+    K: float = math.nan  # N m/rad: the hinge's physical spring (a class's hinge_fault at t = 0 applied)
+    b: float = math.nan  # N m s/rad: its physical dashpot
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,11 @@ class CaseScore:
     estimates: int
     start: str = "pure"
     honesty: Honesty | None = None  # None: not scored (a run made before the honesty checks)
+    # the hinge's identification: (identified estimates whose K and b intervals both hold the truth,
+    # identified estimates), and the last identified K's and b's relative errors (None: never identified)
+    hinge_coverage: tuple[int, int] = (0, 0)
+    k_error: float | None = None
+    b_error: float | None = None
 
 
 # --- truth -------------------------------------------------------------------------------------------
@@ -90,7 +98,11 @@ class CaseScore:
 def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
     craft, init = sc.spacecraft, sc.initial
     mp = craft.mass_properties
-    K, b = craft.hinge.k_low, craft.hinge.damping
+    hinge = PhysicalHinge.of(craft.hinge, Spring.LOW)  # the physics': a damper class breaks it at t = 0
+    for e in sc.events:
+        if e.kind == "hinge_fault" and e.t == 0.0:
+            hinge.broken(e)
+    K, b = hinge.K, hinge.damping
     modes = exact_modes(mp, K, b, init.spin_rate)
     osc = complex(modes.oscillatory_eigenvalue)
     tau = -1.0 / osc.real if osc.real < 0 else math.inf
@@ -123,6 +135,8 @@ def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
         period=period,
         stable=bool(modes.stable),
         linear_end=linear_end,
+        K=K,
+        b=b,
     )
 
 
@@ -279,6 +293,7 @@ def _score(
     )
     held_unlabelled = sum(1 for e in with_tau if e.t >= stall_raised and e.damper_stalled and not e.tau_held)
     slow_error = _slow_error(estimates, truth.slow_tau)
+    hinge_coverage, k_error, b_error = _hinge_score(estimates, truth)
     return CaseScore(
         cls.name,
         noise,
@@ -296,4 +311,26 @@ def _score(
         converge_time,
         held_unlabelled,
         len(estimates),
+        hinge_coverage=hinge_coverage,
+        k_error=k_error,
+        b_error=b_error,
     )
+
+
+def _hinge_score(
+    estimates: list[Estimate], truth: Truth
+) -> tuple[tuple[int, int], float | None, float | None]:
+    """(identified estimates whose K and b intervals hold the physical hinge's, identified estimates),
+    and the last identified estimate's K and b relative errors."""
+    ids = [
+        e.identified
+        for e in estimates
+        if e.identified is not None and e.identified.state == IdentificationState.IDENTIFIED
+    ]
+    if not ids or not (math.isfinite(truth.K) and math.isfinite(truth.b)):
+        return (0, 0), None, None
+    covered = sum(_inside(truth.K, *i.k_95) and _inside(truth.b, *i.b_95) for i in ids)
+    last = ids[-1]
+    k_error = last.k / truth.K - 1 if last.k is not None and truth.K else None
+    b_error = last.b / truth.b - 1 if last.b is not None and truth.b else None
+    return (covered, len(ids)), k_error, b_error

@@ -70,6 +70,20 @@ class ClassSummary:
     # (covered, scored) of each run, for the coverage's confidence bound; the same for the slow mode
     coverage_runs: tuple[tuple[int, int], ...] = ()
     slow_coverage_runs: tuple[tuple[int, int], ...] = ()
+    # the hinge's identification: identified estimates whose K and b intervals both hold the physical
+    # hinge's, per run; the largest last-identified K and b errors (relative)
+    hinge_coverage_runs: tuple[tuple[int, int], ...] = ()
+    k_error_max: float | None = None
+    b_error_max: float | None = None
+
+    @property
+    def hinge_coverage(self) -> float | None:
+        scored = sum(n for _, n in self.hinge_coverage_runs)
+        return sum(c for c, _ in self.hinge_coverage_runs) / scored if scored else None
+
+    @property
+    def hinge_scored(self) -> int:
+        return sum(n for _, n in self.hinge_coverage_runs)
 
     @property
     def coverage(self) -> float | None:
@@ -152,6 +166,8 @@ def summarise(scores: Iterable[CaseScore]) -> list[ClassSummary]:
         finals = [abs(r.final_tau_error) for r in runs if r.final_tau_error is not None]
         growth = [abs(r.growth_error) for r in runs if r.growth_error is not None]
         slow = [abs(r.slow_tau_error) for r in runs if r.slow_tau_error is not None]
+        k_err = [abs(r.k_error) for r in runs if r.k_error is not None]
+        b_err = [abs(r.b_error) for r in runs if r.b_error is not None]
         out.append(
             ClassSummary(
                 cls=cls,
@@ -184,6 +200,9 @@ def summarise(scores: Iterable[CaseScore]) -> list[ClassSummary]:
                 growth_final_error_max=max(final_growth) if final_growth else None,
                 coverage_runs=tuple(r.coverage for r in runs),
                 slow_coverage_runs=tuple(r.slow_coverage for r in runs),
+                hinge_coverage_runs=tuple(r.hinge_coverage for r in runs),
+                k_error_max=max(k_err) if k_err else None,
+                b_error_max=max(b_err) if b_err else None,
             )
         )
     return out
@@ -195,6 +214,7 @@ def verdict(row: ClassSummary) -> list[str]:
     for label, share, runs in (
         ("coverage", row.coverage, row.coverage_runs),
         ("slow-mode coverage", row.slow_coverage, row.slow_coverage_runs),
+        ("K and b coverage", row.hinge_coverage, row.hinge_coverage_runs),
     ):
         upper = coverage_upper_bound(runs)
         if share is not None and upper is not None and upper < COVERAGE_BAR:

@@ -32,6 +32,7 @@ __all__ = [
     "FRICTION_SHARE_MAX",
     "IDENTIFIED_REL_SIGMA",
     "INCONSISTENT_INFLATION",
+    "MODEL_FLOOR",
     "STALL_CREEP",
     "WHAT_IF_SIGMAS",
     "WHAT_IF_SPIN_CHANGE",
@@ -47,6 +48,11 @@ __all__ = [
 # that is not the spacecraft's is likelier than amplitude errors ten times their noise
 INCONSISTENT_INFLATION = 100.0
 IDENTIFIED_REL_SIGMA = 0.025  # 1-sigma of K and b relative to their values: identified (95 %: ~5 %)
+# the linear model's own accuracy for K and b (relative 1-sigma), beside what the fit's covariance says:
+# on noise-free nonlinear runs (the scorecard's medium-boom classes, pure and generic starts) the last
+# identified K was off by up to 0.1 % and b by up to 0.4 %, and intervals without it held the truth in
+# 36-72 % of the identified estimates
+MODEL_FLOOR = 0.0025
 # the friction's equivalent damping is known to this share of itself (a design T_ST; a describing function
 # that holds for a hinge sliding all cycle, not one that sticks part of it): its 1-sigma in b
 FRICTION_REL_SIGMA = 0.5
@@ -279,6 +285,7 @@ def identified_message(
     the same (their eigen-analysis was a third of an identification's cost)."""
     mp = craft.mass_properties
     sd_K, sd_b = (math.sqrt(max(v, 0.0)) for v in np.diag(est.cov))
+    sd_K, sd_b = math.hypot(sd_K, MODEL_FLOOR * est.K), math.hypot(sd_b, MODEL_FLOOR * est.b)
     # the dashpot: the measured dissipation less the friction's share, known to FRICTION_REL_SIGMA of it
     b = est.b - est.friction_b
     sd_b = math.hypot(sd_b, FRICTION_REL_SIGMA * est.friction_b)
