@@ -219,3 +219,30 @@ def test_a_stiffer_spring_than_its_setting_is_said_and_the_margin_measured() -> 
     margin = float(theory.stability_margin(mp, K, spin, scenario.spacecraft.j0))
     assert _inside(margin, block["margin_95"])
     assert not _inside(estimates[-1]["predicted"]["stability_margin"], block["margin_95"])
+
+
+def test_the_report_shows_the_identified_hinge_against_its_design() -> None:
+    """`nutmon report`: a panel of K and b over their design values (stiff_spring: K 1.6x, b 1x), and the
+    last identification in the summary and its JSON."""
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from nutmon.service.monitor import MonitorSettings
+    from nutmon.service.recording.offline import monitor_recording
+    from nutmon.service.view.report import draw_figure, gather
+
+    recording = Path(__file__).resolve().parents[1] / "recordings" / "stiff_spring.mcap"
+    (run,) = gather(msg for _, msg in monitor_recording(recording, MonitorSettings())).values()
+    fig = draw_figure(run)
+    (panel,) = [ax for ax in fig.axes if ax.get_title().startswith("damper health")]
+    lines = {str(ln.get_label()).split()[0]: np.asarray(ln.get_ydata(), float) for ln in panel.get_lines()}
+    assert lines["K"][np.isfinite(lines["K"])][-1] == pytest.approx(1.6, rel=0.01)
+    assert lines["b"][np.isfinite(lines["b"])][-1] == pytest.approx(1.0, rel=0.01)
+    plt.close(fig)
+    doc = run.summary_document()
+    assert doc["identified"]["state"] == "identified" and doc["identified"]["k"] == pytest.approx(
+        144.0, rel=0.01
+    )
+    assert any(label.startswith("hinge K identified") for label, _ in run.summary())

@@ -401,6 +401,7 @@ def test_each_spacecraft_has_its_own_tree_and_the_fleet_one_row_each(fleet_rrd) 
     # the science phase ends at the stiction floor: stalled, tau 186.5 s [181.7, 191.7] against 184.3
     assert last[3].startswith("| galileo-like | stalled |") and "DAMPER_STALLED" in last[3]
     assert "| 184.3 |" in last[3]
+    assert "| not_identifiable |" in last[3]  # the damper column: a stalled hinge shows no K or b
 
 
 def test_the_blueprint_has_a_fleet_tab_and_a_tab_per_spacecraft() -> None:
@@ -525,3 +526,23 @@ def test_the_3d_view_shows_the_present_and_the_cone_s_trace_not_a_fan_of_arrows(
     first_tip = rows[-1][1][0][0]
     (then,) = [strips[0][-1] for t, strips in rows if abs(t - (t_end - TRACE_SECONDS)) < 0.5]
     assert np.allclose(first_tip, then, atol=1e-6)
+
+
+def test_the_view_plots_the_identified_hinge_against_its_design(tmp_path: Path) -> None:
+    """stiff_spring: the damper panel's K at 1.6x its design with a band around it, b at 1x, and the
+    margin with the identified K beside the designed one."""
+    out = tmp_path / "stiff_spring.rrd"
+    convert(RECORDINGS / "stiff_spring.mcap", out)
+    chunks = _chunks(out)
+    r = "/spacecraft/galileo-like"
+    _, k = _scalars(chunks[r + "/damper/K"])
+    _, k_lo = _scalars(chunks[r + "/damper/K_lo95"])
+    _, k_hi = _scalars(chunks[r + "/damper/K_hi95"])
+    _, b = _scalars(chunks[r + "/damper/b"])
+    assert k[-1] == pytest.approx(1.6, rel=0.01) and k_lo[-1] < k[-1] < k_hi[-1]
+    assert b[-1] == pytest.approx(1.0, rel=0.01)
+    _, identified = _scalars(chunks[r + "/margin/identified"])
+    _, designed = _scalars(chunks[r + "/margin/predicted"])
+    assert identified[-1] == pytest.approx(0.726, abs=0.002) and designed[-1] == pytest.approx(
+        0.676, abs=0.002
+    )

@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from nutmon.schemas.messages import Estimate, EventMessage, Truth
+from nutmon.schemas.codec import to_builtins
+from nutmon.schemas.messages import Estimate, EventMessage, Identified, Truth
 from nutmon.schemas.types import EventState, Severity
 
 if TYPE_CHECKING:
@@ -84,6 +85,13 @@ class CraftRun:
                 (f"last {what} e-folding time", f"{_fmt(growing.growth_time, 's')} at t = {growing.t:.1f} s"),
                 ("its 95 % interval", f"[{_fmt(glo, '')}, {_fmt(ghi, '')}] s"),
             ]
+        ident = self.identified
+        if ident is not None:  # the damper's health, as last identified
+            rows += [
+                (f"hinge K identified ({ident.state})", _with_interval(ident.k, ident.k_95, "N m/rad")),
+                ("hinge b identified", _with_interval(ident.b, ident.b_95, "N m s/rad")),
+                ("measured stability margin (Eq. 39)", _with_interval(ident.margin, ident.margin_95, "")),
+            ]
         if last.nutation_angle is not None:
             rows.append(("final nutation angle", f"{last.nutation_angle * DEG:.4g} deg"))
         raised: dict[str, int] = {}
@@ -136,13 +144,26 @@ class CraftRun:
             if e.state != EventState.CLEARED:
                 raised[e.name] = raised.get(e.name, 0) + 1
         doc["events"] = dict(sorted(raised.items()))
+        doc["identified"] = None if self.identified is None else to_builtins(self.identified)
         return doc
+
+    @property
+    def identified(self) -> Identified | None:
+        """The last estimate's damper-health block that has a K (identified or converging), if any."""
+        return next(
+            (e.identified for e in reversed(self.estimates) if e.identified is not None and e.identified.k),
+            None,
+        )
 
 
 def _fmt(x: float | None, unit: str) -> str:
     if x is None or not math.isfinite(x):
         return "-"
     return f"{x:.4g}{' ' + unit if unit else ''}"
+
+
+def _with_interval(x: float | None, interval: tuple[float | None, float | None], unit: str) -> str:
+    return f"{_fmt(x, unit)} [{_fmt(interval[0], '')}, {_fmt(interval[1], '')}]"
 
 
 def _inside(x: float | None, lo: float | None, hi: float | None) -> str:
@@ -251,15 +272,54 @@ def _fitted_envelope(run: CraftRun) -> tuple[list[float], list[float], float] | 
     return span, [level * DEG * math.exp(-(x - conv.t) / conv.tau) for x in span], conv.tau
 
 
+def _identified(e: Estimate, get) -> float | None:
+    """A field of the estimate's identified block where the hinge is identified or converging."""
+    i = e.identified
+    return get(i) if i is not None and i.state in ("identified", "converging", "inconsistent") else None
+
+
+def _damper_panel(ax: Any, run: CraftRun) -> None:
+    """The damper's health: identified K and b over their design values (the setting in effect), each
+    with its 95 % band, beside 1 (as designed)."""
+    shown: list[float] = []
+    for name, get, get95, design, color in (
+        ("K", lambda i: i.k, lambda i: i.k_95, lambda e: e.predicted.K, "C0"),
+        ("b", lambda i: i.b, lambda i: i.b_95, lambda e: e.predicted.b, "C1"),
+    ):
+
+        def ratio(e: Estimate, g, _design=design) -> float | None:
+            d = _design(e)
+            v = _identified(e, g)
+            return v / d if v is not None and d else None
+
+        t, v, lo, hi = _series(
+            run,
+            lambda e, _g=get: ratio(e, _g),
+            lambda e, _g=get95: ratio(e, lambda i: _g(i)[0]),
+            lambda e, _g=get95: ratio(e, lambda i: _g(i)[1]),
+        )
+        if v:
+            ax.fill_between(t, lo, hi, color=color, alpha=0.15)
+            ax.plot(t, v, color=color, lw=1.5, label=f"{name} identified / design (95 % band)")
+            shown += [x for x in v if math.isfinite(x)]
+    ax.axhline(1.0, color="k", lw=1.0, label="as designed")
+    # 0 to 2.5 x design; further where the hinge is (a stuck stiff spring reads as 100x the soft one)
+    ax.set_ylim(0.0, max(2.5, 1.2 * max(shown, default=0.0)))
+    ax.set_ylabel("identified / design")
+    ax.set_title("damper health: the hinge identified from the nutation")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True, alpha=0.3)
+
+
 def draw_figure(run: CraftRun) -> Any:
-    """Four panels (a matplotlib Figure): nutation with the fitted envelope, tau with its interval and the
-    predictions, the wobble, the events on a timeline."""
+    """Five panels (a matplotlib Figure): nutation with the fitted envelope, tau with its interval and the
+    predictions, the wobble, the damper's identified K and b against design, the events on a timeline."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(4, 1, figsize=(10, 13), sharex=True, height_ratios=[3, 3, 2, 2])
+    fig, axes = plt.subplots(5, 1, figsize=(10, 15.5), sharex=True, height_ratios=[3, 3, 2, 2, 2])
     ax = axes[0]
     t, nut = _series(run, lambda e: None if e.nutation_angle is None else e.nutation_angle * DEG)
     if run.truth_t:
@@ -327,7 +387,9 @@ def draw_figure(run: CraftRun) -> Any:
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="best", fontsize=8)
     ax.grid(True, alpha=0.3)
 
-    ax = axes[3]
+    _damper_panel(axes[3], run)
+
+    ax = axes[4]
     names = sorted({e.name for e in run.events}, key=lambda n: n)
     for e in run.events:
         y = names.index(e.name)

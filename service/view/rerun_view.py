@@ -6,7 +6,8 @@ own entity tree under spacecraft/<id>/ (R below), and the fleet one row per spac
   R/nutation/{estimate,truth,envelope_exact,envelope_eq30}_deg  the estimate and the predicted envelopes
   R/tau/{estimate,lo95,hi95,predicted_exact,predicted_eq30,slow_estimate,predicted_slow} (s)
   R/wobble/rates/{w_x,w_y} (rad/s), R/wobble/angles/{beta,angle}_deg
-  R/margin/{predicted,measured}                                  Eq. 39; measured from the wobble (Eq. 46)
+  R/margin/{predicted,measured,identified}    Eq. 39; measured from the wobble (Eq. 46), with the identified K
+  R/damper/{K,K_lo95,K_hi95,b,b_lo95,b_hi95}  the hinge identified from the nutation, over its design values
   R/events                                                       text log with severity
   R/world/body (attitude), R/world/body/{bus,boom} (boom deflected by beta x exaggeration), R/world/H,
   R/world/spin_axis, R/world/cone_trace                          the 3D view, from truth messages
@@ -138,7 +139,8 @@ def _craft_tab(craft: str) -> rrb.Container:
                 _series(f"{r}/wobble/rates", "wobble rates (rad/s)"),
                 _series(f"{r}/wobble/angles", "wobble angles (deg)"),
                 _series(f"{r}/margin", "stability margin (Eq. 39)"),
-                row_shares=[4, 1, 1, 1],
+                _series(f"{r}/damper", "damper: identified / design (1: as designed)"),
+                row_shares=[4, 1, 1, 1, 1],
             ),
             column_shares=[1, 1],
         ),
@@ -201,6 +203,13 @@ _STYLES = {  # path under a spacecraft's root: (legend name, colour, width)
     "wobble/angles/angle_deg": ("Z to H", RED, 1.0),
     "margin/predicted": ("predicted (Eq. 39)", DARK, 1.5),
     "margin/measured": ("from the wobble (Eq. 46)", BLUE, 1.5),
+    "margin/identified": ("with the identified K", ORANGE, 1.5),
+    "damper/K": ("K", BLUE, 2.0),
+    "damper/K_lo95": ("K 95 % low", LIGHT_BLUE, 1.0),
+    "damper/K_hi95": ("K 95 % high", LIGHT_BLUE, 1.0),
+    "damper/b": ("b", ORANGE, 2.0),
+    "damper/b_lo95": ("b 95 % low", LIGHT_ORANGE, 1.0),
+    "damper/b_hi95": ("b 95 % high", LIGHT_ORANGE, 1.0),
 }
 
 
@@ -241,6 +250,17 @@ def _num(x: float | None, fmt: str = ".4g") -> str:
     return "-" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
+def _damper_cell(e: Estimate) -> str:
+    """The damper's health in a few characters: K and b over their design values, the measured margin,
+    the identification's state (`-` where nothing is identified)."""
+    i, p = e.identified, e.predicted
+    if i is None or i.k is None or i.b is None:
+        return "-" if i is None else str(i.state)
+    k = f"K {i.k / p.K:.2f}x" if p.K else f"K {i.k:.4g}"
+    b = f"b {i.b / p.b:.2f}x" if p.b else f"b {i.b:.4g}"
+    return f"{k} {b}, margin {_num(i.margin, '.3f')} ({i.state})"
+
+
 def fleet_table(crafts: dict[str, CraftView]) -> str:
     """The fleet summary as a markdown table, one row per spacecraft, the worst active event first."""
     rows = []
@@ -249,7 +269,7 @@ def fleet_table(crafts: dict[str, CraftView]) -> str:
         worst = max(v.active.items(), key=lambda kv: _RANK[kv[1][0]], default=None)
         event = f"{worst[1][0].value} {worst[0]}" if worst else "none"
         if e is None:
-            rows.append((-1, f"| {craft} | - | - | - | - | - | {event} |"))
+            rows.append((-1, f"| {craft} | - | - | - | - | - | - | {event} |"))
             continue
         lo, hi = e.tau_95
         p = e.predicted
@@ -258,13 +278,13 @@ def fleet_table(crafts: dict[str, CraftView]) -> str:
             (
                 _RANK[worst[1][0]] if worst else -1,
                 f"| {craft} | {e.state} | {_num(nutation, '.3g')} | {_num(e.tau)} [{_num(lo)}, {_num(hi)}]"
-                f" | {_num(p.tau_exact)} | {_num(p.stability_margin, '.3f')} | {event} |",
+                f" | {_num(p.tau_exact)} | {_num(p.stability_margin, '.3f')} | {_damper_cell(e)} | {event} |",
             )
         )
     rows.sort(key=lambda r: -r[0])
     head = (
-        "| spacecraft | state | nutation (deg) | tau (s) [95 %] | predicted tau (s) | margin | worst active "
-        "event |\n|---|---|---|---|---|---|---|\n"
+        "| spacecraft | state | nutation (deg) | tau (s) [95 %] | predicted tau (s) | margin | damper "
+        "(identified / design) | worst active event |\n|---|---|---|---|---|---|---|---|\n"
     )
     return head + "\n".join(r for _, r in rows)
 
@@ -387,6 +407,14 @@ class ViewState:
         zeta = e.zeta_from_wobble
         if zeta is not None and view.j0_ratio is not None:
             self._add(f"{r}/margin/measured", t, 1.0 - zeta - view.j0_ratio)
+        i = e.identified
+        if i is not None and i.k is not None and i.b is not None:  # identified or converging
+            self._add(f"{r}/margin/identified", t, i.margin)
+            for name, value, (lo, hi), design in (("K", i.k, i.k_95, p.K), ("b", i.b, i.b_95, p.b)):
+                if design:
+                    self._add(f"{r}/damper/{name}", t, value / design)
+                    self._add(f"{r}/damper/{name}_lo95", t, None if lo is None else lo / design)
+                    self._add(f"{r}/damper/{name}_hi95", t, None if hi is None else hi / design)
 
 
 def _geometry(craft: Spacecraft | None) -> tuple[np.ndarray, np.ndarray, float]:
