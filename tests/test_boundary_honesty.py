@@ -130,6 +130,7 @@ def _residual_events(conditions, t, stalled, nutation, requirement, noise_y=1e-6
         conditions,
         t,
         False,
+        True,  # a hinge with stiction
         stalled,
         0.0 if stalled else 1.0,
         0.01,

@@ -246,3 +246,20 @@ def test_the_report_shows_the_identified_hinge_against_its_design() -> None:
         144.0, rel=0.01
     )
     assert any(label.startswith("hinge K identified") for label, _ in run.summary())
+
+
+def test_a_spring_that_acked_its_command_and_stayed_is_said_to_be_the_other_setting() -> None:
+    """stuck_spring: the low spring commanded and acked at 300 s, the spring stuck on high. The hinge
+    moves far less than the low spring's forced response, but without stiction that is not a stall: the
+    fit goes on, K reads as the high setting's, SPRING_MISMATCH says so."""
+    from nutmon.sim.files.scenario import load_scenario
+    from support import monitor_offline
+
+    scenario = load_scenario("stuck_spring")
+    estimates, events = monitor_offline(scenario)
+    raised = [e for e in events if e["state"] == "raised"]
+    assert not [e for e in raised if e["name"] == "DAMPER_STALLED"]
+    (mismatch,) = [e for e in raised if e["name"] == "SPRING_MISMATCH"]
+    assert mismatch["t"] > 300.0 and "reads as the other setting" in mismatch["text"]
+    high = scenario.spacecraft.hinge.k_high
+    assert _inside(high, estimates[-1]["identified"]["k_95"]) and estimates[-1]["spring"] == "low"

@@ -143,6 +143,7 @@ def stall_checks(
     conditions: Conditions,
     t: float,
     locked: bool,
+    sticks: bool,
     stalled_before: bool,
     beta_ratio: float | None,
     beta_ratio_sigma: float,
@@ -156,14 +157,17 @@ def stall_checks(
     nutation angle measured, to compare with Eq. 44). beta_ratio: the hinge's motion at the nutation
     frequency relative to Eq. 11's forced response, with its 1-sigma from the sensor noise. Evidence
     either way must stand `stall_sigmas` clear of the thresholds: a hinge motion lost in the hinge
-    sensor's noise is unknown, neither stalled nor moving. Returns (events, stalled now)."""
+    sensor's noise is unknown, neither stalled nor moving. sticks: the hinge has stiction (a hinge
+    without it and not locked cannot stall: one that moves less than Eq. 11 says is stiffer than its
+    spring, which the hinge's identification says; as a stall the fit stopped and the stuck_spring run
+    read as DAMPER_STALLED "stiction"). Returns (events, stalled now)."""
     out = []
     stalled = stalled_before
     k = settings.stall_sigmas
     nutating = a_y > settings.snr_min * noise_y and a_y > settings.nutating_min_rate
     known = beta_ratio is not None and math.isfinite(beta_ratio_sigma)
     stalling = nutating and (
-        locked or (known and beta_ratio + k * beta_ratio_sigma < settings.stall_ratio)  # type: ignore[operator]
+        locked or (sticks and known and beta_ratio + k * beta_ratio_sigma < settings.stall_ratio)  # type: ignore[operator]
     )
     moving = (not locked) and known and beta_ratio - k * beta_ratio_sigma > settings.moving_ratio  # type: ignore[operator]
     cond = conditions[DAMPER_STALLED]

@@ -322,6 +322,7 @@ class CraftMonitor:
             self.conditions,
             t,
             self.hinge.locked,
+            self.craft.hinge.stiction_torque > 0,
             self.window.stalled,
             recent.beta_ratio,
             recent.beta_ratio_sigma,
