@@ -263,3 +263,20 @@ def test_a_spring_that_acked_its_command_and_stayed_is_said_to_be_the_other_sett
     assert mismatch["t"] > 300.0 and "reads as the other setting" in mismatch["text"]
     high = scenario.spacecraft.hinge.k_high
     assert _inside(high, estimates[-1]["identified"]["k_95"]) and estimates[-1]["spring"] == "low"
+
+
+def test_basilisks_measured_nutation_inverted_gives_its_hinge() -> None:
+    """An independent simulator's truth: Basilisk's fitted tau and lambda of the three reference cases
+    (../shared/reference, a hub with a HingedRigidBodyStateEffector), inverted through the characteristic
+    equation, give back the K and b it was run with: K within 1 % and b within 3 % (measured: K -0.8 %,
+    -0.1 %, +0.5 %; b +2.7 % on the small boom, whose table gives tau to 4 digits, +1.6 %, +0.5 %).
+    Basilisk's tau and lambda differ from the linear model's by 1e-4 to 3e-4; the inversion maps that to
+    these per cents, which is why the monitor carries eps^2 of lambda in its covariance."""
+    from support import REFERENCE_CASES, case_mass_properties
+
+    for case in REFERENCE_CASES:
+        mp = case_mass_properties(case)
+        s = complex(-1.0 / case["basilisk"]["tau"], case["basilisk"]["lambda"])
+        K, b = hinge_from_impedance(s, impedance_from_eigenvalue(mp, case["Omega"], s))
+        assert float(K) == pytest.approx(case["K"], rel=0.01), case["name"]
+        assert float(b) == pytest.approx(case["b"], rel=0.03), case["name"]
