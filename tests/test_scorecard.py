@@ -145,8 +145,20 @@ def test_a_row_of_honest_runs_one_three_sigma_off_passes() -> None:
 
 def test_the_scorecard_catches_a_monitor_that_cries_stall() -> None:
     """A monitor whose stall threshold is above the damper's normal motion raises false stalls: the
-    scorecard must see them (it can fail)."""
-    (cls,) = classes_for(["medium-boom"])
+    scorecard must see them (it can fail). The medium boom's hinge given a trace of stiction (1e-6 N m,
+    far below what could hold it): a hinge without any cannot stall, whatever the threshold."""
+    import dataclasses
+
+    import msgspec
+
+    (medium,) = classes_for(["medium-boom"])
+
+    def sticky(noise: float, seed: int):
+        sc = medium.build(noise, seed)
+        hinge = msgspec.structs.replace(sc.spacecraft.hinge, stiction_torque=1e-6)
+        return dataclasses.replace(sc, spacecraft=dataclasses.replace(sc.spacecraft, hinge=hinge))
+
+    cls = dataclasses.replace(medium, build=sticky)
     bad = MonitorSettings(stall_ratio=5.0, moving_ratio=6.0, stall_sigmas=0.0)
     (row,) = summarise([run_case(cls, 1e-4, 3, bad)])
     assert any("false DAMPER_STALLED" in why for why in verdict(row))

@@ -7,8 +7,10 @@ s alone (the characteristic equation of Eqs. 7-9), one from the mode's shape (Eq
 come from the same measurements, so they are combined as one generalised least squares over the
 linearised map from the measurements (alpha, lambda, the amplitudes; their covariance from the fit,
 with the model-error parts) to (K, b): the two estimates' joint covariance G Sigma G^T weights them, and
-the chi^2 of their difference checks the model (a geometry or spin that is not the spacecraft's shows
-as a shape that no hinge gives at that eigenvalue); a misfit widens the intervals by its Birge ratio.
+the chi^2 of their difference checks the model: where they disagree the shape's amplitude covariance is
+widened until they agree (what moves the hinge besides the nutation shows there first), and a shape
+that agrees only at ten times its noise says the geometry or spin is not the spacecraft's. Its
+thresholds are `MonitorSettings`' damper-health section.
 """
 
 from __future__ import annotations
@@ -22,51 +24,19 @@ from nutmon.schemas.messages import Identified, WhatIf
 from nutmon.schemas.types import IdentificationState, RegimeName, Spring
 from nutmon.service.estimators import Z95, FitResult
 from nutmon.service.monitor.checks import json_float
+from nutmon.service.monitor.settings import MonitorSettings
 from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import Regime, exact_modes
 from nutmon.sim.analysis.identify import hinge_from_impedance, impedance_from_eigenvalue, impedance_from_mode
 from nutmon.sim.model.spacecraft import Spacecraft
 
 __all__ = [
-    "FRICTION_REL_SIGMA",
-    "FRICTION_SHARE_MAX",
-    "IDENTIFIED_REL_SIGMA",
-    "INCONSISTENT_INFLATION",
-    "MODEL_FLOOR",
-    "STALL_CREEP",
-    "WHAT_IF_SIGMAS",
-    "WHAT_IF_SPIN_CHANGE",
     "HingeEstimate",
     "identified_message",
     "identify_hinge",
     "not_identified",
     "stiction_from_stall",
 ]
-
-# the mode shape's amplitude variance may be widened this much (its 1-sigma 10x) before the two estimates
-# are called inconsistent: beyond it the shape says a hinge the eigenvalue does not, and a geometry or spin
-# that is not the spacecraft's is likelier than amplitude errors ten times their noise
-INCONSISTENT_INFLATION = 100.0
-IDENTIFIED_REL_SIGMA = 0.025  # 1-sigma of K and b relative to their values: identified (95 %: ~5 %)
-# the linear model's own accuracy for K and b (relative 1-sigma), beside what the fit's covariance says:
-# on noise-free nonlinear runs (the scorecard's medium-boom classes, pure and generic starts) the last
-# identified K was off by up to 0.1 % and b by up to 0.4 %, and intervals without it held the truth in
-# 36-72 % of the identified estimates
-MODEL_FLOOR = 0.0025
-# the friction's equivalent damping is known to this share of itself (a design T_ST; a describing function
-# that holds for a hinge sliding all cycle, not one that sticks part of it): its 1-sigma in b
-FRICTION_REL_SIGMA = 0.5
-# friction beyond this share of the dissipation keeps b from being identified: the dashpot is not
-# separable from it (spring_switch on its high spring: the preset's 0.02 N m made b 3621 for 1400)
-FRICTION_SHARE_MAX = 0.1
-# how much higher than Eq. 44's residual a stalled nutation cone may read (it approaches the residual from
-# above): measured 13 % at the stiction run's stall (0.564 N m for 0.5), 7.5 % on galileo_low_spin's stall
-# at 0.017 deg (0.0215 for 0.02), 0.9 % once settled: the stiction torque's interval reaches that far down
-STALL_CREEP = 0.15
-# the what-ifs are made again once K or b has moved this many of its 1-sigmas, or the spin this share:
-# below it their change is far inside what the intervals already say
-WHAT_IF_SIGMAS = 0.1
-WHAT_IF_SPIN_CHANGE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -229,17 +199,17 @@ def not_identified(
 
 
 def stiction_from_stall(
-    craft: Spacecraft, spin: float, cone: float, rel_sigma: float, tolerance: float
+    craft: Spacecraft, spin: float, cone: float, rel_sigma: float, settings: MonitorSettings
 ) -> tuple[float | None, tuple[float | None, float | None]]:
     """The stiction torque (N m) that leaves the stalled nutation cone `cone` (rad, half-angle): Eq. 44
     inverted (`stiction_torque_spec_cone`, linear in the cone), its interval from the cone's relative
-    1-sigma `rel_sigma` and the closed form's own relative 1-sigma `tolerance` (the prediction's: on
-    the shipped stiction run the settled cone gives 0.5046 N m for 0.5). While the stalled nutation still
+    1-sigma `rel_sigma` and the closed form's own relative 1-sigma (`prediction_tolerance`: on the
+    shipped stiction run the settled cone gives 0.5046 N m for 0.5). While the stalled nutation still
     creeps down to its residual (it approaches it from above) the value is high: 0.564 at the stall; the
-    interval's low end allows for it (STALL_CREEP)."""
+    interval's low end allows for it (`stall_creep`)."""
     t_st = float(theory.stiction_torque_spec_cone(craft.mass_properties, spin, cone))  # Eq. 44
-    half = Z95 * math.hypot(rel_sigma, tolerance)
-    low = t_st * max(1.0 - half, 0.0) / (1.0 + STALL_CREEP)  # the stalled cone reads high: see STALL_CREEP
+    half = Z95 * math.hypot(rel_sigma, settings.prediction_tolerance)
+    low = t_st * max(1.0 - half, 0.0) / (1.0 + settings.stall_creep)  # the stalled cone reads high
     return json_float(t_st), (json_float(low), json_float(t_st * (1.0 + half)))
 
 
@@ -277,27 +247,29 @@ def identified_message(
     spring: Spring,
     est: HingeEstimate,
     settled: bool,
+    settings: MonitorSettings,
     previous: Identified | None = None,
 ) -> Identified:
     """The block from a hinge estimate at spin rate `spin` (rad/s) with spring `spring` in effect;
     settled: the fit has converged (else the state is converging at best). The previous block's
-    what-ifs are kept while its K and b are within WHAT_IF_SIGMAS of these and the spin and spring are
+    what-ifs are kept while its K and b are within `what_if_sigmas` of these and the spin and spring are
     the same (their eigen-analysis was a third of an identification's cost)."""
     mp = craft.mass_properties
     sd_K, sd_b = (math.sqrt(max(v, 0.0)) for v in np.diag(est.cov))
-    sd_K, sd_b = math.hypot(sd_K, MODEL_FLOOR * est.K), math.hypot(sd_b, MODEL_FLOOR * est.b)
-    # the dashpot: the measured dissipation less the friction's share, known to FRICTION_REL_SIGMA of it
+    floor = settings.identification_floor  # the linear model's own accuracy
+    sd_K, sd_b = math.hypot(sd_K, floor * est.K), math.hypot(sd_b, floor * est.b)
+    # the dashpot: the measured dissipation less the friction's share, known to friction_rel_sigma of it
     b = est.b - est.friction_b
-    sd_b = math.hypot(sd_b, FRICTION_REL_SIGMA * est.friction_b)
+    sd_b = math.hypot(sd_b, settings.friction_rel_sigma * est.friction_b)
     friction_share = est.friction_b / max(abs(est.b), 1e-12)
     k_95, b_95 = _interval(est.K, sd_K), _interval(b, sd_b)
     # zeta falls and the margin rises with K (Eqs. 39-40): their intervals are K's ends mapped
     # (a low end at or below -J Omega^2, where Eq. 40 has a pole, leaves the interval open)
     K_lo, K_hi = est.K - Z95 * sd_K, est.K + Z95 * sd_K
-    floor = -mp.J * spin**2
+    pole = -mp.J * spin**2
     zeta = float(theory.stability_zeta(mp, est.K, spin))  # Eq. 40
     margin = float(theory.stability_margin(mp, est.K, spin, craft.j0))  # Eq. 39
-    open_low = K_lo <= floor
+    open_low = K_lo <= pole
     zeta_95 = (
         json_float(float(theory.stability_zeta(mp, K_hi, spin))),
         None if open_low else json_float(float(theory.stability_zeta(mp, K_lo, spin))),
@@ -307,14 +279,14 @@ def identified_message(
         json_float(float(theory.stability_margin(mp, K_hi, spin, craft.j0))),
     )
     rel_K, rel_b = sd_K / max(abs(est.K), 1e-12), sd_b / max(abs(b), 1e-12)
-    if est.shape_inflation > INCONSISTENT_INFLATION:
+    if est.shape_inflation > settings.inconsistent_inflation:
         state = IdentificationState.INCONSISTENT
         reason = (
             f"the mode's shape and its eigenvalue give different hinges (chi^2 {est.chi2:.3g} over 2 "
             f"degrees of freedom; agreeing only with the shape's errors {math.sqrt(est.shape_inflation):.3g}x"
             " their noise): the configuration's geometry or spin may not be the spacecraft's"
         )
-    elif friction_share > FRICTION_SHARE_MAX:
+    elif friction_share > settings.friction_share_max:
         state = IdentificationState.CONVERGING
         reason = (
             f"the hinge's friction (design {craft.hinge.stiction_torque:.3g} N m) is"
@@ -322,14 +294,14 @@ def identified_message(
             "of its dissipation at this hinge amplitude (4 T_ST / (pi lambda |beta|)): the dashpot is not "
             "separable from it"
         )
-    elif settled and rel_K <= IDENTIFIED_REL_SIGMA and rel_b <= IDENTIFIED_REL_SIGMA:
+    elif settled and rel_K <= settings.identified_rel_sigma and rel_b <= settings.identified_rel_sigma:
         state = IdentificationState.IDENTIFIED
         reason = f"K +-{100 * rel_K:.2g} %, b +-{100 * rel_b:.2g} % (1-sigma) from {_sources(est)}"
     else:
         state = IdentificationState.CONVERGING
         reason = f"K +-{100 * rel_K:.2g} %, b +-{100 * rel_b:.2g} % (1-sigma) from {_sources(est)}"
         centrifugal = mp.J * spin**2
-        if rel_K > IDENTIFIED_REL_SIGMA and centrifugal > 5.0 * abs(est.K):
+        if rel_K > settings.identified_rel_sigma and centrifugal > 5.0 * abs(est.K):
             reason += f": the centrifugal stiffness J Omega^2 ({centrifugal:.3g} N m/rad) swamps K"
     return Identified(
         state=state,
@@ -345,21 +317,29 @@ def identified_message(
         stiction_torque=None,
         stiction_torque_95=(None, None),
         consistency=json_float(est.chi2),
-        what_if=_kept_what_if(previous, spin, spring, est.K, b, sd_K, sd_b)
+        what_if=_kept_what_if(previous, spin, spring, est.K, b, sd_K, sd_b, settings)
         or _what_if(craft, spin, spring, est.K, b),
     )
 
 
 def _kept_what_if(
-    previous: Identified | None, spin: float, spring: Spring, K: float, b: float, sd_K: float, sd_b: float
+    previous: Identified | None,
+    spin: float,
+    spring: Spring,
+    K: float,
+    b: float,
+    sd_K: float,
+    sd_b: float,
+    settings: MonitorSettings,
 ) -> tuple[WhatIf, ...]:
     """The previous block's what-ifs where they still hold (see `identified_message`), else ()."""
     if previous is None or not previous.what_if or previous.k is None or previous.b is None:
         return ()
     now = previous.what_if[0]
-    if now.spring != spring or abs(now.spin_rate / spin - 1.0) > WHAT_IF_SPIN_CHANGE:
+    if now.spring != spring or abs(now.spin_rate / spin - 1.0) > settings.what_if_spin_change:
         return ()
-    if abs(previous.k - K) > WHAT_IF_SIGMAS * sd_K or abs(previous.b - b) > WHAT_IF_SIGMAS * sd_b:
+    k = settings.what_if_sigmas
+    if abs(previous.k - K) > k * sd_K or abs(previous.b - b) > k * sd_b:
         return ()
     return previous.what_if
 

@@ -168,7 +168,7 @@ class EstimateBuilder:
             stiction = None
             if cone is not None and math.isfinite(cone) and a_y > 0:
                 stiction = stiction_from_stall(  # Eq. 44
-                    self.craft, spin, cone, recent.noise_y / a_y, self.settings.prediction_tolerance
+                    self.craft, spin, cone, recent.noise_y / a_y, self.settings
                 )
             return not_identified(
                 "the damper is stalled: the hinge does not move, K and b do not show", stiction
@@ -198,7 +198,9 @@ class EstimateBuilder:
             block = not_identified(f"no decaying oscillation in the fit (state {fit_state})")
         else:
             previous = cached[4] if cached is not None else None
-            block = identified_message(self.craft, spin_id, hinge.spring, est, settled, previous)
+            block = identified_message(
+                self.craft, spin_id, hinge.spring, est, settled, self.settings, previous
+            )
             if not settled and block.state != "inconsistent":
                 block = msgspec.structs.replace(
                     block, reason=f"the nutation fit is {fit_state}; {block.reason}"

@@ -36,11 +36,6 @@ class MonitorSettings:
     # the prediction's own relative 1-sigma (mass-property knowledge): TAU_INCONSISTENT compares
     # |tau_hat - tau_pred| with tau_sigmas sqrt(sigma_tau^2 + (tolerance tau_pred)^2)
     prediction_tolerance: float = 0.02
-    # the identified hinge is judged against its design only beyond these shares of the design value
-    # (DAMPER_DEGRADED, SPRING_MISMATCH): a dashpot's b moves some per cent with temperature and a spring's
-    # K with manufacture; an interval that clears the design by less is a hinge within its tolerance
-    damper_tolerance: float = 0.10
-    spring_tolerance: float = 0.10
     # 3, as every other check, not 1.96: a converged estimate is judged every estimate for the rest of
     # the run, and its error drifts slowly, so a 95 % bar is crossed somewhere in many honest runs (1 of 10
     # torque-step runs at 1e-4 rad/s once they converge); the tolerance above covers a real mismatch
@@ -148,3 +143,35 @@ class MonitorSettings:
     # a step found inside the fit window must explain this share of the fit's residual (a step that
     # explains less is fitting a smooth misfit: a nonlinear decay, stick-slip)
     step_explains: float = 0.85
+
+    # --- damper health (damper.py) ----------------------------------------------------------------
+    # the identified hinge is judged against its design only beyond these shares of the design value
+    # (DAMPER_DEGRADED, SPRING_MISMATCH): a dashpot's b moves some per cent with temperature and a spring's
+    # K with manufacture; an interval that clears the design by less is a hinge within its tolerance
+    damper_tolerance: float = 0.10
+    spring_tolerance: float = 0.10
+    # 1-sigma of K and b relative to their values for the hinge to be called identified (95 %: ~5 %)
+    identified_rel_sigma: float = 0.025
+    # the linear model's own accuracy for K and b (relative 1-sigma), beside what the fit's covariance
+    # says: on noise-free nonlinear runs (the scorecard's medium-boom classes, pure and generic starts)
+    # the last identified K was off by up to 0.1 % and b by up to 0.4 %, and intervals without it held
+    # the truth in 36-72 % of the identified estimates
+    identification_floor: float = 0.0025
+    # the mode shape's amplitude variance may be widened this much (its 1-sigma 10x) to agree with the
+    # eigenvalue before the two are called inconsistent: beyond it a geometry or spin that is not the
+    # spacecraft's is likelier than amplitude errors ten times their noise
+    inconsistent_inflation: float = 100.0
+    # the friction's equivalent damping (a design T_ST; a describing function that holds for a hinge
+    # sliding all cycle, not one that sticks part of it) is known to this share of itself: its 1-sigma in b
+    friction_rel_sigma: float = 0.5
+    # friction beyond this share of the dissipation keeps b from being identified: the dashpot is not
+    # separable from it (spring_switch on its high spring: the preset's 0.02 N m made b 3621 for 1400)
+    friction_share_max: float = 0.1
+    # how much higher than Eq. 44's residual a stalled nutation cone may read (it approaches the residual
+    # from above): 13 % at the stiction run's stall (0.564 N m for 0.5), 7.5 % on galileo_low_spin's at
+    # 0.017 deg (0.0215 for 0.02), 0.9 % once settled: the stiction torque's interval reaches that far down
+    stall_creep: float = 0.15
+    # the what-ifs are made again once K or b has moved this many of its 1-sigmas, or the spin this share:
+    # below it their change is far inside what the intervals already say
+    what_if_sigmas: float = 0.1
+    what_if_spin_change: float = 1e-4
