@@ -107,9 +107,43 @@ def port_free(port: int) -> bool:
         return True
 
 
+_EPHEMERAL = Path("/proc/sys/net/ipv4/ip_local_port_range")
+_LISTEN_PORTS = (20000, 32767)  # below Linux's default ephemeral range (32768-60999), above the services'
+
+
+def _listen_range() -> tuple[int, int]:
+    """Ports to listen on that no outgoing connection takes: below the kernel's ephemeral range."""
+    lo, hi = _LISTEN_PORTS
+    try:
+        first = int(_EPHEMERAL.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return lo, hi
+    return (lo, min(hi, first - 1)) if first - 1 > lo + 1000 else (1024 + 1000, max(first - 1, 3024))
+
+
+_next_pick = {"pid": -1, "at": 0}  # this process's walk through the listening range (see `free_port`)
+
+
 def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    """A TCP port on 127.0.0.1 that was free a moment ago, outside the kernel's ephemeral range: a port
+    the kernel hands out (bind to 0) is also what it hands the next outgoing connection as its source
+    port, and under load one of the many Zenoh sessions' connections took it before the node that was
+    to listen on it had bound it (CI: nutmon up's simulator, 'Address already in use'). Each process
+    walks the range from its own place (its pid, hashed), so processes picking at once pick apart."""
+    lo, hi = _listen_range()
+    span = hi - lo + 1
+    if _next_pick["pid"] != os.getpid():  # a new process (a fork too) starts its own walk
+        _next_pick.update(pid=os.getpid(), at=(os.getpid() * 2654435761) % span)
+    for _ in range(span):
+        port = lo + _next_pick["at"] % span
+        _next_pick["at"] += 1
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # every one taken: the kernel's choice
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
