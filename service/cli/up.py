@@ -154,6 +154,7 @@ class _Watch:
 
     estimate: Any = None  # the newest Estimate
     events: list[Any] = field(default_factory=list)  # EventMessage
+    hinge: Any = None  # the newest Estimate whose damper-health block has a K (identified or converging)
 
 
 def _compile_kernels(stop: threading.Event) -> None:
@@ -204,6 +205,8 @@ def _watch(
     def drain() -> None:
         while (s := est_sub.try_recv()) is not None:
             seen.estimate = codec.decode_as(s.payload.to_bytes(), Estimate)
+            if seen.estimate.identified is not None and seen.estimate.identified.k is not None:
+                seen.hinge = seen.estimate
         while (s := ev_sub.try_recv()) is not None:
             ev = codec.decode_as(s.payload.to_bytes(), EventMessage)
             seen.events.append(ev)
@@ -278,6 +281,13 @@ def _summary(output: Path, seen: _Watch) -> None:
         print(
             f"  last estimate (t = {estimate.t:.1f} s): {estimate.state}, {_tau_text(estimate)}; "
             f"nutation {_deg(estimate.nutation_angle)}; margin {margin}"
+        )
+    if seen.hinge is not None:  # the damper's health, as last identified
+        i, p = seen.hinge.identified, seen.hinge.predicted
+        print(
+            f"  hinge (t = {seen.hinge.t:.1f} s, {i.state}): K {_num(i.k, 'N m/rad')} (design "
+            f"{_num(p.K, 'N m/rad')}), b {_num(i.b, 'N m s/rad')} (design {_num(p.b, 'N m s/rad')}), "
+            f"measured margin {'-' if i.margin is None else format(i.margin, '.3g')}"
         )
     raised = [e for e in seen.events if e.state == EventState.RAISED]
     names = ", ".join(sorted({e.name for e in raised})) or "none"
