@@ -280,3 +280,32 @@ def test_basilisks_measured_nutation_inverted_gives_its_hinge() -> None:
         K, b = hinge_from_impedance(s, impedance_from_eigenvalue(mp, case["Omega"], s))
         assert float(K) == pytest.approx(case["K"], rel=0.01), case["name"]
         assert float(b) == pytest.approx(case["b"], rel=0.03), case["name"]
+
+
+def test_a_damper_that_leaks_mid_run_is_said_to_be_degraded_within_three_time_constants() -> None:
+    """damper_leak: b0 halved at 600 s, the configuration the design's. The whole window still averages
+    the two hinges; its newest third identifies the leaked one apart, and DAMPER_DEGRADED follows within
+    3 tau (the leaked hinge's) of the leak, with the truth inside the interval; nothing before it."""
+    from nutmon.sim.analysis.exact import exact_modes
+    from nutmon.sim.files.scenario import load_scenario
+    from support import monitor_offline
+
+    scenario = load_scenario("damper_leak")
+    estimates, events = monitor_offline(scenario)
+    (leak,) = [e for e in scenario.events if e.kind == "hinge_fault"]
+    tau = float(
+        exact_modes(
+            scenario.spacecraft.mass_properties,
+            scenario.spacecraft.hinge.k_low,
+            leak.damping,
+            scenario.initial.spin_rate,
+        ).tau
+    )
+    (raised,) = [e for e in events if e["name"] == "DAMPER_DEGRADED" and e["state"] == "raised"]
+    assert leak.t < raised["t"] < leak.t + 3.0 * tau
+    assert _inside(leak.damping, (raised["values"]["b_lo"], raised["values"]["b_hi"]))
+    before = [
+        e["identified"] for e in estimates if e["t"] < leak.t and e["identified"]["state"] == "identified"
+    ]
+    design = scenario.spacecraft.hinge.damping
+    assert before and all(_inside(design, i["b_95"]) for i in before)

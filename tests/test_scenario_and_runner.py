@@ -36,6 +36,7 @@ SHIPPED = {
     "noisy_sensors",
     "stiff_spring",
     "stuck_spring",
+    "damper_leak",
 }
 BASE = tomllib.loads(resources.files("nutmon.sim.scenarios").joinpath("thruster_step.toml").read_text())
 

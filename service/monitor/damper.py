@@ -15,6 +15,7 @@ thresholds are `MonitorSettings`' damper-health section.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from nutmon.schemas.messages import Identified, WhatIf
 from nutmon.schemas.types import IdentificationState, RegimeName, Spring
-from nutmon.service.estimators import Z95, FitResult
+from nutmon.service.estimators import Z95, FitResult, fit_damped_mode, with_channel
 from nutmon.service.monitor.checks import json_float
 from nutmon.service.monitor.settings import MonitorSettings
 from nutmon.sim.analysis import theory
@@ -32,6 +33,7 @@ from nutmon.sim.model.spacecraft import Spacecraft
 
 __all__ = [
     "HingeEstimate",
+    "changed_hinge",
     "identified_message",
     "identify_hinge",
     "not_identified",
@@ -159,6 +161,53 @@ def _inverse(cov: np.ndarray) -> np.ndarray:
     if np.all(np.isfinite(inv)) and np.linalg.cond(cov) < 1e12:
         return inv
     return np.linalg.pinv(cov, rcond=1e-12, hermitian=True)
+
+
+def changed_hinge(
+    craft: Spacecraft,
+    spin: float,
+    spin_sd: float,
+    fit: FitResult,
+    tb: np.ndarray,
+    Yb: np.ndarray,
+    whole: HingeEstimate,
+    settings: MonitorSettings,
+) -> tuple[HingeEstimate, bool] | None:
+    """The hinge from the newest `model_check_share` of the window (blocks tb (n,), Yb (n, 3): w_x, w_y,
+    beta) where it differs from the whole window's by more than `hinge_change_sigmas` (Hausman: the
+    newest part's variance less the whole's, the whole being the efficient estimate): a hinge that
+    changed mid-window (a leak) shows there first, long before the whole window's fit is a mismatch.
+    With whether its fit has converged. None where they agree, the part cannot say, or the fit has a
+    slow real mode beside the nutation (the part's gyro-only fit would not)."""
+    if fit.real_rate is not None:
+        return None
+    first = int(len(tb) * (1.0 - settings.model_check_share))
+    if len(tb) - first < 16:
+        return None
+    t_new, Y_new = tb[first:], Yb[first:]
+    sub = fit_damped_mode(t_new, Y_new[:, :2], np.ones(2), fit.alpha, fit.lam, fit.t_ref)
+    if sub is None or not sub.converged or not sub.alpha > 0:
+        return None
+    rel = math.sqrt(max(sub.cov[0, 0], 0.0)) / sub.alpha
+    if rel > 0.1:
+        return None
+    # the whole window's relative model error and linear-model accuracy hold for its newest part too
+    model = (fit.model_var or 0.0) / fit.alpha**2 * sub.alpha**2 if fit.alpha > 0 else None
+    sub = dataclasses.replace(sub, model_var=model, linearisation=fit.linearisation)
+    est = identify_hinge(craft, spin, spin_sd, with_channel(sub, t_new, Y_new[:, 2]))
+    if est is None:
+        return None
+    k = settings.hinge_change_sigmas
+    for i in (0, 1):  # K, then b
+        value = (est.K, est.b)[i]
+        d = value - (whole.K, whole.b)[i]
+        var = est.cov[i, i] - whole.cov[i, i]
+        # with the linear model's own accuracy, which need not be the same over the two windows (the
+        # newest part's nutation is smaller): without it a 4-sigma "change" showed before the leak
+        var = (var if var > 0 else est.cov[i, i]) + (settings.identification_floor * value) ** 2
+        if d * d > k * k * var:
+            return est, rel < settings.converged_rel_sigma
+    return None
 
 
 def _chi2(d: np.ndarray, cov: np.ndarray) -> float:

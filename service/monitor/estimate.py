@@ -9,13 +9,13 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import msgspec
-import numpy as np
 
 from nutmon.schemas.messages import Estimate, Identified, Predicted, Window, Wobble
 from nutmon.schemas.types import FitState, RegimeName, Spring
 from nutmon.service.estimators import Z95, FitResult, TauInterval, with_channel
 from nutmon.service.monitor.checks import json_float
 from nutmon.service.monitor.damper import (
+    changed_hinge,
     identified_message,
     identify_hinge,
     not_identified,
@@ -188,12 +188,17 @@ class EstimateBuilder:
             return cached[4]
         spin_id, spin_sd = spin_period if spin_period is not None else (spin, 0.0)
         shaped = fit
-        if len(fit.amp) == 2:  # a gyro-only fit: the hinge angle's amplitude of its mode, over its window
-            tb, Yb = window.blocks.arrays()
-            inside = (tb >= fit.t_ref - fit.t_span - 1e-9) & (tb <= fit.t_ref + 1e-9)
-            if np.count_nonzero(inside) >= 8:
-                shaped = with_channel(fit, tb[inside], Yb[inside, 2])
+        tb, Yb = window.blocks.arrays()
+        inside = (tb >= fit.t_ref - fit.t_span - 1e-9) & (tb <= fit.t_ref + 1e-9)
+        tb, Yb = tb[inside], Yb[inside]
+        if len(fit.amp) == 2 and len(tb) >= 8:  # a gyro-only fit: beta's amplitude of its mode
+            shaped = with_channel(fit, tb, Yb[:, 2])
         est = identify_hinge(self.craft, spin_id, spin_sd, shaped)
+        changed = None
+        if est is not None:  # the newest part of the window identified apart where it shows another hinge
+            changed = changed_hinge(self.craft, spin_id, spin_sd, fit, tb, Yb, est, self.settings)
+            if changed is not None:
+                est, settled = changed
         if est is None:
             block = not_identified(f"no decaying oscillation in the fit (state {fit_state})")
         else:
@@ -201,7 +206,12 @@ class EstimateBuilder:
             block = identified_message(
                 self.craft, spin_id, hinge.spring, est, settled, self.settings, previous
             )
-            if not settled and block.state != "inconsistent":
+            if changed is not None:
+                block = msgspec.structs.replace(
+                    block,
+                    reason=f"from the newest third of the window, which shows another hinge: {block.reason}",
+                )
+            elif not settled and block.state != "inconsistent":
                 block = msgspec.structs.replace(
                     block, reason=f"the nutation fit is {fit_state}; {block.reason}"
                 )

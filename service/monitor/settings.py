@@ -175,3 +175,7 @@ class MonitorSettings:
     # below it their change is far inside what the intervals already say
     what_if_sigmas: float = 0.1
     what_if_spin_change: float = 1e-4
+    # the newest model_check_share of the window identifies the hinge apart when it differs from the whole
+    # window's by this many sigmas (a hinge that changed mid-run): 4, not 3, as it is judged once a
+    # nutation period over overlapping data for the rest of a run
+    hinge_change_sigmas: float = 4.0

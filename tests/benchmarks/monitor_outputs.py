@@ -20,7 +20,9 @@ per recording are listed in the commit that rewrote them (and again, the same da
 modes trimmed by their bias bound, the free-hinge test and growth at 3 sigma). Rewritten 2026-12-22 on
 an Intel Xeon host with AVX-512 (where all eight earlier digests differed) for the hinge's
 identification: every estimate gained `identified`; with it removed, every line of all eight parsed
-equal to the previous commit's on that host; stiff_spring and stuck_spring added the same day.
+equal to the previous commit's on that host; stiff_spring, stuck_spring and damper_leak added the
+same day, and all rewritten for the newest third of the window identified apart (the others: last bits,
+and where that third shows another hinge).
 """
 
 from __future__ import annotations
