@@ -413,7 +413,8 @@ def test_a_pending_history_query_holds_no_thread_and_ends_with_the_session() -> 
             if held.try_recv() is not None or time.monotonic() > deadline:
                 break
         assert history.poll() is None  # pending: the live samples would wait
-        assert set(threading.enumerate()) == threads
+        # no thread more (one of an earlier test of this worker may have ended meanwhile: that is fine)
+        assert set(threading.enumerate()) - threads == set()
         node_session.close()
         assert history.poll() == [] and history.done
         held.undeclare()

@@ -15,6 +15,7 @@ from nutmon.schemas.types import FitState, RegimeName, Spring
 from nutmon.service.estimators import Z95, FitResult, TauInterval, with_channel
 from nutmon.service.monitor.checks import json_float
 from nutmon.service.monitor.damper import (
+    HingeEstimate,
     changed_hinge,
     identified_message,
     identify_hinge,
@@ -67,6 +68,8 @@ class EstimateBuilder:
         self._predicted_for: tuple[Baseline, HingeState, Predicted] | None = None  # (frozen) per baseline
         self._fitted_for: tuple[FitResult | None, TauInterval | None, _Fitted] | None = None
         self._identified_for: tuple[FitResult, bool, Spring, float, Identified] | None = None
+        # the newest third's identification: (the window's start, when it was made, what it found)
+        self._change_checked: tuple[float, float, tuple[HingeEstimate, bool] | None] | None = None
 
     def message(
         self,
@@ -196,7 +199,17 @@ class EstimateBuilder:
         est = identify_hinge(self.craft, spin_id, spin_sd, shaped)
         changed = None
         if est is not None:  # the newest part of the window identified apart where it shows another hinge
-            changed = changed_hinge(self.craft, spin_id, spin_sd, fit, tb, Yb, est, self.settings)
+            # looked at once a tenth of the window's span (at least a period): its newest third changes
+            # that slowly, and a fit of it at every identification cost the monitor 40 % more
+            checked = self._change_checked
+            if (
+                checked is None
+                or checked[0] != window.start
+                or t - checked[1] >= max(period, 0.1 * fit.t_span)
+            ):
+                found = changed_hinge(self.craft, spin_id, spin_sd, fit, tb, Yb, est, self.settings)
+                self._change_checked = checked = (window.start, t, found)
+            changed = checked[2]
             if changed is not None:
                 est, settled = changed
         if est is None:
@@ -215,7 +228,7 @@ class EstimateBuilder:
                 block = msgspec.structs.replace(
                     block, reason=f"the nutation fit is {fit_state}; {block.reason}"
                 )
-        self._identified_for = (fit, settled, hinge.spring, t, block)
+        self._identified_for = (fit, fit_state == FitState.CONVERGED, hinge.spring, t, block)
         return block
 
     def _zeta_from_wobble(
