@@ -452,7 +452,8 @@ def test_nutmon_up_runs_the_live_system(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "Summary" in proc.stdout and "last estimate" in proc.stdout
-    assert "  hinge (t = " in proc.stdout and "(design 90 N m/rad)" in proc.stdout  # the damper's health
+    assert "  hinge: K " in proc.stdout and "(design 90) N m/rad" in proc.stdout  # the damper's health
+    assert "  measured margin " in proc.stdout
     info = recording_info(out)
     assert not info.report.truncated and info.gaps == {}
     keys = set(info.channels)

@@ -282,13 +282,17 @@ def _summary(output: Path, seen: _Watch) -> None:
             f"  last estimate (t = {estimate.t:.1f} s): {estimate.state}, {_tau_text(estimate)}; "
             f"nutation {_deg(estimate.nutation_angle)}; margin {margin}"
         )
-    if seen.hinge is not None:  # the damper's health, as last identified
+    if seen.hinge is not None:  # the damper's health, as last identified (two lines: 80 columns)
         i, p = seen.hinge.identified, seen.hinge.predicted
+
+        def g(x: float | None) -> str:
+            return "-" if x is None else f"{x:.4g}"
+
         print(
-            f"  hinge (t = {seen.hinge.t:.1f} s, {i.state}): K {_num(i.k, 'N m/rad')} (design "
-            f"{_num(p.K, 'N m/rad')}), b {_num(i.b, 'N m s/rad')} (design {_num(p.b, 'N m s/rad')}), "
-            f"measured margin {'-' if i.margin is None else format(i.margin, '.3g')}"
+            f"  hinge: K {g(i.k)} (design {g(p.K)}) N m/rad, b {g(i.b)} (design {g(p.b)}) N m s/rad, "
+            f"{i.state}"
         )
+        print(f"  measured margin {g(i.margin)} (designed {g(p.stability_margin)})")
     raised = [e for e in seen.events if e.state == EventState.RAISED]
     names = ", ".join(sorted({e.name for e in raised})) or "none"
     print(f"  events: {len(seen.events)} ({len(raised)} raised: {names})")

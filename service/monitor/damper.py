@@ -50,8 +50,7 @@ class HingeEstimate:
     K: float
     b: float
     cov: np.ndarray
-    chi2: float | None  # before any widening
-    sources: int
+    chi2: float | None  # before any widening; None: the eigenvalue's estimate alone (no hinge angle)
     shape_inflation: float = 1.0  # the factor on the mode shape's amplitude covariance that made them agree
     # N m s/rad: the design stiction's equivalent damping at the hinge's amplitude (describing function
     # 4 T_ST / (pi lam |beta|)), part of b as measured; 0 without stiction or a hinge angle
@@ -117,7 +116,7 @@ def identify_hinge(craft: Spacecraft, spin: float, spin_sd: float, fit: FitResul
     if not np.all(np.isfinite(cov_f)):
         return None
     if not with_shape:
-        return HingeEstimate(float(f[0]), float(f[1]), cov_f, None, 1)
+        return HingeEstimate(float(f[0]), float(f[1]), cov_f, None)
     # the amplitudes' covariance is conditional on alpha and lam and knows nothing of what else moves
     # the hinge (its own modes, a model the linear one is not): where the two estimates disagree beyond
     # it, the mode shape's share is widened until they agree within their degrees of freedom, so the
@@ -148,18 +147,11 @@ def identify_hinge(craft: Spacecraft, spin: float, spin_sd: float, fit: FitResul
     # Coulomb friction dissipates like a dashpot of 4 T_ST / (pi lam |beta|) at the hinge amplitude |beta|
     # (its torque's fundamental): the measured decay is the dashpot's and the friction's together
     friction = 4.0 * craft.hinge.stiction_torque / (math.pi * fit.lam * abs(fit.amp[2]))
-    return HingeEstimate(float(theta[0]), float(theta[1]), P, chi2_raw, 2, inflation, friction)
+    return HingeEstimate(float(theta[0]), float(theta[1]), P, chi2_raw, inflation, friction)
 
 
 def _inverse(cov: np.ndarray) -> np.ndarray:
-    """The inverse of a covariance matrix; its pseudo-inverse where it is singular (two estimates that
-    share every error)."""
-    try:
-        inv = np.linalg.inv(cov)
-    except np.linalg.LinAlgError:
-        return np.linalg.pinv(cov, rcond=1e-12, hermitian=True)
-    if np.all(np.isfinite(inv)) and np.linalg.cond(cov) < 1e12:
-        return inv
+    """The (pseudo-)inverse of a covariance matrix: singular where two estimates share every error."""
     return np.linalg.pinv(cov, rcond=1e-12, hermitian=True)
 
 
@@ -343,11 +335,9 @@ def identified_message(
             "of its dissipation at this hinge amplitude (4 T_ST / (pi lambda |beta|)): the dashpot is not "
             "separable from it"
         )
-    elif settled and rel_K <= settings.identified_rel_sigma and rel_b <= settings.identified_rel_sigma:
-        state = IdentificationState.IDENTIFIED
-        reason = f"K +-{100 * rel_K:.2g} %, b +-{100 * rel_b:.2g} % (1-sigma) from {_sources(est)}"
     else:
-        state = IdentificationState.CONVERGING
+        precise = rel_K <= settings.identified_rel_sigma and rel_b <= settings.identified_rel_sigma
+        state = IdentificationState.IDENTIFIED if settled and precise else IdentificationState.CONVERGING
         reason = f"K +-{100 * rel_K:.2g} %, b +-{100 * rel_b:.2g} % (1-sigma) from {_sources(est)}"
         centrifugal = mp.J * spin**2
         if rel_K > settings.identified_rel_sigma and centrifugal > 5.0 * abs(est.K):
@@ -395,5 +385,7 @@ def _kept_what_if(
 
 def _sources(est: HingeEstimate) -> str:
     return (
-        "the eigenvalue and the mode shape" if est.sources == 2 else "the eigenvalue alone (no hinge angle)"
+        "the eigenvalue and the mode shape"
+        if est.chi2 is not None
+        else "the eigenvalue alone (no hinge angle)"
     )
