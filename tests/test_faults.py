@@ -405,25 +405,25 @@ def test_a_pending_history_query_holds_no_thread_and_ends_with_the_session() -> 
     with _bus(2) as (hub, node_session):
         # a cache that never replies
         held = hub.declare_queryable("nutmon/fleet/**/@adv/pub/**", zenoh.handlers.FifoChannel(16))
+        # a received query is kept: dropping a zenoh Query finalises it, and its get ends (what made this
+        # test fail in CI: the query it had taken off the hub's channel was its own, and was let go)
+        kept = []
         deadline = time.monotonic() + 30.0
-        while True:  # until the queryable's declaration has reached the node and a query the hub
-            CacheHistory(node_session, "nutmon/fleet/**", max_age=60.0, timeout=60.0)
-            time.sleep(0.2)
-            if held.try_recv() is not None or time.monotonic() > deadline:
-                break
-        while held.try_recv() is not None:  # the earlier probes' queries, if they came late
-            pass
         threads = set(threading.enumerate())
-        # a query made now is routed to the queryable (an earlier probe's could complete at once, made
-        # before the declaration had reached the node, while a later one's reached the hub: a CI failure)
-        history = CacheHistory(node_session, "nutmon/fleet/**", max_age=60.0, timeout=60.0)
-        while held.try_recv() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
+        while True:  # until the queryable's declaration has reached the node and its query the hub
+            history = CacheHistory(node_session, "nutmon/fleet/**", max_age=60.0, timeout=60.0)
+            time.sleep(0.2)
+            query = held.try_recv()
+            if query is not None:
+                kept.append(query)
+            if query is not None or time.monotonic() > deadline:
+                break
         assert history.poll() is None  # pending: the live samples would wait
         # no thread more (one of an earlier test of this worker may have ended meanwhile: that is fine)
         assert set(threading.enumerate()) - threads == set()
         node_session.close()
         assert history.poll() == [] and history.done
+        kept.clear()
         held.undeclare()
 
 
