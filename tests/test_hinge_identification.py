@@ -309,3 +309,37 @@ def test_a_damper_that_leaks_mid_run_is_said_to_be_degraded_within_three_time_co
     ]
     design = scenario.spacecraft.hinge.damping
     assert before and all(_inside(design, i["b_95"]) for i in before)
+
+
+def test_the_fit_follows_the_identified_hinges_modes_only_once_the_data_exclude_the_design() -> None:
+    """hinge_moved: the identified (K, b) once the design is outside the 95 % intervals and off by more
+    than the share; identified_modes: that hinge's other (boom) modes, not the design's."""
+    from nutmon.schemas.messages import Identified
+    from nutmon.schemas.types import IdentificationState
+    from nutmon.service.monitor.damper import hinge_moved
+    from nutmon.service.monitor.fit_window import identified_modes, make_baseline
+    from nutmon.service.monitor.settings import MonitorSettings
+
+    def ident(k: float, k_95: tuple[float, float], b: float, b_95: tuple[float, float], state=None):
+        none = (None, None)
+        return Identified(
+            state or IdentificationState.IDENTIFIED, "", k, k_95, b, b_95, None, none, None, none, None, none,
+            None, [],
+        )  # fmt: skip
+
+    design = (100.0, 1000.0)
+    assert hinge_moved(ident(70.0, (69.0, 71.0), 1000.0, (990.0, 1010.0)), design, 0.05) == (70.0, 1000.0)
+    assert hinge_moved(ident(70.0, (60.0, 101.0), 1000.0, (990.0, 1010.0)), design, 0.05) is None  # holds it
+    assert hinge_moved(ident(97.0, (96.5, 97.5), 1000.0, (990.0, 1010.0)), design, 0.05) is None  # 3 %: close
+    converging = ident(70.0, (69.0, 71.0), 1000.0, (990.0, 1010.0), IdentificationState.CONVERGING)
+    assert hinge_moved(converging, design, 0.05) is None
+
+    craft, settings = load_spacecraft("galileo-like"), MonitorSettings()
+    spin, K = craft.phases[0].spin_rate, craft.hinge.k_low
+    base = make_baseline(craft, K, False, spin, settings)
+    soft = identified_modes(craft.mass_properties, base, 0.7 * K, craft.hinge.damping, settings)
+    exact = exact_modes(craft.mass_properties, 0.7 * K, craft.hinge.damping, spin).eigenvalues
+    assert soft is not None and len(soft) == len(base.other_modes)
+    for z in soft:  # the soft hinge's own modes, and not the design's
+        assert np.min(np.abs(np.asarray(exact) - z)) < 1e-9 * abs(z)
+        assert np.min(np.abs(np.asarray(base.other_modes) - z)) > 1e-3 * abs(z)

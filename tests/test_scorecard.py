@@ -32,6 +32,8 @@ SUBSET = [
     ("torque-step", "generic", 1e-5, 5),  # zeta from the wobble only once the torque acts
     ("degraded-damping", "generic", 1e-5, 6),  # DAMPER_DEGRADED, K and b identified with honest intervals
     ("soft-spring", "pure", 0.0, 7),  # SPRING_MISMATCH; noise-free: the model floor in K's and b's intervals
+    ("degraded-damping", "generic", 0.0, 4),  # truth at the spin the start leaves (w_z 9e-5 below)
+    ("soft-spring", "generic", 1e-5, 0),  # the identified hinge's boom mode trimmed, not the design's
 ]
 
 
@@ -178,6 +180,26 @@ def test_truth_onsets_come_from_the_simulation() -> None:
     t = run_case(medium, 1e-4, 3).truth
     assert math.isfinite(t.tau) and t.end < 2400.0  # scoring stops once the nutation is in the noise
     assert set(scorecard.ALARMS) >= {"DAMPER_STALLED", "WOBBLE_DIVERGING"}
+
+
+def test_the_truth_is_the_exact_tau_at_the_spin_the_spacecraft_has() -> None:
+    """A generic start's boom swing leaves w_z off the initial spin (H kept, energy dissipated): the
+    truth follows it, the exact tau at each nutation period's mean true w_z."""
+    from nutmon.service.evaluate.classes import build_run
+    from nutmon.sim.analysis.exact import exact_modes
+    from nutmon.sim.dynamics.runner import Simulation
+
+    (cls,) = classes_for(["degraded-damping"])
+    score = run_case(cls, 0.0, 4, start="generic")
+    truth = score.truth
+    sim = Simulation(build_run(cls, 0.0, 4, "generic"))
+    block = sim.advance(sim.total_samples)
+    n = round(truth.period * 10.0)
+    w_end = float(block.rates[-n:, 2].mean())  # the last period's mean spin
+    z = complex(exact_modes(sim.mp, truth.K, truth.b, w_end).oscillatory_eigenvalue)
+    assert truth.tau_at(block.t[-1]) == pytest.approx(-1.0 / z.real, rel=2e-6)
+    assert abs(truth.tau_at(block.t[-1]) / truth.tau - 1) > 2e-4  # far beyond tau's interval here
+    assert score.coverage[0] == score.coverage[1] > 1000
 
 
 def test_a_spacecraft_gives_one_class_per_phase() -> None:

@@ -27,6 +27,7 @@ from nutmon.sim.dynamics.runner import Block, Simulation
 from nutmon.sim.files.scenario import (
     Scenario,
 )
+from nutmon.sim.model.spacecraft import MassProperties
 
 __all__ = ["DIVERGED_BETA", "SLOW_RESOLVED", "CaseScore", "Truth", "run_case"]
 
@@ -55,6 +56,15 @@ class Truth:
     linear_end: float = math.inf
     K: float = math.nan  # N m/rad: the hinge's physical spring (a class's hinge_fault at t = 0 applied)
     b: float = math.nan  # N m s/rad: its physical dashpot
+    # (t s, tau s): tau at the spin the spacecraft has at t (`_tau_track`); empty: tau all run
+    tau_track: tuple[tuple[float, float], ...] = ()
+
+    def tau_at(self, t: float) -> float:
+        """The oscillating mode's decay time constant (s) at the true spin of time t (s)."""
+        if not self.tau_track:
+            return self.tau
+        ts, taus = zip(*self.tau_track, strict=True)
+        return float(np.interp(t, ts, taus))
 
 
 @dataclass(frozen=True)
@@ -127,6 +137,7 @@ def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
     )
     return Truth(
         tau=tau,
+        tau_track=_tau_track(mp, K, b, block, period, init.spin_rate, tau),
         slow_tau=float(modes.slow_real_tau),
         governing_tau=float(modes.governing_tau),
         growth_time=float(modes.divergence_time),
@@ -138,6 +149,43 @@ def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
         K=K,
         b=b,
     )
+
+
+def _tau_track(
+    mp: MassProperties, K: float, b: float, block: Block, period: float, spin0: float, tau0: float
+) -> tuple[tuple[float, float], ...]:
+    """(t, tau) at the end of each nutation period: the exact tau at that period's mean true w_z (rad/s).
+
+    The spin is not the initial one all run: a generic start's boom swing and the nutation's decay move
+    w_z by ~eps^2 (H is kept while energy goes), and tau moves with it. On degraded-damping from a
+    generic start w_z settled 9e-5 below its initial value, and the exact tau there is 624.76 s against
+    624.55 s at the start's spin, while the monitor said 624.78 [624.66, 624.90]: truth at the start's
+    spin called an honest interval a miss for the whole run. Over spin changes under 1e-3 tau is linear
+    in the spin (one slope); beyond that it is interpolated between exact points."""
+    if not (math.isfinite(tau0) and math.isfinite(period)) or spin0 == 0.0:
+        return ()
+    n = max(1, round(period * RATE_HZ))
+    k = len(block.t) // n
+    if k < 2:
+        return ()
+    ends = block.t[n - 1 : k * n : n]
+    spins = block.rates[: k * n, 2].reshape(k, n).mean(axis=1)
+
+    def tau_of(spin: float) -> float:
+        z = complex(exact_modes(mp, K, b, spin).oscillatory_eigenvalue)
+        return -1.0 / z.real if z.real < 0 else math.inf
+
+    lo, hi = float(spins.min()), float(spins.max())
+    if max(abs(lo / spin0 - 1), abs(hi / spin0 - 1)) < 1e-3:
+        d = 1e-4 * spin0
+        slope = (tau_of(spin0 + d) - tau_of(spin0 - d)) / (2 * d)
+        taus = tau0 + slope * (spins - spin0)
+    else:
+        grid = np.linspace(lo, hi, 9)
+        taus = np.interp(spins, grid, [tau_of(float(w)) for w in grid])
+    if not np.all(np.isfinite(taus)):
+        return ()
+    return tuple(zip(ends.tolist(), taus.tolist(), strict=True))
 
 
 def _stall_onset(block: Block, period: float, tau: float, share: float = 0.2) -> float:
@@ -253,7 +301,7 @@ def _score(
             continue
         scored += 1
         lo, hi = e.tau_95
-        covered += _inside(truth.tau, lo, hi)
+        covered += _inside(truth.tau_at(e.t), lo, hi)
         if e.slow_tau is not None and math.isfinite(truth.slow_tau):
             slow_scored += 1
             slow_covered += _inside(truth.slow_tau, *e.slow_tau_95)
@@ -283,7 +331,7 @@ def _score(
             false_clears += _hinge_growing(block, ev.t, 30.0)
     with_tau = [e for e in estimates if e.tau is not None]
     final = (
-        with_tau[-1].tau / truth.tau - 1
+        with_tau[-1].tau / truth.tau_at(with_tau[-1].t) - 1
         if with_tau and math.isfinite(truth.tau) and cls.linear_decay and cls.stable
         else None
     )

@@ -31,7 +31,12 @@ from nutmon.service.monitor.checks import (
 )
 from nutmon.service.monitor.estimate import EstimateBuilder, HingeState
 from nutmon.service.monitor.events import Event, report
-from nutmon.service.monitor.fit_window import Baseline, FitWindow, Recent, make_baseline
+from nutmon.service.monitor.fit_window import (
+    Baseline,
+    FitWindow,
+    Recent,
+    make_baseline,
+)
 from nutmon.service.monitor.settings import Z95, MonitorSettings
 from nutmon.service.monitor.spin import SpinMean
 from nutmon.service.monitor.telemetry_input import SequenceTracker
@@ -112,6 +117,8 @@ class CraftMonitor:
         self.window = FitWindow(start, self.baseline, self.input.sample_rate or _DEFAULT_RATE, self.settings)
         if keep_from is not None and old is not None:
             self.window.adopt_blocks(old.blocks, keep_from + self.window.settle)
+        if same_dynamics and old is not None and old.fit_hinge is not None:
+            self.window.follow_hinge(self.mp, None, old.fit_hinge)  # else identified again
         self.window.held = held
         lo, hi = self.settings.drift_block_range
         self.drift.block_len = min(max(period * self.settings.drift_block_periods, lo), hi)
@@ -294,6 +301,8 @@ class CraftMonitor:
             self.conditions, t, message.identified, h.damping, self.K, h.spring(other), self.hinge.spring,
             base.prediction.stability_margin, self.settings,
         )  # fmt: skip
+        if not self.hinge.locked:
+            w.follow_hinge(self.mp, message.identified, (self.K, self.craft.hinge.damping))
         return message, events
 
     def _divergence(self) -> tuple[float, float | None, float | None] | None:

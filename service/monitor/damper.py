@@ -34,6 +34,7 @@ from nutmon.sim.model.spacecraft import Spacecraft
 __all__ = [
     "HingeEstimate",
     "changed_hinge",
+    "hinge_moved",
     "identified_message",
     "identify_hinge",
     "not_identified",
@@ -389,3 +390,22 @@ def _sources(est: HingeEstimate) -> str:
         if est.chi2 is not None
         else "the eigenvalue alone (no hinge angle)"
     )
+
+
+def hinge_moved(
+    ident: Identified | None, ref: tuple[float, float], share: float
+) -> tuple[float, float] | None:
+    """The identified (K N m/rad, b N m s/rad) where the data say the hinge is not `ref` (its K or b
+    outside the 95 % interval) and differs from it by more than `share`; None otherwise (not identified,
+    or close enough that the fit's modes made for `ref` still hold)."""
+    if ident is None or ident.state != IdentificationState.IDENTIFIED:
+        return None
+    k, b, (k_lo, k_hi), (b_lo, b_hi) = ident.k, ident.b, ident.k_95, ident.b_95
+    if k is None or b is None or k_lo is None or k_hi is None or b_lo is None or b_hi is None:
+        return None
+    k_ref, b_ref = ref
+    if not (k > 0 and b > 0 and k_ref > 0 and b_ref > 0):
+        return None
+    excluded = not (k_lo <= k_ref <= k_hi and b_lo <= b_ref <= b_hi)
+    moved = max(abs(k / k_ref - 1), abs(b / b_ref - 1)) > share
+    return (k, b) if excluded and moved else None

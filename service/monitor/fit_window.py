@@ -7,12 +7,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
+from nutmon.schemas.messages import Identified
 from nutmon.schemas.types import FitState
 from nutmon.service.estimators import (
     BlockAverager,
@@ -22,6 +24,7 @@ from nutmon.service.estimators import (
     profile_scan,
     with_model_error,
 )
+from nutmon.service.monitor.damper import hinge_moved
 from nutmon.service.monitor.settings import MonitorSettings
 from nutmon.service.monitor.wobble import (
     Means,
@@ -36,7 +39,7 @@ from nutmon.sim.analysis.exact import exact_modes, hinge_model
 from nutmon.sim.analysis.predict import Prediction, predict
 from nutmon.sim.model.spacecraft import MassProperties, Spacecraft
 
-__all__ = ["Baseline", "FitWindow", "Recent", "RecentCycles", "make_baseline"]
+__all__ = ["Baseline", "FitWindow", "Recent", "RecentCycles", "identified_modes", "make_baseline"]
 
 
 @dataclass(frozen=True)
@@ -58,13 +61,21 @@ class Baseline:
         return 2 * math.pi / self.lam_pred
 
 
-def make_baseline(
-    craft: Spacecraft, K: float, locked: bool, spin: float, settings: MonitorSettings
-) -> Baseline:
-    h = craft.hinge
-    mp = craft.mass_properties
-    K_model, b_model = hinge_model(mp, K, h.damping, spin, locked)  # one model for both analyses
-    prediction = predict(mp, K_model, b_model, spin, craft.j0, h.stiction_torque, optima=False)
+class _Structure(NamedTuple):
+    """The modes the fit is built around for one hinge (`_structure`)."""
+
+    seen: complex  # 1/s: the oscillatory mode the gyros see
+    settle: float  # s
+    slow_rate: float | None  # 1/s
+    drifts: bool
+    other: tuple[complex, ...]  # 1/s (Im >= 0)
+
+
+def _structure(
+    mp: MassProperties, K_model: float, b_model: float, spin: float, settings: MonitorSettings
+) -> _Structure:
+    """Which of the exact modes (Eqs. 7-9 at K_model N m/rad, b_model N m s/rad, spin rad/s) the fit
+    follows, which it waits out after a restart and which it fits beside the oscillation."""
     modes = exact_modes(mp, K_model, b_model, spin)
     # the fit follows what the gyros see oscillate: the oscillatory mode with the most rigid-body energy
     # (past the boundary the nutation root itself is real; the oscillation left is this mode)
@@ -81,11 +92,42 @@ def make_baseline(
     fast = [-1.0 / z.real for z in others if -1.0 / z.real < settings.fast_mode_share * tau_seen]
     slow = [z.real for z in others if z.imag == 0 and -1.0 / z.real >= settings.fast_mode_share * tau_seen]
     settle = min(settings.settle_time_constants * max(fast, default=0.0), settings.settle_cap)
-    lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
     slow_rate = max(slow) if slow and math.isfinite(tau_seen) else None  # the slowest
     drifts = any(z.imag == 0 and z.real > 0 for z in modes.eigenvalues)
     other = tuple(complex(z) for z in others if z.imag >= 0 and not (z.imag == 0 and z.real == slow_rate))
-    return Baseline(spin, prediction, max(lam, settings.min_lambda), alpha, settle, slow_rate, drifts, other)
+    return _Structure(seen, settle, slow_rate, drifts, other)
+
+
+def make_baseline(
+    craft: Spacecraft, K: float, locked: bool, spin: float, settings: MonitorSettings
+) -> Baseline:
+    h = craft.hinge
+    mp = craft.mass_properties
+    K_model, b_model = hinge_model(mp, K, h.damping, spin, locked)  # one model for both analyses
+    prediction = predict(mp, K_model, b_model, spin, craft.j0, h.stiction_torque, optima=False)
+    st = _structure(mp, K_model, b_model, spin, settings)
+    seen = st.seen
+    alpha = -seen.real if math.isfinite(seen.real) and seen.real < 0 else 0.0
+    lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
+    return Baseline(
+        spin, prediction, max(lam, settings.min_lambda), alpha, st.settle, st.slow_rate, st.drifts, st.other
+    )
+
+
+def identified_modes(
+    mp: MassProperties, baseline: Baseline, K: float, b: float, settings: MonitorSettings
+) -> tuple[complex, ...] | None:
+    """The other modes (1/s) of the hinge as identified (K N m/rad, b N m s/rad), for the fast-mode trim
+    in place of the design's; None where its structure differs from the baseline's (a slow real mode
+    appears or goes: the fit's model would change, not only what it waits out).
+
+    A hinge off design has other hinge modes: on soft-spring (K 0.7x) the design's 5.1-s boom mode is a
+    7.3-s one, its leftover after a generic start was trimmed against the wrong exponential and biased
+    tau by 3e-4 (1.2 sigma at 1e-5 rad/s): coverage 69-79 %."""
+    st = _structure(mp, K, b, baseline.spin, settings)
+    if (st.slow_rate is None) != (baseline.slow_rate is None) or st.drifts != baseline.drifts:
+        return None
+    return st.other
 
 
 class Recent(NamedTuple):
@@ -176,6 +218,30 @@ def fast_modes_start(
     return int(under[0]) if len(under) else len(tb)
 
 
+def fit_verdict(tb: np.ndarray, fit: FitResult, converged_span: float, s: MonitorSettings) -> FitState:
+    """What a fit over the blocks at tb (s) says: converged, converging, growing or a model mismatch;
+    converged_span: s of data before a fit may be called converged."""
+    sigma_alpha = math.sqrt(fit.var_alpha)
+    # does the mode explain the data? residual against the mode's rms over the window (not against
+    # its newest amplitude, which the decay makes small while the fit stays good)
+    tt = tb - fit.t_ref
+    mode_rms = np.abs(fit.amp[:2]) * math.sqrt(float(np.mean(np.exp(-2.0 * fit.alpha * tt))) / 2.0)
+    quality = float(np.mean(fit.sigma[:2] / np.maximum(mode_rms, 1e-15)))
+    if quality > s.fit_quality_limit:  # the model does not explain the data (yet): no verdict on tau
+        return FitState.CONVERGING
+    if fit.alpha + s.growing_sigmas * sigma_alpha < 0:
+        return FitState.GROWING
+    if fit.model_var is None:
+        return FitState.CONVERGING  # the model check has not been possible yet
+    if math.sqrt(fit.model_var) > s.converged_rel_sigma * abs(fit.alpha):
+        return FitState.MODEL_MISMATCH  # model error alone keeps tau from converging
+    if fit.t_span < converged_span:
+        return FitState.CONVERGING  # too few cycles for the covariance to be the whole story
+    if fit.alpha > 0 and sigma_alpha / fit.alpha < s.converged_rel_sigma:
+        return FitState.CONVERGED
+    return FitState.CONVERGING
+
+
 class FitWindow:
     """Everything a restart clears: the fit's block means, the recent cycles, the warm start; and the
     two fits over them (the damped mode over the window, a harmonic fit over the recent cycles)."""
@@ -214,6 +280,7 @@ class FitWindow:
         self._harmonic: tuple[tuple, tuple[tuple[float, ...], list[complex], list[float]]] | None = None
         # recent wobble estimates, to compare the newest with that of a window earlier (a wobble step)
         self._fast_trimmed = False  # the window's start was moved past the restart's fast modes
+        self.fit_hinge: tuple[float, float] | None = None  # (K, b) identified whose modes are trimmed
         self._step_checked: float | None = None  # the fit time the window was last searched for a step
         self.steps = WobbleSteps(
             settings, 4 * int(settings.recent_periods * period / settings.estimate_period) + 8
@@ -223,6 +290,23 @@ class FitWindow:
         self.recent.add(t, w_x, w_y, beta)
         if t - self.start >= self.settle:
             self.blocks.add(t, (w_x, w_y, beta))
+
+    def follow_hinge(self, mp: MassProperties, ident: Identified | None, ref: tuple[float, float]) -> None:
+        """Trim the identified hinge's other modes (`identified_modes`) from the next fit on, looked for
+        again even where the design's were trimmed already, once the identification `ident` says the
+        hinge is off `ref` (K N m/rad, b N m s/rad: the design's, or those the modes were made for;
+        `damper.hinge_moved`). ident None: take `ref` as identified (a restart that kept the hinge)."""
+        moved = (
+            ref if ident is None else hinge_moved(ident, self.fit_hinge or ref, self.settings.fit_modes_share)
+        )
+        if moved is None:
+            return
+        self.fit_hinge = moved
+        modes = identified_modes(mp, self.baseline, *moved, self.settings)
+        if modes is not None:
+            self.baseline = dataclasses.replace(self.baseline, other_modes=modes)
+            self._fast_trimmed = False
+            self._last = None  # the next advance refits
 
     def keep(self, fit: FitResult, t: float) -> None:
         self.fit, self.fit_lam, self.fit_alpha, self.fit_t = fit, fit.lam, fit.alpha, t
@@ -434,7 +518,7 @@ class FitWindow:
         if fit.real_model_var is not None and fit.real_rate:
             self._real_model_rel = math.sqrt(max(fit.real_model_var / fit.real_rate**2 - eps2**2, 0.0))
         self.keep(fit, t)
-        state = self._state(tb, fit)
+        state = fit_verdict(tb, fit, self._converged_span(), self.settings)
         if state == FitState.CONVERGED:
             self.last_converged = (fit, t)
         return state, fit
@@ -447,25 +531,3 @@ class FitWindow:
         if base.alpha_seen > 0:
             span = min(span, 2.0 * s.min_decay_times / base.alpha_seen)
         return span
-
-    def _state(self, tb: np.ndarray, fit: FitResult) -> FitState:
-        s = self.settings
-        sigma_alpha = math.sqrt(fit.var_alpha)
-        # does the mode explain the data? residual against the mode's rms over the window (not against
-        # its newest amplitude, which the decay makes small while the fit stays good)
-        tt = tb - fit.t_ref
-        mode_rms = np.abs(fit.amp[:2]) * math.sqrt(float(np.mean(np.exp(-2.0 * fit.alpha * tt))) / 2.0)
-        quality = float(np.mean(fit.sigma[:2] / np.maximum(mode_rms, 1e-15)))
-        if quality > s.fit_quality_limit:  # the model does not explain the data (yet): no verdict on tau
-            return FitState.CONVERGING
-        if fit.alpha + s.growing_sigmas * sigma_alpha < 0:
-            return FitState.GROWING
-        if fit.model_var is None:
-            return FitState.CONVERGING  # the model check has not been possible yet
-        if math.sqrt(fit.model_var) > s.converged_rel_sigma * abs(fit.alpha):
-            return FitState.MODEL_MISMATCH  # model error alone keeps tau from converging
-        if fit.t_span < self._converged_span():
-            return FitState.CONVERGING  # too few cycles for the covariance to be the whole story
-        if fit.alpha > 0 and sigma_alpha / fit.alpha < s.converged_rel_sigma:
-            return FitState.CONVERGED
-        return FitState.CONVERGING

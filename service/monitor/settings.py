@@ -179,3 +179,7 @@ class MonitorSettings:
     # window's by this many sigmas (a hinge that changed mid-run): 4, not 3, as it is judged once a
     # nutation period over overlapping data for the rest of a run
     hinge_change_sigmas: float = 4.0
+    # the fit waits out and trims the identified hinge's other modes, not the design's, once the design's
+    # K or b is outside its 95 % interval and off it by more than this share (an off-design boom mode
+    # trimmed as the design's biased tau by 3e-4: fit_window.identified_modes)
+    fit_modes_share: float = 0.05

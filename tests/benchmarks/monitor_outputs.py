@@ -22,7 +22,8 @@ an Intel Xeon host with AVX-512 (where all eight earlier digests differed) for t
 identification: every estimate gained `identified`; with it removed, every line of all eight parsed
 equal to the previous commit's on that host; stiff_spring, stuck_spring and damper_leak added the
 same day, and all rewritten for the newest third of the window identified apart (the others: last bits,
-and where that third shows another hinge).
+and where that third shows another hinge). damper_leak's rewritten 2026-12-22 (Intel) for the fit's
+modes made for the identified hinge once it is off design (the others were the same).
 """
 
 from __future__ import annotations
