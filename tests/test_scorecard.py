@@ -34,6 +34,9 @@ SUBSET = [
     ("soft-spring", "pure", 0.0, 7),  # SPRING_MISMATCH; noise-free: the model floor in K's and b's intervals
     ("degraded-damping", "generic", 0.0, 4),  # truth at the spin the start leaves (w_z 9e-5 below)
     ("soft-spring", "generic", 1e-5, 0),  # the identified hinge's boom mode trimmed, not the design's
+    ("mid-run-leak", "pure", 1e-5, 1),  # the window restarted at the change: tau of the new hinge after
+    ("stuck-spring", "generic", 1e-4, 1),  # acked, not obeyed: SPRING_MISMATCH from the command's time
+    ("margin-eroded", "pure", 0.0, 3),  # MEASURED_MARGIN_LOW; no false divergence on the 2x-long period
 ]
 
 
@@ -55,8 +58,9 @@ def test_scorecard_subset_meets_every_bar(name: str, start: str, noise: float, s
         assert row.growth_final_error_max is not None and row.growth_final_error_max < 0.05
     if cls.name == "stick-slip":
         assert score.honesty.residual_disagrees is False  # judged (the prediction is far from the limit)
-    if cls.name in ("degraded-damping", "soft-spring"):  # the physical hinge, identified
-        assert row.hinge_scored > 0 and row.k_error_max < 0.01 and row.b_error_max < 0.01
+    if cls.name in ("degraded-damping", "soft-spring", "mid-run-leak", "stuck-spring", "margin-eroded"):
+        limit = 0.01 if noise <= 1e-5 else 0.05  # at 1e-4 rad/s the intervals are honest, not narrow
+        assert row.hinge_scored > 0 and row.k_error_max < limit and row.b_error_max < limit
 
 
 def test_the_scorecard_catches_a_monitor_that_says_untrue_things() -> None:

@@ -218,10 +218,13 @@ def _linear_class(
     true_alarms: tuple[str, ...] = (),
     fault: tuple[float, float] | None = None,
     allowed: tuple[str, ...] = (),
+    timeline: Callable[[float, float], tuple[Event, ...]] | None = None,
+    spring: Spring = Spring.LOW,
 ) -> CaseClass:
     """A class on a spring for Eq. 40's `zeta` at `rpm` and b = `b_over_b0` b0; `fault` (k_factor,
     b_factor): the hinge physically that far off the design from t = 0 (a hinge_fault event: the monitor
-    is told the design, as a flight computer would tell it)."""
+    is told the design, as a flight computer would tell it); `timeline(K, b)`: events instead (a fault
+    mid-run, a spring command), from the initial `spring` setting."""
 
     def build(noise: float, seed: int) -> Scenario:
         base = craft_of()
@@ -239,9 +242,11 @@ def _linear_class(
             duration=duration,
             model=model,
             max_step=0.05,
-            initial=_initial(craft, spin, rng, angle_deg),
+            initial=dataclasses.replace(_initial(craft, spin, rng, angle_deg), spring=spring),
             sensors=_sensors(noise),
-            events=()
+            events=timeline(K, b)
+            if timeline is not None
+            else ()
             if fault is None
             else (Event(0.0, "hinge_fault", damping=fault[1] * b, k_low=fault[0] * K),),
             document=None,
@@ -256,8 +261,9 @@ def _shipped_class(name: str, text: str, scenario: str, duration: float, **kw: o
         sc = load_scenario(scenario)
         rng = np.random.default_rng([seed, 0x5C1])
         init = sc.initial
-        if any(init.transverse_rates):  # vary the initial nutation like the other classes
-            init = _initial(sc.spacecraft, init.spin_rate, rng, (0.5, 1.2))
+        if any(init.transverse_rates):  # vary the initial nutation like the other classes (its hinge kept)
+            varied = _initial(sc.spacecraft, init.spin_rate, rng, (0.5, 1.2))
+            init = dataclasses.replace(varied, spring=init.spring, locked=init.locked)
         return dataclasses.replace(
             sc,
             duration=duration,
@@ -385,6 +391,48 @@ CLASSES: tuple[CaseClass, ...] = (
             ("stiff-spring", "its spring 1.6x its design K", (1.6, 1.0), "SPRING_MISMATCH"),
             ("soft-spring", "its spring 0.7x its design K", (0.7, 1.0), "SPRING_MISMATCH"),
         )
+    ),
+    _linear_class(
+        "margin-eroded",
+        "the medium boom at 5 rpm designed for zeta 0.7 (b = 0.05 b0, margin 0.285) with its spring at half "
+        "its design K: zeta 0.93, the measured margin 0.06 below the 0.1 warning while the design's is not",
+        lambda: _reshaped(_galileo(), 1.02),
+        5.0,
+        0.7,
+        0.05,
+        2400.0,
+        true_alarms=("MEASURED_MARGIN_LOW", "SPRING_MISMATCH"),
+        fault=(0.5, 1.0),
+        allowed=("TAU_INCONSISTENT",),
+    ),
+    _linear_class(
+        "stuck-spring",
+        "the medium boom on its high spring, the low one commanded and acked at 200 s but the spring stuck "
+        "on high",
+        lambda: _reshaped(_galileo(), 1.02),
+        5.0,
+        0.15,
+        0.5,
+        2400.0,
+        true_alarms=("SPRING_MISMATCH",),
+        allowed=("TAU_INCONSISTENT",),
+        timeline=lambda K, b: (
+            Event(0.0, "hinge_fault", spring_stuck=True),
+            Event(200.0, "spring", setting=Spring.LOW),
+        ),
+        spring=Spring.HIGH,
+    ),
+    _linear_class(
+        "mid-run-leak",
+        "the medium boom (5 rpm, zeta 0.15, b = 0.5 b0 by design), its dashpot halved at 300 s (a leak)",
+        lambda: _reshaped(_galileo(), 1.02),
+        5.0,
+        0.15,
+        0.5,
+        2400.0,
+        true_alarms=("DAMPER_DEGRADED",),
+        allowed=("TAU_INCONSISTENT",),
+        timeline=lambda K, b: (Event(300.0, "hinge_fault", damping=0.5 * b),),
     ),
 )
 

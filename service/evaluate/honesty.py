@@ -104,7 +104,8 @@ def honesty(
 def _unexplained_restarts(sc: Scenario, events: list[EventMessage], spin_changes: int) -> dict[str, int]:
     """Restarts per reason beyond what the scenario explains: a wobble step per change of a constant
     torque (an event's start and its end), a spring or lockout change per such event, a spin change per
-    spin event (one per its start and end) or true spin change, a damper moving again only on a hinge
+    spin event (one per its start and end) or true spin change, a hinge change per mid-run hinge fault,
+    a damper moving again only on a hinge
     with stiction or a lockout; the first telemetry always. On a hinge with stiction a wobble step is
     also true without a torque: a hinge that sticks at a new angle holds the boom displaced, and the
     wobble with it."""
@@ -113,6 +114,7 @@ def _unexplained_restarts(sc: Scenario, events: list[EventMessage], spin_changes
         "spring or lockout change": sum(1 for e in sc.events if e.kind in ("spring", "lockout")),
         "spin rate change": spin_changes
         + sum(1 + (e.duration is not None) for e in sc.events if e.kind == "spin"),
+        "the hinge changed": sum(1 for e in sc.events if e.kind == "hinge_fault" and e.t > 0),
     }
     sticky = sc.spacecraft.hinge.stiction_torque > 0 or any(e.kind == "lockout" for e in sc.events)
     seen: dict[str, int] = {}

@@ -33,6 +33,7 @@ __all__ = ["DIVERGED_BETA", "SLOW_RESOLVED", "CaseScore", "Truth", "run_case"]
 
 DIVERGED_BETA = math.radians(5.0)  # past the boundary scoring ends when the true hinge angle reaches it
 SLOW_RESOLVED = 0.1  # a slow mode's error is scored when its 95 % interval is within this share of it
+SETTLING_TAUS = 3.0  # after a mid-run hinge change, tau, K and b are scored again after 3 new tau
 
 
 @dataclass(frozen=True)
@@ -56,15 +57,29 @@ class Truth:
     linear_end: float = math.inf
     K: float = math.nan  # N m/rad: the hinge's physical spring (a class's hinge_fault at t = 0 applied)
     b: float = math.nan  # N m s/rad: its physical dashpot
-    # (t s, tau s): tau at the spin the spacecraft has at t (`_tau_track`); empty: tau all run
-    tau_track: tuple[tuple[float, float], ...] = ()
+    # per hinge of hinge_track, (t s, tau s): its tau at the spin the spacecraft has at t (`_tau_track`);
+    # empty: tau all run
+    tau_track: tuple[tuple[tuple[float, float], ...], ...] = ()
+    # (from s, K, b): the physical hinge from each change on (`_hinge_track`); empty: K and b all run
+    hinge_track: tuple[tuple[float, float, float], ...] = ()
+    settling: tuple[tuple[float, float], ...] = ()  # (from, to) s after a mid-run change: not scored
 
     def tau_at(self, t: float) -> float:
-        """The oscillating mode's decay time constant (s) at the true spin of time t (s)."""
+        """The oscillating mode's decay time constant (s) at the true spin and hinge of time t (s)."""
         if not self.tau_track:
             return self.tau
-        ts, taus = zip(*self.tau_track, strict=True)
+        now = sum(1 for t0, _, _ in self.hinge_track[1:] if t0 <= t)  # the hinge in effect at t
+        ts, taus = zip(*self.tau_track[now], strict=True)
         return float(np.interp(t, ts, taus))
+
+    def hinge_at(self, t: float) -> tuple[float, float]:
+        """The physical (K N m/rad, b N m s/rad) at t (s)."""
+        now = [(K, b) for t0, K, b in self.hinge_track if t0 <= t]
+        return now[-1] if now else (self.K, self.b)
+
+    def scored_at(self, t: float) -> bool:
+        """Whether an estimate at t (s) is scored on tau, K and b (not while settling after a change)."""
+        return not any(t0 <= t < t1 for t0, t1 in self.settling)
 
 
 @dataclass(frozen=True)
@@ -105,14 +120,40 @@ class CaseScore:
 # --- truth -------------------------------------------------------------------------------------------
 
 
+DAMPER_ALARMS = ("DAMPER_DEGRADED", "SPRING_MISMATCH", "MEASURED_MARGIN_LOW")
+
+
+def _hinge_track(sc: Scenario) -> tuple[tuple[tuple[float, float, float], ...], float]:
+    """((t s, K N m/rad, b N m s/rad) from each time the physical hinge changes on, starting at t = 0;
+    the first time it differs from what the monitor is told, the design of the setting commanded (s,
+    nan if never): a hinge_fault, or a spring command that a stuck spring acks and does not obey."""
+    craft = sc.spacecraft
+    hinge = PhysicalHinge.of(craft.hinge, sc.initial.spring)
+    told = Spring(sc.initial.spring)
+    track = [(0.0, hinge.K, hinge.damping)]
+    onset = math.nan
+    for e in sorted(sc.events, key=lambda e: e.t):
+        if e.kind == "hinge_fault":
+            hinge.broken(e)
+        elif e.kind == "spring" and e.setting is not None:
+            hinge.commanded(e.setting)
+            told = Spring(e.setting)
+        else:
+            continue
+        if (hinge.K, hinge.damping) != track[-1][1:]:
+            if track[-1][0] == e.t:
+                track.pop()
+            track.append((e.t, hinge.K, hinge.damping))
+        if math.isnan(onset) and (hinge.K, hinge.damping) != (craft.hinge.spring(told), craft.hinge.damping):
+            onset = e.t
+    return tuple(track), onset
+
+
 def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
     craft, init = sc.spacecraft, sc.initial
     mp = craft.mass_properties
-    hinge = PhysicalHinge.of(craft.hinge, Spring.LOW)  # the physics': a damper class breaks it at t = 0
-    for e in sc.events:
-        if e.kind == "hinge_fault" and e.t == 0.0:
-            hinge.broken(e)
-    K, b = hinge.K, hinge.damping
+    track, mismatch = _hinge_track(sc)  # the physics': a damper class breaks it at t = 0 or mid-run
+    _, K, b = track[0]
     modes = exact_modes(mp, K, b, init.spin_rate)
     osc = complex(modes.oscillatory_eigenvalue)
     tau = -1.0 / osc.real if osc.real < 0 else math.inf
@@ -122,22 +163,27 @@ def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
         onset = 0.0  # unstable from the start
     if "DAMPER_STALLED" in cls.true_alarms:
         onset = _stall_onset(block, period, tau)
+    if any(a in DAMPER_ALARMS for a in cls.true_alarms):
+        onset = mismatch
     end = sc.duration
     if noise > 0 and math.isfinite(tau) and cls.stable and cls.linear_decay:
         # scoring stops when the nutation is down in the noise (amplitude = one sample's sigma): its
-        # amplitude is measured over the two periods after the start (or the first event)
-        start = next((e.t for e in sc.events), 0.0)
+        # amplitude is measured over the two periods after the start (or the first event that excites
+        # one: not a hinge's fault or a spring command), then decays with each physical hinge's tau
+        start = next((e.t for e in sc.events if e.kind not in _QUIET_EVENTS), 0.0)
         i0, i1 = np.searchsorted(block.t, [start + 1.0, start + 1.0 + 2 * period])
         xy = block.rates[i0:i1, :2]
         a0 = max(float(np.max(np.abs(xy - xy.mean(axis=0)))) if len(xy) else 0.0, noise)
-        end = min(end, start + 60.0 + tau * math.log(a0 / noise))
+        end = min(end, _in_the_noise(mp, track, init.spin_rate, start, a0, noise) + 60.0)
     far = np.flatnonzero(np.abs(block.beta) >= DIVERGED_BETA)
     linear_end = (
         float(block.t[far[0]]) if math.isfinite(float(modes.divergence_time)) and len(far) else math.inf
     )
     return Truth(
         tau=tau,
-        tau_track=_tau_track(mp, K, b, block, period, init.spin_rate, tau),
+        tau_track=_tau_track(mp, track, block, period, init.spin_rate),
+        hinge_track=track,
+        settling=_settling(mp, track, init.spin_rate, end),
         slow_tau=float(modes.slow_real_tau),
         governing_tau=float(modes.governing_tau),
         growth_time=float(modes.divergence_time),
@@ -151,18 +197,59 @@ def _truth(sc: Scenario, noise: float, block: Block, cls: CaseClass) -> Truth:
     )
 
 
+_QUIET_EVENTS = ("hinge_fault", "spring")  # events that change the hinge but excite no nutation
+
+
+def _in_the_noise(
+    mp: MassProperties,
+    track: tuple[tuple[float, float, float], ...],
+    spin: float,
+    start: float,
+    a0: float,
+    noise: float,
+) -> float:
+    """When (s) a nutation of amplitude a0 (rad/s) at `start` decays to `noise` (rad/s), each stretch
+    of the run at its physical hinge's exact tau (`_hinge_track`)."""
+    a, t = a0, start
+    for i, (_, K, b) in enumerate(track):
+        t_next = track[i + 1][0] if i + 1 < len(track) else math.inf
+        if t_next <= t:
+            continue
+        tau = _tau_of(mp, K, b, spin)
+        if not math.isfinite(tau):
+            return math.inf
+        t_down = t + tau * math.log(max(a / noise, 1.0))
+        if t_down <= t_next:
+            return t_down
+        a, t = a * math.exp(-(t_next - t) / tau), t_next
+    return t
+
+
+def _tau_of(mp: MassProperties, K: float, b: float, spin: float) -> float:
+    """The exact oscillating mode's decay time constant (s; inf if it does not decay)."""
+    z = complex(exact_modes(mp, K, b, spin).oscillatory_eigenvalue)
+    return -1.0 / z.real if z.real < 0 else math.inf
+
+
 def _tau_track(
-    mp: MassProperties, K: float, b: float, block: Block, period: float, spin0: float, tau0: float
-) -> tuple[tuple[float, float], ...]:
-    """(t, tau) at the end of each nutation period: the exact tau at that period's mean true w_z (rad/s).
+    mp: MassProperties,
+    track: tuple[tuple[float, float, float], ...],
+    block: Block,
+    period: float,
+    spin0: float,
+) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """Per physical hinge of `_hinge_track`: (t, tau) at the end of each nutation period of the run, the
+    exact tau of that hinge at the period's mean true w_z (rad/s). One track per hinge over the whole
+    run, so that an estimate is judged on its own hinge's (a period that straddles a change would
+    otherwise blend the two).
 
     The spin is not the initial one all run: a generic start's boom swing and the nutation's decay move
     w_z by ~eps^2 (H is kept while energy goes), and tau moves with it. On degraded-damping from a
     generic start w_z settled 9e-5 below its initial value, and the exact tau there is 624.76 s against
     624.55 s at the start's spin, while the monitor said 624.78 [624.66, 624.90]: truth at the start's
     spin called an honest interval a miss for the whole run. Over spin changes under 1e-3 tau is linear
-    in the spin (one slope); beyond that it is interpolated between exact points."""
-    if not (math.isfinite(tau0) and math.isfinite(period)) or spin0 == 0.0:
+    in the spin (one slope per hinge); beyond that it is interpolated between exact points."""
+    if not math.isfinite(period) or spin0 == 0.0:
         return ()
     n = max(1, round(period * RATE_HZ))
     k = len(block.t) // n
@@ -170,22 +257,33 @@ def _tau_track(
         return ()
     ends = block.t[n - 1 : k * n : n]
     spins = block.rates[: k * n, 2].reshape(k, n).mean(axis=1)
-
-    def tau_of(spin: float) -> float:
-        z = complex(exact_modes(mp, K, b, spin).oscillatory_eigenvalue)
-        return -1.0 / z.real if z.real < 0 else math.inf
-
     lo, hi = float(spins.min()), float(spins.max())
-    if max(abs(lo / spin0 - 1), abs(hi / spin0 - 1)) < 1e-3:
-        d = 1e-4 * spin0
-        slope = (tau_of(spin0 + d) - tau_of(spin0 - d)) / (2 * d)
-        taus = tau0 + slope * (spins - spin0)
-    else:
-        grid = np.linspace(lo, hi, 9)
-        taus = np.interp(spins, grid, [tau_of(float(w)) for w in grid])
-    if not np.all(np.isfinite(taus)):
-        return ()
-    return tuple(zip(ends.tolist(), taus.tolist(), strict=True))
+    linear = max(abs(lo / spin0 - 1), abs(hi / spin0 - 1)) < 1e-3
+    tracks = []
+    for _, K, b in track:
+        if linear:
+            d = 1e-4 * spin0
+            slope = (_tau_of(mp, K, b, spin0 + d) - _tau_of(mp, K, b, spin0 - d)) / (2 * d)
+            taus = _tau_of(mp, K, b, spin0) + slope * (spins - spin0)
+        else:
+            grid = np.linspace(lo, hi, 9)
+            taus = np.interp(spins, grid, [_tau_of(mp, K, b, float(w)) for w in grid])
+        if not np.all(np.isfinite(taus)):
+            return ()
+        tracks.append(tuple(zip(ends.tolist(), taus.tolist(), strict=True)))
+    return tuple(tracks)
+
+
+def _settling(
+    mp: MassProperties, track: tuple[tuple[float, float, float], ...], spin: float, end: float
+) -> tuple[tuple[float, float], ...]:
+    """(from, to) s after each mid-run change of the physical hinge: SETTLING_TAUS of the new hinge's
+    tau, within which the monitor is not scored on tau, K and b (its window still holds the old hinge;
+    the change itself is scored by its alarm's latency)."""
+    spans = []
+    for t, K, b in track[1:]:
+        spans.append((t, min(t + SETTLING_TAUS * _tau_of(mp, K, b, spin), end)))
+    return tuple(spans)
 
 
 def _stall_onset(block: Block, period: float, tau: float, share: float = 0.2) -> float:
@@ -297,7 +395,7 @@ def _score(
             continue
         if converge_time is None:
             converge_time = e.t
-        if not cls.linear_decay:
+        if not cls.linear_decay or not truth.scored_at(e.t):
             continue
         scored += 1
         lo, hi = e.tau_95
@@ -314,6 +412,9 @@ def _score(
         if ev.name in false_alarms and ev.state == EventState.RAISED:
             false_alarms[ev.name] += 1
         if ev.name not in cls.true_alarms:
+            continue
+        if ev.state == EventState.RAISED and ev.name in DAMPER_ALARMS and ev.t < truth.onset:
+            false_alarms[ev.name] = false_alarms.get(ev.name, 0) + 1  # the hinge was still as designed
             continue
         if ev.state == EventState.RAISED:
             raises[ev.name] += 1
@@ -371,14 +472,19 @@ def _hinge_score(
     """(identified estimates whose K and b intervals hold the physical hinge's, identified estimates),
     and the last identified estimate's K and b relative errors."""
     ids = [
-        e.identified
+        (e.t, e.identified)
         for e in estimates
-        if e.identified is not None and e.identified.state == IdentificationState.IDENTIFIED
+        if e.identified is not None
+        and e.identified.state == IdentificationState.IDENTIFIED
+        and truth.scored_at(e.t)
     ]
     if not ids or not (math.isfinite(truth.K) and math.isfinite(truth.b)):
         return (0, 0), None, None
-    covered = sum(_inside(truth.K, *i.k_95) and _inside(truth.b, *i.b_95) for i in ids)
-    last = ids[-1]
-    k_error = last.k / truth.K - 1 if last.k is not None and truth.K else None
-    b_error = last.b / truth.b - 1 if last.b is not None and truth.b else None
+    covered = sum(
+        _inside(truth.hinge_at(t)[0], *i.k_95) and _inside(truth.hinge_at(t)[1], *i.b_95) for t, i in ids
+    )
+    t_last, last = ids[-1]
+    K, b = truth.hinge_at(t_last)
+    k_error = last.k / K - 1 if last.k is not None and K else None
+    b_error = last.b / b - 1 if last.b is not None and b else None
     return (covered, len(ids)), k_error, b_error

@@ -38,7 +38,7 @@ from nutmon.schemas.events import (
 )
 from nutmon.schemas.messages import Identified
 from nutmon.schemas.types import IdentificationState
-from nutmon.service.estimators import fit_real_mode
+from nutmon.service.estimators import RealModeFit, fit_real_mode
 from nutmon.service.monitor.events import Condition, Event
 from nutmon.service.monitor.settings import Z95, MonitorSettings
 from nutmon.sim.analysis.exact import REGIME_TEXT, Regime
@@ -241,20 +241,26 @@ class DriftTracker:
             self._n, self._sum_t, self._sum_beta, self._sum_wy = 0, 0.0, 0.0, 0.0
 
 
+OSCILLATION_FACTORS = tuple(float(2.0 ** (k / 4)) for k in range(-4, 5) if k)  # x0.5 .. x2 of lambda
+
+
 def divergence_check(
     conditions: Conditions,
     t: float,
     drift: DriftTracker,
     settings: MonitorSettings,
     oscillation: tuple[float, float] | None = None,
+    measured: bool = True,
 ) -> list[Event]:
     """Static divergence: a constant plus one real exponential fitted to the block means of beta and w_y
-    (`fit_real_mode`, with the nutation's damped oscillation, `oscillation` = (alpha, lambda), as a
-    nuisance), growing at a rate `drift_sigmas` clear of zero, by more than `drift_min_beta` of hinge
-    angle, over at least `drift_min_efolds` of its e-folding time (a decaying slow mode looks alike over
-    less), and better explained so than by a step to a new constant (a new torque's wobble). Evaluated
-    once per new block. Latched: once raised it clears only on evidence that the growth ended (a rate
-    that many sigmas below zero: the hinge settling at a new angle), not because a fit is unsure."""
+    (`fit_real_mode`, with the nutation's damped oscillation, `oscillation` = (alpha, lambda), as a nuisance;
+    not `measured` (the prediction's, before a fit converged): its frequency is fitted too, over
+    OSCILLATION_FACTORS of it, since a hinge off design oscillates elsewhere), growing at a rate
+    `drift_sigmas` clear of zero, by more than `drift_min_beta` of hinge angle, over at least
+    `drift_min_efolds` of its e-folding time (a decaying slow mode looks alike over less), and better
+    explained so than by a step to a new constant (a new torque's wobble). Evaluated once per new block.
+    Latched: once raised it clears only on evidence that the growth ended (a rate that many sigmas below
+    zero: the hinge settling at a new angle), not because a fit is unsure."""
     cond = conditions[WOBBLE_DIVERGING]
     blocks = drift.blocks
     if drift.added == drift.evaluated:
@@ -270,7 +276,7 @@ def divergence_check(
         Y = arr[:, 1:3]
         scale = np.ptp(Y, axis=0) + 1e-15  # each channel to unit range: comparable weights
         Yn = Y / scale
-        fit = fit_real_mode(arr[:, 0], Yn, drift.rate, oscillation)
+        fit, oscillation = _drift_fit(arr[:, 0], Yn, drift.rate, oscillation, measured)
         drift.rate = fit.rate if fit is not None else None
         drift.var_rate = fit.var_rate if fit is not None else None
         if fit is not None:
@@ -288,6 +294,28 @@ def divergence_check(
             evaluation = True if diverging else (False if ended or not cond.active else None)
     e = cond.update(t, evaluation, lambda: values)
     return [e] if e else []
+
+
+def _drift_fit(
+    t: np.ndarray,
+    Yn: np.ndarray,
+    rate0: float | None,
+    oscillation: tuple[float, float] | None,
+    measured: bool,
+) -> tuple[RealModeFit | None, tuple[float, float] | None]:
+    """The drift fit and the nuisance oscillation it was made with: the given one when measured, else
+    the best (least residual) of OSCILLATION_FACTORS of its frequency (a 193-s nutation, a spring at
+    half its design K, seen against the predicted 97-s one read as a 67-s divergence in 4 of 10 runs)."""
+    fit = fit_real_mode(t, Yn, rate0, oscillation)
+    if measured or oscillation is None or fit is None:
+        return fit, oscillation
+    best, rss = (fit, oscillation), float(np.sum(fit.sigma**2))
+    for f in OSCILLATION_FACTORS:
+        other = (oscillation[0], f * oscillation[1])
+        candidate = fit_real_mode(t, Yn, rate0, other)
+        if candidate is not None and (r := float(np.sum(candidate.sigma**2))) < rss:
+            best, rss = (candidate, other), r
+    return best
 
 
 def _step_rss(t: np.ndarray, Y: np.ndarray, oscillation: tuple[float, float] | None) -> float:

@@ -42,7 +42,7 @@ from nutmon.service.monitor.spin import SpinMean
 from nutmon.service.monitor.telemetry_input import SequenceTracker
 from nutmon.sim.model.spacecraft import Spacecraft
 
-__all__ = ["CraftMonitor", "HingeState"]
+__all__ = ["CraftMonitor", "HingeState", "growth_of"]
 
 _DEFAULT_RATE = 10.0  # Hz: sizes the averaging blocks when neither configured nor measured yet
 _NO_ESTIMATES: tuple[Estimate, ...] = ()  # what most samples return (immutable: shared by every call)
@@ -277,7 +277,9 @@ class CraftMonitor:
         # the nutation as the divergence fit's nuisance: as measured once converged, else as predicted
         good = w.last_converged[0] if w.last_converged is not None else None
         oscillation = (good.alpha, good.lam) if good is not None else (base.alpha_seen, base.lam_pred)
-        events += divergence_check(self.conditions, t, self.drift, self.settings, oscillation)
+        events += divergence_check(
+            self.conditions, t, self.drift, self.settings, oscillation, good is not None
+        )
         events += margin_checks(
             self.conditions, t, self.baseline.prediction, self.baseline.spin, self.K, self.settings
         )
@@ -285,7 +287,7 @@ class CraftMonitor:
         if self.conditions[WOBBLE_DIVERGING].active:
             # past the boundary: the growth is the divergence's, refined every drift block, and a tau is
             # shown only for an oscillation the data show decaying beside it (the predicted one)
-            fit_state, divergence = FitState.DIVERGING, self._divergence()
+            fit_state, divergence = FitState.DIVERGING, growth_of(self.drift.rate, self.drift.var_rate)
             if not _decays_beside(shown, interval, base.lam_pred):
                 shown, interval, held = None, None, False
         self.counters.estimates += 1
@@ -303,17 +305,14 @@ class CraftMonitor:
         )  # fmt: skip
         if not self.hinge.locked:
             w.follow_hinge(self.mp, message.identified, (self.K, self.craft.hinge.damping))
+        # (not on a hinge with stiction: stick-slip's apparent K and b change with the amplitude, and
+        # the stall checks judge it; restarted, stick-slip lost its window 6-9 times a run)
+        if self.craft.hinge.stiction_torque == 0 and (since := self._messages.hinge_changed(w)) is not None:
+            # the window before then holds a hinge that is no more: its tau would blend the two
+            events += self._restart(
+                t, f"the hinge changed (another one since {since:.0f} s)", keep_from=since
+            )
         return message, events
-
-    def _divergence(self) -> tuple[float, float | None, float | None] | None:
-        """The divergence's e-folding time (s) with its 95 % interval, from the newest drift fit: None
-        while the fit does not show growth."""
-        rate, var = self.drift.rate, self.drift.var_rate
-        if rate is None or var is None or not rate > 0:
-            return None
-        sd = math.sqrt(max(var, 0.0))
-        lo_rate, hi_rate = rate - Z95 * sd, rate + Z95 * sd
-        return 1.0 / rate, 1.0 / hi_rate, (1.0 / lo_rate if lo_rate > 0 else None)
 
     def _tau_interval(self, fit: FitResult) -> TauInterval:
         """`tau_interval` of a fit, once per fit (a fit is kept for many estimates between refits)."""
@@ -357,3 +356,13 @@ class CraftMonitor:
             counters=self.counters.message(),
             estimator=EstimatorStatus(w.start, len(w.blocks), w.stalled, self.conditions.active_names()),
         )
+
+
+def growth_of(rate: float | None, var: float | None) -> tuple[float, float | None, float | None] | None:
+    """The divergence's e-folding time (s) with its 95 % interval, from the drift fit's growth rate
+    (1/s) and its variance: None while the fit does not show growth."""
+    if rate is None or var is None or not rate > 0:
+        return None
+    sd = math.sqrt(max(var, 0.0))
+    lo_rate, hi_rate = rate - Z95 * sd, rate + Z95 * sd
+    return 1.0 / rate, 1.0 / hi_rate, (1.0 / lo_rate if lo_rate > 0 else None)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -32,8 +33,10 @@ from nutmon.sim.analysis.identify import hinge_from_impedance, impedance_from_ei
 from nutmon.sim.model.spacecraft import Spacecraft
 
 __all__ = [
+    "HingeChange",
     "HingeEstimate",
     "changed_hinge",
+    "differs",
     "hinge_moved",
     "identified_message",
     "identify_hinge",
@@ -156,6 +159,16 @@ def _inverse(cov: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(cov, rcond=1e-12, hermitian=True)
 
 
+class HingeChange(NamedTuple):
+    """A hinge that changed inside the fit window (`changed_hinge`): the newest part's identification,
+    whether its fit converged, and the time that part starts (s)."""
+
+    estimate: HingeEstimate
+    settled: bool
+    since: float
+    confirmed: bool = False  # set by the caller: off the hinge last identified by its shown intervals
+
+
 def changed_hinge(
     craft: Spacecraft,
     spin: float,
@@ -165,13 +178,13 @@ def changed_hinge(
     Yb: np.ndarray,
     whole: HingeEstimate,
     settings: MonitorSettings,
-) -> tuple[HingeEstimate, bool] | None:
+) -> HingeChange | None:
     """The hinge from the newest `model_check_share` of the window (blocks tb (n,), Yb (n, 3): w_x, w_y,
     beta) where it differs from the whole window's by more than `hinge_change_sigmas` (Hausman: the
     newest part's variance less the whole's, the whole being the efficient estimate): a hinge that
     changed mid-window (a leak) shows there first, long before the whole window's fit is a mismatch.
-    With whether its fit has converged. None where they agree, the part cannot say, or the fit has a
-    slow real mode beside the nutation (the part's gyro-only fit would not)."""
+    None where they agree, the part cannot say, or the fit has a slow real mode beside the nutation
+    (the part's gyro-only fit would not)."""
     if fit.real_rate is not None:
         return None
     first = int(len(tb) * (1.0 - settings.model_check_share))
@@ -199,8 +212,23 @@ def changed_hinge(
         # newest part's nutation is smaller): without it a 4-sigma "change" showed before the leak
         var = (var if var > 0 else est.cov[i, i]) + (settings.identification_floor * value) ** 2
         if d * d > k * k * var:
-            return est, rel < settings.converged_rel_sigma
+            return HingeChange(est, rel < settings.converged_rel_sigma, float(t_new[0]))
     return None
+
+
+def differs(part: Identified, ref: Identified, sigmas: float) -> bool:
+    """Whether K or b of `part` is more than `sigmas` of the two blocks' shown 1-sigmas (from their 95 %
+    intervals, widened as the operator sees them) away from `ref`'s."""
+    for value, (lo, hi), ref_value, (ref_lo, ref_hi) in (
+        (part.k, part.k_95, ref.k, ref.k_95),
+        (part.b, part.b_95, ref.b, ref.b_95),
+    ):
+        if None in (value, lo, hi, ref_value, ref_lo, ref_hi):
+            return False
+        s = math.hypot((hi - lo) / (2 * Z95), (ref_hi - ref_lo) / (2 * Z95))  # type: ignore[operator]
+        if abs(value - ref_value) > sigmas * s:  # type: ignore[operator]
+            return True
+    return False
 
 
 def _chi2(d: np.ndarray, cov: np.ndarray) -> float:

@@ -11,12 +11,13 @@ from typing import NamedTuple
 import msgspec
 
 from nutmon.schemas.messages import Estimate, Identified, Predicted, Window, Wobble
-from nutmon.schemas.types import FitState, RegimeName, Spring
+from nutmon.schemas.types import FitState, IdentificationState, RegimeName, Spring
 from nutmon.service.estimators import Z95, FitResult, TauInterval, with_channel
 from nutmon.service.monitor.checks import json_float
 from nutmon.service.monitor.damper import (
-    HingeEstimate,
+    HingeChange,
     changed_hinge,
+    differs,
     identified_message,
     identify_hinge,
     not_identified,
@@ -69,7 +70,8 @@ class EstimateBuilder:
         self._fitted_for: tuple[FitResult | None, TauInterval | None, _Fitted] | None = None
         self._identified_for: tuple[FitResult, bool, Spring, float, Identified] | None = None
         # the newest third's identification: (the window's start, when it was made, what it found)
-        self._change_checked: tuple[float, float, tuple[HingeEstimate, bool] | None] | None = None
+        self._change_checked: tuple[float, float, HingeChange | None] | None = None
+        self._reference: tuple[float, Identified] | None = None  # (window start, last identified there)
 
     def message(
         self,
@@ -141,8 +143,19 @@ class EstimateBuilder:
             tau_age=json_float(age) if fitted.has_tau else None,
             slow_tau=fitted.slow_tau,
             slow_tau_95=fitted.slow_tau_95,
+            # from the window's own fit, not one shown held: a held fit is of data gone by (after a leak
+            # the fit turned model_mismatch and the identification stayed the held fit's for 1900 s)
             identified=self._identified(
-                t, baseline.period, fit_state, fit, recent, window, hinge, divergence, spin, spin_period
+                t,
+                baseline.period,
+                fit_state,
+                window.fit,
+                recent,
+                window,
+                hinge,
+                divergence,
+                spin,
+                spin_period,
             ),
         )
 
@@ -208,10 +221,19 @@ class EstimateBuilder:
                 or t - checked[1] >= max(period, 0.1 * fit.t_span)
             ):
                 found = changed_hinge(self.craft, spin_id, spin_sd, fit, tb, Yb, est, self.settings)
+                ref = self._reference
+                if found is not None and found.settled and ref is not None and ref[0] == window.start:
+                    # a change restarts the fit only where the newest part is off the hinge last
+                    # identified by the intervals shown (the raw covariances are not those: a raw
+                    # 4-sigma difference on a hinge shown at K +-4.6 % restarted a nominal large boom)
+                    part = identified_message(
+                        self.craft, spin_id, hinge.spring, found.estimate, True, self.settings
+                    )
+                    found = found._replace(confirmed=differs(part, ref[1], self.settings.hinge_change_sigmas))
                 self._change_checked = checked = (window.start, t, found)
             changed = checked[2]
             if changed is not None:
-                est, settled = changed
+                est, settled = changed.estimate, changed.settled
         if est is None:
             block = not_identified(f"no decaying oscillation in the fit (state {fit_state})")
         else:
@@ -229,7 +251,17 @@ class EstimateBuilder:
                     block, reason=f"the nutation fit is {fit_state}; {block.reason}"
                 )
         self._identified_for = (fit, fit_state == FitState.CONVERGED, hinge.spring, t, block)
+        if changed is None and block.state == IdentificationState.IDENTIFIED:
+            self._reference = (window.start, block)  # what a change is judged against
         return block
+
+    def hinge_changed(self, window: FitWindow) -> float | None:
+        """Since when (s) the newest part of `window` shows another hinge, its fit converged: the window's
+        data before then are of a hinge that is no more; None if it shows none."""
+        checked = self._change_checked
+        if checked is None or checked[0] != window.start or checked[2] is None or not checked[2].confirmed:
+            return None
+        return checked[2].since
 
     def _zeta_from_wobble(
         self, spin: float, wobble: tuple[tuple[float, ...], tuple[float, ...]] | None, a_y: float

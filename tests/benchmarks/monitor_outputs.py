@@ -23,7 +23,11 @@ identification: every estimate gained `identified`; with it removed, every line 
 equal to the previous commit's on that host; stiff_spring, stuck_spring and damper_leak added the
 same day, and all rewritten for the newest third of the window identified apart (the others: last bits,
 and where that third shows another hinge). damper_leak's rewritten 2026-12-22 (Intel) for the fit's
-modes made for the identified hinge once it is off design (the others were the same).
+modes made for the identified hinge once it is off design (the others were the same). Rewritten again
+that day (Intel): the identification made from the window's own fit, not a held one (axial_burn,
+galileo_*, spring_switch: only `identified` differs); damper_leak restarted at 880 s on its changed
+hinge (DAMPER_DEGRADED at 927 s, was 1013 s); unstable_appendage's growth times before its fit
+converged (the drift fit's nuisance frequency fitted; its events the same).
 """
 
 from __future__ import annotations
