@@ -23,9 +23,9 @@ from msgspec import Meta
 from nutmon.schemas.types import (
     CRAFT_ID_PATTERN,
     Mass,
-    Model,
     NonNegative,
     Positive,
+    SimModel,
     Spring,
     Vector2,
     Vector3,
@@ -191,7 +191,7 @@ class ScenarioTable(msgspec.Struct, **_TABLE):
     duration: Annotated[Positive, Meta(description="s")]
     description: str = ""
     phase: str | None = None
-    model: Model = Model.NONLINEAR
+    model: SimModel = SimModel.NONLINEAR
     max_step: Annotated[Positive, Meta(description="s, the integration step bound")] = 0.05
     seed: Annotated[int, Meta(ge=0, extra={"x-expect": "a non-negative integer"})] = 0
 

@@ -37,6 +37,7 @@ __all__ = [
     "RunId",
     "Seq",
     "Severity",
+    "SimModel",
     "Spring",
     "Vector2",
     "Vector3",
@@ -88,7 +89,16 @@ class Spring(StrEnum):
 
 
 class Model(StrEnum):
-    """The simulator's dynamics model."""
+    """The simulator's dynamics model; `measured` for telemetry that no nutmon model made (a flight
+    archive or another simulator's output, brought in by `nutmon import`)."""
+
+    NONLINEAR = "nonlinear"
+    LINEAR = "linear"
+    MEASURED = "measured"
+
+
+class SimModel(StrEnum):
+    """The models the simulator can run (a scenario file's `model`)."""
 
     NONLINEAR = "nonlinear"
     LINEAR = "linear"

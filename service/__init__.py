@@ -7,6 +7,7 @@ Layers, each a folder; imports point down only (`tests/test_layers.py` holds it)
                                                                            sim, schemas
     view/         Rerun, the HTML report, the Foxglove layout              recording, monitor, sim, schemas
     evaluate/     the scorecard                                            monitor, sim, schemas
+    ingest/       your own telemetry in: tables to samples and recordings  recording, monitor, sim, schemas
     deploy/       two-site deployment documents                            schemas
     recording/    MCAP files, and the monitor run over one                 monitor, sim, schemas
     monitor/      the pure monitor core, on message time                   estimators, sim, schemas

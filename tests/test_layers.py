@@ -34,6 +34,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "nutmon.service.monitor": {"nutmon.service.estimators", *SIM[:3], CONTRACT},
     "nutmon.service.recording": {"nutmon.service.monitor", *SIM, CONTRACT},
     "nutmon.service.evaluate": {"nutmon.service.monitor", *SIM, CONTRACT},
+    "nutmon.service.ingest": {"nutmon.service.recording", "nutmon.service.monitor", *SIM, CONTRACT},
     "nutmon.service.view": {"nutmon.service.recording", "nutmon.service.monitor", *SIM, CONTRACT, BUS},
     "nutmon.service.deploy": {CONTRACT},
     "nutmon.service.nodes": {
@@ -46,6 +47,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     },
     "nutmon.service.cli": {
         "nutmon.service.nodes",
+        "nutmon.service.ingest",
         "nutmon.service.view",
         "nutmon.service.evaluate",
         "nutmon.service.deploy",

@@ -26,6 +26,7 @@ VERBS = {
     "presets": "design",
     "sim": "sim",
     "monitor": "monitor",
+    "import": "ingest",
     "record": "recording",
     "replay": "recording",
     "recording": "recording",

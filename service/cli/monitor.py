@@ -56,7 +56,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="RUN.mcap",
         help="offline: run the monitor over a recording and print its outputs as JSON lines "
-        '({"key": ..., "message": ...}) on stdout; the same estimates as live',
+        '({"key": ..., "message": ...}) on stdout; the same estimates as live. With --mapping: a '
+        "telemetry table (CSV, Parquet, .npz) instead, as `nutmon import` reads it",
+    )
+    p.add_argument(
+        "--mapping",
+        type=Path,
+        metavar="MAP.toml",
+        help="with --input DATA: the table's mapping (service/ingest/README.md); the spacecraft from "
+        "--spacecraft-file",
     )
     p.add_argument(
         "-o",
@@ -79,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     except MessageError as exc:
         raise UsageError([f"--spacecraft: {exc}"], "nutmon monitor") from None
     static = []
-    if args.spacecraft_file:
+    if args.spacecraft_file and args.mapping is None:
         if only is None or not only.is_id:
             raise UsageError(["--spacecraft-file: also give --spacecraft ID (one id)"], "nutmon monitor")
         static.append((only.text, load_spacecraft(args.spacecraft_file)))
@@ -97,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(
             ["--output: needs --input RUN.mcap (a recording to add the outputs to)"], "nutmon monitor"
         )
+    if args.mapping is not None:
+        return _table(args, settings, log)
     if args.input is not None and args.output is not None:
         return _into_recording(args.input, args.output, settings, only, static)
     if args.input is not None:
@@ -129,6 +139,40 @@ def _prepare_kernels(stopping: Callable[[], bool]) -> None:
     from nutmon.service.nodes.kernel_cache import prepare_kernels
 
     prepare_kernels("monitor", "nutmon monitor", stopping)
+
+
+def _table(args: argparse.Namespace, settings, log) -> int:
+    """The monitor over a telemetry table (`ingest.offline.monitor_table`): JSON lines as `_offline`."""
+    from nutmon.schemas.codec import output_line
+    from nutmon.schemas.messages import EventMessage
+    from nutmon.service.ingest import load_mapping
+    from nutmon.service.ingest.offline import monitor_table
+    from nutmon.service.monitor.events import EventLog
+
+    problems = []
+    if args.input is None:
+        problems.append("--mapping: needs --input DATA (a telemetry table)")
+    if not args.spacecraft_file:
+        problems.append("--mapping: needs --spacecraft-file SC.toml (the spacecraft the data are of)")
+    if args.output is not None:
+        problems.append("--output: not with --mapping (import the table first: nutmon import)")
+    if problems:
+        raise UsageError(problems, "nutmon monitor")
+    mapping = load_mapping(args.mapping)
+    summary, outputs = monitor_table(args.input, mapping, load_spacecraft(args.spacecraft_file), settings)
+    for line in summary.lines():
+        print(f"nutmon monitor: {args.input}: {line.strip()}", file=sys.stderr)
+    events = EventLog(log)
+    try:
+        for key, msg in outputs:
+            print(output_line(key, msg))
+            if isinstance(msg, EventMessage):
+                events(msg)
+    except BrokenPipeError:
+        return 0
+    finally:
+        events.close()
+    return 0
 
 
 def _into_recording(path: Path, out: Path, settings, only, static) -> int:

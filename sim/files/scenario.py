@@ -45,7 +45,7 @@ from nutmon.schemas.documents import (
 )
 from nutmon.schemas.documents import Sensors as SensorSpec
 from nutmon.schemas.errors import InputFileError
-from nutmon.schemas.types import Model, Spring
+from nutmon.schemas.types import SimModel, Spring
 from nutmon.sim.analysis import theory
 from nutmon.sim.files.spacecraft_file import PRESETS, load_spacecraft, parse_spacecraft_toml
 from nutmon.sim.files.tables import Problems, problem, read_input_text, read_table, value_or_none
@@ -66,7 +66,7 @@ __all__ = [
 ]
 
 SCENARIO_PACKAGE = "nutmon.sim.scenarios"
-MODELS = tuple(m.value for m in Model)
+MODELS = tuple(m.value for m in SimModel)
 
 
 class ScenarioFileError(InputFileError):

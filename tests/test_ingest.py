@@ -1,0 +1,236 @@
+"""Your own telemetry in (service/ingest): tables of another simulator's runs, mapped from their own
+units, axes and times, give the monitor what a nutmon recording of the same samples gives; untidy and
+malformed files are handled as README.md there says.
+
+The independent truth is Basilisk (tests/reference/basilisk_telemetry/: runs of a hinge whose true K
+and b differ from the design the monitor is told, written as a ground archive would be).
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nutmon.schemas.types import EventState, IdentificationState
+from nutmon.service.cli import main
+from nutmon.service.ingest import load_mapping, normalise, read_columns
+from nutmon.service.ingest.offline import monitor_table
+from nutmon.service.monitor import MonitorSettings
+from nutmon.service.recording.mcap import read_messages, recording_info
+from nutmon.service.recording.offline import monitor_recording
+from nutmon.sim.analysis import theory
+from nutmon.sim.files.spacecraft_file import load_spacecraft
+
+HERE = Path(__file__).parent / "reference" / "basilisk_telemetry"
+CASES = json.loads((HERE / "cases.json").read_text())
+MAPPING = HERE / "mapping.toml"
+CRAFT = HERE / "rig_boom.toml"
+
+
+def _run(path: Path, mapping: Path = MAPPING):
+    """(estimates, events) of the monitor over a table."""
+    _, outputs = monitor_table(path, load_mapping(mapping), load_spacecraft(CRAFT), MonitorSettings())
+    estimates, events = [], []
+    for key, msg in outputs:
+        (estimates if key.endswith("/estimate") else events if key.endswith("/event") else []).append(msg)
+    return estimates, events
+
+
+@pytest.mark.parametrize("case", CASES["cases"], ids=[c["name"] for c in CASES["cases"]])
+def test_another_simulators_broken_hinge_is_identified_and_said(case: dict) -> None:
+    """Basilisk runs at 1e-5 rad/s: K and b within 5 % of the truth after 3 tau and their intervals
+    holding it, the measured margin within 0.01 of Eq. 39's at the true K, and DAMPER_DEGRADED and
+    SPRING_MISMATCH raised when and only when the hinge is off design (issue 34)."""
+    estimates, events = _run(HERE / case["file"])
+    craft = load_spacecraft(CRAFT)
+    mp, spin = craft.mass_properties, CASES["spin_rate"]
+    K, b = case["K"], case["b"]
+    true_margin = float(theory.stability_margin(mp, K, spin, craft.j0))  # Eqs. 39-40 at the true K
+    last = [
+        e
+        for e in estimates
+        if e.identified is not None and e.identified.state == IdentificationState.IDENTIFIED
+    ]
+    assert last, "never identified"
+    ident = last[-1].identified
+    assert last[-1].t > 3 * 400.0
+    assert abs(ident.k / K - 1) < 0.05 and ident.k_95[0] <= K <= ident.k_95[1], ident
+    assert abs(ident.b / b - 1) < 0.05 and ident.b_95[0] <= b <= ident.b_95[1], ident
+    assert abs(ident.margin - true_margin) < 0.01
+    raised = {e.name for e in events if e.state == EventState.RAISED}
+    design = CASES["design"]
+    assert ("DAMPER_DEGRADED" in raised) == (abs(b / design["b"] - 1) > 0.1), raised
+    assert ("SPRING_MISMATCH" in raised) == (abs(K / design["K"] - 1) > 0.1), raised
+    assert "WOBBLE_DIVERGING" not in raised and "DAMPER_STALLED" not in raised
+
+
+def _untidy(tmp_path: Path) -> tuple[Path, Path, np.ndarray]:
+    """The nominal run with 1 % of its rows missing, a few repeated and a few swapped, in another column
+    order and delimiter; as CSV and Parquet. With the rows kept (the source's row numbers, sorted)."""
+    rng = np.random.default_rng(35)
+    with gzip.open(HERE / "nominal.csv.gz", "rt") as f:
+        header, *lines = f.read().splitlines()
+    n = len(lines)
+    keep = np.sort(rng.choice(n, size=n - n // 100, replace=False))
+    rows = [lines[i] for i in keep]
+    for i in rng.choice(len(rows) - 1, size=20, replace=False):  # repeats
+        rows.insert(int(i) + 1, rows[int(i)])
+    for i in rng.choice(len(rows) - 1, size=10, replace=False):  # neighbours swapped
+        rows[i], rows[i + 1] = rows[i + 1], rows[i]
+    names = header.split(",")
+    order = [4, 0, 3, 1, 2]  # another column order
+    csv = tmp_path / "untidy.csv"
+    csv.write_text(
+        ";".join(names[j] for j in order)
+        + "\n"
+        + "\n".join(";".join(r.split(",")[j] for j in order) for r in rows)
+        + "\n"
+    )
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = list(zip(*(r.split(",") for r in rows), strict=True))
+    table = pa.table(
+        {
+            names[0]: pa.array(cols[0]),
+            **{names[j]: pa.array(np.array(cols[j], dtype=float)) for j in range(1, 5)},
+        }
+    )
+    parquet = tmp_path / "untidy.parquet"
+    pq.write_table(table, parquet)
+    return csv, parquet, keep
+
+
+def test_an_untidy_csv_and_parquet_give_what_a_recording_of_the_same_samples_gives(tmp_path: Path) -> None:
+    csv, parquet, keep = _untidy(tmp_path)
+    mapping = load_mapping(MAPPING)
+    samples, summary = normalise(read_columns(csv, mapping), mapping)
+    with gzip.open(HERE / "nominal.csv.gz", "rt") as f:
+        n = len(f.read().splitlines()) - 1
+    assert summary.kept == len(keep) and summary.repeated == 20 and summary.out_of_order >= 10
+    assert summary.missing == n - len(keep) and summary.gaps > 0 and summary.conflicting == 0
+    out = tmp_path / "run.mcap"
+    assert (
+        main(["import", str(csv), "--mapping", str(MAPPING), "--spacecraft", str(CRAFT), "-o", str(out)]) == 0
+    )
+    info = recording_info(out)
+    assert info.channels  # the recorder's layout: a config and a telemetry channel
+    msgs = list(read_messages(out))
+    assert msgs[0].key.endswith("/config") and sum(m.key.endswith("/telemetry") for m in msgs) == len(keep)
+    # the same samples, once read from the clean file directly: the same seqs and times
+    clean, _ = normalise(read_columns(HERE / "nominal.csv.gz", mapping), mapping)
+    assert np.array_equal(samples.seq, clean.seq[keep]) and np.array_equal(samples.t, clean.t[keep])
+    finals = []
+    for outputs in (
+        monitor_recording(out, MonitorSettings()),
+        monitor_table(csv, mapping, load_spacecraft(CRAFT), MonitorSettings())[1],
+        monitor_table(parquet, mapping, load_spacecraft(CRAFT), MonitorSettings())[1],
+    ):
+        est = [m for k, m in outputs if k.endswith("/estimate") and m.tau is not None]
+        finals.append((est[-1].tau, est[-1].tau_95))
+    tau, (lo, hi) = finals[0]
+    assert all(abs(f[0] / tau - 1) < 1e-9 for f in finals), finals
+    truth = 481.69  # the exact tau of the design hinge (basilisk_hinged_boom.json, large_boom_3.15rpm)
+    assert lo <= truth <= hi and math.isfinite(tau)
+
+
+BAD_MAPPINGS = {
+    "unknown key": ("[time]\ncolumn = 'utc'\ncolum = 'x'\n", "time.colum"),
+    "a reflection": ("to_body = [[1,0,0],[0,1,0],[0,0,-1]]", "reflection"),
+    "a unit": ("unit = 'furlong/s'", "rates.unit"),
+    "missing column": ("columns = ['gyro_a', 'gyro_b', 'gyro_x']", "'gyro_x'"),
+    "numbers without an epoch": ("[time]\ncolumn = 'utc'\nunit = 's'\n", "time.epoch"),
+}
+
+
+def _mapping_with(tmp_path: Path, change: str) -> Path:
+    text = MAPPING.read_text()
+    if change.startswith("[time]"):
+        text = text.replace('[time]\ncolumn = "utc"              # ISO-8601 UTC strings\n', change)
+    elif change.startswith("to_body"):
+        text = text.replace("to_body = [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]", change)
+    elif change.startswith("unit"):
+        text = text.replace('unit = "deg/s"', change)
+    else:
+        text = text.replace('columns = ["gyro_a", "gyro_b", "gyro_c"]', change)
+    path = tmp_path / "map.toml"
+    path.write_text(text)
+    return path
+
+
+def _bad_tables(tmp_path: Path) -> dict[str, tuple[Path, str]]:
+    with gzip.open(HERE / "nominal.csv.gz", "rt") as f:
+        head = f.read().splitlines()[:200]
+    out = {}
+
+    def table(name: str, lines: list[str]) -> Path:
+        p = tmp_path / f"{name}.csv"
+        p.write_text("\n".join(lines) + ("\n" if lines else ""))
+        return p
+
+    bad = list(head)
+    bad[57] = bad[57].replace(bad[57].split(",")[2], "0.37x", 1)
+    out["a bad cell"] = (table("cell", bad), "row 57, column 'gyro_b'")
+    bad = list(head)
+    bad[90] = "2026-03-01 noon," + bad[90].split(",", 1)[1]
+    out["a bad time"] = (table("time", bad), "row 90, column 'utc'")
+    out["an empty file"] = (table("empty", []), "empty")
+    out["a header only"] = (table("header", head[:1]), "no data rows")
+    short = list(head)
+    short[33] = ",".join(short[33].split(",")[:3])
+    out["a short row"] = (table("short", short), "row 33")
+    (tmp_path / "junk.parquet").write_bytes(b"PAR1" + b"\0" * 64)
+    out["not parquet"] = (tmp_path / "junk.parquet", "cannot read it as parquet")
+    out["an unknown format"] = (
+        table("x", head).rename(tmp_path / "x.xlsx") or tmp_path / "x.xlsx",
+        "unknown format",
+    )
+    out["no such file"] = (tmp_path / "nothing.csv", "no such file")
+    return out
+
+
+@pytest.mark.parametrize("what", list(BAD_MAPPINGS))
+def test_a_mapping_that_does_not_fit_exits_2_naming_the_key_and_writes_nothing(
+    tmp_path, capsys, what
+) -> None:
+    change, expected = BAD_MAPPINGS[what]
+    out = tmp_path / "run.mcap"
+    args = ["import", str(HERE / "nominal.csv.gz"), "--mapping", str(_mapping_with(tmp_path, change))]
+    assert main([*args, "--spacecraft", str(CRAFT), "-o", str(out)]) == 2
+    assert expected in capsys.readouterr().err
+    assert not out.exists() and not list(tmp_path.glob("*.partial"))
+
+
+def test_tables_that_do_not_fit_exit_2_naming_the_place_and_write_nothing(tmp_path, capsys) -> None:
+    for what, (path, expected) in _bad_tables(tmp_path).items():
+        out = tmp_path / "run.mcap"
+        code = main(
+            ["import", str(path), "--mapping", str(MAPPING), "--spacecraft", str(CRAFT), "-o", str(out)]
+        )
+        err = capsys.readouterr().err
+        assert code == 2 and expected in err and str(path) in err, (what, err)
+        assert not out.exists() and not list(tmp_path.glob("*.partial")), what
+    # rates in deg/s that the mapping says are rad/s: beyond 10 rad/s, named
+    wrong = _mapping_with(tmp_path, 'unit = "rad/s"')
+    out = tmp_path / "run.mcap"
+    assert (
+        main(
+            [
+                "import",
+                str(HERE / "nominal.csv.gz"),
+                "--mapping",
+                str(wrong),
+                "--spacecraft",
+                str(CRAFT),
+                "-o",
+                str(out),
+            ]
+        )
+        == 2
+    )
+    assert "is rates.unit right?" in capsys.readouterr().err and not out.exists()
