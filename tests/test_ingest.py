@@ -234,3 +234,18 @@ def test_tables_that_do_not_fit_exit_2_naming_the_place_and_write_nothing(tmp_pa
         == 2
     )
     assert "is rates.unit right?" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_tools_take_an_imported_recording_as_a_live_one(tmp_path: Path, capsys) -> None:
+    """recording info, report and view read the imported file as they read the recorder's."""
+    run = tmp_path / "stiff.mcap"
+    args = ["--mapping", str(MAPPING), "--spacecraft", str(CRAFT), "-o", str(run)]
+    assert main(["import", str(HERE / "stiff.csv.gz"), *args]) == 0
+    assert main(["recording", "info", str(run)]) == 0
+    info = capsys.readouterr().out
+    assert "writer=nutmon import" in info and "model=measured" in info and "rows=24001" in info
+    assert main(["report", str(run), "-o", str(tmp_path / "stiff.html")]) == 0
+    html = (tmp_path / "stiff.html").read_text()
+    assert "rig-boom" in html and "SPRING_MISMATCH" in html
+    assert main(["view", str(run), "-o", str(tmp_path / "stiff.rrd")]) == 0
+    assert (tmp_path / "stiff.rrd").stat().st_size > 10_000

@@ -6,6 +6,7 @@ which one is wrong.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from nutmon.schemas.errors import InputFileError
-from nutmon.schemas.types import Spring
+from nutmon.schemas.types import CRAFT_ID_PATTERN, Spring
 
 __all__ = ["ANGLE_UNITS", "RATE_UNITS", "TIME_UNITS", "Mapping", "load_mapping", "mapping_from_document"]
 
@@ -139,8 +140,10 @@ def mapping_from_document(doc: dict[str, Any], source: str = "mapping") -> Mappi
     if not isinstance(locked, bool):
         problems.append("craft.locked: true or false")
     craft_id = craft.get("id")
-    if craft_id is not None and not (isinstance(craft_id, str) and craft_id):
-        problems.append("craft.id: a non-empty string")
+    if craft_id is not None and not (
+        isinstance(craft_id, str) and re.fullmatch(CRAFT_ID_PATTERN[1:-1], craft_id)
+    ):
+        problems.append(f"craft.id: {craft_id!r} is not a spacecraft id (letters, digits, _ and -)")
     delimiter = csv.get("delimiter")
     if delimiter is not None and not (isinstance(delimiter, str) and len(delimiter) == 1):
         problems.append("csv.delimiter: one character")

@@ -7,6 +7,7 @@ cell (or NaN, NA, null) is a missing value, kept as NaN for `samples.normalise` 
 
 from __future__ import annotations
 
+import csv
 import gzip
 import re
 from dataclasses import dataclass
@@ -101,7 +102,7 @@ def _csv(path: Path, mapping: Mapping):  # -> pyarrow.Table
     if not header:
         raise InputFileError(["empty: no header row"], str(path))
     delimiter = mapping.delimiter or max(_DELIMITERS, key=header.count)
-    names = [n.strip() for n in header.split(delimiter)]
+    names = [n.strip() for n in next(csv.reader([header], delimiter=delimiter))]  # quoted names too
     _check_columns(names, mapping, path)
     types = {c: pa.float64() for c in (*mapping.rate_columns, mapping.hinge_column)}
     types[mapping.time_column] = pa.string() if mapping.time_unit is None else pa.float64()

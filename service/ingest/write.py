@@ -77,12 +77,28 @@ def write_recording(
             IMPORT_METADATA,
             {**source, **{k: str(v) for k, v in vars(summary).items()}},
         )
-        n = 0
-        for key, msg, log_ns in import_traffic(samples, craft, mapping):
-            writer.add(key, codec.encode(msg), log_time_ns=log_ns)
-            n += 1
-            if progress is not None and n % 4096 == 0:
-                progress(msg.t)  # type: ignore[attr-defined]
+        traffic = import_traffic(samples, craft, mapping)
+        key, config, log_ns = next(traffic)
+        writer.add(key, codec.encode(config), log_time_ns=log_ns)  # checked, and described as a run
+        n, batch = 1, 8192
+        payloads: list[bytes] = []
+        times: list[int] = []
+        seqs: list[int] = []
+        for key, msg, log_ns in traffic:
+            # made here from checked values (normalise's bounds, the mapping's craft id): recorded
+            # without the per-payload check the bus's messages get (a sixth of the cost)
+            payloads.append(codec.encode_fast(msg))  # type: ignore[arg-type]
+            times.append(log_ns)
+            seqs.append(msg.seq)  # type: ignore[attr-defined]
+            if len(payloads) == batch:
+                writer.add_made(key, payloads, times, seqs)
+                n += batch
+                payloads, times, seqs = [], [], []
+                if progress is not None:
+                    progress(msg.t)  # type: ignore[attr-defined]
+        if payloads:
+            writer.add_made(key, payloads, times, seqs)
+            n += len(payloads)
         writer.finish()
         os.replace(partial, out)
         return n

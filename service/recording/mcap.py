@@ -259,6 +259,26 @@ class RecordingWriter:
         self.flush_if_due()
         return True
 
+    def add_made(self, key: str, payloads: list[bytes], log_times_ns: list[int], seqs: list[int]) -> None:
+        """Record messages of one key that nutmon made itself from checked values (an import's telemetry):
+        no payload check, the cost of the MCAP record alone (a sixth of `add`'s). Not for a config or
+        truth key (their side records come from `add`), nor for anything from the bus."""
+        kind = codec.schema_for_key(key)
+        if kind in ("config", "truth"):
+            raise ValueError(f"add_made: {key} needs add (its side records)")
+        cid = self._channel(key)
+        add = self._writer.add_message
+        for payload, log_time, seq in zip(payloads, log_times_ns, seqs, strict=True):
+            add(
+                channel_id=cid,
+                log_time=log_time,
+                data=payload,
+                publish_time=log_time,
+                sequence=seq & 0xFFFFFFFF,
+            )
+        self.counts[key] += len(payloads)
+        self.flush_if_due()
+
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A metadata record (MCAP `Metadata`: a name and string pairs)."""
         self._writer.add_metadata(name, data)
