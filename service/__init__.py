@@ -7,6 +7,8 @@ Layers, each a folder; imports point down only (`tests/test_layers.py` holds it)
                                                                            sim, schemas
     view/         Rerun, the HTML report, the Foxglove layout              recording, monitor, sim, schemas
     evaluate/     the scorecard                                            monitor, sim, schemas
+    notebook/     pandas frames of recordings and of the monitor's outputs  ingest, recording, monitor, sim,
+                                                                           schemas
     ingest/       your own telemetry in: tables to samples and recordings  recording, monitor, sim, schemas
     deploy/       two-site deployment documents                            schemas
     recording/    MCAP files, and the monitor run over one                 monitor, sim, schemas

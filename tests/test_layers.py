@@ -35,6 +35,13 @@ MAY_IMPORT: dict[str, set[str]] = {
     "nutmon.service.recording": {"nutmon.service.monitor", *SIM, CONTRACT},
     "nutmon.service.evaluate": {"nutmon.service.monitor", *SIM, CONTRACT},
     "nutmon.service.ingest": {"nutmon.service.recording", "nutmon.service.monitor", *SIM, CONTRACT},
+    "nutmon.service.notebook": {
+        "nutmon.service.ingest",
+        "nutmon.service.recording",
+        "nutmon.service.monitor",
+        *SIM,
+        CONTRACT,
+    },
     "nutmon.service.view": {"nutmon.service.recording", "nutmon.service.monitor", *SIM, CONTRACT, BUS},
     "nutmon.service.deploy": {CONTRACT},
     "nutmon.service.nodes": {

@@ -11,7 +11,7 @@ from pathlib import Path
 from nutmon.schemas.errors import UsageError
 from nutmon.service.cli.progress import Progress
 
-__all__ = ["PARSERS", "add_import_parser"]
+__all__ = ["PARSERS", "add_export_parser", "add_import_parser"]
 
 
 def add_import_parser(sub: argparse._SubParsersAction) -> None:
@@ -53,4 +53,39 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-PARSERS = {"import": add_import_parser}
+def add_export_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "export",
+        help="a recording's telemetry, estimates, events and housekeeping as CSV or Parquet tables",
+        description="One table per message type (telemetry, estimate, event, housekeeping), one row per "
+        "message, nested fields flattened (identified.k -> identified_k, an interval tau_95 -> "
+        "tau_95_lo, tau_95_hi, rates -> rates_x, rates_y, rates_z), with each message's log time; units "
+        "in the Parquet schema's field metadata, or in <table>.units.csv beside a CSV. A recording without "
+        "monitor outputs has a telemetry table only: `nutmon monitor --input RUN.mcap -o OUT.mcap` adds "
+        "them.",
+    )
+    p.add_argument("recording", type=Path, metavar="RUN.mcap", help="the recording to export")
+    p.add_argument("--format", choices=("csv", "parquet"), default="parquet", help="default parquet")
+    p.add_argument("-o", "--output", type=Path, metavar="DIR", help="default: RUN beside the recording")
+    p.set_defaults(run=run_export)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from nutmon.schemas.errors import InputFileError, RecordingError
+    from nutmon.service.recording.export import export_recording
+    from nutmon.service.recording.mcap import ReadReport, damage_status
+
+    out = args.output if args.output is not None else args.recording.with_suffix("")
+    report = ReadReport()
+    try:
+        written = export_recording(args.recording, out, args.format, report)
+    except RecordingError as exc:
+        raise InputFileError([str(exc)], str(args.recording)) from None
+    for path in written.values():
+        print(f"nutmon export: {path}", file=sys.stderr)
+    if not written:
+        print(f"nutmon export: {args.recording} holds no telemetry or monitor outputs", file=sys.stderr)
+    return damage_status("nutmon export", args.recording, report)
+
+
+PARSERS = {"import": add_import_parser, "export": add_export_parser}

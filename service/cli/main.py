@@ -27,6 +27,7 @@ VERBS = {
     "sim": "sim",
     "monitor": "monitor",
     "import": "ingest",
+    "export": "ingest",
     "record": "recording",
     "replay": "recording",
     "recording": "recording",

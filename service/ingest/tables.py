@@ -18,7 +18,7 @@ import numpy as np
 from nutmon.schemas.errors import InputFileError
 from nutmon.service.ingest.mapping import TIME_UNITS, Mapping
 
-__all__ = ["FORMATS", "Columns", "read_columns", "table_format"]
+__all__ = ["FORMATS", "Columns", "read_columns", "table_columns", "table_format"]
 
 FORMATS = ("csv", "parquet", "npz")
 _NULLS = ["", "NaN", "nan", "NA", "N/A", "null", "NULL", "None"]
@@ -64,15 +64,23 @@ def read_columns(path: str | Path, mapping: Mapping) -> Columns:
     try:
         if fmt == "npz":
             return _npz(path, mapping)
-        import pyarrow as pa
 
         table = _csv(path, mapping) if fmt == "csv" else _parquet(path, mapping)
     except InputFileError:
         raise
     except (OSError, ValueError, EOFError) as exc:  # pyarrow's ArrowInvalid is a ValueError
         raise InputFileError([f"cannot read it as {fmt}: {exc}"], str(path)) from None
+    return table_columns(table, mapping, str(path))
+
+
+def table_columns(table, mapping: Mapping, source: str = "table") -> Columns:  # table: pyarrow.Table
+    """The mapped columns of a pyarrow Table (a file's, or a pandas DataFrame's: `pa.Table.from_pandas`)."""
+    import pyarrow as pa
+
+    path = Path(source)
+    _check_columns(list(table.column_names), mapping, path)
     if table.num_rows == 0:
-        raise InputFileError(["no data rows"], str(path))
+        raise InputFileError(["no data rows"], source)
     n = table.num_rows
     rates = np.column_stack([_floats(table, c, path) for c in mapping.rate_columns])
     hinge = _floats(table, mapping.hinge_column, path)

@@ -197,7 +197,12 @@ class EstimateBuilder:
         cached = self._identified_for
         if (
             cached is not None
-            and (cached[0] is fit or t - cached[3] < period)
+            # once per nutation period, and in a long window once per identify_span_share of its span:
+            # a hinge identified once a period cost a quarter of a 7200-s run's estimates
+            and (
+                cached[0] is fit
+                or t - cached[3] < max(period, self.settings.identify_span_share * fit.t_span)
+            )
             and cached[1] == settled
             and cached[2] == hinge.spring
         ):

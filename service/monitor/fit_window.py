@@ -150,6 +150,7 @@ class Recent(NamedTuple):
 
 _NO_RECENT = Recent((math.nan,) * 3, (math.inf,) * 3, None, None, math.inf, 0.0, 0.0)
 FAST_MODES_BIAS = 0.3  # sigmas: the most a fast modes' leftover may bias the fit by
+FAST_MODES_LOOKED = 10.0  # their slowest time constants: a window this long found clean stays clean
 _MIN_BLOCKS = 8  # the fewest blocks a fit is made from (and a step inside a window must leave either side)
 
 
@@ -496,6 +497,11 @@ class FitWindow:
         if not self._fast_trimmed:  # once a window: what is left of them after that is under the noise
             fast = fast_modes_start(tb, Y, fit, self.baseline.other_modes, eps2)
             first = max(first, fast)
+            slowest = max((-1.0 / z.real for z in self.baseline.other_modes if z.real < 0), default=0.0)
+            if fast == 0 and tb[-1] - tb[0] >= FAST_MODES_LOOKED * slowest:
+                # nothing there in a window this long: the modes' part sits in its first blocks, which
+                # later blocks do not change; looked at again each refit, it was a tenth of a run's cost
+                self._fast_trimmed = True
         if 0 < first <= len(tb) - _MIN_BLOCKS and tb[-1] - tb[first] >= span_needed:
             # trimmed only once it is done: a window still too short to lose those blocks tries again at
             # the next fit (marked at the first look, the fast modes of a generic start stayed in the

@@ -183,3 +183,6 @@ class MonitorSettings:
     # K or b is outside its 95 % interval and off it by more than this share (an off-design boom mode
     # trimmed as the design's biased tau by 3e-4: fit_window.identified_modes)
     fit_modes_share: float = 0.05
+    # the hinge is identified again once per nutation period or this share of the fit's span, whichever
+    # is longer (its K and b move with the window's information, a share of it per share of its span)
+    identify_span_share: float = 0.1

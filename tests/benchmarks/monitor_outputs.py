@@ -27,7 +27,11 @@ modes made for the identified hinge once it is off design (the others were the s
 that day (Intel): the identification made from the window's own fit, not a held one (axial_burn,
 galileo_*, spring_switch: only `identified` differs); damper_leak restarted at 880 s on its changed
 hinge (DAMPER_DEGRADED at 927 s, was 1013 s); unstable_appendage's growth times before its fit
-converged (the drift fit's nuisance frequency fitted; its events the same).
+converged (the drift fit's nuisance frequency fitted; its events the same). And again that day for
+the cost: the hinge identified once per period or a tenth of the fit's span, the restart's fast modes
+not looked for again once a window ten of their time constants long showed none (every `identified`
+block moves; stiction's held tau 543 -> 524 s inside its [326, 1331]; damper_leak restarted at 919 s,
+DAMPER_DEGRADED at 924 s; the other events the same).
 """
 
 from __future__ import annotations
