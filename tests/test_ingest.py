@@ -249,3 +249,101 @@ def test_the_tools_take_an_imported_recording_as_a_live_one(tmp_path: Path, caps
     assert "rig-boom" in html and "SPRING_MISMATCH" in html
     assert main(["view", str(run), "-o", str(tmp_path / "stiff.rrd")]) == 0
     assert (tmp_path / "stiff.rrd").stat().st_size > 10_000
+
+
+def _packets(tmp_path: Path) -> tuple[Path, Path]:
+    """The nominal run as CCSDS space packets (APID 100, float64 fields, time in s from an epoch),
+    with its ccsdspy definition and a mapping; (packets, mapping)."""
+    import ccsdspy
+
+    definition = tmp_path / "nutation_tm.csv"
+    definition.write_text(
+        "name,data_type,bit_length\nTIME,float,64\nGYRO_A,float,64\nGYRO_B,float,64\nGYRO_C,float,64\nBOOM,float,64\n"
+    )
+    with gzip.open(HERE / "nominal.csv.gz", "rt") as f:
+        _, *lines = f.read().splitlines()
+    cells = [line.split(",") for line in lines]
+    epoch = np.datetime64("2026-03-01T00:00:00", "ns")
+    t = (np.array([c[0].rstrip("Z") for c in cells], dtype="datetime64[ns]") - epoch).astype(np.int64) / 1e9
+    data = {
+        "TIME": t,
+        **{
+            k: np.array([float(c[i]) for c in cells])
+            for i, k in enumerate(("GYRO_A", "GYRO_B", "GYRO_C", "BOOM"), 1)
+        },
+    }
+    packets = tmp_path / "nominal.bin"
+    # packed here (ccsdspy's writer does not wrap the 14-bit sequence count): the primary header of a
+    # telemetry packet of APID 100, unsegmented, then the fields big-endian
+    n = len(t)
+    rec = np.zeros(n, dtype=[("id", ">u2"), ("seq", ">u2"), ("len", ">u2")] + [(k, ">f8") for k in data])
+    rec["id"], rec["seq"], rec["len"] = 100, (3 << 14) | (np.arange(n) & 0x3FFF), 40 - 1
+    for k, v in data.items():
+        rec[k] = v
+    packets.write_bytes(rec.tobytes())
+    decoded = ccsdspy.FixedLength.from_file(str(definition)).load(str(packets))  # the field's decoder agrees
+    assert np.array_equal(decoded["GYRO_B"], data["GYRO_B"])
+    mapping = tmp_path / "packets.toml"
+    mapping.write_text(
+        MAPPING.read_text()
+        .replace(
+            'column = "utc"              # ISO-8601 UTC strings',
+            'column = "TIME"\nunit = "s"\nepoch = "2026-03-01T00:00:00Z"',
+        )
+        .replace('["gyro_a", "gyro_b", "gyro_c"]', '["GYRO_A", "GYRO_B", "GYRO_C"]')
+        .replace('column = "boom_angle"', 'column = "BOOM"')
+        + '\n[ccsds]\ndefinition = "nutation_tm.csv"\napid = 100\n'
+    )
+    return packets, mapping
+
+
+def test_ccsds_packets_of_the_same_data_give_the_same_answers(tmp_path: Path) -> None:
+    packets, mapping = _packets(tmp_path)
+    craft = load_spacecraft(CRAFT)
+    finals = []
+    for path, m in ((HERE / "nominal.csv.gz", MAPPING), (packets, mapping)):
+        _, outputs = monitor_table(path, load_mapping(m), craft, MonitorSettings())
+        est = [msg for k, msg in outputs if k.endswith("/estimate") and msg.tau is not None]
+        finals.append((est[-1].t, est[-1].tau, est[-1].identified.k))
+    assert finals[0] == pytest.approx(finals[1], rel=1e-9)
+
+
+def test_packets_that_do_not_frame_exit_2_naming_the_packet(tmp_path: Path, capsys) -> None:
+    packets, mapping = _packets(tmp_path)
+    data = packets.read_bytes()
+    size = 6 + 40
+    bad = {}
+    bad["cut"] = (
+        data[: -size // 2],
+        f"packet {len(data) // size} at byte {(len(data) // size - 1) * size}: cut",
+    )
+    corrupt = bytearray(data)
+    corrupt[99 * size + 5] ^= 0x10  # packet 100's length field
+    bad["length"] = (bytes(corrupt), f"packet 100 at byte {99 * size} (APID 100) declares")
+    bad["empty"] = (b"", "empty: no packets")
+    for what, (content, expected) in bad.items():
+        path = tmp_path / f"{what}.bin"
+        path.write_bytes(content)
+        out = tmp_path / "run.mcap"
+        code = main(
+            ["import", str(path), "--mapping", str(mapping), "--spacecraft", str(CRAFT), "-o", str(out)]
+        )
+        err = capsys.readouterr().err
+        assert code == 2 and expected in err, (what, err)
+        assert not out.exists()
+    # a definition that is not there: the mapping is refused
+    text = mapping.read_text().replace("nutation_tm.csv", "missing.csv")
+    (tmp_path / "nodef.toml").write_text(text)
+    code = main(
+        [
+            "import",
+            str(packets),
+            "--mapping",
+            str(tmp_path / "nodef.toml"),
+            "--spacecraft",
+            str(CRAFT),
+            "-o",
+            str(tmp_path / "x.mcap"),
+        ]
+    )
+    assert code == 2 and "ccsds.definition" in capsys.readouterr().err

@@ -48,7 +48,9 @@ class Mapping:
     craft: str | None = None  # None: the spacecraft file's id
     spring: Spring = Spring.LOW
     locked: bool = False
-    max_gap_s: float | None = None  # a step longer than this is a gap (None: 1.5 sample periods)
+    max_gap_s: float | None = None  # a step longer than this is a gap (None: any missing grid point)
+    ccsds_definition: str | None = None  # CCSDS packets: the ccsdspy CSV packet definition (a path)
+    ccsds_apid: int | None = None  # CCSDS packets: only this APID's (None: the stream holds one)
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -65,13 +67,14 @@ def load_mapping(path: str | Path) -> Mapping:
         raise InputFileError([f"cannot read it: {exc.strerror or exc}"], str(path)) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputFileError([f"not TOML: {exc}"], str(path)) from None
-    return mapping_from_document(doc, str(path))
+    return mapping_from_document(doc, str(path), path.parent)
 
 
-def mapping_from_document(doc: dict[str, Any], source: str = "mapping") -> Mapping:
-    """The mapping of a parsed TOML document (see `load_mapping`)."""
+def mapping_from_document(doc: dict[str, Any], source: str = "mapping", base: Path | None = None) -> Mapping:
+    """The mapping of a parsed TOML document (see `load_mapping`); a relative ccsds.definition is
+    relative to `base` (the mapping file's folder)."""
     problems: list[str] = []
-    known = {"time", "rates", "hinge", "rows", "craft", "csv"}
+    known = {"time", "rates", "hinge", "rows", "craft", "csv", "ccsds"}
     problems += [
         f"{k}: unknown table or key (known: {', '.join(sorted(known))})" for k in doc if k not in known
     ]
@@ -81,12 +84,14 @@ def mapping_from_document(doc: dict[str, Any], source: str = "mapping") -> Mappi
     rows = _table(doc, "rows", problems, required=False)
     craft = _table(doc, "craft", problems, required=False)
     csv = _table(doc, "csv", problems, required=False)
+    ccsds = _table(doc, "ccsds", problems, required=False)
     _known(time, "time", {"column", "unit", "epoch", "rate_hz", "max_gap"}, problems)
     _known(rates, "rates", {"columns", "unit", "to_body"}, problems)
     _known(hinge, "hinge", {"column", "unit", "sign"}, problems)
     _known(rows, "rows", {"duplicates", "disorder"}, problems)
     _known(craft, "craft", {"id", "spring", "locked"}, problems)
     _known(csv, "csv", {"delimiter"}, problems)
+    _known(ccsds, "ccsds", {"definition", "apid"}, problems)
 
     time_column = _string(time, "time.column", problems)
     time_unit = time.get("unit")
@@ -127,6 +132,33 @@ def mapping_from_document(doc: dict[str, Any], source: str = "mapping") -> Mappi
             f"hinge.sign: {sign!r} is not 1 or -1 (-1: positive in the data tips the boom toward -Z)"
         )
 
+    options = _options(rows, craft, csv, ccsds, base, problems)
+    if problems:
+        raise InputFileError(problems, source)
+    return Mapping(
+        time_column=time_column,
+        time_unit=time_unit,
+        epoch_ns=epoch_ns,
+        rate_columns=(columns[0], columns[1], columns[2]),
+        rate_scale=RATE_UNITS[rate_unit],
+        to_body=to_body,
+        hinge_column=hinge_column,
+        hinge_scale=ANGLE_UNITS[hinge_unit] * sign,
+        rate_hz=rate_hz,
+        max_gap_s=max_gap,
+        **options,
+    )
+
+
+def _options(
+    rows: dict[str, Any],
+    craft: dict[str, Any],
+    csv: dict[str, Any],
+    ccsds: dict[str, Any],
+    base: Path | None,
+    problems: list[str],
+) -> dict[str, Any]:
+    """The optional tables' keys ([rows], [craft], [csv], [ccsds]) as Mapping's fields."""
     duplicates = rows.get("duplicates", "first")
     if duplicates not in DUPLICATES:
         problems.append(f"rows.duplicates: {duplicates!r} is not one of {', '.join(DUPLICATES)}")
@@ -147,26 +179,28 @@ def mapping_from_document(doc: dict[str, Any], source: str = "mapping") -> Mappi
     delimiter = csv.get("delimiter")
     if delimiter is not None and not (isinstance(delimiter, str) and len(delimiter) == 1):
         problems.append("csv.delimiter: one character")
-    if problems:
-        raise InputFileError(problems, source)
-    return Mapping(
-        time_column=time_column,
-        time_unit=time_unit,
-        epoch_ns=epoch_ns,
-        rate_columns=(columns[0], columns[1], columns[2]),
-        rate_scale=RATE_UNITS[rate_unit],
-        to_body=to_body,
-        hinge_column=hinge_column,
-        hinge_scale=ANGLE_UNITS[hinge_unit] * sign,
-        rate_hz=rate_hz,
-        duplicates=duplicates,
-        disorder=disorder,
-        delimiter=delimiter,
-        craft=craft_id,
-        spring=Spring(spring),
-        locked=locked,
-        max_gap_s=max_gap,
-    )
+    definition = ccsds.get("definition")
+    if definition is not None:
+        if not (isinstance(definition, str) and definition):
+            problems.append("ccsds.definition: the path of a ccsdspy CSV packet definition")
+        else:
+            path = Path(definition) if base is None or Path(definition).is_absolute() else base / definition
+            definition = str(path)
+            if not path.is_file():
+                problems.append(f"ccsds.definition: {path}: no such file")
+    apid = ccsds.get("apid")
+    if apid is not None and (isinstance(apid, bool) or not isinstance(apid, int) or not 0 <= apid < 2048):
+        problems.append("ccsds.apid: an APID, 0 to 2047")
+    return {
+        "duplicates": duplicates,
+        "disorder": disorder,
+        "delimiter": delimiter,
+        "craft": craft_id,
+        "spring": Spring(spring) if spring in ("low", "high") else Spring.LOW,
+        "locked": locked,
+        "ccsds_definition": definition,
+        "ccsds_apid": apid,
+    }
 
 
 def _table(doc: dict[str, Any], name: str, problems: list[str], required: bool = True) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from nutmon.service.ingest.mapping import TIME_UNITS, Mapping
 
 __all__ = ["FORMATS", "Columns", "read_columns", "table_columns", "table_format"]
 
-FORMATS = ("csv", "parquet", "npz")
+FORMATS = ("csv", "parquet", "npz", "ccsds")
 _NULLS = ["", "NaN", "nan", "NA", "N/A", "null", "NULL", "None"]
 _DELIMITERS = (",", ";", "\t", "|")
 
@@ -47,10 +47,11 @@ def table_format(path: Path) -> str:
     """The format of a file from its name: .csv (.csv.gz, .tsv, .txt), .parquet (.pq), .npz."""
     name = path.name.lower()
     for suffix, fmt in ((".csv", "csv"), (".tsv", "csv"), (".txt", "csv"), (".parquet", "parquet"),
-                        (".pq", "parquet"), (".npz", "npz")):  # fmt: skip
+                        (".pq", "parquet"), (".npz", "npz"), (".ccsds", "ccsds"), (".pkt", "ccsds"),
+                        (".bin", "ccsds")):  # fmt: skip
         if name.endswith(suffix) or name.endswith(suffix + ".gz"):
             return fmt
-    raise InputFileError([f"unknown format: name it .csv, .parquet or .npz (formats: {', '.join(FORMATS)})"],
+    raise InputFileError([f"unknown format: name it .csv, .parquet, .npz or .bin ({', '.join(FORMATS)})"],
                          str(path))  # fmt: skip
 
 
@@ -65,7 +66,12 @@ def read_columns(path: str | Path, mapping: Mapping) -> Columns:
         if fmt == "npz":
             return _npz(path, mapping)
 
-        table = _csv(path, mapping) if fmt == "csv" else _parquet(path, mapping)
+        if fmt == "ccsds":
+            from nutmon.service.ingest.packets import read_packets
+
+            table = read_packets(path, mapping)
+        else:
+            table = _csv(path, mapping) if fmt == "csv" else _parquet(path, mapping)
     except InputFileError:
         raise
     except (OSError, ValueError, EOFError) as exc:  # pyarrow's ArrowInvalid is a ValueError
