@@ -347,3 +347,29 @@ def test_packets_that_do_not_frame_exit_2_naming_the_packet(tmp_path: Path, caps
         ]
     )
     assert code == 2 and "ccsds.definition" in capsys.readouterr().err
+
+
+def test_more_inputs_that_do_not_fit_exit_2_and_write_nothing(tmp_path: Path, capsys) -> None:
+    """A repeat refused by the mapping's policy, a Parquet footer declaring 2 GB of metadata, numbers
+    where ISO times are expected."""
+    csv, parquet, _ = _untidy(tmp_path)
+    strict = tmp_path / "strict.toml"
+    strict.write_text(MAPPING.read_text() + '\n[rows]\nduplicates = "error"\n')
+    huge = tmp_path / "huge.parquet"
+    data = bytearray(parquet.read_bytes())
+    data[-8:-4] = (2**31 - 1).to_bytes(4, "little")  # the footer's declared metadata length
+    huge.write_bytes(bytes(data))
+    numbers = tmp_path / "numbers.csv"
+    numbers.write_text("utc,gyro_a,gyro_b,gyro_c,boom_angle\n0.0,0,0,18.9,0\n0.1,0,0,18.9,0\n")
+    for path, mapping, expected in (
+        (csv, strict, 'rows.duplicates = "error"'),
+        (huge, MAPPING, "cannot read it as parquet"),
+        (numbers, MAPPING, "is not an ISO-8601 time"),
+    ):
+        out = tmp_path / "run.mcap"
+        code = main(
+            ["import", str(path), "--mapping", str(mapping), "--spacecraft", str(CRAFT), "-o", str(out)]
+        )
+        err = capsys.readouterr().err
+        assert code == 2 and expected in err and str(path) in err, (path, err)
+        assert not out.exists()
