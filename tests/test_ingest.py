@@ -241,6 +241,12 @@ def test_the_tools_take_an_imported_recording_as_a_live_one(tmp_path: Path, caps
     run = tmp_path / "stiff.mcap"
     args = ["--mapping", str(MAPPING), "--spacecraft", str(CRAFT), "-o", str(run)]
     assert main(["import", str(HERE / "stiff.csv.gz"), *args]) == 0
+    # the monitor over the table directly, the spacecraft named as the issue names it (--spacecraft)
+    direct = ["monitor", "--quiet", "--input", str(HERE / "stiff.csv.gz"), "--mapping", str(MAPPING)]
+    assert main([*direct, "--spacecraft", str(CRAFT)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert main(["monitor", "--quiet", "--input", str(run)]) == 0
+    assert capsys.readouterr().out.splitlines() == lines  # the imported recording's outputs, line for line
     assert main(["recording", "info", str(run)]) == 0
     info = capsys.readouterr().out
     assert "writer=nutmon import" in info and "model=measured" in info and "rows=24001" in info

@@ -64,7 +64,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="MAP.toml",
         help="with --input DATA: the table's mapping (service/ingest/README.md); the spacecraft from "
-        "--spacecraft-file",
+        "--spacecraft SC.toml|PRESET (or --spacecraft-file)",
     )
     p.add_argument(
         "-o",
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from nutmon.service.monitor import MonitorSettings
 
     try:
-        only = None if args.spacecraft == "all" else CraftPattern(args.spacecraft)
+        only = None if args.spacecraft == "all" or args.mapping is not None else CraftPattern(args.spacecraft)
     except MessageError as exc:
         raise UsageError([f"--spacecraft: {exc}"], "nutmon monitor") from None
     static = []
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             ["--output: needs --input RUN.mcap (a recording to add the outputs to)"], "nutmon monitor"
         )
     if args.mapping is not None:
-        return _table(args, settings, log)
+        return _table(args, settings, log)  # (before --spacecraft is read as an id pattern)
     if args.input is not None and args.output is not None:
         return _into_recording(args.input, args.output, settings, only, static)
     if args.input is not None:
@@ -150,16 +150,18 @@ def _table(args: argparse.Namespace, settings, log) -> int:
     from nutmon.service.monitor.events import EventLog
 
     problems = []
+    # the spacecraft the data are of: --spacecraft-file, or with a table --spacecraft SC.toml|PRESET
+    craft = args.spacecraft_file or (args.spacecraft if args.spacecraft != "all" else None)
     if args.input is None:
         problems.append("--mapping: needs --input DATA (a telemetry table)")
-    if not args.spacecraft_file:
-        problems.append("--mapping: needs --spacecraft-file SC.toml (the spacecraft the data are of)")
+    if not craft:
+        problems.append("--mapping: needs --spacecraft SC.toml|PRESET (the spacecraft the data are of)")
     if args.output is not None:
         problems.append("--output: not with --mapping (import the table first: nutmon import)")
     if problems:
         raise UsageError(problems, "nutmon monitor")
     mapping = load_mapping(args.mapping)
-    summary, outputs = monitor_table(args.input, mapping, load_spacecraft(args.spacecraft_file), settings)
+    summary, outputs = monitor_table(args.input, mapping, load_spacecraft(craft), settings)
     for line in summary.lines():
         print(f"nutmon monitor: {args.input}: {line.strip()}", file=sys.stderr)
     events = EventLog(log)
