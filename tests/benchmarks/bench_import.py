@@ -18,6 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nutmon.service.ingest import load_mapping, normalise, read_columns, write_recording
 from nutmon.sim.files.spacecraft_file import load_spacecraft
+from records import Record
 from support import median_time
 
 HERE = Path(__file__).resolve().parents[1] / "reference" / "basilisk_telemetry"
@@ -53,6 +54,7 @@ def main() -> None:
     args = ap.parse_args()
     mapping = load_mapping(HERE / "mapping.toml")
     craft = load_spacecraft(HERE / "rig_boom.toml")
+    record = Record("import", {"rows": args.rows, "repeats": args.repeats})
     with tempfile.TemporaryDirectory() as tmp:
         csv, parquet = make_tables(args.rows, Path(tmp))
         for name, path in (("csv", csv), ("parquet", parquet)):
@@ -64,10 +66,17 @@ def main() -> None:
 
             whole = median_time(whole_import, 1)
             size = out.stat().st_size / 1e6
+            record.add(
+                f"{name}: read and the time grid", args.rows / read, "rows/s", f"median of {args.repeats}"
+            )
+            goal = "goal >= 200,000" if name == "csv" else "goal >= 1,000,000"
+            record.add(f"{name}: the whole import (recording written)", args.rows / whole, "rows/s", goal)
             print(
                 f"{name:8} {args.rows} rows: read + grid {args.rows / read:12,.0f} rows/s ({read:.2f} s); "
                 f"whole import {args.rows / whole:10,.0f} rows/s ({whole:.1f} s, {size:.0f} MB)"
             )
+
+    record.write()
 
 
 if __name__ == "__main__":
