@@ -178,13 +178,16 @@ def changed_hinge(
     Yb: np.ndarray,
     whole: HingeEstimate,
     settings: MonitorSettings,
+    reference: Identified | None = None,
 ) -> HingeChange | None:
     """The hinge from the newest `model_check_share` of the window (blocks tb (n,), Yb (n, 3): w_x, w_y,
     beta) where it differs from the whole window's by more than `hinge_change_sigmas` (Hausman: the
     newest part's variance less the whole's, the whole being the efficient estimate): a hinge that
     changed mid-window (a leak) shows there first, long before the whole window's fit is a mismatch.
-    None where they agree, the part cannot say, or the fit has a slow real mode beside the nutation
-    (the part's gyro-only fit would not)."""
+    Or from the `reference` (the hinge last identified in the window) by as many of the part's and the
+    reference's shown sigmas: the whole window drifts toward a new hinge as its data come in, and a
+    change missed at its first look (a noisy part) was never seen again. None where they agree, the part
+    cannot say, or the fit has a slow real mode beside the nutation (the part's gyro-only fit would not)."""
     if fit.real_rate is not None:
         return None
     first = int(len(tb) * (1.0 - settings.model_check_share))
@@ -213,6 +216,16 @@ def changed_hinge(
         var = (var if var > 0 else est.cov[i, i]) + (settings.identification_floor * value) ** 2
         if d * d > k * k * var:
             return HingeChange(est, rel < settings.converged_rel_sigma, float(t_new[0]))
+    if reference is not None:
+        for i, (ref_value, (lo, hi)) in enumerate(
+            ((reference.k, reference.k_95), (reference.b, reference.b_95))
+        ):
+            if ref_value is None or lo is None or hi is None:
+                continue
+            value = (est.K, est.b)[i]
+            sd = math.hypot(math.sqrt(max(est.cov[i, i], 0.0)), (hi - lo) / (2 * Z95))
+            if abs(value - ref_value) > k * sd:
+                return HingeChange(est, rel < settings.converged_rel_sigma, float(t_new[0]))
     return None
 
 

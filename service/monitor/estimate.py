@@ -225,9 +225,16 @@ class EstimateBuilder:
                 or checked[0] != window.start
                 or t - checked[1] >= max(period, 0.1 * fit.t_span)
             ):
-                found = changed_hinge(self.craft, spin_id, spin_sd, fit, tb, Yb, est, self.settings)
-                ref = self._reference
-                if found is not None and found.settled and ref is not None and ref[0] == window.start:
+                ref = (
+                    self._reference
+                    if self._reference is not None and self._reference[0] == window.start
+                    else None
+                )
+                reference = ref[1] if ref is not None else None
+                found = changed_hinge(
+                    self.craft, spin_id, spin_sd, fit, tb, Yb, est, self.settings, reference
+                )
+                if found is not None and found.settled and ref is not None:
                     # a change restarts the fit only where the newest part is off the hinge last
                     # identified by the intervals shown (the raw covariances are not those: a raw
                     # 4-sigma difference on a hinge shown at K +-4.6 % restarted a nominal large boom)
