@@ -179,6 +179,7 @@ def changed_hinge(
     whole: HingeEstimate,
     settings: MonitorSettings,
     reference: Identified | None = None,
+    spring: Spring = Spring.LOW,
 ) -> HingeChange | None:
     """The hinge from the newest `model_check_share` of the window (blocks tb (n,), Yb (n, 3): w_x, w_y,
     beta) where it differs from the whole window's by more than `hinge_change_sigmas` (Hausman: the
@@ -187,7 +188,10 @@ def changed_hinge(
     Or from the `reference` (the hinge last identified in the window) by as many of the part's and the
     reference's shown sigmas: the whole window drifts toward a new hinge as its data come in, and a
     change missed at its first look (a noisy part) was never seen again. None where they agree, the part
-    cannot say, or the fit has a slow real mode beside the nutation (the part's gyro-only fit would not)."""
+    cannot say, or the fit has a slow real mode beside the nutation (the part's gyro-only fit would not).
+    `confirmed` (a restart) where the part's block (at `spring`) is off the reference by the intervals
+    shown: the raw covariances are not those (a raw 4-sigma difference on a hinge shown at K +-4.6 %
+    restarted a nominal large boom)."""
     if fit.real_rate is not None:
         return None
     first = int(len(tb) * (1.0 - settings.model_check_share))
@@ -215,7 +219,14 @@ def changed_hinge(
         # newest part's nutation is smaller): without it a 4-sigma "change" showed before the leak
         var = (var if var > 0 else est.cov[i, i]) + (settings.identification_floor * value) ** 2
         if d * d > k * k * var:
-            return HingeChange(est, rel < settings.converged_rel_sigma, float(t_new[0]))
+            return _confirmed(
+                craft,
+                spin,
+                spring,
+                HingeChange(est, rel < settings.converged_rel_sigma, float(t_new[0])),
+                reference,
+                settings,
+            )
     if reference is not None:
         for i, (ref_value, (lo, hi)) in enumerate(
             ((reference.k, reference.k_95), (reference.b, reference.b_95))
@@ -225,8 +236,24 @@ def changed_hinge(
             value = (est.K, est.b)[i]
             sd = math.hypot(math.sqrt(max(est.cov[i, i], 0.0)), (hi - lo) / (2 * Z95))
             if abs(value - ref_value) > k * sd:
-                return HingeChange(est, rel < settings.converged_rel_sigma, float(t_new[0]))
+                change = HingeChange(est, rel < settings.converged_rel_sigma, float(t_new[0]))
+                return _confirmed(craft, spin, spring, change, reference, settings)
     return None
+
+
+def _confirmed(
+    craft: Spacecraft,
+    spin: float,
+    spring: Spring,
+    change: HingeChange,
+    reference: Identified | None,
+    settings: MonitorSettings,
+) -> HingeChange:
+    """The change, confirmed where settled and its block is off the reference (`changed_hinge`)."""
+    if not change.settled or reference is None:
+        return change
+    part = identified_message(craft, spin, spring, change.estimate, True, settings)
+    return change._replace(confirmed=differs(part, reference, settings.hinge_change_sigmas))
 
 
 def differs(part: Identified, ref: Identified, sigmas: float) -> bool:

@@ -17,7 +17,6 @@ from nutmon.service.monitor.checks import json_float
 from nutmon.service.monitor.damper import (
     HingeChange,
     changed_hinge,
-    differs,
     identified_message,
     identify_hinge,
     not_identified,
@@ -225,23 +224,11 @@ class EstimateBuilder:
                 or checked[0] != window.start
                 or t - checked[1] >= max(period, 0.1 * fit.t_span)
             ):
-                ref = (
-                    self._reference
-                    if self._reference is not None and self._reference[0] == window.start
-                    else None
-                )
-                reference = ref[1] if ref is not None else None
+                ref = self._reference
+                reference = ref[1] if ref is not None and ref[0] == window.start else None
                 found = changed_hinge(
-                    self.craft, spin_id, spin_sd, fit, tb, Yb, est, self.settings, reference
+                    self.craft, spin_id, spin_sd, fit, tb, Yb, est, self.settings, reference, hinge.spring
                 )
-                if found is not None and found.settled and ref is not None:
-                    # a change restarts the fit only where the newest part is off the hinge last
-                    # identified by the intervals shown (the raw covariances are not those: a raw
-                    # 4-sigma difference on a hinge shown at K +-4.6 % restarted a nominal large boom)
-                    part = identified_message(
-                        self.craft, spin_id, hinge.spring, found.estimate, True, self.settings
-                    )
-                    found = found._replace(confirmed=differs(part, ref[1], self.settings.hinge_change_sigmas))
                 self._change_checked = checked = (window.start, t, found)
             changed = checked[2]
             if changed is not None:
