@@ -41,6 +41,11 @@ class Samples:
     def __len__(self) -> int:
         return len(self.t)
 
+    def rows(self, lo: int, hi: int) -> Samples:
+        """Samples lo..hi-1 (views, no copy)."""
+        p = slice(lo, hi)
+        return Samples(self.t[p], self.t_ns[p], self.seq[p], self.rates[p], self.beta[p], self.rate_hz)
+
 
 @dataclass(frozen=True)
 class ImportSummary:
@@ -85,7 +90,9 @@ def normalise(cols: Columns, mapping: Mapping, source: str = "data") -> tuple[Sa
     rows = len(cols)
     ok = (cols.t_ns != MISSING_TIME) & np.all(np.isfinite(cols.rates), axis=1) & np.isfinite(cols.hinge)
     incomplete = int(rows - np.count_nonzero(ok))
-    t_ns, raw, hinge, row = cols.t_ns[ok], cols.rates[ok], cols.hinge[ok], cols.row[ok]
+    t_ns, raw, hinge, row = cols.t_ns, cols.rates, cols.hinge, cols.row
+    if incomplete:  # (a copy of a million rows skipped where none is missing)
+        t_ns, raw, hinge, row = t_ns[ok], raw[ok], hinge[ok], row[ok]
     if len(t_ns) == 0:
         raise InputFileError([f"no complete row (all {rows} have a missing cell)"], source)
     late = t_ns < np.maximum.accumulate(t_ns)

@@ -8,7 +8,12 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
 
 from nutmon.schemas import codec
 from nutmon.schemas.codec import config_key, telemetry_key
@@ -16,12 +21,15 @@ from nutmon.schemas.messages import Config, Telemetry
 from nutmon.schemas.types import Model
 from nutmon.service.ingest.mapping import Mapping
 from nutmon.service.ingest.samples import ImportSummary, Samples
+from nutmon.service.recording.chunks import BuiltChunk, build_chunks
 from nutmon.service.recording.mcap import RecordingWriter
 from nutmon.sim.files.spacecraft_file import spacecraft_to_document
 from nutmon.sim.model.spacecraft import Spacecraft
 
-__all__ = ["IMPORT_METADATA", "import_traffic", "write_recording"]
+__all__ = ["IMPORT_METADATA", "import_traffic", "telemetry_pieces", "write_recording"]
 
+_ENCODER = msgspec.json.Encoder()
+CHUNK = 512 * 1024  # bytes of records per chunk: large, the file is written at once
 IMPORT_METADATA = "nutmon.import"  # the metadata record that says where an imported recording came from
 
 
@@ -57,6 +65,33 @@ def import_traffic(
         yield key, Telemetry(craft_id, t[i], seq[i], (w[0], w[1], w[2]), beta[i], spring, locked), t_ns[i]
 
 
+def telemetry_pieces(samples: Samples, craft_id: str, mapping: Mapping) -> list[Any]:
+    """The telemetry messages' JSON documents of `samples` as pieces for `build_chunks`: Arrow string
+    columns (each float in Arrow's shortest round-trip text: 0.00001 where msgspec writes 1e-5, the same
+    numbers bit for bit) between constant texts, the contract's fields in `codec.encode`'s order.
+    Arrow's kernels let the GIL go, so two threads format at once (msgspec's own texts, made a column at
+    a time, cost as much CPU and hold the GIL: the import was 30 % slower with them)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    def text(values: np.ndarray) -> pa.Array:
+        if values.dtype.kind == "f" and not np.isfinite(values).all():
+            raise ValueError("telemetry_pieces: a value is not finite (normalise drops those rows)")
+        texts = pc.cast(pa.array(values), pa.string())
+        if values.dtype.kind == "f" and np.any(np.signbit(values) & (values == 0)):
+            texts = pc.if_else(pc.equal(texts, "-0"), "-0.0", texts)  # "-0" would read as the integer 0
+        return texts
+
+    rates = samples.rates
+    spring = _ENCODER.encode(mapping.spring).decode()
+    locked = "true" if mapping.locked else "false"
+    return [
+        '{"craft":' + _ENCODER.encode(craft_id).decode() + ',"t":', text(samples.t),
+        ',"seq":', text(samples.seq), ',"rates":[', text(rates[:, 0]), ",", text(rates[:, 1]), ",",
+        text(rates[:, 2]), '],"beta":', text(samples.beta), f',"spring":{spring},"locked":{locked}}}',
+    ]  # fmt: skip
+
+
 def write_recording(
     out: str | Path,
     samples: Samples,
@@ -71,34 +106,35 @@ def write_recording(
     kept with the summary's counts in the `nutmon.import` metadata record."""
     out = Path(out)
     partial = out.with_name(out.name + ".partial")
-    writer = RecordingWriter(partial, 1e9, 512 * 1024, "nutmon import", start_wall_ns=int(samples.t_ns[0]))
+    writer = RecordingWriter(partial, 1e9, CHUNK, "nutmon import", start_wall_ns=int(samples.t_ns[0]))
     try:
         writer.add_metadata(
             IMPORT_METADATA,
             {**source, **{k: str(v) for k, v in vars(summary).items()}},
         )
         traffic = import_traffic(samples, craft, mapping)
-        key, config, log_ns = next(traffic)
-        writer.add(key, codec.encode(config), log_time_ns=log_ns)  # checked, and described as a run
-        n, batch = 1, 8192
-        payloads: list[bytes] = []
-        times: list[int] = []
-        seqs: list[int] = []
-        for key, msg, log_ns in traffic:
+        key, config, _ = next(traffic)
+        writer.add(key, codec.encode(config), log_time_ns=int(samples.t_ns[0]))  # checked, describes the run
+        craft_id = config.craft  # type: ignore[attr-defined]
+        key = telemetry_key(craft_id)
+        cid = writer.channel_for(key)
+        step = 65_536  # rows formatted at a time: memory bounded, progress shown
+
+        def chunks(lo: int) -> tuple[float, list[BuiltChunk]]:
             # made here from checked values (normalise's bounds, the mapping's craft id): recorded
-            # without the per-payload check the bus's messages get (a sixth of the cost)
-            payloads.append(codec.encode_fast(msg))  # type: ignore[arg-type]
-            times.append(log_ns)
-            seqs.append(msg.seq)  # type: ignore[attr-defined]
-            if len(payloads) == batch:
-                writer.add_made(key, payloads, times, seqs)
-                n += batch
-                payloads, times, seqs = [], [], []
+            # without the per-payload check the bus's messages get
+            part = samples.rows(lo, lo + step)
+            pieces = telemetry_pieces(part, craft_id, mapping)
+            return float(part.t[-1]), list(build_chunks(cid, pieces, part.t_ns, part.seq, CHUNK))
+
+        # Arrow's kernels, numpy and zstd let the GIL go: two threads make the chunks of the next rows
+        # while this one writes (in order) those made
+        with ThreadPoolExecutor(2) as pool:
+            for t_last, made in pool.map(chunks, range(0, len(samples), step)):
+                writer.add_chunks(key, made)
                 if progress is not None:
-                    progress(msg.t)  # type: ignore[attr-defined]
-        if payloads:
-            writer.add_made(key, payloads, times, seqs)
-            n += len(payloads)
+                    progress(t_last)
+        n = 1 + len(samples)
         writer.finish()
         os.replace(partial, out)
         return n

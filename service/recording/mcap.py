@@ -23,22 +23,24 @@ from __future__ import annotations
 
 import math
 import mmap
+import struct
 import sys
 import time
 from collections import Counter, defaultdict
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import msgspec
 from mcap.records import Channel, Message, Metadata, Schema
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from nutmon.schemas import codec
 from nutmon.schemas.errors import RecordingError
 from nutmon.schemas.messages import Config, Stamp, Truth
 from nutmon.schemas.version import nutmon_version
+from nutmon.service.recording.chunks import BuiltChunk, ChunkWriter
 from nutmon.service.recording.records import (
     MAGIC,
     MAX_CHUNK_BYTES,
@@ -166,7 +168,8 @@ class RecordingWriter:
         writer None: no metadata records of its own (a copy brings the original's, `add_metadata`)."""
         self.path = Path(path)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed in finish)
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = ChunkWriter(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._chunk_size = chunk_size
         self._writer.start(profile="", library=LIBRARY)
         self._describes_runs = writer is not None
         self._hinges: dict[str, tuple[float, float, float]] = {}  # craft -> hinge position (configs)
@@ -278,6 +281,38 @@ class RecordingWriter:
             )
         self.counts[key] += len(payloads)
         self.flush_if_due()
+
+    def channel_for(self, key: str) -> int:
+        """The channel id of `key` (registered with its schema the first time): for `build_chunks`."""
+        return self._channel(key)
+
+    def add_chunks(self, key: str, chunks: Iterable[BuiltChunk]) -> None:
+        """Record whole chunks of `key`'s messages that nutmon made itself from checked values
+        (`build_chunks` over `channel_for(key)`; an import's telemetry): a twentieth of `add_made`'s
+        cost. With an mcap whose Writer does not take them, their messages one record at a time."""
+        if codec.schema_for_key(key) in ("config", "truth"):
+            raise ValueError(f"add_chunks: {key} needs add (its side records)")
+        cid = self._channel(key)
+        for chunk in chunks:
+            if chunk.channel_id != cid:
+                raise ValueError(f"add_chunks: a chunk of channel {chunk.channel_id}, not {key}'s {cid}")
+            if self._writer.can_add_chunks:
+                self._writer.add_chunk(chunk)
+            else:
+                self._add_records(cid, chunk)
+            self.counts[key] += chunk.count
+        self.flush_if_due()
+
+    def _add_records(self, cid: int, chunk: BuiltChunk) -> None:
+        """A built chunk's messages one by one through mcap's own `add_message`."""
+        raw = chunk.raw
+        ends = [*chunk.starts.tolist()[1:], len(raw)]
+        for start, end in zip(chunk.starts.tolist(), ends, strict=True):
+            seq, log_time, publish_time = struct.unpack_from("<IQQ", raw, start + 11)
+            self._writer.add_message(
+                channel_id=cid, log_time=log_time, data=raw[start + 31 : end], publish_time=publish_time,
+                sequence=seq,
+            )  # fmt: skip
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A metadata record (MCAP `Metadata`: a name and string pairs)."""

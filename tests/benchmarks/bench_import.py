@@ -64,7 +64,7 @@ def main() -> None:
             def whole_import(p: Path = path, o: Path = out) -> None:
                 write_recording(o, *normalise(read_columns(p, mapping), mapping), craft, mapping, {})
 
-            whole = median_time(whole_import, 1)
+            whole = median_time(whole_import, args.repeats)
             size = out.stat().st_size / 1e6
             record.add(
                 f"{name}: read and the time grid", args.rows / read, "rows/s", f"median of {args.repeats}"
