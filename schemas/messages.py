@@ -87,7 +87,11 @@ class Telemetry(msgspec.Struct, omit_defaults=True, **_STRUCT):
         ),
     ]
     beta: Annotated[
-        HingeAngle, Meta(description="Measured hinge angle of the appendage, rad, positive toward +Z1.")
+        HingeAngle | None,
+        Meta(
+            description="Measured hinge angle of the appendage, rad, positive toward +Z1; null where the "
+            "telemetry has no hinge channel (an imported archive: the monitor then reads the gyros alone)."
+        ),
     ]
     spring: Annotated[Spring, Meta(description="Selected position of the two-position spring.")]
     locked: Annotated[bool, Meta(description="Damper lockout engaged (hinge held rigidly).")]

@@ -6,8 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import exact_modes, state_matrix
-from nutmon.sim.analysis.identify import hinge_from_impedance, impedance_from_eigenvalue, impedance_from_mode
+from nutmon.sim.analysis.identify import (
+    hinge_amplitude_from_rates,
+    hinge_from_impedance,
+    impedance_from_eigenvalue,
+    impedance_from_mode,
+)
 from nutmon.sim.files.spacecraft_file import load_spacecraft
 
 
@@ -46,6 +52,25 @@ def test_the_exact_mode_inverted_gives_back_the_hinge(preset, craft, spin, K, b)
         K_id, b_id = hinge_from_impedance(s, z)
         assert K_id == pytest.approx(K, rel=1e-6)
         assert b_id == pytest.approx(b, rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("preset", "craft", "spin", "K", "b"), CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)]
+)
+def test_the_gyros_alone_give_the_hinges_motion_in_the_exact_mode(preset, craft, spin, K, b) -> None:
+    """Eq. 9 from the rates' amplitudes gives the exact eigenvector's hinge component (telemetry without
+    a hinge channel); Eq. 46 gives the body-fixed torque's wobble hinge angle of Eq. 6's exact solution."""
+    mp = craft.mass_properties
+    modes = exact_modes(mp, K, b, spin)
+    if not np.isfinite(modes.oscillatory_eigenvalue):
+        pytest.skip("no oscillatory mode")
+    s = complex(modes.oscillatory_eigenvalue)
+    w, V = np.linalg.eig(state_matrix(mp, K, b, spin))
+    v = V[:, int(np.argmin(np.abs(w - s)))] * (1.7 + 0.4j)
+    got = hinge_amplitude_from_rates(mp, spin, complex(w[np.argmin(np.abs(w - s))]), v[0], v[1], K, b)
+    assert abs(got - v[2]) <= 1e-9 * abs(v[2])
+    _, w_yw, beta_w = theory.wobble_dc(mp, K, spin, Tx=0.013, Ty=-0.02)
+    assert theory.wobble_hinge_angle(mp, spin, float(w_yw), K) == pytest.approx(float(beta_w), rel=1e-12)
 
 
 def test_a_mode_in_which_the_hinge_does_not_move_or_does_not_oscillate_identifies_nothing() -> None:

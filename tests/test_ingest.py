@@ -24,6 +24,7 @@ from nutmon.service.monitor import MonitorSettings
 from nutmon.service.recording.mcap import read_messages, recording_info
 from nutmon.service.recording.offline import monitor_recording
 from nutmon.sim.analysis import theory
+from nutmon.sim.analysis.exact import exact_tau
 from nutmon.sim.files.spacecraft_file import load_spacecraft
 
 HERE = Path(__file__).parent / "reference" / "basilisk_telemetry"
@@ -379,3 +380,52 @@ def test_more_inputs_that_do_not_fit_exit_2_and_write_nothing(tmp_path: Path, ca
         err = capsys.readouterr().err
         assert code == 2 and expected in err and str(path) in err, (path, err)
         assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["nominal", "leak"])
+def test_an_archive_without_a_hinge_channel_is_monitored_from_the_gyros_alone(
+    tmp_path: Path, name: str, capsys
+) -> None:
+    """No [hinge] in the mapping: the telemetry says beta null, and the monitor reads the gyros alone.
+    tau (and its interval) agree with the run that has the hinge angle; K and b come from the
+    eigenvalue alone and still hold the truth (b about 6.5 % 1-sigma here against 1 % with the hinge
+    angle: "converging", under the 5 % that DAMPER_DEGRADED waits for, yet far from the design when the
+    dashpot leaks); no stall, no divergence and no wobble hinge angle is claimed."""
+    case = next(c for c in CASES["cases"] if c["file"].startswith(name))
+    mapping = tmp_path / "gyros.toml"
+    text = MAPPING.read_text()
+    mapping.write_text(text[: text.index("[hinge]")])
+    assert load_mapping(mapping).hinge_column is None
+    run = tmp_path / "gyros.mcap"
+    data = HERE / case["file"]
+    args = ["--mapping", str(mapping), "--spacecraft", str(CRAFT), "-o", str(run)]
+    assert main(["import", str(data), *args]) == 0
+    assert "no hinge channel: beta is null, the monitor reads the gyros alone" in capsys.readouterr().err
+    telemetry = [m for m in read_messages(run) if m.key.endswith("/telemetry")]
+    assert telemetry and all(b'"beta":null' in m.data for m in telemetry)
+
+    with_hinge, _ = _run(data)
+    gyros, events = _run(data, mapping)
+    final, ref = gyros[-1], with_hinge[-1]
+    assert final.tau is not None and ref.tau is not None
+    assert abs(final.tau / ref.tau - 1) < 0.02
+    craft = load_spacecraft(CRAFT)
+    tau_true = float(exact_tau(craft.mass_properties, case["K"], case["b"], CASES["spin_rate"]))
+    assert final.tau_95[0] <= tau_true <= final.tau_95[1]
+    assert all(e.wobble.beta is None for e in gyros)
+    assert final.nutation_angle == pytest.approx(ref.nutation_angle, rel=0.05)  # Eq. 9's beta in Eq. 19
+    ident = final.identified
+    # the eigenvalue alone: K as well as with the hinge angle, b several times wider (its shape is gone)
+    assert ident is not None and ident.k is not None and ident.b is not None, ident
+    assert "eigenvalue alone (no hinge angle)" in ident.reason
+    assert ident.state in (IdentificationState.IDENTIFIED, IdentificationState.CONVERGING), ident
+    assert ident.k_95[0] <= case["K"] <= ident.k_95[1] and ident.b_95[0] <= case["b"] <= ident.b_95[1]
+    raised = {e.name for e in events if e.state == EventState.RAISED}
+    assert "DAMPER_STALLED" not in raised and "WOBBLE_DIVERGING" not in raised
+    leaking = case["b"] != CASES["design"]["b"]
+    assert ("TAU_INCONSISTENT" in raised) == leaking, raised
+    assert (ident.b_95[1] < craft.hinge.damping) == leaking  # the leak said, if not yet as an event
+    for command in (["report", str(run), "-o", str(tmp_path / "g.html")],
+                    ["view", str(run), "-o", str(tmp_path / "g.rrd")],
+                    ["export", str(run), "--format", "csv", "-o", str(tmp_path / "tables")]):  # fmt: skip
+        assert main(command) == 0, command

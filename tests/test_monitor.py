@@ -210,7 +210,7 @@ def _good(seq: int, t: float | None = None) -> dict:
         (lambda d: d.pop("beta"), "missing required field `beta`"),
         (lambda d: d.update(extra=1), "unknown field `extra`"),
         (lambda d: d.update(rates=[1.0, 2.0]), "at `$.rates`"),
-        (lambda d: d.update(beta="x"), "Expected `float`, got `str` - at `$.beta`"),
+        (lambda d: d.update(beta="x"), "got `str` - at `$.beta`"),
         (lambda d: d.update(beta=float("nan")), "at `$.beta`"),
         (lambda d: d.update(seq=True), "Expected `int`, got `bool` - at `$.seq`"),
         (lambda d: d.update(rates=[0.0, 0.0, 1e6]), "<= 10.0 - at `$.rates[2]`"),

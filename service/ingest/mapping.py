@@ -31,7 +31,8 @@ class Mapping:
     """What `load_mapping` read. Times: `time_unit` None means ISO-8601 strings (a zone offset or Z; none
     is UTC), else numbers in that unit from `epoch_ns` (Unix ns). Rates: `rate_scale` to rad/s, then
     `to_body` (rows: the paper's X, Y, Z in the data's axes). Hinge: `hinge_scale` to rad (its sign
-    included). `rate_hz`: the sample rate (None: the median time step)."""
+    included); `hinge_column` None: the data have no hinge channel (no `[hinge]` table). `rate_hz`: the
+    sample rate (None: the median time step)."""
 
     time_column: str
     time_unit: str | None
@@ -39,7 +40,7 @@ class Mapping:
     rate_columns: tuple[str, str, str]
     rate_scale: float
     to_body: tuple[tuple[float, float, float], ...]
-    hinge_column: str
+    hinge_column: str | None
     hinge_scale: float
     rate_hz: float | None = None
     duplicates: str = "first"
@@ -54,8 +55,9 @@ class Mapping:
 
     @property
     def columns(self) -> tuple[str, ...]:
-        """Every column the mapping reads, in the order time, rates, hinge."""
-        return (self.time_column, *self.rate_columns, self.hinge_column)
+        """Every column the mapping reads, in the order time, rates, hinge (if any)."""
+        hinge = () if self.hinge_column is None else (self.hinge_column,)
+        return (self.time_column, *self.rate_columns, *hinge)
 
 
 def load_mapping(path: str | Path) -> Mapping:
@@ -80,7 +82,7 @@ def mapping_from_document(doc: dict[str, Any], source: str = "mapping", base: Pa
     ]
     time = _table(doc, "time", problems)
     rates = _table(doc, "rates", problems)
-    hinge = _table(doc, "hinge", problems)
+    hinge = _table(doc, "hinge", problems, required=False)  # none: the data have no hinge channel
     rows = _table(doc, "rows", problems, required=False)
     craft = _table(doc, "craft", problems, required=False)
     csv = _table(doc, "csv", problems, required=False)
@@ -122,7 +124,7 @@ def mapping_from_document(doc: dict[str, Any], source: str = "mapping", base: Pa
         problems.append(f"rates.unit: {rate_unit!r} is not one of {', '.join(RATE_UNITS)}")
     to_body = _rotation(rates.get("to_body", [[1, 0, 0], [0, 1, 0], [0, 0, 1]]), problems)
 
-    hinge_column = _string(hinge, "hinge.column", problems)
+    hinge_column = _string(hinge, "hinge.column", problems) if "hinge" in doc else None
     hinge_unit = hinge.get("unit", "rad")
     if hinge_unit not in ANGLE_UNITS:
         problems.append(f"hinge.unit: {hinge_unit!r} is not one of {', '.join(ANGLE_UNITS)}")

@@ -29,13 +29,14 @@ __all__ = ["ImportSummary", "Samples", "normalise"]
 @dataclass(frozen=True)
 class Samples:
     """t: message time s since t0 (n,); t_ns: Unix ns (n,); seq (n,); rates (n, 3) rad/s, the paper's
-    body 1 axes; beta (n,) rad; rate_hz: the sample rate the seq grid is made with."""
+    body 1 axes; beta (n,) rad, None without a hinge channel; rate_hz: the sample rate the seq grid is
+    made with."""
 
     t: np.ndarray
     t_ns: np.ndarray
     seq: np.ndarray
     rates: np.ndarray
-    beta: np.ndarray
+    beta: np.ndarray | None
     rate_hz: float
 
     def __len__(self) -> int:
@@ -44,7 +45,8 @@ class Samples:
     def rows(self, lo: int, hi: int) -> Samples:
         """Samples lo..hi-1 (views, no copy)."""
         p = slice(lo, hi)
-        return Samples(self.t[p], self.t_ns[p], self.seq[p], self.rates[p], self.beta[p], self.rate_hz)
+        beta = None if self.beta is None else self.beta[p]
+        return Samples(self.t[p], self.t_ns[p], self.seq[p], self.rates[p], beta, self.rate_hz)
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,7 @@ class ImportSummary:
     rate_hz: float
     span_s: float  # message time of the last sample
     t0_ns: int  # the first sample's UTC time, Unix ns
+    hinge_channel: bool = True  # False: the data have no hinge angle (the monitor reads the gyros alone)
 
     def lines(self) -> list[str]:
         """The summary as a few lines of text."""
@@ -73,6 +76,8 @@ class ImportSummary:
             f"{self.kept} of {self.rows} rows kept: {self.span_s:.1f} s at {self.rate_hz:g} Hz from {start}",
             f"  gaps: {self.gaps} ({self.missing} samples missing)",
         ]
+        if not self.hinge_channel:
+            out.append("  no hinge channel: beta is null, the monitor reads the gyros alone")
         for n, what in (
             (self.incomplete, "rows with a missing cell dropped"),
             (self.out_of_order, "rows out of time order, sorted"),
@@ -88,9 +93,12 @@ def normalise(cols: Columns, mapping: Mapping, source: str = "data") -> tuple[Sa
     """The samples of a table (see the module's policy) and what was found; InputFileError naming the
     row where a value cannot be what the mapping says (rates beyond 10 rad/s: a wrong unit)."""
     rows = len(cols)
-    ok = (cols.t_ns != MISSING_TIME) & np.all(np.isfinite(cols.rates), axis=1) & np.isfinite(cols.hinge)
+    ok = (cols.t_ns != MISSING_TIME) & np.all(np.isfinite(cols.rates), axis=1)
+    # no hinge channel: the rates alone (the monitor then reads the gyros alone, and says so)
+    hinge_in = cols.hinge if cols.hinge is not None else np.zeros(rows)
+    ok &= np.isfinite(hinge_in)
     incomplete = int(rows - np.count_nonzero(ok))
-    t_ns, raw, hinge, row = cols.t_ns, cols.rates, cols.hinge, cols.row
+    t_ns, raw, hinge, row = cols.t_ns, cols.rates, hinge_in, cols.row
     if incomplete:  # (a copy of a million rows skipped where none is missing)
         t_ns, raw, hinge, row = t_ns[ok], raw[ok], hinge[ok], row[ok]
     if len(t_ns) == 0:
@@ -138,7 +146,7 @@ def normalise(cols: Columns, mapping: Mapping, source: str = "data") -> tuple[Sa
     jumps = np.diff(seq) - 1
     gap_steps = jumps > 0 if mapping.max_gap_s is None else np.diff(t_ns) > mapping.max_gap_s * 1e9
     rates = (raw * mapping.rate_scale) @ np.asarray(mapping.to_body).T  # the paper's X, Y, Z
-    beta = hinge * mapping.hinge_scale
+    beta = hinge * mapping.hinge_scale if cols.hinge is not None else None
     _check_bounds(rates, beta, row, source)
     samples = Samples((t_ns - t0) / 1e9, t_ns, seq, rates, beta, 1e9 / dt_ns)
     summary = ImportSummary(
@@ -154,11 +162,12 @@ def normalise(cols: Columns, mapping: Mapping, source: str = "data") -> tuple[Sa
         rate_hz=1e9 / dt_ns,
         span_s=float(samples.t[-1]),
         t0_ns=t0,
+        hinge_channel=cols.hinge is not None,
     )
     return samples, summary
 
 
-def _check_bounds(rates: np.ndarray, beta: np.ndarray, row: np.ndarray, source: str) -> None:
+def _check_bounds(rates: np.ndarray, beta: np.ndarray | None, row: np.ndarray, source: str) -> None:
     fast = np.flatnonzero(np.any(np.abs(rates) > ABSURD_RATE, axis=1))
     if len(fast):
         i = int(fast[0])
@@ -167,7 +176,7 @@ def _check_bounds(rates: np.ndarray, beta: np.ndarray, row: np.ndarray, source: 
              f"rates.to_body (beyond {ABSURD_RATE:g} rad/s: is rates.unit right?); {len(fast)} such rows"],
             source,
         )  # fmt: skip
-    wide = np.flatnonzero(np.abs(beta) > ABSURD_BETA)
+    wide = np.flatnonzero(np.abs(beta) > ABSURD_BETA) if beta is not None else ()
     if len(wide):
         i = int(wide[0])
         raise InputFileError(

@@ -33,7 +33,7 @@ class Columns:
 
     t_ns: np.ndarray
     rates: np.ndarray
-    hinge: np.ndarray
+    hinge: np.ndarray | None  # None: no hinge channel
     row: np.ndarray
 
     def __len__(self) -> int:
@@ -89,7 +89,7 @@ def table_columns(table, mapping: Mapping, source: str = "table") -> Columns:  #
         raise InputFileError(["no data rows"], source)
     n = table.num_rows
     rates = np.column_stack([_floats(table, c, path) for c in mapping.rate_columns])
-    hinge = _floats(table, mapping.hinge_column, path)
+    hinge = None if mapping.hinge_column is None else _floats(table, mapping.hinge_column, path)
     t_ns = _times(table.column(mapping.time_column), mapping, path, pa)
     return Columns(t_ns, rates, hinge, np.arange(1, n + 1))
 
@@ -118,7 +118,7 @@ def _csv(path: Path, mapping: Mapping):  # -> pyarrow.Table
     delimiter = mapping.delimiter or max(_DELIMITERS, key=header.count)
     names = [n.strip() for n in next(csv.reader([header], delimiter=delimiter))]  # quoted names too
     _check_columns(names, mapping, path)
-    types = {c: pa.float64() for c in (*mapping.rate_columns, mapping.hinge_column)}
+    types = {c: pa.float64() for c in mapping.columns[1:]}  # the rates and the hinge
     types[mapping.time_column] = pa.string() if mapping.time_unit is None else pa.float64()
     try:
         return pcsv.read_csv(
@@ -298,4 +298,5 @@ def _npz(path: Path, mapping: Mapping) -> Columns:
         t_col = pa.chunked_array([pa.array(t.astype("datetime64[ns]"))])
     t_ns = _times(t_col, mapping, path, pa)
     rates = np.column_stack([np.asarray(cols[c], dtype=float) for c in mapping.rate_columns])
-    return Columns(t_ns, rates, np.asarray(cols[mapping.hinge_column], dtype=float), np.arange(1, n + 1))
+    hinge = None if mapping.hinge_column is None else np.asarray(cols[mapping.hinge_column], dtype=float)
+    return Columns(t_ns, rates, hinge, np.arange(1, n + 1))

@@ -57,8 +57,9 @@ def import_traffic(
     )
     yield config_key(craft_id), config, int(samples.t_ns[0])
     key = telemetry_key(craft_id)
+    beta_of = samples.beta.tolist() if samples.beta is not None else [None] * len(samples)
     t, t_ns, seq, rates, beta = (samples.t.tolist(), samples.t_ns.tolist(), samples.seq.tolist(),
-                                 samples.rates.tolist(), samples.beta.tolist())  # fmt: skip
+                                 samples.rates.tolist(), beta_of)  # fmt: skip
     spring, locked = mapping.spring, mapping.locked
     for i in range(len(t)):
         w = rates[i]
@@ -88,7 +89,8 @@ def telemetry_pieces(samples: Samples, craft_id: str, mapping: Mapping) -> list[
     return [
         '{"craft":' + _ENCODER.encode(craft_id).decode() + ',"t":', text(samples.t),
         ',"seq":', text(samples.seq), ',"rates":[', text(rates[:, 0]), ",", text(rates[:, 1]), ",",
-        text(rates[:, 2]), '],"beta":', text(samples.beta), f',"spring":{spring},"locked":{locked}}}',
+        text(rates[:, 2]), '],"beta":', text(samples.beta) if samples.beta is not None else "null",
+        f',"spring":{spring},"locked":{locked}}}',
     ]  # fmt: skip
 
 

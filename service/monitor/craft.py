@@ -78,17 +78,16 @@ class CraftMonitor:
         self.counters = self.input.counters
         self.conditions = Conditions()
         self.drift = DriftTracker()
+        self.hinge_measured = True  # False once a sample of this run came without a hinge angle
         self.baseline: Baseline | None = None
         self.window: FitWindow | None = None
-        self._next_estimate = 0.0
-        self._next_housekeeping = 0.0
+        self._next_estimate = self._next_housekeeping = 0.0
         self._spin_sum, self._spin_count = 0.0, 0
         self._last_repredict = -math.inf  # s: the last re-prediction for a spin change
         self.spin_mean = SpinMean()  # w_z over the last nutation period: what a spin change is judged on
         self._interval_of: tuple[FitResult, TauInterval] | None = None  # the last fit's (frozen both)
         self._messages = EstimateBuilder(craft, settings)
-        # the numbers of the next message on each of its output keys
-        self.event_seq = self.estimate_seq = self.housekeeping_seq = 0
+        self.event_seq = self.estimate_seq = self.housekeeping_seq = 0  # each output key's next number
 
     @property
     def K(self) -> float:
@@ -114,7 +113,8 @@ class CraftMonitor:
         old = self.window
         held = old.best_held() if same_dynamics and old is not None else None
         start = t if keep_from is None else keep_from
-        self.window = FitWindow(start, self.baseline, self.input.sample_rate or _DEFAULT_RATE, self.settings)
+        rate = self.input.sample_rate or _DEFAULT_RATE
+        self.window = FitWindow(start, self.baseline, rate, self.settings, self.hinge_measured)
         if keep_from is not None and old is not None:
             self.window.adopt_blocks(old.blocks, keep_from + self.window.settle)
         if same_dynamics and old is not None and old.fit_hinge is not None:
@@ -139,8 +139,11 @@ class CraftMonitor:
         w_x, w_y, w_z = msg.rates
         self._spin_sum += w_z
         self._spin_count += 1
-        self.drift.add(t, msg.beta, w_y)
-        self.window.add(t, w_x, w_y, msg.beta)  # type: ignore[union-attr]
+        if msg.beta is None:  # telemetry without a hinge channel: the gyros alone, until a new run
+            self.hinge_measured = self.window.hinge_measured = False  # type: ignore[union-attr]
+        beta = 0.0 if msg.beta is None else msg.beta
+        self.drift.add(t, beta, w_y)
+        self.window.add(t, w_x, w_y, beta)  # type: ignore[union-attr]
         if t < self._next_estimate:
             if events:
                 self.counters.events += len(events)
@@ -155,7 +158,7 @@ class CraftMonitor:
     def _transitions(self, msg: Telemetry, events: list[Event], resynced: bool) -> list[Event]:
         """A new run, the first sample, a hinge change: re-baseline and restart (`events` extended)."""
         if resynced and self.baseline is not None:  # a new run: what came before says nothing now
-            self._spin_sum, self._spin_count = 0.0, 0
+            self._spin_sum, self._spin_count, self.hinge_measured = 0.0, 0, True
             self.spin_mean.clear()
             self.drift = DriftTracker()
             events += self._restart(msg.t, "telemetry sequence resynchronised")

@@ -130,7 +130,12 @@ class EstimateBuilder:
             growth_time_95=fitted.growth_time_95
             if divergence is None
             else _pair(divergence[1], divergence[2]),
-            wobble=Wobble(json_float(dc[0]), json_float(dc[1]), json_float(dc[2]), json_float(wobble_angle)),
+            wobble=Wobble(
+                json_float(dc[0]),
+                json_float(dc[1]),
+                json_float(dc[2]) if window.hinge_measured else None,  # the model's, not a measurement
+                json_float(wobble_angle),
+            ),
             zeta_from_wobble=zeta_w[0],
             zeta_from_wobble_95=zeta_w[1],
             damper_stalled=stalled,
@@ -211,7 +216,7 @@ class EstimateBuilder:
         tb, Yb = window.blocks.arrays()
         inside = (tb >= fit.t_ref - fit.t_span - 1e-9) & (tb <= fit.t_ref + 1e-9)
         tb, Yb = tb[inside], Yb[inside]
-        if len(fit.amp) == 2 and len(tb) >= 8:  # a gyro-only fit: beta's amplitude of its mode
+        if len(fit.amp) == 2 and len(tb) >= 8 and window.hinge_measured:  # beta's amplitude of the mode
             shaped = with_channel(fit, tb, Yb[:, 2])
         est = identify_hinge(self.craft, spin_id, spin_sd, shaped)
         changed = None

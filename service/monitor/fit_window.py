@@ -36,10 +36,19 @@ from nutmon.service.monitor.wobble import (
 )
 from nutmon.sim.analysis import theory
 from nutmon.sim.analysis.exact import exact_modes, hinge_model
+from nutmon.sim.analysis.identify import hinge_amplitude_from_rates
 from nutmon.sim.analysis.predict import Prediction, predict
 from nutmon.sim.model.spacecraft import MassProperties, Spacecraft
 
-__all__ = ["Baseline", "FitWindow", "Recent", "RecentCycles", "identified_modes", "make_baseline"]
+__all__ = [
+    "Baseline",
+    "FitWindow",
+    "Recent",
+    "RecentCycles",
+    "identified_modes",
+    "implied_hinge",
+    "make_baseline",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +64,9 @@ class Baseline:
     drifts: bool = False  # a real root grows (static divergence): the wobble is predicted to drift
     # the other decaying modes (eigenvalues, Im >= 0, 1/s): neither the oscillation seen nor the slow mode
     other_modes: tuple[complex, ...] = ()
+    # the hinge of the model (K N m/rad, b N m s/rad; locked: stiff): what the gyros alone imply of the
+    # hinge's motion where the telemetry has no hinge angle (Eqs. 9 and 46)
+    model_hinge: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def period(self) -> float:
@@ -110,7 +122,15 @@ def make_baseline(
     alpha = -seen.real if math.isfinite(seen.real) and seen.real < 0 else 0.0
     lam = seen.imag if math.isfinite(seen.imag) and seen.imag > 0 else float(theory.lambda_rigid(mp, spin))
     return Baseline(
-        spin, prediction, max(lam, settings.min_lambda), alpha, st.settle, st.slow_rate, st.drifts, st.other
+        spin,
+        prediction,
+        max(lam, settings.min_lambda),
+        alpha,
+        st.settle,
+        st.slow_rate,
+        st.drifts,
+        st.other,
+        (K_model, b_model),
     )
 
 
@@ -152,6 +172,23 @@ _NO_RECENT = Recent((math.nan,) * 3, (math.inf,) * 3, None, None, math.inf, 0.0,
 FAST_MODES_BIAS = 0.3  # sigmas: the most a fast modes' leftover may bias the fit by
 FAST_MODES_LOOKED = 10.0  # their slowest time constants: a window this long found clean stays clean
 _MIN_BLOCKS = 8  # the fewest blocks a fit is made from (and a step inside a window must leave either side)
+
+
+def implied_hinge(
+    mp: MassProperties,
+    spin: float,
+    s: complex,
+    a_x: complex,
+    a_y: complex,
+    dc: Means,
+    hinge: tuple[float, float],
+) -> tuple[complex, Means]:
+    """Where the telemetry has no hinge angle: the hinge's complex amplitude (rad) in the mode s (1/s)
+    whose rate amplitudes are a_x, a_y (rad/s) (Eq. 9), and the wobble `dc` (w_x, w_y rad/s, beta rad)
+    with its beta as the wobble's w_y implies (Eq. 46); hinge (K N m/rad, b N m s/rad), spin rad/s."""
+    K, b = hinge
+    a_beta = hinge_amplitude_from_rates(mp, spin, s, a_x, a_y, K, b)  # Eq. 9
+    return a_beta, (dc[0], dc[1], theory.wobble_hinge_angle(mp, spin, dc[1], K))  # Eq. 46
 
 
 def linearisation_eps2(tb: np.ndarray, Yb: np.ndarray, fit: FitResult, spin: float) -> float:
@@ -247,7 +284,9 @@ class FitWindow:
     """Everything a restart clears: the fit's block means, the recent cycles, the warm start; and the
     two fits over them (the damped mode over the window, a harmonic fit over the recent cycles)."""
 
-    def __init__(self, t: float, baseline: Baseline, sample_rate: float, settings: MonitorSettings) -> None:
+    def __init__(
+        self, t: float, baseline: Baseline, sample_rate: float, settings: MonitorSettings, hinge: bool = True
+    ) -> None:
         period = baseline.period
         self.baseline = baseline
         self.settings = settings
@@ -273,6 +312,7 @@ class FitWindow:
         self.next_rescan = t
         self.rescan_wait = baseline.period  # s between profile scans (doubled by each fruitless one)
         self.stalled = False
+        self.hinge_measured = hinge  # False: gyros alone, the hinge's motion the model's (`implied_hinge`)
         # the last converged fit and when it was made (s): what is shown, held, during a stall; a restart
         # that leaves the dynamics alone hands it to the next window as `held`
         self.last_converged: tuple[FitResult, float] | None = None
@@ -339,6 +379,9 @@ class FitWindow:
             self._harmonic = (key, (tuple(dc3), amp3, resid3))
         dc, (a_x, a_y_c, a_b), (r_x, r_y, r_b) = self._harmonic[1]
         a_y = abs(a_y_c)
+        if not self.hinge_measured:  # r_b inf: not measured, no hinge ratio, no zeta from the wobble
+            hinge = self.fit_hinge or base.model_hinge
+            a_b, dc, r_b = *implied_hinge(mp, spin, complex(-alpha_h, lam_h), a_x, a_y_c, dc, hinge), math.inf
         pred = base.prediction
         # Eq. 11's forced hinge response per unit w_y
         expected = theory.forced_hinge_response(pred.g, pred.u_improved, pred.v_improved) if not locked else 0
@@ -348,7 +391,7 @@ class FitWindow:
         # amplitude 1-sigmas ~ rms sqrt(2/N) (a sinusoid's amplitude from N points); the same for a mean
         # beside a sinusoid
         root = math.sqrt(2.0 / n)
-        if a_y > s.snr_min * noise_y and expected > 0:
+        if a_y > s.snr_min * noise_y and expected > 0 and self.hinge_measured:
             beta_ratio = (abs(a_b) / a_y) / expected
             sigma_b, sigma_y = r_b * root, r_y * root
             ratio_sigma = math.hypot(sigma_b / (a_y * expected), beta_ratio * sigma_y / a_y)
@@ -406,7 +449,7 @@ class FitWindow:
         by 1/sigma^2 of its last residuals. Without a slow mode, or when the data cannot support it (a
         slow mode not excited, or one that grows), the oscillation alone over the two gyro axes."""
         gyro = Yb[:, :2]
-        if self.fit_rate is not None:
+        if self.fit_rate is not None and self.hinge_measured:
             weights = self._channel_weights(tb, Yb, alpha0, lam0)
             fit = fit_damped_mode(tb, Yb, weights, alpha0, lam0, rate0=self.fit_rate)
             if fit is not None and fit.real_rate is not None and fit.real_rate < 0:

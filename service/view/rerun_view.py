@@ -332,7 +332,7 @@ class ViewState:
             self._add(f"{r}/telemetry/rates/w_x", msg.t, msg.rates[0])
             self._add(f"{r}/telemetry/rates/w_y", msg.t, msg.rates[1])
             self._add(f"{r}/telemetry/spin_rate", msg.t, msg.rates[2])
-            self._add(f"{r}/telemetry/beta_deg", msg.t, msg.beta * DEG)
+            self._add(f"{r}/telemetry/beta_deg", msg.t, None if msg.beta is None else msg.beta * DEG)
         elif isinstance(msg, Truth):
             self._add(f"{r}/nutation/truth_deg", msg.t, msg.nutation_angle * DEG)
             if msg.quaternion is not None and msg.h_inertial is not None:

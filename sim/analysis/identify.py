@@ -28,7 +28,12 @@ from numpy.typing import ArrayLike
 from nutmon.sim.analysis.exact import linear_matrices
 from nutmon.sim.model.spacecraft import MassProperties
 
-__all__ = ["hinge_from_impedance", "impedance_from_eigenvalue", "impedance_from_mode"]
+__all__ = [
+    "hinge_amplitude_from_rates",
+    "hinge_from_impedance",
+    "impedance_from_eigenvalue",
+    "impedance_from_mode",
+]
 
 
 def impedance_from_eigenvalue(mp: MassProperties, Omega: ArrayLike, s: ArrayLike) -> np.ndarray:
@@ -60,6 +65,16 @@ def impedance_from_mode(
     with np.errstate(divide="ignore", invalid="ignore"):
         z = -(mp.Js * s**2 + mp.J * Om**2) - (mp.Jp * s * a_x + mp.J * Om * a_y) / a_beta  # Eq. 9
     return np.where(a_beta != 0, z, np.nan + 0j)
+
+
+def hinge_amplitude_from_rates(
+    mp: MassProperties, Omega: float, s: complex, a_x: complex, a_y: complex, K: float, b: float
+) -> complex:
+    """The hinge angle's complex amplitude (rad) in the mode s (1/s) whose rate amplitudes are a_x, a_y
+    (rad/s), for a hinge K (N m/rad), b (N m s/rad) at spin rate Omega (rad/s), from Eq. 9:
+    beta (J* s^2 + b s + K + J Omega^2) = -J' s w_x - J Omega w_y. What the gyros alone say of the
+    hinge's motion (telemetry without a hinge channel)."""
+    return -(mp.Jp * s * a_x + mp.J * Omega * a_y) / (mp.Js * s**2 + b * s + K + mp.J * Omega**2)  # Eq. 9
 
 
 def hinge_from_impedance(s: ArrayLike, z: ArrayLike) -> tuple[np.ndarray, np.ndarray]:

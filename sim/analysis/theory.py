@@ -48,6 +48,7 @@ __all__ = [
     "wobble_amplification",
     "wobble_angle",
     "wobble_dc",
+    "wobble_hinge_angle",
     "zeta_from_wobble",
 ]
 
@@ -305,6 +306,12 @@ def wobble_angle(
     hx = mp.A * w_xw
     hy = mp.B * w_yw - mp.J * beta_w * Omega
     return atan2(hypot(hx, hy), mp.C * Omega)
+
+
+def wobble_hinge_angle(mp: MassProperties, Omega: float, w_yw: float, K: float) -> float:
+    """The hinge angle of a body-fixed torque's wobble, rad, from its w_yw (rad/s) and the spring K
+    (N m/rad) at spin rate Omega (rad/s): beta_w = -J Omega w_yw / (K + J Omega^2) (Eq. 46)."""
+    return -mp.J * Omega * w_yw / (K + mp.J * Omega**2)
 
 
 def zeta_from_wobble(mp: MassProperties, Omega: float, beta_w: float, w_yw: float) -> float:
