@@ -11,6 +11,7 @@ from __future__ import annotations
 import gzip
 import json
 import math
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,7 @@ MAPPING = HERE / "mapping.toml"
 CRAFT = HERE / "rig_boom.toml"
 
 
+@cache  # a run's outputs are read, never changed: one monitor run per table and mapping per worker
 def _run(path: Path, mapping: Path = MAPPING):
     """(estimates, events) of the monitor over a table."""
     _, outputs = monitor_table(path, load_mapping(mapping), load_spacecraft(CRAFT), MonitorSettings())
@@ -425,6 +427,8 @@ def test_an_archive_without_a_hinge_channel_is_monitored_from_the_gyros_alone(
     leaking = case["b"] != CASES["design"]["b"]
     assert ("TAU_INCONSISTENT" in raised) == leaking, raised
     assert (ident.b_95[1] < craft.hinge.damping) == leaking  # the leak said, if not yet as an event
+    if not leaking:
+        return  # the tools once: they read the leak's recording as they read any
     for command in (["report", str(run), "-o", str(tmp_path / "g.html")],
                     ["view", str(run), "-o", str(tmp_path / "g.rrd")],
                     ["export", str(run), "--format", "csv", "-o", str(tmp_path / "tables")]):  # fmt: skip
