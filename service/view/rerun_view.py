@@ -8,6 +8,7 @@ own entity tree under spacecraft/<id>/ (R below), and the fleet one row per spac
   R/wobble/rates/{w_x,w_y} (rad/s), R/wobble/angles/{beta,angle}_deg
   R/margin/{predicted,measured,identified}    Eq. 39; measured from the wobble (Eq. 46), with the identified K
   R/damper/{K,K_lo95,K_hi95,b,b_lo95,b_hi95}  the hinge identified from the nutation, over its design values
+                                              (the bands clipped to [0, 3])
   R/events                                                       text log with severity
   R/world/body (attitude), R/world/body/{bus,boom} (boom deflected by beta x exaggeration), R/world/H,
   R/world/spin_axis, R/world/cone_trace                          the 3D view, from truth messages
@@ -35,7 +36,7 @@ import rerun.blueprint as rrb
 from nutmon.schemas import codec
 from nutmon.schemas.errors import MessageError
 from nutmon.schemas.messages import Config, Estimate, EventMessage, Telemetry, Truth
-from nutmon.schemas.types import EventState, Severity
+from nutmon.schemas.types import EventState, IdentificationState, Severity
 from nutmon.service.monitor.settings import MonitorSettings
 from nutmon.sim.model.spacecraft import Spacecraft
 
@@ -81,17 +82,16 @@ def root(craft: str) -> str:
     return f"spacecraft/{craft}"
 
 
-def _series(origin: str, name: str, legend: bool = True) -> rrb.TimeSeriesView:
+def _series(origin: str, name: str) -> rrb.TimeSeriesView:
     """A time-series panel whose time axis shows the whole run (up to the cursor), not the last seconds;
-    the legend top left, over the oldest data (top right it covered the newest, what an operator
-    watches); none for a panel of one series, which its title names (on a laptop's screen the legend
-    filled those short panels)."""
+    no legend: its title names the series' colours (a legend covered the data it named, top right the
+    newest, top left the oldest, and on a laptop's screen it filled the panel)."""
     whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative())
     return rrb.TimeSeriesView(
         origin=origin,
         name=name,
         axis_x=rrb.TimeAxis(view_range=whole),
-        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop, visible=legend),
+        plot_legend=rrb.PlotLegend(visible=False),
     )
 
 
@@ -113,18 +113,29 @@ def _events(origin: str, name: str, entity_column: bool) -> rrb.TextLogView:
 
 
 def _craft_tab(craft: str) -> rrb.Container:
-    """One spacecraft: the time series on the left, the 3D view and the wobble on the right, its events
-    across the bottom (full width: the text is not cut)."""
+    """One spacecraft: the time series on the left, the 3D view and the wobble and damper on the right,
+    its events across the bottom (full width: the text is not cut). The secondary panels share space
+    as tabs (on a laptop's 1280x720 five short panels a side were 40 px high, their legends cut off);
+    the panels name their series' colours in their titles instead of a legend (at 720 px tau's legend
+    covered its data and hid three of its five series)."""
     r = "/" + root(craft)
     return rrb.Vertical(
         rrb.Horizontal(
             rrb.Vertical(
-                _series(f"{r}/telemetry/rates", "nutation rates w_x, w_y (rad/s)"),
-                _series(f"{r}/telemetry/spin_rate", "spin rate w_z (rad/s)", legend=False),
-                _series(f"{r}/nutation", "nutation angle (deg): estimate, truth, predicted"),
-                _series(f"{r}/tau", "time constant tau (s): estimate, 95 %, predicted"),
-                _series(f"{r}/telemetry/beta_deg", "hinge angle beta (deg)", legend=False),
-                row_shares=[2, 1, 2, 3, 1],  # tau's panel tallest: its legend is the longest
+                _series(f"{r}/telemetry/rates", "nutation rates (rad/s): w_x blue, w_y orange"),
+                _series(
+                    f"{r}/nutation",
+                    "nutation angle (deg): estimate blue, truth green, envelope exact black, Eq. 30 grey",
+                ),
+                _series(
+                    f"{r}/tau",
+                    "tau (s): estimate blue, 95 % light, exact black, Eq. 30 grey, slow mode orange",
+                ),
+                rrb.Tabs(
+                    _series(f"{r}/telemetry/beta_deg", "hinge angle beta (deg)"),
+                    _series(f"{r}/telemetry/spin_rate", "spin rate w_z (rad/s)"),
+                ),
+                row_shares=[2, 2, 3, 1.5],  # tau's panel tallest: what the operator reads first
             ),
             rrb.Vertical(
                 rrb.Spatial3DView(
@@ -136,16 +147,20 @@ def _craft_tab(craft: str) -> rrb.Container:
                     ),
                     name="spacecraft, boom, H (green), spin axis (red) and its nutation cone",
                 ),
-                _series(f"{r}/wobble/rates", "wobble rates (rad/s)"),
-                _series(f"{r}/wobble/angles", "wobble angles (deg)"),
-                _series(f"{r}/margin", "stability margin (Eq. 39)"),
-                _series(f"{r}/damper", "damper: identified / design (1: as designed)"),
-                row_shares=[4, 1, 1, 1, 1],
+                rrb.Tabs(
+                    _series(f"{r}/damper", "damper / design: K blue, b orange, 95 % light"),
+                    _series(f"{r}/margin", "margin (Eq. 39): identified orange, wobble blue, design black"),
+                ),
+                rrb.Tabs(
+                    _series(f"{r}/wobble/rates", "wobble rates (rad/s): w_x blue, w_y orange"),
+                    _series(f"{r}/wobble/angles", "wobble angles (deg): Z to H red, beta purple"),
+                ),
+                row_shares=[3, 2.5, 1.5],
             ),
             column_shares=[1, 1],
         ),
         _events(f"{r}/events", f"{craft}: events", entity_column=False),
-        row_shares=[5, 1],
+        row_shares=[3, 1],  # a laptop's screen still shows the newest events
         name=craft,
     )
 
@@ -412,9 +427,14 @@ class ViewState:
             self._add(f"{r}/margin/identified", t, i.margin)
             for name, value, (lo, hi), design in (("K", i.k, i.k_95, p.K), ("b", i.b, i.b_95, p.b)):
                 if design:
-                    self._add(f"{r}/damper/{name}", t, value / design)
-                    self._add(f"{r}/damper/{name}_lo95", t, None if lo is None else lo / design)
-                    self._add(f"{r}/damper/{name}_hi95", t, None if hi is None else hi / design)
+                    # the value only once identified: a converging one (friction-dominated near a stall,
+                    # b's shape not yet resolved) drew a b at half its design on a sound damper
+                    shown = i.state == IdentificationState.IDENTIFIED
+                    self._add(f"{r}/damper/{name}", t, value / design if shown else None)
+                    # the bands clipped to [0, 3] x design: wider ones (a stall's, an unseparable b)
+                    # say nothing more and squashed the panel to one tick
+                    self._add(f"{r}/damper/{name}_lo95", t, None if lo is None else max(lo / design, 0.0))
+                    self._add(f"{r}/damper/{name}_hi95", t, None if hi is None else min(hi / design, 3.0))
 
 
 def _geometry(craft: Spacecraft | None) -> tuple[np.ndarray, np.ndarray, float]:
