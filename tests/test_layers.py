@@ -34,6 +34,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "nutmon.service.monitor": {"nutmon.service.estimators", *SIM[:3], CONTRACT},
     "nutmon.service.recording": {"nutmon.service.monitor", *SIM, CONTRACT},
     "nutmon.service.evaluate": {"nutmon.service.monitor", *SIM, CONTRACT},
+    "nutmon.service.campaign": {"nutmon.service.monitor", "nutmon.service.estimators", *SIM, CONTRACT},
     "nutmon.service.ingest": {"nutmon.service.recording", "nutmon.service.monitor", *SIM, CONTRACT},
     "nutmon.service.notebook": {
         "nutmon.service.ingest",
@@ -57,6 +58,7 @@ MAY_IMPORT: dict[str, set[str]] = {
         "nutmon.service.ingest",
         "nutmon.service.view",
         "nutmon.service.evaluate",
+        "nutmon.service.campaign",
         "nutmon.service.deploy",
         "nutmon.service.recording",
         "nutmon.service.monitor",

@@ -23,6 +23,7 @@ VERBS = {
     "predict": "design",
     "design": "design",
     "evaluate": "evaluate",
+    "dispersion": "campaign",
     "presets": "design",
     "sim": "sim",
     "monitor": "monitor",
