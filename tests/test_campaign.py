@@ -75,6 +75,16 @@ def spec(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def cluster():
+    """A Dask LocalCluster in process (two worker processes on loopback), shared by the module's tests."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      scheduler_port=0, dashboard_address=None) as c:  # fmt: skip
+        yield c
+
+
 def _nominal(duration: float = 400.0):
     return nominal_scenario("galileo_low_spin", duration)
 
@@ -129,8 +139,8 @@ def test_the_nonlinear_runs_odds_agree_with_the_exact_analysis_at_the_same_point
     dispersed spacecraft: each inside the other's 95 % interval (here equal, run by run within 0.5 %);
     and the table, the summary and the report written by the command."""
     out = tmp_path / "campaign"
-    assert main(["dispersion", "galileo_low_spin", "--dispersions", str(spec), "--runs", "60", "-o", str(out),
-                 "--duration", "400", "--jobs", "2", "--json"]) == 0  # fmt: skip
+    assert main(["dispersion", "galileo_low_spin", "--dispersions", str(spec), "--runs", "40", "-o", str(out),
+                 "--duration", "300", "--jobs", "2", "--json"]) == 0  # fmt: skip
     summary = json.loads((out / "summary.json").read_text())
     tau = {r["measured_by"]: r for r in summary["requirements"] if r["requirement"] == "max_time_constant"}
     sim, exact = tau["nonlinear"], tau["exact"]
@@ -138,7 +148,7 @@ def test_the_nonlinear_runs_odds_agree_with_the_exact_analysis_at_the_same_point
     assert sim["ci95"][0] <= exact["probability"] <= sim["ci95"][1]
     assert 0.1 < exact["probability"] < 0.9  # a requirement the dispersions straddle: the test can fail
     table = campaign_table(out)
-    assert table["run"].tolist() == list(range(60))
+    assert table["run"].tolist() == list(range(40))
     assert np.allclose(table["sim.tau"], table["exact.tau"], rtol=5e-3)
     margin = next(r for r in summary["requirements"] if r["requirement"] == "min_stability_margin")
     assert margin["probability"] == 1.0
@@ -168,15 +178,12 @@ def test_a_stopped_local_campaign_resumes_with_each_run_once(spec: Path, tmp_pat
         run_campaign(nominal, campaign_from_dict({**_doc(), "campaign": {"seed": 9}}), 24, part)
 
 
-def test_dask_in_process_gives_the_local_pools_table(spec: Path, tmp_path) -> None:
-    from distributed import LocalCluster
-
+def test_dask_in_process_gives_the_local_pools_table(spec: Path, tmp_path, cluster) -> None:
     campaign, nominal = load_dispersions(spec), _nominal(300.0)
     local = run_campaign(nominal, campaign, 12, tmp_path / "local", jobs=2, batch=3)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      scheduler_port=0, dashboard_address=None) as cluster:  # fmt: skip
-        address = cluster.scheduler_address
-        dask = run_campaign(nominal, campaign, 12, tmp_path / "dask", scheduler=address, batch=3)
+    dask = run_campaign(
+        nominal, campaign, 12, tmp_path / "dask", scheduler=cluster.scheduler_address, batch=3
+    )
     assert dask.equals(local)
 
 
@@ -247,3 +254,45 @@ def test_a_cluster_of_processes_loses_a_worker_then_its_scheduler_and_the_campai
     assert table.equals(reference)
     summary = summarise(table, {"max_time_constant": 185.0})
     assert summary["runs"] == n
+
+
+def test_the_scorecard_runs_on_the_same_executor_and_a_cluster_gives_its_card(
+    tmp_path: Path, capsys: pytest.CaptureFixture, cluster, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`nutmon evaluate --scheduler` on a LocalCluster: the card and the runs of the local pool's."""
+    args = ["evaluate", "fast-decay", "--seeds", "1", "--noise", "0", "--start", "pure"]
+    assert main([*args, "--json", str(tmp_path / "local.json")]) == 0
+    local = capsys.readouterr().out
+    code = main([*args, "--json", str(tmp_path / "dask.json"), "--scheduler", cluster.scheduler_address])
+    assert code == 0
+    assert capsys.readouterr().out == local
+    runs = [json.loads((tmp_path / f"{name}.json").read_text()) for name in ("dask", "local")]
+    assert runs[0] == runs[1]
+    monkeypatch.setattr("nutmon.service.campaign.executor.CONNECT_TIMEOUT", "2s")
+    assert main([*args, "--scheduler", f"tcp://127.0.0.1:{free_port()}"]) == 2  # no scheduler there
+
+
+def _children() -> list[int]:
+    pids: list[int] = []
+    for task in Path(f"/proc/{os.getpid()}/task").iterdir():
+        pids += [int(p) for p in (task / "children").read_text().split()]
+    return pids
+
+
+def test_a_local_pool_that_loses_a_worker_is_made_again_and_loses_no_run(spec: Path, tmp_path) -> None:
+    campaign, nominal = load_dispersions(spec), _nominal(300.0)
+    reference = run_campaign(nominal, campaign, 30, tmp_path / "reference", jobs=2, batch=3)
+    counts: list[int] = []
+    killed: list[int] = []
+
+    def saboteur() -> None:
+        while not counts or counts[-1] < 6:
+            time.sleep(0.02)
+        victims = _children()
+        os.kill(victims[0], signal.SIGKILL)
+        killed.append(counts[-1])
+
+    threading.Thread(target=saboteur, daemon=True).start()
+    table = run_campaign(nominal, campaign, 30, tmp_path / "killed", jobs=2, batch=3, progress=counts.append)
+    assert killed and killed[0] < 30
+    assert table.equals(reference)

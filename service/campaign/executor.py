@@ -17,7 +17,7 @@ import json
 import os
 import pickle
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -27,10 +27,19 @@ from nutmon.service.campaign.dispersions import Campaign
 from nutmon.service.campaign.runs import run_one
 from nutmon.sim.files.scenario import Scenario
 
-__all__ = ["CampaignStoppedError", "campaign_table", "done_runs", "fingerprint", "run_batch", "run_campaign"]
+__all__ = [
+    "CampaignStoppedError",
+    "campaign_table",
+    "done_runs",
+    "fingerprint",
+    "map_ordered",
+    "run_batch",
+    "run_campaign",
+]
 
 PARTS = "parts"
 POOL_RESTARTS = 3  # a local pool whose worker died is made again this many times
+CONNECT_TIMEOUT = "20s"  # for a Dask scheduler to answer (a cluster's may be busy or far)
 
 
 class CampaignStoppedError(RuntimeError):
@@ -171,17 +180,45 @@ def _result(fut: Any, attempts: int = 5) -> Any:
     raise AssertionError("unreachable")
 
 
+def map_ordered(
+    fn: Callable[[Any], Any], items: Sequence[Any], jobs: int | None = None, scheduler: str | None = None
+) -> Iterator[Any]:
+    """fn over items on the local process pool or a Dask cluster (scheduler: its address), the results in
+    the items' order: the executor `nutmon evaluate` shares with the campaigns. A stop (Ctrl-C) drops
+    the queued items instead of running them first."""
+    if scheduler is None:
+        pool = ProcessPoolExecutor(max_workers=max(1, jobs or os.cpu_count() or 1))
+        try:
+            yield from pool.map(fn, items)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
+        return
+    client = _client(scheduler)
+    try:
+        for fut in client.map(fn, items, pure=False, retries=2):
+            yield _result(fut)
+    finally:
+        client.close()
+
+
+def _client(address: str) -> Any:
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT)
+    except OSError as exc:
+        raise CampaignStoppedError(f"no Dask scheduler at {address}: {exc}") from exc
+
+
 def _dask(
     nominal: Scenario, campaign: Campaign, batches: Iterable[list[int]], monitor: bool, address: str,
     kept: Callable[[list[dict[str, Any]]], None],
 ) -> None:  # fmt: skip
-    from distributed import Client
     from distributed import as_completed as dask_completed
 
-    try:
-        client = Client(address, timeout="20s")
-    except OSError as exc:
-        raise CampaignStoppedError(f"no Dask scheduler at {address}: {exc}") from exc
+    client = _client(address)
     try:
         # the scenario and the dispersions travel with each task (a few kB): data scattered to the workers
         # is lost with the worker that holds it

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
+import sys
 from dataclasses import asdict
 
 from nutmon.service.cli.progress import Progress
@@ -66,6 +66,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--jobs", type=int, default=os.cpu_count() or 1, help="parallel processes (default: all cores)"
     )
     p.add_argument(
+        "--scheduler", help="a Dask scheduler's address (tcp://HOST:PORT): the runs on its cluster instead"
+    )
+    p.add_argument(
         "--start",
         choices=(*STARTS, "both"),
         default="both",
@@ -90,16 +93,17 @@ def run(args: argparse.Namespace) -> int:
         for s in range(args.first_seed, args.first_seed + args.seeds)
     ]
     scores = []
-    pool = ProcessPoolExecutor(max_workers=max(1, args.jobs))
+    # the campaigns' executor: the local pool, or a Dask cluster (a stop drops the queued runs)
+    from nutmon.service.campaign.executor import CampaignStoppedError, map_ordered
+
     try:
         with Progress("runs", len(work)) as meter:
-            for i, score in enumerate(pool.map(_job, work), 1):
+            for i, score in enumerate(map_ordered(_job, work, args.jobs, args.scheduler), 1):
                 scores.append(score)
                 meter.update(i)
-    except BaseException:  # a stop (Ctrl-C, SIGTERM): the queued runs are dropped, not all run first
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown()
+    except CampaignStoppedError as exc:
+        print(f"nutmon evaluate: {exc}", file=sys.stderr)
+        return 2
     rows = summarise(scores)
     print(table(rows))
     if args.json:
