@@ -33,6 +33,10 @@ from nutmon.service.campaign.runs import nominal_values
 from nutmon.service.cli import main
 from nutmon.service.cli.campaign import nominal_scenario
 
+# one xdist worker runs them one after the other: each starts pools and clusters of its own, and beside
+# each other (and the rest of the suite) they oversubscribed the two cores
+pytestmark = pytest.mark.xdist_group("campaign")
+
 DISPERSIONS = """
 [campaign]
 seed = 7
@@ -77,10 +81,10 @@ def spec(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def cluster():
-    """A Dask LocalCluster in process (two worker processes on loopback), shared by the module's tests."""
+    """A Dask LocalCluster in process (a worker process on loopback), shared by the module's tests."""
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
                       scheduler_port=0, dashboard_address=None) as c:  # fmt: skip
         yield c
 
@@ -140,7 +144,7 @@ def test_the_nonlinear_runs_odds_agree_with_the_exact_analysis_at_the_same_point
     and the table, the summary and the report written by the command."""
     out = tmp_path / "campaign"
     assert main(["dispersion", "galileo_low_spin", "--dispersions", str(spec), "--runs", "40", "-o", str(out),
-                 "--duration", "300", "--jobs", "2", "--json"]) == 0  # fmt: skip
+                 "--duration", "300", "--jobs", "1", "--json"]) == 0  # fmt: skip
     summary = json.loads((out / "summary.json").read_text())
     tau = {r["measured_by"]: r for r in summary["requirements"] if r["requirement"] == "max_time_constant"}
     sim, exact = tau["nonlinear"], tau["exact"]
@@ -166,12 +170,12 @@ def test_wilson_holds_the_textbook_values() -> None:
 
 def test_a_stopped_local_campaign_resumes_with_each_run_once(spec: Path, tmp_path) -> None:
     campaign, nominal = load_dispersions(spec), _nominal(300.0)
-    whole = run_campaign(nominal, campaign, 24, tmp_path / "whole", jobs=2, batch=4)
+    whole = run_campaign(nominal, campaign, 24, tmp_path / "whole", jobs=1, batch=4)
     part = tmp_path / "part"
-    first = run_campaign(nominal, campaign, 10, part, jobs=2, batch=4)
+    first = run_campaign(nominal, campaign, 10, part, jobs=1, batch=4)
     assert first["run"].tolist() == list(range(10))
     stamps = {p.name: p.stat().st_mtime_ns for p in (part / "parts").glob("*.parquet")}
-    resumed = run_campaign(nominal, campaign, 24, part, jobs=2, batch=4)
+    resumed = run_campaign(nominal, campaign, 24, part, jobs=1, batch=4)
     assert all((part / "parts" / n).stat().st_mtime_ns == t for n, t in stamps.items())  # not run again
     assert resumed.equals(whole)
     with pytest.raises(ValueError, match="another campaign"):
@@ -180,7 +184,7 @@ def test_a_stopped_local_campaign_resumes_with_each_run_once(spec: Path, tmp_pat
 
 def test_dask_in_process_gives_the_local_pools_table(spec: Path, tmp_path, cluster) -> None:
     campaign, nominal = load_dispersions(spec), _nominal(300.0)
-    local = run_campaign(nominal, campaign, 12, tmp_path / "local", jobs=2, batch=3)
+    local = run_campaign(nominal, campaign, 12, tmp_path / "local", jobs=1, batch=3)
     dask = run_campaign(
         nominal, campaign, 12, tmp_path / "dask", scheduler=cluster.scheduler_address, batch=3
     )
@@ -208,7 +212,7 @@ def test_a_cluster_of_processes_loses_a_worker_then_its_scheduler_and_the_campai
     scheduler and worker, the same command again: exactly N runs, each once, the uninterrupted table."""
     campaign, nominal = load_dispersions(spec), _nominal(300.0)
     n = 40
-    reference = run_campaign(nominal, campaign, n, tmp_path / "reference", jobs=2, batch=2)
+    reference = run_campaign(nominal, campaign, n, tmp_path / "reference", jobs=1, batch=2)
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     procs: list[subprocess.Popen] = []
@@ -260,7 +264,7 @@ def test_the_scorecard_runs_on_the_same_executor_and_a_cluster_gives_its_card(
     tmp_path: Path, capsys: pytest.CaptureFixture, cluster, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """`nutmon evaluate --scheduler` on a LocalCluster: the card and the runs of the local pool's."""
-    args = ["evaluate", "fast-decay", "--seeds", "1", "--noise", "0", "--start", "pure"]
+    args = ["evaluate", "fast-decay", "--seeds", "1", "--noise", "0", "--start", "pure", "--jobs", "1"]
     assert main([*args, "--json", str(tmp_path / "local.json")]) == 0
     local = capsys.readouterr().out
     code = main([*args, "--json", str(tmp_path / "dask.json"), "--scheduler", cluster.scheduler_address])
@@ -281,7 +285,7 @@ def _children() -> list[int]:
 
 def test_a_local_pool_that_loses_a_worker_is_made_again_and_loses_no_run(spec: Path, tmp_path) -> None:
     campaign, nominal = load_dispersions(spec), _nominal(300.0)
-    reference = run_campaign(nominal, campaign, 30, tmp_path / "reference", jobs=2, batch=3)
+    reference = run_campaign(nominal, campaign, 30, tmp_path / "reference", jobs=1, batch=3)
     counts: list[int] = []
     killed: list[int] = []
 
@@ -293,6 +297,6 @@ def test_a_local_pool_that_loses_a_worker_is_made_again_and_loses_no_run(spec: P
         killed.append(counts[-1])
 
     threading.Thread(target=saboteur, daemon=True).start()
-    table = run_campaign(nominal, campaign, 30, tmp_path / "killed", jobs=2, batch=3, progress=counts.append)
+    table = run_campaign(nominal, campaign, 30, tmp_path / "killed", jobs=1, batch=3, progress=counts.append)
     assert killed and killed[0] < 30
     assert table.equals(reference)
