@@ -74,8 +74,14 @@ max_time_constant = 185.0
 
 @pytest.fixture(scope="module")
 def spec(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The dispersion file; and one run here first, so that the kernels are in numba's cache (a fresh
+    clone has none) before pools fork and clusters spawn: each of their processes compiled them itself
+    (the clean-clone CI spent 22 s in one test)."""
+    from nutmon.service.campaign import run_one
+
     path = tmp_path_factory.mktemp("campaign") / "disp.toml"
     path.write_text(DISPERSIONS)
+    run_one(_nominal(100.0), load_dispersions(path), 0)
     return path
 
 
