@@ -224,7 +224,9 @@ class Wobble(msgspec.Struct, **_STRUCT):
 
     w_x: Annotated[OptFloat, Meta(description="Wobble (DC) part of w_x, rad/s (Eq. 6).")]
     w_y: Annotated[OptFloat, Meta(description="Wobble part of w_y, rad/s.")]
-    beta: Annotated[OptFloat, Meta(description="Wobble part of beta, rad; null where the telemetry has no hinge angle.")]
+    beta: Annotated[
+        OptFloat, Meta(description="Wobble part of beta, rad; null where the telemetry has no hinge angle.")
+    ]
     angle: Annotated[OptFloat, Meta(description="Wobble angle between body Z and H, rad (Eq. 19).")]
 
 

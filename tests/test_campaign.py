@@ -175,7 +175,7 @@ def test_wilson_holds_the_textbook_values() -> None:
 
 
 def test_a_stopped_local_campaign_resumes_with_each_run_once(spec: Path, tmp_path) -> None:
-    campaign, nominal = load_dispersions(spec), _nominal(300.0)
+    campaign, nominal = load_dispersions(spec), _nominal(200.0)
     whole = run_campaign(nominal, campaign, 24, tmp_path / "whole", jobs=1, batch=4)
     part = tmp_path / "part"
     first = run_campaign(nominal, campaign, 10, part, jobs=1, batch=4)
@@ -189,7 +189,7 @@ def test_a_stopped_local_campaign_resumes_with_each_run_once(spec: Path, tmp_pat
 
 
 def test_dask_in_process_gives_the_local_pools_table(spec: Path, tmp_path, cluster) -> None:
-    campaign, nominal = load_dispersions(spec), _nominal(300.0)
+    campaign, nominal = load_dispersions(spec), _nominal(200.0)
     local = run_campaign(nominal, campaign, 12, tmp_path / "local", jobs=1, batch=3)
     dask = run_campaign(
         nominal, campaign, 12, tmp_path / "dask", scheduler=cluster.scheduler_address, batch=3
@@ -216,7 +216,7 @@ def test_a_cluster_of_processes_loses_a_worker_then_its_scheduler_and_the_campai
     """`dask scheduler` and two `dask worker` processes on loopback: one worker killed mid-campaign (its
     batch runs on the other), then the scheduler killed (the campaign stops, its parts kept); a new
     scheduler and worker, the same command again: exactly N runs, each once, the uninterrupted table."""
-    campaign, nominal = load_dispersions(spec), _nominal(300.0)
+    campaign, nominal = load_dispersions(spec), _nominal(200.0)
     n = 40
     reference = run_campaign(nominal, campaign, n, tmp_path / "reference", jobs=1, batch=2)
     port = free_port()
@@ -290,7 +290,7 @@ def _children() -> list[int]:
 
 
 def test_a_local_pool_that_loses_a_worker_is_made_again_and_loses_no_run(spec: Path, tmp_path) -> None:
-    campaign, nominal = load_dispersions(spec), _nominal(300.0)
+    campaign, nominal = load_dispersions(spec), _nominal(200.0)
     reference = run_campaign(nominal, campaign, 30, tmp_path / "reference", jobs=1, batch=3)
     counts: list[int] = []
     killed: list[int] = []

@@ -44,6 +44,11 @@ def _run(path: Path, mapping: Path = MAPPING):
     return estimates, events
 
 
+# the tests that run the monitor over the Basilisk tables share one worker, and so `_run`'s cache
+BASILISK = pytest.mark.xdist_group("basilisk-tables")
+
+
+@BASILISK
 @pytest.mark.parametrize("case", CASES["cases"], ids=[c["name"] for c in CASES["cases"]])
 def test_another_simulators_broken_hinge_is_identified_and_said(case: dict) -> None:
     """Basilisk runs at 1e-5 rad/s: K and b within 5 % of the truth after 3 tau and their intervals
@@ -384,6 +389,7 @@ def test_more_inputs_that_do_not_fit_exit_2_and_write_nothing(tmp_path: Path, ca
         assert not out.exists()
 
 
+@BASILISK
 @pytest.mark.parametrize("name", ["nominal", "leak"])
 def test_an_archive_without_a_hinge_channel_is_monitored_from_the_gyros_alone(
     tmp_path: Path, name: str, capsys
