@@ -210,6 +210,7 @@ def _stop(p: subprocess.Popen) -> None:
 
 
 @pytest.mark.bus
+@pytest.mark.long  # five dask processes spawned beside the suite: run with -m long (10 s alone)
 def test_a_cluster_of_processes_loses_a_worker_then_its_scheduler_and_the_campaign_resumes(
     spec: Path, tmp_path
 ) -> None:
