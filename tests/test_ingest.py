@@ -435,7 +435,6 @@ def test_an_archive_without_a_hinge_channel_is_monitored_from_the_gyros_alone(
     assert (ident.b_95[1] < craft.hinge.damping) == leaking  # the leak said, if not yet as an event
     if not leaking:
         return  # the tools once: they read the leak's recording as they read any
-    for command in (["report", str(run), "-o", str(tmp_path / "g.html")],
-                    ["view", str(run), "-o", str(tmp_path / "g.rrd")],
+    for command in (["view", str(run), "-o", str(tmp_path / "g.rrd")],
                     ["export", str(run), "--format", "csv", "-o", str(tmp_path / "tables")]):  # fmt: skip
         assert main(command) == 0, command

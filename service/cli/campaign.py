@@ -152,6 +152,12 @@ def _print(summary: dict, out: Path) -> None:
         if significant:
             top = ", ".join(f"{r['input']} {r['rho']:+.2f}" for r in significant)
             print(f"  {col}: most sensitive to {top}")
+    if "monitor" in summary:
+        m = summary["monitor"]
+        held, false = m["tau_interval_holds_exact"], m["false_alarms"]
+        lo, hi = held["ci95"]
+        print(f"  the monitor: its tau interval held the exact tau in {held['runs']}/{held['of']} runs "
+              f"(95 % [{lo:.3f}, {hi:.3f}]); false alarms in {false['runs']}/{false['of']}")  # fmt: skip
     print(f"  tables and report in {out}/ (runs.parquet, summary.json, report.html)")
 
 
