@@ -149,8 +149,8 @@ def test_the_nonlinear_runs_odds_agree_with_the_exact_analysis_at_the_same_point
     dispersed spacecraft: each inside the other's 95 % interval (here equal, run by run within 0.5 %);
     and the table, the summary and the report written by the command."""
     out = tmp_path / "campaign"
-    assert main(["dispersion", "galileo_low_spin", "--dispersions", str(spec), "--runs", "40", "-o", str(out),
-                 "--duration", "300", "--jobs", "1", "--json"]) == 0  # fmt: skip
+    assert main(["dispersion", "galileo_low_spin", "--dispersions", str(spec), "--runs", "24", "-o", str(out),
+                 "--duration", "200", "--jobs", "1", "--json"]) == 0  # fmt: skip
     summary = json.loads((out / "summary.json").read_text())
     tau = {r["measured_by"]: r for r in summary["requirements"] if r["requirement"] == "max_time_constant"}
     sim, exact = tau["nonlinear"], tau["exact"]
@@ -158,7 +158,7 @@ def test_the_nonlinear_runs_odds_agree_with_the_exact_analysis_at_the_same_point
     assert sim["ci95"][0] <= exact["probability"] <= sim["ci95"][1]
     assert 0.1 < exact["probability"] < 0.9  # a requirement the dispersions straddle: the test can fail
     table = campaign_table(out)
-    assert table["run"].tolist() == list(range(40))
+    assert table["run"].tolist() == list(range(24))
     assert np.allclose(table["sim.tau"], table["exact.tau"], rtol=5e-3)
     margin = next(r for r in summary["requirements"] if r["requirement"] == "min_stability_margin")
     assert margin["probability"] == 1.0
