@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -144,3 +145,18 @@ def process_alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+@functools.cache
+def contract_validator(name: str):  # -> a jsonschema validator
+    """A checked validator of a message type's JSON Schema (`schemas/<name>.schema.json`), made once:
+    `jsonschema.validate` checks the schema itself anew on every call, 0.14 s a document (the monitor
+    node's test validated 300 of them in 40 s)."""
+    import jsonschema
+
+    from nutmon.schemas import codec
+
+    schema = codec.schema(name)
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)

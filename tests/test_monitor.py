@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import jsonschema
 import msgspec
 import pytest
 
@@ -17,7 +16,7 @@ from nutmon.sim.analysis.exact import exact_modes
 from nutmon.sim.dynamics.messages import config_message
 from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario
-from support import monitor_offline, without_stiction
+from support import contract_validator, monitor_offline, without_stiction
 
 # Tolerances, per quantity (the truth is the exact linear analysis of Eqs. 7-9 or the nonlinear simulation)
 TAU_NOISE_FREE_REL = 0.01  # converged tau vs exact, noise-free telemetry, by 3 tau
@@ -66,10 +65,10 @@ def test_noise_free_tau_within_one_percent_of_exact_by_three_tau(low_spin) -> No
 def test_estimates_and_events_follow_the_contract(low_spin) -> None:
     _, estimates, events = low_spin
     for doc in estimates[::50] + estimates[-3:]:
-        jsonschema.validate(doc, codec.schema("estimate"))
+        contract_validator("estimate").validate(doc)
         codec.encode(doc)  # strict JSON: no NaN or Infinity
     for doc in events:
-        jsonschema.validate(doc, codec.schema("event"))
+        contract_validator("event").validate(doc)
     assert [e["seq"] for e in estimates] == list(range(len(estimates)))
     assert estimates[0]["state"] == "not_enough_data"
 

@@ -10,7 +10,6 @@ import threading
 import time
 from collections.abc import Iterator
 
-import jsonschema
 import msgspec
 import pytest
 import zenoh
@@ -24,7 +23,7 @@ from nutmon.sim.dynamics.messages import config_message, telemetry_messages
 from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.node import SimNode
-from support import free_port
+from support import contract_validator, free_port
 
 pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
 
@@ -67,7 +66,7 @@ def test_monitor_node_serves_a_live_simulator_and_survives_bad_input() -> None:
     estimates = [d for k, d in docs if k.endswith("/estimate")]
     events = [d for k, d in docs if k.endswith("/event")]
     for key, doc in docs:
-        jsonschema.validate(doc, codec.schema(codec.schema_for_key(key)))
+        contract_validator(codec.schema_for_key(key)).validate(doc)
     assert len(estimates) > 150  # about one per second of message time after the monitor joined
     assert estimates[-1]["state"] == "converged"
     assert abs(estimates[-1]["tau"] / estimates[-1]["predicted"]["tau_exact"] - 1) < 0.02

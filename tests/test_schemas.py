@@ -15,6 +15,7 @@ from nutmon.schemas.messages import MESSAGE_TYPES, EventMessage, LockoutCommand,
 from nutmon.sim.dynamics.messages import scenario_traffic
 from nutmon.sim.dynamics.runner import Simulation
 from nutmon.sim.files.scenario import load_scenario
+from support import contract_validator
 
 
 @pytest.mark.parametrize("name", list(MESSAGE_TYPES))
@@ -29,7 +30,7 @@ def test_simulator_messages_validate_against_their_schema_and_decode_back() -> N
         name = codec.schema_for_key(key)
         payload = codec.encode(msg)
         if name not in seen or msg.seq % 997 == 0:
-            jsonschema.validate(codec.decode(payload), codec.schema(name))
+            contract_validator(name).validate(codec.decode(payload))
             seen.add(name)
         assert codec.decode_for_key(key, payload) == msg
     assert seen == {"telemetry", "truth", "config"}
@@ -157,4 +158,4 @@ def test_the_fast_encoder_writes_the_document_encode_writes() -> None:
     for topic, msg in outputs:
         doc = json.loads(encode_fast(msg))
         assert doc == json.loads(encode(msg))
-        jsonschema.validate(doc, codec.schema(topic))
+        contract_validator(topic).validate(doc)

@@ -24,7 +24,7 @@ from nutmon.schemas.bus import session_config
 from nutmon.sim.files.scenario import load_scenario
 from nutmon.sim.files.spacecraft_file import spacecraft_from_dict
 from nutmon.sim.node import NodeError, SimNode
-from support import free_port
+from support import contract_validator, free_port
 
 pytestmark = pytest.mark.bus  # Zenoh sessions or child processes
 
@@ -62,7 +62,7 @@ def _drain(sub) -> list[tuple[str, dict]]:
 def _validate(key: str, doc: dict) -> None:
     name = codec.schema_for_key(key)
     assert name is not None, key
-    jsonschema.validate(doc, codec.schema(name))
+    contract_validator(name).validate(doc)
 
 
 def _start(node: SimNode) -> threading.Thread:
