@@ -37,17 +37,23 @@ def _cases():
 CASES = list(_cases())
 
 
+def _exact_mode(mp, K: float, b: float, spin: float, scale: complex) -> tuple[complex, np.ndarray]:
+    """The oscillatory exact mode of Eqs. 7-9: its eigenvalue (the state matrix's, 1/s) and eigenvector
+    times `scale` (any complex scale: a fit's amplitude is c v); skips where there is none."""
+    modes = exact_modes(mp, K, b, spin)
+    if not np.isfinite(modes.oscillatory_eigenvalue):
+        pytest.skip("no oscillatory mode")
+    w, V = np.linalg.eig(state_matrix(mp, K, b, spin))
+    i = int(np.argmin(np.abs(w - complex(modes.oscillatory_eigenvalue))))
+    return complex(w[i]), V[:, i] * scale
+
+
 @pytest.mark.parametrize(
     ("preset", "craft", "spin", "K", "b"), CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)]
 )
 def test_the_exact_mode_inverted_gives_back_the_hinge(preset, craft, spin, K, b) -> None:
     mp = craft.mass_properties
-    modes = exact_modes(mp, K, b, spin)
-    if not np.isfinite(modes.oscillatory_eigenvalue):
-        pytest.skip("no oscillatory mode")
-    s = complex(modes.oscillatory_eigenvalue)
-    w, V = np.linalg.eig(state_matrix(mp, K, b, spin))
-    v = V[:, int(np.argmin(np.abs(w - s)))] * (0.3 - 2.0j)  # any complex scale: the fit's amplitude is c v
+    s, v = _exact_mode(mp, K, b, spin, 0.3 - 2.0j)
     for z in (impedance_from_eigenvalue(mp, spin, s), impedance_from_mode(mp, spin, s, v[0], v[1], v[2])):
         K_id, b_id = hinge_from_impedance(s, z)
         assert K_id == pytest.approx(K, rel=1e-6)
@@ -61,13 +67,8 @@ def test_the_gyros_alone_give_the_hinges_motion_in_the_exact_mode(preset, craft,
     """Eq. 9 from the rates' amplitudes gives the exact eigenvector's hinge component (telemetry without
     a hinge channel); Eq. 46 gives the body-fixed torque's wobble hinge angle of Eq. 6's exact solution."""
     mp = craft.mass_properties
-    modes = exact_modes(mp, K, b, spin)
-    if not np.isfinite(modes.oscillatory_eigenvalue):
-        pytest.skip("no oscillatory mode")
-    s = complex(modes.oscillatory_eigenvalue)
-    w, V = np.linalg.eig(state_matrix(mp, K, b, spin))
-    v = V[:, int(np.argmin(np.abs(w - s)))] * (1.7 + 0.4j)
-    got = hinge_amplitude_from_rates(mp, spin, complex(w[np.argmin(np.abs(w - s))]), v[0], v[1], K, b)
+    s, v = _exact_mode(mp, K, b, spin, 1.7 + 0.4j)
+    got = hinge_amplitude_from_rates(mp, spin, s, v[0], v[1], K, b)
     assert abs(got - v[2]) <= 1e-9 * abs(v[2])
     _, w_yw, beta_w = theory.wobble_dc(mp, K, spin, Tx=0.013, Ty=-0.02)
     assert theory.wobble_hinge_angle(mp, spin, float(w_yw), K) == pytest.approx(float(beta_w), rel=1e-12)

@@ -262,33 +262,13 @@ class RecordingWriter:
         self.flush_if_due()
         return True
 
-    def add_made(self, key: str, payloads: list[bytes], log_times_ns: list[int], seqs: list[int]) -> None:
-        """Record messages of one key that nutmon made itself from checked values (an import's telemetry):
-        no payload check, the cost of the MCAP record alone (a sixth of `add`'s). Not for a config or
-        truth key (their side records come from `add`), nor for anything from the bus."""
-        kind = codec.schema_for_key(key)
-        if kind in ("config", "truth"):
-            raise ValueError(f"add_made: {key} needs add (its side records)")
-        cid = self._channel(key)
-        add = self._writer.add_message
-        for payload, log_time, seq in zip(payloads, log_times_ns, seqs, strict=True):
-            add(
-                channel_id=cid,
-                log_time=log_time,
-                data=payload,
-                publish_time=log_time,
-                sequence=seq & 0xFFFFFFFF,
-            )
-        self.counts[key] += len(payloads)
-        self.flush_if_due()
-
     def channel_for(self, key: str) -> int:
         """The channel id of `key` (registered with its schema the first time): for `build_chunks`."""
         return self._channel(key)
 
     def add_chunks(self, key: str, chunks: Iterable[BuiltChunk]) -> None:
         """Record whole chunks of `key`'s messages that nutmon made itself from checked values
-        (`build_chunks` over `channel_for(key)`; an import's telemetry): a twentieth of `add_made`'s
+        (`build_chunks` over `channel_for(key)`; an import's telemetry): a twentieth of `add`'s
         cost. With an mcap whose Writer does not take them, their messages one record at a time."""
         if codec.schema_for_key(key) in ("config", "truth"):
             raise ValueError(f"add_chunks: {key} needs add (its side records)")
