@@ -31,7 +31,9 @@ converged (the drift fit's nuisance frequency fitted; its events the same). And 
 the cost: the hinge identified once per period or a tenth of the fit's span, the restart's fast modes
 not looked for again once a window ten of their time constants long showed none (every `identified`
 block moves; stiction's held tau 543 -> 524 s inside its [326, 1331]; damper_leak restarted at 919 s,
-DAMPER_DEGRADED at 924 s; the other events the same).
+DAMPER_DEGRADED at 924 s; the other events the same). Rewritten 2026-12-22 on an AMD EPYC host (the
+machine changed): on it, all eleven recordings' outputs were byte-identical between f9761c1 (the digests'
+commit) and the commit that rewrote them (the import's chunks, the hinge-less monitor path, the view).
 """
 
 from __future__ import annotations
